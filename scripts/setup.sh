@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Make .venv and install the project with its test tools. Safe to run again.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python3 -m venv .venv
+.venv/bin/python -m pip install --quiet --upgrade pip
+# torch first and pinned: the CPU wheel on this machine; anything unpinned would pull CUDA.
+.venv/bin/python -m pip install --quiet "torch==2.13.0"
+.venv/bin/python -m pip install --quiet -e ".[dev]"

@@ -1,0 +1,614 @@
+"""Built-in motions: a default 18-joint humanoid and procedural, seeded clips played on it.
+
+``default_skeleton()`` is a 1.70 m person standing with arms hanging, palms in, in the BVH
+conventions of ``sma_env.skeleton``. ``make_clip(kind, ...)`` (or ``builtin_clip``) builds one of
+``BUILTIN_NAMES`` as a ``Clip``: each motion is a function of its cycle phase written in
+anatomical terms (hip flexion, knee flexion, shoulder abduction), mapped onto Euler angles by
+one sign table worked out with forward kinematics and clipped into ``JOINT_LIMITS``. The root is
+then placed so the lowest foot point touches the floor and the supporting foot does not slide;
+flight phases (run, jump) follow a ballistic arc. ``builtin_clips()`` gives one clip of each.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline, PchipInterpolator
+from scipy.spatial.transform import Rotation
+from scipy.special import ndtr
+
+from sma_env.clip import Clip
+from sma_env.skeleton import Skeleton
+
+_ORDER = "ZXY"
+_Z, _X, _Y = 0, 1, 2  # slot of each axis in a "ZXY" Euler triple
+_GRAVITY = 9.81  # m/s^2
+
+# name, parent, rest offset from the parent in metres. Sole to pelvis 0.97 m (ankle 0.07, shin
+# 0.41, thigh 0.42, hip 0.07 below the pelvis), pelvis to head top 0.73 m: 1.70 m in all.
+_BONES: tuple[tuple[str, str | None, tuple[float, float, float]], ...] = (
+    ("pelvis", None, (0.0, 0.0, 0.0)),
+    ("chest", "pelvis", (0.0, 0.26, 0.0)),
+    ("neck", "chest", (0.0, 0.20, 0.0)),  # base of the neck
+    ("head", "neck", (0.0, 0.10, 0.0)),  # top of the neck
+    ("left_collar", "chest", (0.03, 0.20, 0.0)),
+    ("left_shoulder", "left_collar", (0.14, -0.03, 0.0)),
+    ("left_elbow", "left_shoulder", (0.0, -0.29, 0.0)),
+    ("left_wrist", "left_elbow", (0.0, -0.26, 0.0)),
+    ("right_collar", "chest", (-0.03, 0.20, 0.0)),
+    ("right_shoulder", "right_collar", (-0.14, -0.03, 0.0)),
+    ("right_elbow", "right_shoulder", (0.0, -0.29, 0.0)),
+    ("right_wrist", "right_elbow", (0.0, -0.26, 0.0)),
+    ("left_hip", "pelvis", (0.09, -0.07, 0.0)),
+    ("left_knee", "left_hip", (0.0, -0.42, 0.0)),
+    ("left_ankle", "left_knee", (0.0, -0.41, 0.0)),
+    ("right_hip", "pelvis", (-0.09, -0.07, 0.0)),
+    ("right_knee", "right_hip", (0.0, -0.42, 0.0)),
+    ("right_ankle", "right_knee", (0.0, -0.41, 0.0)),
+)
+# End sites: head top, hand tips, toes (forward and down to the sole).
+_END_SITES = (
+    ("head", (0.0, 0.17, 0.0)),
+    ("left_wrist", (0.0, -0.18, 0.0)),
+    ("right_wrist", (0.0, -0.18, 0.0)),
+    ("left_ankle", (0.0, -0.07, 0.15)),
+    ("right_ankle", (0.0, -0.07, 0.15)),
+)
+
+# Per-joint (Z, X, Y) Euler ranges in degrees, in each joint's "ZXY" slot order. Signs, checked
+# with forward kinematics (Y up, body facing +Z, left towards +X):
+#   X: +X pitches the joint's frame "top forward": it swings a hanging bone backwards and tips an
+#      upright one forwards. So hip, shoulder and elbow flexion are -X, knee flexion and ankle
+#      plantarflexion (toes down) are +X, and trunk, neck and head bend forward with +X.
+#   Z: +Z swings a hanging bone towards +X: abduction of the left hip and shoulder and elevation
+#      of the left collar; the right side mirrors (-Z). The trunk leans to its right with +Z.
+#      With the palms in, wrist flexion (fingers towards the palm) is -Z on the left.
+#   Y: +Y turns the joint's forward axis towards +X: the trunk turns to its left; left limbs
+#      rotate outwards (external rotation); the right side mirrors.
+JOINT_LIMITS: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = {
+    "pelvis": ((-180.0, 180.0), (-90.0, 90.0), (-180.0, 180.0)),  # global orientation
+    "chest": ((-35.0, 35.0), (-30.0, 80.0), (-45.0, 45.0)),
+    "neck": ((-35.0, 35.0), (-45.0, 60.0), (-70.0, 70.0)),
+    "head": ((-25.0, 25.0), (-30.0, 35.0), (-30.0, 30.0)),
+    "left_collar": ((-10.0, 30.0), (-15.0, 15.0), (-25.0, 15.0)),
+    "left_shoulder": ((-30.0, 180.0), (-180.0, 60.0), (-90.0, 90.0)),
+    "left_elbow": ((0.0, 0.0), (-150.0, 0.0), (-90.0, 90.0)),  # a hinge; Y is forearm roll
+    "left_wrist": ((-80.0, 70.0), (-20.0, 35.0), (0.0, 0.0)),
+    "right_collar": ((-30.0, 10.0), (-15.0, 15.0), (-15.0, 25.0)),
+    "right_shoulder": ((-180.0, 30.0), (-180.0, 60.0), (-90.0, 90.0)),
+    "right_elbow": ((0.0, 0.0), (-150.0, 0.0), (-90.0, 90.0)),
+    "right_wrist": ((-70.0, 80.0), (-20.0, 35.0), (0.0, 0.0)),
+    "left_hip": ((-25.0, 45.0), (-120.0, 30.0), (-35.0, 45.0)),
+    "left_knee": ((0.0, 0.0), (0.0, 150.0), (0.0, 0.0)),  # a hinge that only flexes
+    "left_ankle": ((-20.0, 20.0), (-30.0, 50.0), (-15.0, 15.0)),
+    "right_hip": ((-45.0, 25.0), (-120.0, 30.0), (-45.0, 35.0)),
+    "right_knee": ((0.0, 0.0), (0.0, 150.0), (0.0, 0.0)),
+    "right_ankle": ((-20.0, 20.0), (-30.0, 50.0), (-15.0, 15.0)),
+}
+
+# Anatomical channel -> (Euler slot, sign on the left side and trunk); the right side flips Z and
+# Y. Motions are written in these words: "left_knee.flex" is knee flexion in degrees.
+_AXES: dict[tuple[str, str], tuple[int, int]] = {
+    **{(trunk, "bend"): (_X, 1) for trunk in ("pelvis", "chest", "neck", "head")},  # forward
+    **{(trunk, "lean"): (_Z, -1) for trunk in ("pelvis", "chest", "neck", "head")},  # to its left
+    **{(trunk, "twist"): (_Y, 1) for trunk in ("pelvis", "chest", "neck", "head")},  # to its left
+    ("collar", "elevate"): (_Z, 1),
+    ("shoulder", "flex"): (_X, -1),
+    ("shoulder", "abduct"): (_Z, 1),
+    ("shoulder", "twist"): (_Y, 1),  # external rotation
+    ("elbow", "flex"): (_X, -1),
+    ("wrist", "flex"): (_Z, -1),  # towards the palm
+    ("hip", "flex"): (_X, -1),
+    ("hip", "abduct"): (_Z, 1),
+    ("hip", "twist"): (_Y, 1),  # external rotation
+    ("knee", "flex"): (_X, 1),
+    ("ankle", "flex"): (_X, -1),  # dorsiflexion, toes up
+}
+_ARM_JOINTS = ("collar", "shoulder", "elbow", "wrist")
+_SIDES = ("left", "right")
+
+
+@functools.cache
+def default_skeleton() -> Skeleton:
+    """The built-in 18-joint humanoid, 1.70 m tall, arms hanging, every joint in "ZXY" order.
+
+    Returns:
+        A ``Skeleton`` in metres with 5 end sites: head top, both hand tips, both toes.
+    """
+    names = tuple(name for name, _, _ in _BONES)
+    parents = [-1 if parent is None else names.index(parent) for _, parent, _ in _BONES]
+    return Skeleton(
+        names=names,
+        parents=np.array(parents),
+        offsets=np.array([offset for _, _, offset in _BONES]),
+        rotation_orders=(_ORDER,) * len(names),
+        end_offsets=np.array([offset for _, offset in _END_SITES]),
+        end_parents=np.array([names.index(joint) for joint, _ in _END_SITES]),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Motions: each maps its cycle phase (T,) (1 per cycle) to anatomical channels in degrees at
+# amplitude 1. Feet are kept flat on the floor unless a motion sets "side_ankle.flex" itself;
+# "side_foot.pitch" tilts that foot toes-down (heel raised) relative to the floor.
+
+
+def _cos(phase: np.ndarray, peak: float) -> np.ndarray:
+    """A unit cosine over the cycle with its maximum at phase ``peak``."""
+    return np.cos(2 * np.pi * (phase - peak))
+
+
+def _pulse(phase: np.ndarray, centre: float, width: float) -> np.ndarray:
+    """A periodic bump of height 1 at ``centre`` with standard deviation ``width`` (cycles)."""
+    distance = (phase - centre + 0.5) % 1.0 - 0.5
+    return np.exp(-0.5 * (distance / width) ** 2)
+
+
+@dataclass(frozen=True)
+class _Keyframes:
+    """Channels interpolated (shape-preserving, periodic) through keyframes at ``keys["phase"]``.
+
+    A limb channel named without a side ("hip.flex") applies to both sides.
+    """
+
+    keys: dict[str, tuple[float, ...]]
+
+    def __call__(self, phase: np.ndarray, _turn: float) -> dict[str, np.ndarray]:
+        at = np.asarray(self.keys["phase"])
+        knots = np.concatenate([at - 1, at, at + 1])
+        channels = {}
+        for channel, values in self.keys.items():
+            if channel == "phase":
+                continue
+            curve = PchipInterpolator(knots, np.tile(np.asarray(values, dtype=float), 3))(phase % 1.0)
+            joint = channel.split(".")[0]
+            sided = joint.startswith(_SIDES) or joint in ("pelvis", "chest", "neck", "head")
+            for name in [channel] if sided else [f"{side}_{channel}" for side in _SIDES]:
+                channels[name] = curve
+        return channels
+
+
+@dataclass(frozen=True)
+class _Gait:
+    """Walking or running: one leg's curves in degrees, phase 0 at its foot strike; the other leg
+    runs half a cycle behind and each arm swings with the opposite leg."""
+
+    hip_mean: float  # mean hip flexion
+    hip_swing: float  # amplitude of hip flexion about the mean
+    hip_peak: float  # phase of the most flexed hip (late swing)
+    knee_base: float  # knee flexion never below this
+    knee_load: float  # extra knee flexion as the foot takes the weight...
+    knee_load_at: float  # ...at this phase
+    knee_swing: float  # extra knee flexion in swing, to clear the floor...
+    knee_swing_at: float  # ...peaking at this phase
+    push_off: float  # heel raise (toes-down foot pitch) at toe-off...
+    push_off_at: float  # ...at this phase
+    arm_swing: float  # shoulder flexion amplitude
+    arm_abduct: float  # arms held slightly out from the body
+    elbow: float  # elbow flexion with the arm back; it bends further as the arm comes forward
+    pelvis_twist: float  # the pelvis turns with the forward leg...
+    chest_twist: float  # ...and the chest counters it, with the arms
+    pelvis_bend: float  # forward lean
+    chest_bend: float
+
+    def __call__(self, phase: np.ndarray, _turn: float) -> dict[str, np.ndarray]:
+        hip_forward = _cos(phase, self.hip_peak)  # +1 with the left hip most flexed
+        channels = {
+            "pelvis.bend": np.full(phase.shape, self.pelvis_bend),
+            "chest.bend": np.full(phase.shape, self.chest_bend),
+            "pelvis.twist": -self.pelvis_twist * hip_forward,  # left hip forward: facing right
+            "chest.twist": self.chest_twist * hip_forward,
+        }
+        for side, shift in (("left", 0.0), ("right", 0.5)):
+            leg = phase + shift
+            arm_forward = -_cos(leg, self.hip_peak)
+            channels |= {
+                f"{side}_hip.flex": self.hip_mean + self.hip_swing * _cos(leg, self.hip_peak),
+                f"{side}_knee.flex": self.knee_base
+                + self.knee_load * _pulse(leg, self.knee_load_at, 0.07)
+                + self.knee_swing * _pulse(leg, self.knee_swing_at, 0.11),
+                f"{side}_foot.pitch": self.push_off * _pulse(leg, self.push_off_at, 0.06),
+                f"{side}_shoulder.flex": self.arm_swing * arm_forward,
+                f"{side}_shoulder.abduct": np.full(phase.shape, self.arm_abduct),
+                f"{side}_elbow.flex": self.elbow + 0.5 * self.arm_swing * (1 + arm_forward),
+            }
+        return channels
+
+
+# Walking: stance from strike to toe-off at about 0.6, then swing.
+_WALK = _Gait(
+    hip_mean=10.0, hip_swing=24.0, hip_peak=0.92,
+    knee_base=5.0, knee_load=12.0, knee_load_at=0.12, knee_swing=55.0, knee_swing_at=0.72,
+    push_off=20.0, push_off_at=0.60,
+    arm_swing=15.0, arm_abduct=8.0, elbow=15.0,
+    pelvis_twist=4.0, chest_twist=6.0, pelvis_bend=3.0, chest_bend=3.0,
+)  # fmt: skip
+# Running: stance to toe-off at 0.35, flight until the other foot strikes at 0.5.
+_RUN = _Gait(
+    hip_mean=22.0, hip_swing=35.0, hip_peak=0.85,
+    knee_base=15.0, knee_load=30.0, knee_load_at=0.15, knee_swing=95.0, knee_swing_at=0.62,
+    push_off=25.0, push_off_at=0.38,
+    arm_swing=35.0, arm_abduct=10.0, elbow=85.0,
+    pelvis_twist=6.0, chest_twist=10.0, pelvis_bend=8.0, chest_bend=3.0,
+)  # fmt: skip
+_RUN_FLIGHT = ((0.35, 0.50), (0.85, 1.00))
+
+_TURN_STEP_WIDTH = 0.1  # how long a foot is lifted when stepping round (a deviation, in cycles)
+
+
+def _turn(phase: np.ndarray, turn: float) -> dict[str, np.ndarray]:
+    """Stepping in place, each foot lifted in turn while the heading changes by ``turn`` a cycle.
+
+    The standing hip twists against the turn so its foot keeps its place and direction on the
+    floor; the lifted leg twists ahead, ready for the next step.
+    """
+    channels = {}
+    for side, lift_at, sign in (("left", 0.75, 1.0), ("right", 0.25, -1.0)):
+        step = _pulse(phase, lift_at, _TURN_STEP_WIDTH)
+        since_lift = (phase - lift_at + 0.5) % 1.0 - 0.5
+        # Falls by one over the stance, rises by one over the step: zero mean, unit range.
+        sawtooth = ndtr(since_lift / _TURN_STEP_WIDTH) - (since_lift + 0.5)
+        channels[f"{side}_hip.flex"] = 5.0 + 30.0 * step
+        channels[f"{side}_hip.twist"] = sign * turn * sawtooth
+        channels[f"{side}_knee.flex"] = 5.0 + 55.0 * step
+        channels[f"{side}_foot.pitch"] = 10.0 * step
+        channels[f"{side}_shoulder.abduct"] = np.full(phase.shape, 8.0)
+        channels[f"{side}_shoulder.flex"] = 8.0 * (_pulse(phase, 1.0 - lift_at, 0.15) - step)
+        channels[f"{side}_elbow.flex"] = np.full(phase.shape, 20.0)
+    return channels
+
+
+# Jump in place: stand, crouch with arms back, take off with arms up, fly, land and absorb.
+_JUMP_FLIGHT = (0.45, 0.70)
+_JUMP = _Keyframes(
+    {
+        "phase": (0.00, 0.15, 0.32, 0.45, 0.57, 0.70, 0.80, 0.92),
+        "pelvis.bend": (0, 5, 30, 0, 5, 10, 20, 3),
+        "chest.bend": (0, 5, 15, 0, 0, 5, 10, 0),
+        "neck.bend": (0, -5, -20, 0, 0, -5, -15, 0),
+        "hip.flex": (3, 15, 85, 0, 30, 20, 60, 5),
+        "knee.flex": (3, 20, 85, 5, 40, 25, 65, 5),
+        "foot.pitch": (0, 0, 0, 35, 25, 10, 0, 0),
+        "shoulder.flex": (5, -20, -45, 150, 110, 40, 20, 5),
+        # Abduction turns the arm about the forward axis: with the arm overhead, negative spreads it.
+        "shoulder.abduct": (8, 10, 12, -8, -5, 10, 10, 8),
+        "elbow.flex": (15, 20, 20, 15, 25, 30, 30, 15),
+    }
+)
+
+# Squat: down with arms forward for balance, hold, up, stand.
+_SQUAT = _Keyframes(
+    {
+        "phase": (0.00, 0.10, 0.45, 0.60, 0.95),
+        "pelvis.bend": (0, 0, 30, 30, 0),
+        "chest.bend": (0, 0, 15, 15, 0),
+        "neck.bend": (0, 0, -25, -25, 0),
+        "hip.flex": (0, 0, 100, 100, 0),
+        "knee.flex": (0, 0, 100, 100, 0),
+        "shoulder.flex": (5, 5, 80, 80, 5),
+        "shoulder.abduct": (8, 8, 10, 10, 8),
+        "elbow.flex": (10, 10, 10, 10, 10),
+    }
+)
+
+# Front snap kick with the right leg: lift the knee, snap the shin out with the toes pointed,
+# pull it back, set it down; arms out for balance. On the floor the kicking leg takes the
+# standing leg's pose (thigh 3 degrees forward of vertical, knee bent 8), so the feet keep
+# their places.
+_KICK = _Keyframes(
+    {
+        "phase": (0.00, 0.20, 0.26, 0.34, 0.45, 0.52, 0.60, 0.72, 0.85),
+        "pelvis.bend": (0, 0, 0, 0, 0, -10, -5, 0, 0),
+        "chest.bend": (0, 0, 0, 5, 5, -5, 0, 0, 0),
+        "right_hip.flex": (3, 3, 25, 60, 70, 85, 65, 20, 3),
+        "right_knee.flex": (8, 8, 45, 95, 100, 5, 90, 35, 8),
+        "right_ankle.flex": (5, 5, 15, -10, -20, -30, -15, 10, 5),
+        "left_hip.flex": (3, 3, 3, 3, 3, -7, -2, 3, 3),  # the thigh stays put as the pelvis leans
+        "left_knee.flex": (8, 8, 8, 8, 8, 8, 8, 8, 8),
+        "left_shoulder.flex": (0, 0, 0, 20, 20, 40, 20, 0, 0),
+        "right_shoulder.flex": (0, 0, 0, -10, -10, -30, -10, 0, 0),
+        "shoulder.abduct": (8, 10, 15, 30, 35, 40, 35, 15, 8),
+        "elbow.flex": (15, 20, 25, 30, 30, 30, 30, 20, 15),
+    }
+)
+
+
+def _wave(phase: np.ndarray, _turn: float) -> dict[str, np.ndarray]:
+    """Standing, the right arm raised overhead and its forearm swinging side to side."""
+    sweep = np.sin(2 * np.pi * phase)
+    full = np.ones(phase.shape)
+    return {
+        "right_collar.elevate": 15.0 * full,
+        "right_shoulder.abduct": 140.0 + 10.0 * sweep,
+        "right_shoulder.twist": 90.0 * full,  # turns the elbow's hinge to face forward
+        "right_elbow.flex": 45.0 + 30.0 * sweep,
+        "right_wrist.flex": 15.0 * sweep,
+        "left_shoulder.abduct": 8.0 * full,
+        "left_elbow.flex": 10.0 * full,
+        "chest.lean": 4.0 * full,  # away from the raised arm
+        "head.twist": -10.0 * full,
+        **{f"{side}_hip.flex": 3.0 * full for side in _SIDES},
+        **{f"{side}_knee.flex": 3.0 * full for side in _SIDES},
+    }
+
+
+def _dance(phase: np.ndarray, _turn: float) -> dict[str, np.ndarray]:
+    """Twist and bounce: hips and chest counter-rotate, knees bounce on every beat (two per
+    cycle), each foot taps out in turn, arms pump up and down in opposition."""
+    beat = 0.5 * (1 - np.cos(4 * np.pi * phase))  # 0 on the beat, 1 between beats
+    swing = np.sin(2 * np.pi * phase)
+    channels = {
+        "pelvis.twist": 15.0 * swing,
+        "chest.twist": -30.0 * swing,
+        "chest.lean": 8.0 * swing,
+        "neck.bend": 10.0 * beat - 5.0,
+        "neck.twist": 15.0 * swing,
+    }
+    for side, tap_at, sign in (("left", 0.25, 1.0), ("right", 0.75, -1.0)):
+        tap = _pulse(phase, tap_at, 0.08)
+        channels[f"{side}_hip.flex"] = 12.0 + 8.0 * beat + 25.0 * tap
+        channels[f"{side}_hip.abduct"] = 15.0 * tap
+        channels[f"{side}_knee.flex"] = 18.0 + 12.0 * beat + 45.0 * tap
+        channels[f"{side}_foot.pitch"] = 20.0 * tap
+        channels[f"{side}_shoulder.abduct"] = 80.0 + 55.0 * sign * swing
+        channels[f"{side}_shoulder.flex"] = 25.0 - 25.0 * sign * swing
+        channels[f"{side}_elbow.flex"] = 90.0 - 40.0 * beat
+    return channels
+
+
+@dataclass(frozen=True)
+class _Style:
+    """How a built-in motion is played: its pose curves and its timing at speed 1."""
+
+    pose: Callable[[np.ndarray, float], dict[str, np.ndarray]]  # (phase, turn a cycle)
+    cycle_hz: float  # motion cycles per second (a gait cycle is two steps)
+    duration: float  # default clip length, seconds
+    turn_rate: float = 0.0  # default heading change, degrees per second, to the left
+    flight: tuple[tuple[float, float], ...] = ()  # airborne phase windows within a cycle
+    spiral: float = 0.0  # relative growth of the turning radius over the clip
+
+
+_STYLES: dict[str, _Style] = {
+    "walk": _Style(_WALK, cycle_hz=0.9, duration=4.0),
+    # The test sequence of Agarwal & Triggs: an outward spiral, radius growing by half.
+    "walk_circle": _Style(_WALK, cycle_hz=0.9, duration=6.0, turn_rate=50.0, spiral=0.5),
+    "run": _Style(_RUN, cycle_hz=1.4, duration=3.0, flight=_RUN_FLIGHT),
+    "jump": _Style(_JUMP, cycle_hz=1 / 1.6, duration=4.8, flight=(_JUMP_FLIGHT,)),
+    "wave": _Style(_wave, cycle_hz=1.5, duration=4.0),
+    "kick": _Style(_KICK, cycle_hz=0.5, duration=4.0),
+    "squat": _Style(_SQUAT, cycle_hz=0.4, duration=5.0),
+    "turn": _Style(_turn, cycle_hz=0.9, duration=4.0, turn_rate=60.0),
+    "dance": _Style(_dance, cycle_hz=1.0, duration=4.0),
+}
+BUILTIN_NAMES: tuple[str, ...] = tuple(_STYLES)
+
+
+# ---------------------------------------------------------------------------------------------
+# Playing a motion: noise, Euler angles, heading, flight, and placing the root on the floor.
+
+
+def _cycle_noise(cycles: np.ndarray, noise: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Phase (T,) and amplitude gain (T,), each varied smoothly by one random draw per cycle."""
+    if noise == 0:
+        return cycles, np.ones_like(cycles)
+    knots = np.arange(-1.0, np.ceil(cycles[-1]) + 2.0)
+    shift = CubicSpline(knots, rng.normal(0.0, noise, knots.size))(cycles)
+    gain = CubicSpline(knots, rng.normal(0.0, noise, knots.size))(cycles)
+    return cycles + shift, 1.0 + gain
+
+
+def _euler_angles(
+    skeleton: Skeleton, channels: dict[str, np.ndarray], gain: np.ndarray, arm_swing: float
+) -> np.ndarray:
+    """(T, J, 3) ZXY angles from anatomical channels; the pelvis holds its body-frame tilt."""
+    channels = {key: gain * values for key, values in channels.items()}
+    for side in _SIDES:  # flat feet: the foot's pitch is the sum of the pitches above it
+        if f"{side}_ankle.flex" not in channels:
+            zero = np.zeros_like(gain)
+            channels[f"{side}_ankle.flex"] = (
+                channels.get("pelvis.bend", zero)
+                - channels.get(f"{side}_hip.flex", zero)
+                + channels.get(f"{side}_knee.flex", zero)
+                - channels.get(f"{side}_foot.pitch", zero)
+            )
+        channels.pop(f"{side}_foot.pitch", None)
+    angles = np.zeros((gain.size, skeleton.n_joints, 3))
+    for key, values in channels.items():
+        joint, motion = key.split(".")
+        base = joint.removeprefix("left_").removeprefix("right_")
+        slot, sign = _AXES[base, motion]
+        if joint.startswith("right_") and slot != _X:
+            sign = -sign
+        if base in _ARM_JOINTS:
+            values = arm_swing * values
+        angles[:, skeleton.index(joint), slot] += sign * values
+    return angles
+
+
+def _clip_to_limits(skeleton: Skeleton, angles: np.ndarray) -> np.ndarray:
+    limits = np.array([JOINT_LIMITS[name] for name in skeleton.names])  # (J, 3, 2)
+    return np.clip(angles, limits[:, :, 0], limits[:, :, 1])
+
+
+def _heading(times: np.ndarray, turn_rate: float, spiral: float) -> np.ndarray:
+    """(T,) heading in degrees; on a spiral the rate falls as the radius r(t) = r0 (1 + s t/D)."""
+    if spiral == 0 or times[-1] == 0:
+        return turn_rate * times
+    growth = spiral / times[-1]
+    return turn_rate * np.log1p(growth * times) / growth
+
+
+def _flight_lift(phase: np.ndarray, windows: tuple[tuple[float, float], ...], cycle_hz: float) -> np.ndarray:
+    """(T,) height in metres of a ballistic arc over each airborne window, 0 on the ground."""
+    lift = np.zeros_like(phase)
+    for start, end in windows:
+        airtime = (end - start) / cycle_hz
+        since = ((phase - start) % 1.0) / cycle_hz
+        airborne = since < airtime
+        lift[airborne] = 0.5 * _GRAVITY * since[airborne] * (airtime - since[airborne])
+    return lift
+
+
+def _grounded_root(
+    skeleton: Skeleton, rotations: np.ndarray, lift: np.ndarray, heading_deg: np.ndarray
+) -> np.ndarray:
+    """(T, 3) root positions: lowest foot point on y = 0 (plus ``lift``), the contact not sliding.
+
+    On the ground the root moves so the lowest foot point keeps its floor position from frame to
+    frame; in flight it keeps the average forward speed it had on the ground.
+    """
+    n = rotations.shape[0]
+    points, _ = skeleton.forward_kinematics(np.zeros((n, 3)), rotations, with_end_sites=True)
+    n_joints = skeleton.n_joints
+    toes = [n_joints + i for i, (joint, _) in enumerate(_END_SITES) if joint.endswith("ankle")]
+    feet = np.array([skeleton.index("left_ankle"), skeleton.index("right_ankle"), *toes])
+    heights = points[:, feet, 1]
+    root = np.zeros((n, 3))
+    root[:, 1] = lift - heights.min(axis=1)
+    contact = feet[heights.argmin(axis=1)][:-1]
+    frames = np.arange(n - 1)
+    steps = -(points[frames + 1, contact] - points[frames, contact])[:, [0, 2]]
+    airborne = (lift[1:] > 0) | (lift[:-1] > 0)
+    if airborne.any():
+        heading = np.radians(heading_deg[:-1])
+        forward = np.stack([np.sin(heading), np.cos(heading)], axis=1)
+        ground = ~airborne
+        speed = np.mean(np.sum(steps[ground] * forward[ground], axis=1)) if ground.any() else 0.0
+        steps[airborne] = speed * forward[airborne]
+    root[1:, [0, 2]] = np.cumsum(steps, axis=0)
+    return root
+
+
+def _check(name: str, value: float, low: float, high: float, expected: str) -> float:
+    """``value`` as a float, or a ValueError saying what ``name`` should have been."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = float("nan")
+    if not (np.isfinite(number) and low <= number <= high):
+        raise ValueError(f"{name} must be {expected}, got {value!r}")
+    return number
+
+
+def make_clip(
+    kind: str,
+    *,
+    duration: float | None = None,
+    frame_rate: float = 30.0,
+    speed: float = 1.0,
+    amplitude: float = 1.0,
+    arm_swing: float = 1.0,
+    turn_rate: float | None = None,
+    phase_noise: float = 0.05,
+    rng: None | int | np.random.Generator = None,
+) -> Clip:
+    """One built-in motion on ``default_skeleton()``.
+
+    Args:
+        kind: one of ``BUILTIN_NAMES``.
+        duration: clip length in seconds (default: the motion's own, 3 to 6 s).
+        frame_rate: frames per second.
+        speed: tempo relative to the motion's natural pace (steps, jumps or waves per second
+            scale with it; so does the ground a walk or run covers).
+        amplitude: scales every joint excursion from the rest pose and a jump's height; in [0, 2].
+        arm_swing: scales the arms' excursions on top of ``amplitude``; in [0, 2].
+        turn_rate: heading change in degrees per second, positive to the left (default: the
+            motion's own, nonzero only for ``walk_circle`` and ``turn``). Walking with a turn
+            rate follows a circle (``walk_circle``: an outward spiral).
+        phase_noise: standard deviation of the random per-cycle phase shift (in cycles) and
+            relative amplitude change, in [0, 0.2]; 0 gives a smooth deterministic motion.
+        rng: seed or ``np.random.Generator`` for the phase noise.
+
+    Returns:
+        A ``Clip`` named ``kind`` with ``round(duration * frame_rate) + 1`` frames, root
+        positions (T, 3) in metres and rotations (T, 18, 3) in degrees, source ``"builtin:kind"``.
+
+    Raises:
+        ValueError: for an unknown kind or a parameter out of its range.
+
+    Example:
+        >>> clip = make_clip("walk", duration=2.0, rng=0)
+        >>> clip.rotations.shape
+        (61, 18, 3)
+    """
+    if kind not in _STYLES:
+        raise ValueError(f"unknown built-in motion {kind!r}; the built-in motions are {BUILTIN_NAMES}")
+    style = _STYLES[kind]
+    inf = float("inf")
+    duration = style.duration if duration is None else duration
+    duration = _check("duration", duration, 1e-9, inf, "a positive number of seconds")
+    frame_rate = _check("frame_rate", frame_rate, 1e-9, inf, "a positive number of frames per second")
+    speed = _check("speed", speed, 1e-9, inf, "a positive multiple of the natural tempo (1 = natural)")
+    amplitude = _check("amplitude", amplitude, 0, 2, "between 0 and 2 (1 = natural)")
+    arm_swing = _check("arm_swing", arm_swing, 0, 2, "between 0 and 2 (1 = natural)")
+    turn_rate = style.turn_rate if turn_rate is None else turn_rate
+    turn_rate = _check("turn_rate", turn_rate, -inf, inf, "finite")
+    phase_noise = _check("phase_noise", phase_noise, 0, 0.2, "between 0 and 0.2 cycles")
+    rng = np.random.default_rng(rng)
+
+    skeleton = default_skeleton()
+    times = np.arange(int(round(duration * frame_rate)) + 1) / frame_rate
+    cycle_hz = style.cycle_hz * speed
+    phase, gain = _cycle_noise(cycle_hz * times, phase_noise, rng)
+    gain = amplitude * gain
+    angles = _euler_angles(skeleton, style.pose(phase, turn_rate / cycle_hz), gain, arm_swing)
+    heading = _heading(times, turn_rate, style.spiral)
+    # The root turns by the heading about the vertical, above its own bend, lean and twist.
+    body = Rotation.from_euler(_ORDER, angles[:, 0], degrees=True)
+    angles[:, 0] = (Rotation.from_euler("Y", heading[:, None], degrees=True) * body).as_euler(
+        _ORDER, degrees=True
+    )
+    angles = _clip_to_limits(skeleton, angles)
+    lift = gain * _flight_lift(phase, style.flight, cycle_hz)
+    root = _grounded_root(skeleton, angles, lift, heading)
+    return Clip(kind, skeleton, root, angles, frame_rate, source=f"builtin:{kind}")
+
+
+def builtin_clip(name: str, *, rng: None | int | np.random.Generator = 0, **params) -> Clip:
+    """The built-in motion called ``name``, by default the one ``builtin_clips()`` holds.
+
+    Args:
+        name: one of ``BUILTIN_NAMES``.
+        rng: a seed picks the stream ``builtin_clips(rng=seed)`` gives this motion, so
+            ``builtin_clip("walk", rng=3)`` equals ``builtin_clips(rng=3)[0]``; a Generator is
+            used as it is.
+        **params: the other keyword arguments of ``make_clip``.
+
+    Raises:
+        ValueError: if ``name`` is not one of ``BUILTIN_NAMES``, or for a bad parameter.
+    """
+    if name not in BUILTIN_NAMES:
+        raise ValueError(f"unknown built-in motion {name!r}; the built-in motions are {BUILTIN_NAMES}")
+    if not isinstance(rng, np.random.Generator):
+        rng = _seeded_streams(rng)[BUILTIN_NAMES.index(name)]
+    return make_clip(name, rng=rng, **params)
+
+
+def builtin_clips(frame_rate: float = 30.0, rng: None | int | np.random.Generator = 0) -> list[Clip]:
+    """One clip of each of ``BUILTIN_NAMES`` with default parameters.
+
+    Args:
+        frame_rate: frames per second of every clip.
+        rng: seed or Generator; each clip draws its phase noise from its own stream, spawned from
+            it, so the same seed gives the same clips.
+
+    Returns:
+        The clips, in the order of ``BUILTIN_NAMES``.
+
+    Example:
+        >>> [clip.name for clip in builtin_clips()][:3]
+        ['walk', 'walk_circle', 'run']
+    """
+    if isinstance(rng, np.random.Generator):
+        streams = rng.spawn(len(BUILTIN_NAMES))
+    else:
+        streams = _seeded_streams(rng)
+    return [make_clip(name, frame_rate=frame_rate, rng=streams[i]) for i, name in enumerate(BUILTIN_NAMES)]
+
+
+def _seeded_streams(seed: int | None) -> list[np.random.Generator]:
+    """One independent Generator per built-in motion, spawned from ``seed``."""
+    return [np.random.default_rng(child) for child in np.random.SeedSequence(seed).spawn(len(BUILTIN_NAMES))]

@@ -1,0 +1,350 @@
+"""Reading BVH motion files into ``Clip`` values.
+
+One reader serves every CMU conversion (the 43-joint Daz-friendly skeleton with ``Z X Y`` joint
+channels, the 31-joint MotionBuilder-friendly one with ``Z Y X``) and other standard BVH: the
+rotation order of each joint is read from its channel list, and missing rotation axes read as
+zero. Only the root may carry position channels. Every problem in a file is a ``ValueError``
+that names the file, the line and what the reader expected there.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from sma_env.clip import Clip
+from sma_env.skeleton import Skeleton
+
+_ROTATIONS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
+_POSITIONS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
+# Faster than any joint of a real performer (a fast kick reaches about 1000 degrees per second).
+BLEND_SPEED = 1200.0
+_MAX_BLEND_SECONDS = 0.1
+
+
+class _Tokens:
+    """Whitespace-separated tokens of the HIERARCHY part, each with its line number."""
+
+    def __init__(self, path: str, lines: list[str]) -> None:
+        self.path = path
+        self.lines = lines
+        self._iter: Iterator[tuple[str, int]] = (
+            (token, number) for number, line in enumerate(lines, start=1) for token in line.split()
+        )
+        self.line = 0
+        self._peeked: tuple[str, int] | None = None
+
+    def error(self, expected: str, got: str | None = None, line: int | None = None) -> ValueError:
+        where = f"{self.path}, line {line or self.line}"
+        found = "the end of the file" if got is None else repr(got)
+        return ValueError(f"{where}: expected {expected}, found {found}")
+
+    def peek(self) -> str | None:
+        if self._peeked is None:
+            self._peeked = next(self._iter, None)
+        return None if self._peeked is None else self._peeked[0]
+
+    def next(self, expected: str) -> str:
+        token = self.peek()
+        if token is None:
+            raise self.error(expected)
+        self.line = self._peeked[1]
+        self._peeked = None
+        return token
+
+    def expect(self, word: str) -> None:
+        token = self.next(repr(word))
+        if token != word:
+            raise self.error(repr(word), token)
+
+    def number(self, expected: str) -> float:
+        token = self.next(expected)
+        try:
+            return float(token)
+        except ValueError:
+            raise self.error(expected, token) from None
+
+
+class _Hierarchy:
+    def __init__(self) -> None:
+        self.names: list[str] = []
+        self.parents: list[int] = []
+        self.offsets: list[list[float]] = []
+        self.orders: list[str] = []
+        self.end_offsets: list[list[float]] = []
+        self.end_parents: list[int] = []
+        # Per channel in file order: (joint, kind, axis) with kind "rot" or "pos".
+        self.channels: list[tuple[int, str, int]] = []
+
+
+def load_bvh(
+    path: str | os.PathLike,
+    *,
+    frame_rate: float | None = None,
+    drop_reference_frame: bool = False,
+    name: str | None = None,
+) -> Clip:
+    """Read a BVH file.
+
+    Args:
+        path: the ``.bvh`` file.
+        frame_rate: resample to this many frames per second (slerp on rotations); ``None``
+            keeps the file's rate.
+        drop_reference_frame: drop frame 0, which CMU's conversions use for a reference
+            (T-pose) frame, and the frames the converter blends from it into the performance
+            (the Daz-friendly files take four more frames, at 120 fps, to get there): leading
+            frames whose fastest joint turns faster than ``BLEND_SPEED`` degrees per second.
+        name: the clip's name; defaults to the file's stem.
+
+    Returns:
+        The clip, with the file's lengths (skeleton units) and Euler angles in degrees.
+
+    Raises:
+        ValueError: the file is malformed; the message names the file, line and expectation.
+        FileNotFoundError: there is no such file.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> from sma_env.builtin import builtin_clip
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "walk.bvh"
+        >>> save_bvh(builtin_clip("walk"), path)
+        >>> clip = load_bvh(path, frame_rate=15)
+        >>> clip.skeleton.n_joints, clip.frame_rate, clip.n_frames
+        (18, 15.0, 61)
+    """
+    path = Path(path)
+    text = path.read_text(encoding="utf-8", errors="replace")
+    lines = text.splitlines()
+    where = str(path)
+    motion_line = next((i for i, line in enumerate(lines) if line.strip().startswith("MOTION")), None)
+    if motion_line is None:
+        if not any(line.strip() for line in lines):
+            raise ValueError(f"{where}, line 1: expected 'HIERARCHY', found an empty file")
+        hierarchy_lines = lines
+    else:
+        hierarchy_lines = lines[:motion_line]
+    hierarchy = _parse_hierarchy(_Tokens(where, hierarchy_lines))
+    if motion_line is None:
+        raise ValueError(f"{where}, line {len(lines)}: expected 'MOTION' after the hierarchy, found the end of the file")
+    root, rotations, file_rate = _parse_motion(where, lines, motion_line, hierarchy)
+    skeleton = Skeleton(
+        names=tuple(hierarchy.names),
+        parents=np.array(hierarchy.parents),
+        offsets=np.array(hierarchy.offsets),
+        rotation_orders=tuple(hierarchy.orders),
+        end_offsets=np.array(hierarchy.end_offsets).reshape(-1, 3),
+        end_parents=np.array(hierarchy.end_parents, dtype=np.int64),
+    )
+    if drop_reference_frame:
+        if len(root) < 2:
+            raise ValueError(f"{where}: cannot drop the reference frame of a one-frame clip")
+        start = 1 + _blend_in_frames(rotations[1:], file_rate)
+        root, rotations = root[start:], rotations[start:]
+    clip = Clip(name or path.stem, skeleton, root, rotations, file_rate, source=str(path))
+    return clip if frame_rate is None else clip.resampled(frame_rate)
+
+
+def _parse_hierarchy(tokens: _Tokens) -> _Hierarchy:
+    hierarchy = _Hierarchy()
+    tokens.expect("HIERARCHY")
+    tokens.expect("ROOT")
+    _parse_joint(tokens, hierarchy, parent=-1)
+    extra = tokens.peek()
+    if extra is not None:
+        tokens.next("")
+        raise tokens.error("'MOTION' after the root joint's closing '}' (one ROOT per file)", extra)
+    return hierarchy
+
+
+def _parse_joint(tokens: _Tokens, hierarchy: _Hierarchy, parent: int) -> None:
+    name = tokens.next("a joint name")
+    if name == "{":
+        raise tokens.error("a joint name before '{'", name)
+    if name in hierarchy.names:
+        raise tokens.error(f"a new joint name ('{name}' is used twice)", name)
+    joint = len(hierarchy.names)
+    hierarchy.names.append(name)
+    hierarchy.parents.append(parent)
+    tokens.expect("{")
+    tokens.expect("OFFSET")
+    hierarchy.offsets.append([tokens.number("an OFFSET coordinate (a number)") for _ in range(3)])
+    tokens.expect("CHANNELS")
+    count_token = tokens.next("a channel count")
+    if not count_token.isdigit():
+        raise tokens.error("a channel count (a whole number)", count_token)
+    order = ""
+    for _ in range(int(count_token)):
+        channel = tokens.next(f"{count_token} channel names")
+        if channel in _ROTATIONS:
+            axis = _ROTATIONS[channel]
+            if axis in order:
+                raise tokens.error(f"each rotation channel once on joint '{name}'", channel)
+            hierarchy.channels.append((joint, "rot", "XYZ".index(axis)))
+            order += axis
+        elif channel in _POSITIONS:
+            if parent != -1:
+                raise tokens.error(
+                    f"rotation channels only on non-root joint '{name}' (position channels are "
+                    "supported on the root only)",
+                    channel,
+                )
+            hierarchy.channels.append((joint, "pos", _POSITIONS[channel]))
+        else:
+            raise tokens.error(
+                f"one of {sorted(_ROTATIONS) + sorted(_POSITIONS)} ({count_token} channels "
+                f"declared for joint '{name}')",
+                channel,
+            )
+    hierarchy.orders.append(order + "".join(a for a in "XYZ" if a not in order))
+    while True:
+        token = tokens.next(f"'JOINT', 'End Site' or '}}' closing joint '{name}'")
+        if token == "}":
+            return
+        if token == "JOINT":
+            _parse_joint(tokens, hierarchy, parent=joint)
+        elif token == "End":
+            tokens.expect("Site")
+            tokens.expect("{")
+            tokens.expect("OFFSET")
+            hierarchy.end_offsets.append([tokens.number("an OFFSET coordinate (a number)") for _ in range(3)])
+            hierarchy.end_parents.append(joint)
+            tokens.expect("}")
+        else:
+            raise tokens.error(f"'JOINT', 'End Site' or '}}' inside joint '{name}'", token)
+
+
+def _header_value(where: str, lines: list[str], index: int, label: str) -> float:
+    if index >= len(lines):
+        raise ValueError(f"{where}, line {index + 1}: expected '{label}', found the end of the file")
+    line = lines[index].strip()
+    if not line.startswith(label):
+        raise ValueError(f"{where}, line {index + 1}: expected '{label} <number>', found {line!r}")
+    value = line[len(label) :].strip()
+    try:
+        return float(value)
+    except ValueError:
+        raise ValueError(f"{where}, line {index + 1}: expected a number after '{label}', found {value!r}") from None
+
+
+def _parse_motion(
+    where: str, lines: list[str], motion_line: int, hierarchy: _Hierarchy
+) -> tuple[np.ndarray, np.ndarray, float]:
+    n_frames = _header_value(where, lines, motion_line + 1, "Frames:")
+    if n_frames != int(n_frames) or n_frames < 1:
+        raise ValueError(f"{where}, line {motion_line + 2}: expected a positive whole number of frames, got {n_frames:g}")
+    n_frames = int(n_frames)
+    frame_time = _header_value(where, lines, motion_line + 2, "Frame Time:")
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise ValueError(f"{where}, line {motion_line + 3}: expected a positive Frame Time, got {frame_time:g}")
+    first = motion_line + 3
+    rows = [line for line in lines[first:]]
+    while rows and not rows[-1].strip():
+        rows.pop()
+    n_channels = len(hierarchy.channels)
+    if len(rows) < n_frames:
+        raise ValueError(
+            f"{where}, line {first + len(rows)}: expected {n_frames} frames as the header says, "
+            f"the file ends after {len(rows)} (truncated?)"
+        )
+    if len(rows) > n_frames:
+        raise ValueError(
+            f"{where}, line {first + n_frames + 1}: expected the end of the file after "
+            f"{n_frames} frames, found more rows"
+        )
+    values = np.empty((n_frames, n_channels))
+    for i, row in enumerate(rows):
+        fields = row.split()
+        if len(fields) != n_channels:
+            raise ValueError(
+                f"{where}, line {first + i + 1}: expected {n_channels} values (one per channel), found {len(fields)}"
+            )
+        try:
+            values[i] = [float(f) for f in fields]
+        except ValueError:
+            bad = next(f for f in fields if not _is_number(f))
+            raise ValueError(f"{where}, line {first + i + 1}: expected numbers, found {bad!r}") from None
+    if not np.all(np.isfinite(values)):
+        i = int(np.argwhere(~np.isfinite(values))[0, 0])
+        raise ValueError(f"{where}, line {first + i + 1}: expected finite numbers, found nan or inf")
+
+    n_joints = len(hierarchy.names)
+    root = np.tile(np.array(hierarchy.offsets[0]), (n_frames, 1))
+    rotations = np.zeros((n_frames, n_joints, 3))
+    for column, (joint, kind, axis) in enumerate(hierarchy.channels):
+        if kind == "pos":
+            root[:, axis] += values[:, column]
+        else:
+            # Store angles in the joint's order: slot = position of this axis in the order.
+            slot = hierarchy.orders[joint].index("XYZ"[axis])
+            rotations[:, joint, slot] = values[:, column]
+    return root, rotations, 1.0 / frame_time
+
+
+def _blend_in_frames(rotations: np.ndarray, frame_rate: float) -> int:
+    """How many leading frames move faster than ``BLEND_SPEED`` (the converter's blend-in)."""
+    step = np.diff(rotations, axis=0)
+    speed = np.abs(np.mod(step + 180.0, 360.0) - 180.0).max(axis=(1, 2)) * frame_rate
+    limit = min(len(speed), int(_MAX_BLEND_SECONDS * frame_rate))
+    count = 0
+    while count < limit and speed[count] > BLEND_SPEED:
+        count += 1
+    return count
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def save_bvh(clip: Clip, path: str | os.PathLike) -> None:
+    """Write ``clip`` as a BVH file: root with six channels, every other joint with three,
+    rotation channels in each joint's order. ``load_bvh`` reads it back to the same clip."""
+    skeleton = clip.skeleton
+    lines = ["HIERARCHY"]
+    ends: dict[int, list[np.ndarray]] = {}
+    for tip, parent in zip(skeleton.end_offsets, skeleton.end_parents):
+        ends.setdefault(int(parent), []).append(tip)
+
+    def write(joint: int, depth: int) -> None:
+        pad = "  " * depth
+        keyword = "ROOT" if joint == 0 else "JOINT"
+        offset = skeleton.offsets[joint]
+        rotations = " ".join(f"{axis}rotation" for axis in skeleton.rotation_orders[joint])
+        channels = f"6 Xposition Yposition Zposition {rotations}" if joint == 0 else f"3 {rotations}"
+        lines.extend([f"{pad}{keyword} {skeleton.names[joint]}", f"{pad}{{", f"{pad}  OFFSET {_numbers(offset)}",
+                      f"{pad}  CHANNELS {channels}"])
+        for child in skeleton.children(joint):
+            write(child, depth + 1)
+        for tip in ends.get(joint, []):
+            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_numbers(tip)}", f"{pad}  }}"])
+        lines.append(f"{pad}}}")
+
+    write(0, 0)
+    lines.extend(["MOTION", f"Frames:\t{clip.n_frames}", f"Frame Time:\t{1.0 / clip.frame_rate!r}"])
+    root = clip.root_positions - skeleton.offsets[0]
+    order = [j for j in _depth_first(skeleton)]
+    values = np.concatenate([root, clip.rotations[:, order].reshape(clip.n_frames, -1)], axis=1)
+    lines.extend(_numbers(row) for row in values)
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _depth_first(skeleton: Skeleton) -> list[int]:
+    order: list[int] = []
+
+    def visit(joint: int) -> None:
+        order.append(joint)
+        for child in skeleton.children(joint):
+            visit(child)
+
+    visit(0)
+    return order
+
+
+def _numbers(values: np.ndarray) -> str:
+    return " ".join(repr(float(v)) for v in values)

@@ -1,0 +1,164 @@
+"""Training sets of (pose, silhouette, viewpoint) triples, rendered from clips x viewpoints.
+
+As in the thesis: every chosen frame of every clip is rendered from every viewpoint (1,000
+frames x 32 views = 32,000 pairs). A built set is cached on disk as a plain ``.npz`` (read
+without pickle) under a name that hashes every input, so asking again costs a file read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from sma_env.env import ClipSpec, SilhouettePoseEnv
+
+_FORMAT = 1  # bump when what is stored, or how it is computed, changes
+
+
+def default_cache_dir() -> Path:
+    """``$SMA_ENV_CACHE``, else ``~/.cache/sma_env``."""
+    return Path(os.environ.get("SMA_ENV_CACHE", Path.home() / ".cache" / "sma_env"))
+
+
+@dataclass(frozen=True, eq=False)
+class PoseDataset:
+    """Rendered training pairs, N = frames x viewpoints.
+
+    Attributes:
+        silhouettes: (N, H, W) uint8, 0 or 255.
+        poses: (N, D) float64 pose vectors (layout ``pose_layout``).
+        views: (N,) int64 viewpoint index; ``viewpoints`` (V, 2) holds (azimuth, elevation).
+        clips: (N,) int64 clip index into ``clip_names``.
+        frames: (N,) int64 frame within its clip.
+        joints_3d: (N, K, 3) root-relative joints, metres; joints_2d: (N, K, 2) pixels.
+        body_height_px: (N,) the body's height in the image, for marker errors.
+    """
+
+    silhouettes: np.ndarray
+    poses: np.ndarray
+    views: np.ndarray
+    clips: np.ndarray
+    frames: np.ndarray
+    joints_3d: np.ndarray
+    joints_2d: np.ndarray
+    body_height_px: np.ndarray
+    viewpoints: np.ndarray
+    clip_names: tuple[str, ...]
+    pose_layout: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def save(self, path: str | os.PathLike) -> None:
+        arrays = {k: getattr(self, k) for k in _ARRAYS}
+        meta = json.dumps({"clip_names": self.clip_names, "pose_layout": self.pose_layout, "format": _FORMAT})
+        np.savez(path, meta=np.array(meta), **arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> PoseDataset:
+        try:
+            with np.load(path, allow_pickle=False) as stored:
+                meta = json.loads(str(stored["meta"]))
+                arrays = {k: stored[k] for k in _ARRAYS}
+        except (OSError, KeyError, ValueError) as error:
+            raise ValueError(f"{path}: not a readable PoseDataset file ({error})") from error
+        if meta.get("format") != _FORMAT:
+            raise ValueError(f"{path}: dataset format {meta.get('format')}, expected {_FORMAT}")
+        return cls(**arrays, clip_names=tuple(meta["clip_names"]), pose_layout=tuple(meta["pose_layout"]))
+
+
+_ARRAYS = ("silhouettes", "poses", "views", "clips", "frames", "joints_3d", "joints_2d", "body_height_px", "viewpoints")
+
+
+def build_dataset(
+    clips: ClipSpec | list[ClipSpec] | None = None,
+    viewpoints: Any = None,
+    *,
+    frame_step: int = 1,
+    max_frames_per_clip: int | None = None,
+    cache_dir: str | os.PathLike | None = None,
+    progress: bool = True,
+    rng: int | None = 0,
+    **env_kwargs: Any,
+) -> PoseDataset:
+    """Render every chosen frame of every clip from every viewpoint.
+
+    Args:
+        clips: as the env's ``clips`` (Clip objects, BVH paths, folders, built-in names).
+        viewpoints: as the env's ``viewpoints``; by default the thesis' 32 azimuths.
+        frame_step: keep every ``frame_step``-th frame of each clip.
+        max_frames_per_clip: then keep at most this many, evenly spaced.
+        cache_dir: where to cache (default ``default_cache_dir()``); ``False``-y ``""`` disables.
+        progress: show a progress bar.
+        rng: seed for the corruption, if ``env_kwargs`` asks for one.
+        **env_kwargs: passed to ``SilhouettePoseEnv`` (image_size, frame_rate, camera,
+            corruption, stature, drop_reference_frame).
+
+    Example:
+        >>> data = build_dataset(["walk"], viewpoints=4, max_frames_per_clip=10, cache_dir="", progress=False)
+        >>> data.silhouettes.shape, data.poses.shape[0]
+        ((40, 128, 64), 40)
+    """
+    if frame_step < 1:
+        raise ValueError(f"frame_step must be a positive whole number, got {frame_step}")
+    if max_frames_per_clip is not None and max_frames_per_clip < 1:
+        raise ValueError(f"max_frames_per_clip must be positive or None, got {max_frames_per_clip}")
+    env = SilhouettePoseEnv(clips=clips, viewpoints=viewpoints, **env_kwargs)
+    selections = [_select_frames(clip.n_frames, frame_step, max_frames_per_clip) for clip in env.clips]
+    cache = default_cache_dir() if cache_dir is None else (Path(cache_dir) if cache_dir else None)
+    path = None
+    if cache is not None:
+        path = cache / f"dataset-{_cache_key(env, selections, rng, env_kwargs)}.npz"
+        if path.exists():
+            return PoseDataset.load(path)
+    generator = np.random.default_rng(rng)
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("silhouettes", "poses", "joints_3d", "joints_2d", "body_height_px", "frames", "views", "clips")}
+    pairs = [(c, v) for c in range(len(env.clips)) for v in range(len(env.viewpoints))]
+    for c, v in tqdm(pairs, desc="rendering", unit="clip-view", disable=not progress):
+        rendered = env.render_frames(c, v, selections[c], rng=generator)
+        for key, value in rendered.items():
+            parts[key].append(value)
+        parts["views"].append(np.full(len(selections[c]), v, dtype=np.int64))
+        parts["clips"].append(np.full(len(selections[c]), c, dtype=np.int64))
+    env.close()
+    dataset = PoseDataset(
+        **{k: np.concatenate(v) for k, v in parts.items()},
+        viewpoints=np.array([[vp.azimuth, vp.elevation] for vp in env.viewpoints]),
+        clip_names=tuple(c.name for c in env.clips),
+        pose_layout=env.pose_layout,
+    )
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_suffix(".partial.npz")
+        dataset.save(partial)
+        partial.replace(path)
+    return dataset
+
+
+def _select_frames(n_frames: int, step: int, limit: int | None) -> np.ndarray:
+    frames = np.arange(0, n_frames, step)
+    if limit is not None and len(frames) > limit:
+        frames = frames[np.round(np.linspace(0, len(frames) - 1, limit)).astype(int)]
+    return frames
+
+
+def _cache_key(env: SilhouettePoseEnv, selections: list[np.ndarray], rng: int | None, env_kwargs: dict) -> str:
+    digest = hashlib.sha256()
+    digest.update(f"format={_FORMAT}".encode())
+    for clip, frames in zip(env.clips, selections):
+        skeleton = clip.skeleton
+        digest.update(clip.name.encode())
+        digest.update(repr((skeleton.names, skeleton.rotation_orders, clip.frame_rate)).encode())
+        for array in (skeleton.parents, skeleton.offsets, skeleton.end_offsets, clip.root_positions, clip.rotations, frames):
+            digest.update(np.ascontiguousarray(array).tobytes())
+    digest.update(repr([(v.azimuth, v.elevation) for v in env.viewpoints]).encode())
+    digest.update(repr((env.image_size, env.camera_config, env.body.stature, env.corruption, rng)).encode())
+    digest.update(repr(sorted((k, repr(v)) for k, v in env_kwargs.items() if k not in ("corruption", "camera"))).encode())
+    return digest.hexdigest()[:20]

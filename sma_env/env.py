@@ -1,0 +1,409 @@
+"""``SilhouettePose-v0``: estimate the pose of a body from the silhouette a camera sees.
+
+Each episode plays one clip from one viewpoint. ``reset`` returns the silhouette of frame 0; each
+``step(action)`` scores ``action`` as an estimate of the frame last returned, then returns the
+next frame. The episode terminates when the clip's last frame is returned. ``info`` always holds
+the truth of the frame just returned, and a step's ``info`` the scores of its action, so an agent
+that returns the previous ``info["pose"]`` scores exactly zero.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sma_env import metrics
+from sma_env.body import BVH_TO_WORLD, build_body, skeleton_qpos
+from sma_env.builtin import BUILTIN_NAMES, builtin_clips
+from sma_env.bvh import load_bvh
+from sma_env.camera import CameraConfig, CameraPose, Viewpoint, look_at, ring_viewpoints, sphere_viewpoints
+from sma_env.clip import Clip
+from sma_env.corruption import Corruption
+from sma_env.pose import PoseCodec
+from sma_env.render import BodyRenderer
+from sma_env.skeleton import LANDMARKS
+
+ClipSpec = Clip | str | os.PathLike
+
+
+def resolve_clips(
+    clips: ClipSpec | Sequence[ClipSpec] | None, frame_rate: float, drop_reference_frame: bool = True
+) -> tuple[Clip, ...]:
+    """Clips from Clip objects, BVH paths, folders of BVH files or built-in names, at ``frame_rate``.
+
+    BVH files are read with their reference frame dropped (CMU's conversions start with one)
+    unless ``drop_reference_frame`` is False.
+    """
+    if clips is None:
+        return tuple(builtin_clips(frame_rate=frame_rate))
+    if isinstance(clips, (Clip, str, os.PathLike)):
+        clips = [clips]
+    resolved: list[Clip] = []
+    for spec in clips:
+        if isinstance(spec, Clip):
+            resolved.append(spec.resampled(frame_rate))
+        elif isinstance(spec, (str, os.PathLike)) and Path(spec).is_dir():
+            files = sorted(Path(spec).glob("*.bvh"))
+            if not files:
+                raise ValueError(f"folder {spec} holds no .bvh files")
+            resolved.extend(load_bvh(f, frame_rate=frame_rate, drop_reference_frame=drop_reference_frame) for f in files)
+        elif isinstance(spec, (str, os.PathLike)) and (str(spec).lower().endswith(".bvh") or Path(spec).is_file()):
+            resolved.append(load_bvh(spec, frame_rate=frame_rate, drop_reference_frame=drop_reference_frame))
+        elif isinstance(spec, str) and spec in BUILTIN_NAMES:
+            # By name, the library's own clip: the same seed, so the same motion in every env.
+            resolved.append(_builtin_library(float(frame_rate))[spec])
+        else:
+            raise ValueError(
+                f"expected a Clip, a .bvh path, a folder of .bvh files or a built-in clip name "
+                f"({', '.join(BUILTIN_NAMES)}); got {spec!r}"
+            )
+    if not resolved:
+        raise ValueError("expected at least one clip, got an empty list")
+    return tuple(resolved)
+
+
+@functools.lru_cache(maxsize=4)
+def _builtin_library(frame_rate: float) -> dict[str, Clip]:
+    return {clip.name: clip for clip in builtin_clips(frame_rate=frame_rate)}
+
+
+def resolve_viewpoints(viewpoints: Any) -> tuple[Viewpoint, ...]:
+    """Viewpoints from None (the thesis' 32 azimuths), a count (a ring of that many), ``"sphere"``
+    (64 directions over the view sphere), or a sequence of Viewpoints, azimuths (degrees) or
+    (azimuth, elevation) pairs."""
+    if viewpoints is None:
+        return ring_viewpoints(32)
+    if isinstance(viewpoints, str):
+        if viewpoints == "sphere":
+            return sphere_viewpoints()
+        raise ValueError(f"expected viewpoints 'sphere', a count or a list, got {viewpoints!r}")
+    if isinstance(viewpoints, (int, np.integer)):
+        return ring_viewpoints(int(viewpoints))
+    resolved = []
+    for view in viewpoints:
+        if isinstance(view, Viewpoint):
+            resolved.append(view)
+        elif np.ndim(view) == 0:
+            resolved.append(Viewpoint(float(view)))
+        elif np.shape(view) == (2,):
+            resolved.append(Viewpoint(float(view[0]), float(view[1])))
+        else:
+            raise ValueError(f"expected a viewpoint as an azimuth or (azimuth, elevation) in degrees, got {view!r}")
+    if not resolved:
+        raise ValueError("expected at least one viewpoint, got an empty list")
+    return tuple(resolved)
+
+
+class SilhouettePoseEnv(gym.Env):
+    """Silhouettes of motion-capture clips in, pose estimates out.
+
+    Args:
+        clips: Clip objects, BVH paths, folders of BVH files or built-in names (one or a list);
+            by default the built-in library. All must share one skeleton.
+        viewpoints: see ``resolve_viewpoints``; by default 32 azimuths on the equator.
+        image_size: (height, width) of the silhouette, pixels.
+        frame_rate: frames per second; clips are resampled to it.
+        camera: a ``CameraConfig`` or a dict of its fields.
+        corruption: a ``Corruption``, a preset name (``"mild"``, ``"moderate"``, ``"severe"``),
+            a level in [0, 1], or a dict of its fields.
+        stature: body height in metres.
+        render_mode: None or ``"rgb_array"`` (a shaded view with the latest estimate as a ghost).
+        drop_reference_frame: drop frame 0 of BVH files (CMU's T-pose reference frame).
+
+    Example:
+        >>> import gymnasium as gym, sma_env
+        >>> env = gym.make("sma_env/SilhouettePose-v0", clips=["walk"], viewpoints=8)
+        >>> silhouette, info = env.reset(seed=0)
+        >>> silhouette.shape, silhouette.dtype.name
+        ((128, 64), 'uint8')
+        >>> _, reward, terminated, truncated, info = env.step(info["pose"].astype("float32"))
+        >>> bool(info["angle_error_deg"] < 1e-3)
+        True
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        clips: ClipSpec | Sequence[ClipSpec] | None = None,
+        viewpoints: Any = None,
+        image_size: tuple[int, int] = (128, 64),
+        frame_rate: float = 30.0,
+        camera: CameraConfig | dict | None = None,
+        corruption: Any = None,
+        stature: float = 1.7,
+        render_mode: str | None = None,
+        drop_reference_frame: bool = True,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"expected render_mode None or 'rgb_array', got {render_mode!r}")
+        if len(image_size) != 2 or min(image_size) < 8:
+            raise ValueError(f"expected image_size (height, width) of at least 8 pixels each, got {image_size}")
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": frame_rate}
+        self.clips = resolve_clips(clips, frame_rate, drop_reference_frame)
+        skeleton = self.clips[0].skeleton
+        for clip in self.clips[1:]:
+            if not clip.skeleton.same_as(skeleton):
+                raise ValueError(
+                    f"clips in one env must share a skeleton (so the pose layout is fixed): "
+                    f"{clip.name!r} has {clip.skeleton.n_joints} joints, {self.clips[0].name!r} has "
+                    f"{skeleton.n_joints} (or their offsets or orders differ); make one env per skeleton"
+                )
+        self.skeleton = skeleton
+        self.viewpoints = resolve_viewpoints(viewpoints)
+        self.camera_config = camera if isinstance(camera, CameraConfig) else CameraConfig(**(camera or {}))
+        self.corruption = Corruption.from_spec(corruption)
+        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.frame_rate = float(frame_rate)
+        self.body = build_body(
+            skeleton, stature=stature, ghost=render_mode == "rgb_array", image_size=self.image_size,
+            fovy=self.camera_config.fovy,
+        )
+        self.codec = PoseCodec(skeleton)
+        self.pose_layout: tuple[str, ...] = self.codec.names
+        try:
+            landmarks = skeleton.landmarks()
+            self.marker_names: tuple[str, ...] = LANDMARKS
+            self._markers = np.array([landmarks[name] for name in LANDMARKS])
+        except ValueError:  # an unknown skeleton: score every joint
+            self.marker_names = skeleton.names
+            self._markers = np.arange(skeleton.n_joints)
+        self._renderer = BodyRenderer(self.body, *self.image_size)
+        self._truth_qpos_index = self.body.qpos_index()
+        self._ghost_qpos_index = self.body.qpos_index(ghost=True) if render_mode == "rgb_array" else None
+        self._ground = [self._ground_height(clip) for clip in self.clips]
+
+        self.observation_space = spaces.Box(0, 255, self.image_size, dtype=np.uint8)
+        low = np.full(self.codec.dim, -np.pi, dtype=np.float32)
+        low[:2] = -1.0
+        self.action_space = spaces.Box(low, -low, dtype=np.float32)
+        self._episode: dict[str, Any] | None = None
+        self._ghost_pose: np.ndarray | None = None
+
+    # -- geometry ------------------------------------------------------------------------------
+
+    def _world_kinematics(self, clip: Clip, local_matrices: np.ndarray, root: np.ndarray):
+        """World positions (T, J + E, 3) of a clip's joints and end sites, root at ``root``."""
+        positions, _ = self.skeleton.forward_kinematics(
+            root, local_matrices=local_matrices, root_matrix=BVH_TO_WORLD, scale=self.body.scale, with_end_sites=True
+        )
+        return positions
+
+    def _ground_height(self, clip: Clip) -> float:
+        """World height of the clip's lowest point, which the floor is put under."""
+        root = clip.root_positions @ BVH_TO_WORLD.T * self.body.scale
+        positions = self._world_kinematics(clip, self.skeleton.local_matrices(clip.rotations), root)
+        return float(positions[..., 2].min())
+
+    def _camera(self, target: np.ndarray, view: Viewpoint) -> CameraPose:
+        position = target + self.camera_config.distance * view.direction()
+        return CameraPose(position, look_at(position, target), self.camera_config.fovy, *self.image_size)
+
+    def _start_episode(self, clip_index: int, view_index: int) -> None:
+        clip, view = self.clips[clip_index], self.viewpoints[view_index]
+        scale, stature = self.body.scale, self.body.stature
+        root = clip.root_positions @ BVH_TO_WORLD.T * scale
+        root[:, 2] -= self._ground[clip_index]
+        target = np.column_stack([root[:, :2], np.full(len(root), self.camera_config.target_height * stature)])
+        if not self.camera_config.follow:
+            target[:] = target[0]
+        cameras = [self._camera(t, view) for t in target]
+        bearing = np.array([camera.bearing(r) for camera, r in zip(cameras, root)])
+        local = self.skeleton.local_matrices(clip.rotations)
+        positions = self._world_kinematics(clip, local, root)[:, self._markers]
+        depth = np.array([-(r - c.position) @ c.rotation[:, 2] for c, r in zip(cameras, root)])
+        self._episode = {
+            "clip": clip_index,
+            "view": view_index,
+            "root": root,
+            "cameras": cameras,
+            "bearing": bearing,
+            "poses": self.codec.encode(clip.rotations, bearing),
+            "qpos": skeleton_qpos(self.body, root, local),
+            "joints_3d": positions - root[:, None],
+            "joints_2d": np.stack([c.project(p) for c, p in zip(cameras, positions)]),
+            "height_px": cameras[0].focal * stature / depth,
+            "frame": 0,
+        }
+
+    # -- the Gymnasium interface --------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"clip", "view", "frame"}
+        if unknown:
+            raise ValueError(f"expected reset options 'clip', 'view' and 'frame' only, got {sorted(unknown)}")
+        clip_index = self._choose("clip", options.get("clip"), [c.name for c in self.clips])
+        view_index = self._choose("view", options.get("view"), None)
+        self._start_episode(clip_index, view_index)
+        start = options.get("frame", 0)
+        last = len(self._episode["poses"]) - 1
+        if not isinstance(start, (int, np.integer)) or not 0 <= start <= last:
+            raise ValueError(f"expected options['frame'] to be a frame index in [0, {last}], got {start!r}")
+        self._episode["frame"] = int(start)
+        self._ghost_pose = None
+        return self._observe(), self._truth_info()
+
+    def step(self, action):
+        if self._episode is None:
+            raise RuntimeError("call reset() before step()")
+        episode = self._episode
+        t = episode["frame"]
+        if t >= len(episode["poses"]) - 1:  # the last frame was returned with terminated=True
+            raise RuntimeError("the episode has terminated (the clip ended); call reset()")
+        scores = self.score(action, t)
+        self._ghost_pose = self.codec.validate(action, "action", single=True)[0]
+        episode["frame"] = t + 1
+        observation = self._observe()
+        info = {**self._truth_info(), **scores}
+        terminated = episode["frame"] == len(episode["poses"]) - 1
+        return observation, -scores["angle_error_deg"], terminated, False, info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._episode is None:
+            raise RuntimeError("call reset() before render()")
+        episode, t = self._episode, self._episode["frame"]
+        qpos = np.zeros(self.body.model.nq)
+        qpos[self._truth_qpos_index] = episode["qpos"][t]
+        ghost_root = episode["root"][t : t + 1].copy()
+        if self._ghost_pose is None:
+            ghost_root[:, 2] -= 100.0  # no estimate yet: keep the ghost out of sight, under the floor
+            local = self.skeleton.local_matrices(self.clips[episode["clip"]].rotations[t : t + 1])
+        else:
+            local = self.codec.decode(self._ghost_pose[None], episode["bearing"][t : t + 1])
+        qpos[self._ghost_qpos_index] = skeleton_qpos(self.body, ghost_root, local)[0]
+        self._renderer.set_pose(qpos, episode["cameras"][t])
+        return self._renderer.shaded()
+
+    def close(self):
+        self._renderer.close()
+
+    # -- scoring ---------------------------------------------------------------------------------
+
+    def score(self, action: np.ndarray, frame: int | None = None) -> dict[str, float]:
+        """Scores of a pose estimate against a frame of the current episode (default: the frame
+        last returned). Raises ValueError for a wrongly shaped or non-finite action."""
+        episode = self._episode
+        if episode is None:
+            raise RuntimeError("call reset() before score()")
+        t = episode["frame"] if frame is None else frame
+        estimate = self.codec.validate(action, "action", single=True)
+        truth = episode["poses"][t : t + 1]
+        root, camera = episode["root"][t], episode["cameras"][t]
+        # The truth goes through the very computation the estimate does, so that returning
+        # info["pose"] scores exactly zero, not a rounding error away from it.
+        estimated, true = (self._markers_of(pose, t) for pose in (estimate, truth))
+        estimated_angles, true_angles = self.codec.angles(estimate[0]), self.codec.angles(truth[0])
+        mask = self.codec.scored_angles
+        return {
+            "angle_error_deg": float(metrics.angle_error_deg(estimated_angles, true_angles, mask)),
+            "angle_rms_deg": float(metrics.angle_rms_deg(estimated_angles, true_angles, mask)),
+            "mpjpe_mm": float(metrics.mpjpe_mm(estimated - root, true - root)),
+            "marker_error_pct_height": float(
+                metrics.marker_error_pct_height(camera.project(estimated), camera.project(true), episode["height_px"][t])
+            ),
+        }
+
+    def _markers_of(self, pose: np.ndarray, t: int) -> np.ndarray:
+        """World positions (K, 3) of the scored joints of a (1, D) pose at frame t's root and camera."""
+        episode = self._episode
+        local = self.codec.decode(pose, episode["bearing"][t : t + 1])
+        positions, _ = self.skeleton.forward_kinematics(
+            episode["root"][t : t + 1], local_matrices=local, root_matrix=BVH_TO_WORLD, scale=self.body.scale
+        )
+        return positions[0, self._markers]
+
+    def render_frames(
+        self, clip: int | str, view: int, frames: np.ndarray | None = None, rng: np.random.Generator | None = None
+    ) -> dict[str, np.ndarray]:
+        """Silhouettes and truth of chosen frames of one clip from one viewpoint, without stepping.
+
+        This is what ``sma_env.dataset`` builds training sets from. Corruption, if the env has
+        any, draws from ``rng`` (required then). It ends any episode in progress.
+
+        Returns:
+            ``silhouettes`` (n, H, W) uint8, ``poses`` (n, D), ``joints_3d`` (n, K, 3),
+            ``joints_2d`` (n, K, 2), ``body_height_px`` (n,) and ``frames`` (n,) int64.
+        """
+        clip_index = self._choose("clip", clip, [c.name for c in self.clips])
+        view_index = self._choose("view", view, None)
+        if not self.corruption.is_identity and rng is None:
+            raise ValueError("this env corrupts its silhouettes: pass rng=np.random.Generator to render_frames")
+        self._start_episode(clip_index, view_index)
+        episode = self._episode
+        n_frames = len(episode["poses"])
+        frames = np.arange(n_frames) if frames is None else np.asarray(frames, dtype=np.int64)
+        if frames.ndim != 1 or np.any(frames < 0) or np.any(frames >= n_frames):
+            raise ValueError(f"expected frame indices in [0, {n_frames}), got {frames}")
+        silhouettes = np.empty((len(frames), *self.image_size), dtype=np.uint8)
+        for i, t in enumerate(frames):
+            episode["frame"] = int(t)
+            silhouettes[i] = self._observe(rng)
+        self._episode = None
+        return {
+            "silhouettes": silhouettes,
+            "poses": episode["poses"][frames],
+            "joints_3d": episode["joints_3d"][frames],
+            "joints_2d": episode["joints_2d"][frames],
+            "body_height_px": episode["height_px"][frames],
+            "frames": frames,
+        }
+
+    # -- internals -------------------------------------------------------------------------------
+
+    def _choose(self, what: str, requested: Any, names: list[str] | None) -> int:
+        count = len(self.clips) if what == "clip" else len(self.viewpoints)
+        if requested is None:
+            return int(self.np_random.integers(count))
+        if names is not None and isinstance(requested, str):
+            if requested not in names:
+                raise ValueError(f"expected a clip name among {names}, got {requested!r}")
+            return names.index(requested)
+        if isinstance(requested, (int, np.integer)) and 0 <= requested < count:
+            return int(requested)
+        raise ValueError(f"expected options[{what!r}] to be an index in [0, {count}) or a name, got {requested!r}")
+
+    def _observe(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        episode, t = self._episode, self._episode["frame"]
+        qpos = np.zeros(self.body.model.nq)
+        qpos[self._truth_qpos_index] = episode["qpos"][t]
+        if self._ghost_qpos_index is not None:
+            qpos[self._ghost_qpos_index] = episode["qpos"][t]
+        self._renderer.set_pose(qpos, episode["cameras"][t])
+        silhouette = self._renderer.silhouette()
+        if not self.corruption.is_identity:
+            silhouette = self.corruption.apply(silhouette, self.np_random if rng is None else rng)
+        return silhouette
+
+    def _truth_info(self) -> dict[str, Any]:
+        episode, t = self._episode, self._episode["frame"]
+        camera, view = episode["cameras"][t], self.viewpoints[episode["view"]]
+        return {
+            "pose": episode["poses"][t].copy(),
+            "joints_3d": episode["joints_3d"][t].copy(),
+            "joints_2d": episode["joints_2d"][t].copy(),
+            "camera": {
+                "view": episode["view"],
+                "azimuth_deg": view.azimuth,
+                "elevation_deg": view.elevation,
+                "bearing_deg": float(np.degrees(episode["bearing"][t])),
+                "position": camera.position.copy(),
+                "rotation": camera.rotation.copy(),
+                "fovy_deg": camera.fovy,
+                "focal_px": camera.focal,
+            },
+            "clip": self.clips[episode["clip"]].name,
+            "frame": t,
+            "body_height_px": float(episode["height_px"][t]),
+        }

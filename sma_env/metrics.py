@@ -1,0 +1,85 @@
+"""Scores of a pose estimate against the truth, as plain functions on arrays.
+
+- ``angle_error_deg``: Agarwal and Triggs' eq. 6, the mean absolute wrapped angle difference.
+- ``angle_rms_deg``: the root mean square of the same differences (figures some papers report).
+- ``mpjpe_mm``: mean per-joint position error of root-relative 3D joints, millimetres.
+- ``marker_error_pct_height``: Rosales' 2D marker error, the mean image distance between
+  estimated and true projected joints as a percentage of the body's height in the image.
+
+Every function takes batches: leading dimensions are kept, the last (or last two) reduced.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrapped_difference_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Angle differences in degrees, wrapped to [-180, 180): inputs in radians, same shape."""
+    difference = np.degrees(np.asarray(estimate, dtype=np.float64) - np.asarray(truth, dtype=np.float64))
+    return np.mod(difference + 180.0, 360.0) - 180.0
+
+
+def _masked(difference: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    if mask is None:
+        return difference
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != difference.shape[-1:]:
+        raise ValueError(f"expected a mask of shape {difference.shape[-1:]}, got {mask.shape}")
+    return difference[..., mask]
+
+
+def angle_error_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """Mean absolute wrapped angle error (eq. 6), degrees.
+
+    Args:
+        estimate, truth: (..., A) angles in radians.
+        mask: optional (A,) bool, the angles to average over.
+
+    Returns:
+        (...,) float64.
+
+    Example:
+        >>> float(angle_error_deg(np.radians([179.0, 10.0]), np.radians([-179.0, 0.0])))
+        6.0
+    """
+    return np.mean(np.abs(_masked(wrapped_difference_deg(estimate, truth), mask)), axis=-1)
+
+
+def angle_rms_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """Root mean square wrapped angle error, degrees; arguments as ``angle_error_deg``."""
+    return np.sqrt(np.mean(_masked(wrapped_difference_deg(estimate, truth), mask) ** 2, axis=-1))
+
+
+def mpjpe_mm(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Mean per-joint position error in millimetres.
+
+    Args:
+        estimate, truth: (..., K, 3) root-relative joint positions in metres.
+
+    Returns:
+        (...,) float64.
+    """
+    estimate, truth = np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64)
+    if estimate.shape != truth.shape or estimate.shape[-1:] != (3,):
+        raise ValueError(f"expected two (..., K, 3) arrays of one shape, got {estimate.shape} and {truth.shape}")
+    return 1000.0 * np.mean(np.linalg.norm(estimate - truth, axis=-1), axis=-1)
+
+
+def marker_error_pct_height(estimate: np.ndarray, truth: np.ndarray, height_px: np.ndarray | float) -> np.ndarray:
+    """Mean 2D marker displacement as a percentage of body height.
+
+    Args:
+        estimate, truth: (..., K, 2) projected joints in pixels.
+        height_px: (...,) or scalar, the body's height in the image, pixels.
+
+    Returns:
+        (...,) float64.
+    """
+    estimate, truth = np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64)
+    if estimate.shape != truth.shape or estimate.shape[-1:] != (2,):
+        raise ValueError(f"expected two (..., K, 2) arrays of one shape, got {estimate.shape} and {truth.shape}")
+    height = np.asarray(height_px, dtype=np.float64)
+    if np.any(~(height > 0)):
+        raise ValueError(f"expected a positive body height in pixels, got {height_px}")
+    return 100.0 * np.mean(np.linalg.norm(estimate - truth, axis=-1), axis=-1) / height

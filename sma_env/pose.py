@@ -1,0 +1,126 @@
+"""Pose vectors: what the agent estimates and the env scores.
+
+Layout, for a skeleton of J joints (``PoseCodec.names`` names every entry):
+
+    [cos h, sin h,  root tilt (3),  joint 1 (3), ..., joint J-1 (3)]
+
+``h`` is the body's heading relative to the camera: 0 when the body faces the camera, positive
+when it has turned anticlockwise (seen from above). It is a pair, as in Agarwal and Triggs,
+because a regressor cannot learn the jump of an angle at +-180 degrees. Each joint then has its
+three local Euler angles in radians, in the joint's own BVH order (``lShin.rz, lShin.rx,
+lShin.ry`` for a ``ZXY`` joint), wrapped to [-pi, pi). Euler angles are the representation of
+the motion-capture data and of the papers, whose error measure (Agarwal and Triggs, eq. 6) is a
+mean absolute difference of angles; keeping each joint in its own order keeps the mapping from
+file to pose exact and lossless. The root's entry is its orientation with the heading taken out
+(its tilt), so the pose does not depend on which way the camera is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sma_env.skeleton import Skeleton
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles (radians) wrapped to [-pi, pi)."""
+    return np.mod(np.asarray(angle) + np.pi, 2 * np.pi) - np.pi
+
+
+def rotation_about_y(angle: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations about BVH's vertical axis (Y) by ``angle`` radians."""
+    c, s = np.cos(angle), np.sin(angle)
+    zero, one = np.zeros_like(c), np.ones_like(c)
+    return np.stack([np.stack([c, zero, s], -1), np.stack([zero, one, zero], -1), np.stack([-s, zero, c], -1)], -2)
+
+
+def heading_of(root_matrices: np.ndarray) -> np.ndarray:
+    """Heading (radians about Y) of root rotations (..., 3, 3): where the body's +Z points."""
+    forward = root_matrices[..., :, 2]
+    return np.arctan2(forward[..., 0], forward[..., 2])
+
+
+class PoseCodec:
+    """Converts between a skeleton's joint rotations and pose vectors.
+
+    Attributes:
+        skeleton: the skeleton whose poses this encodes.
+        names: (D,) a name per pose entry.
+        dim: D = 2 + 3 J.
+        scored_angles: (1 + 3 J,) bool over ``angles(pose)``: the heading and the angles of
+            the major joints (not fingers, eyes or toes), the entries angle errors average over.
+    """
+
+    def __init__(self, skeleton: Skeleton) -> None:
+        self.skeleton = skeleton
+        joint_entries = tuple(
+            f"{name}.r{axis.lower()}" for name, order in zip(skeleton.names, skeleton.rotation_orders) for axis in order
+        )
+        self.names: tuple[str, ...] = ("heading.cos", "heading.sin", *joint_entries)
+        self.dim = len(self.names)
+        self.scored_angles = np.concatenate([[True], np.repeat(skeleton.major_joints, 3)])
+
+    def encode(self, rotations_deg: np.ndarray, bearing: np.ndarray) -> np.ndarray:
+        """Pose vectors from Euler angles.
+
+        Args:
+            rotations_deg: (T, J, 3) local Euler angles in degrees, as in a ``Clip``.
+            bearing: (T,) azimuth of the camera seen from the body, radians.
+
+        Returns:
+            (T, D) float64 pose vectors.
+        """
+        rotations_deg = np.asarray(rotations_deg, dtype=np.float64)
+        root_order = self.skeleton.rotation_orders[0]
+        root = Rotation.from_euler(root_order, rotations_deg[:, 0], degrees=True).as_matrix()
+        heading = heading_of(root)
+        tilt = rotation_about_y(-heading) @ root
+        angles = np.radians(rotations_deg)
+        angles[:, 0] = Rotation.from_matrix(tilt).as_euler(root_order)
+        relative = heading - np.asarray(bearing, dtype=np.float64)
+        return np.concatenate(
+            [np.cos(relative)[:, None], np.sin(relative)[:, None], wrap_angle(angles).reshape(len(angles), -1)], axis=1
+        )
+
+    def validate(self, poses: np.ndarray, what: str = "pose", single: bool = False) -> np.ndarray:
+        """Check a batch (T, D) or one pose (D,) (only one when ``single``); returns (T, D) float64.
+
+        Raises:
+            ValueError: wrong shape, a non-finite entry, or a (cos, sin) heading pair of zero length.
+        """
+        array = np.asarray(poses, dtype=np.float64)
+        batch = array if array.ndim == 2 else array[None]
+        if batch.ndim != 2 or batch.shape[1] != self.dim or (single and array.ndim != 1):
+            raise ValueError(
+                f"expected the {what} to have shape ({self.dim},) in the layout env.unwrapped.pose_layout "
+                f"(heading cos/sin, then 3 Euler angles per joint), got shape {np.shape(poses)}"
+            )
+        if not np.all(np.isfinite(batch)):
+            bad = [self.names[i] for i in np.flatnonzero(~np.all(np.isfinite(batch), axis=0))]
+            raise ValueError(f"expected a finite {what}: NaN or infinity in {bad[:5]}")
+        if np.any(np.hypot(batch[:, 0], batch[:, 1]) < 1e-9):
+            raise ValueError(f"expected the {what}'s heading (cos, sin) to be a non-zero vector, got (0, 0)")
+        return batch
+
+    def decode(self, poses: np.ndarray, bearing: np.ndarray) -> np.ndarray:
+        """Local rotation matrices from pose vectors (the inverse of ``encode``).
+
+        Args:
+            poses: (T, D) pose vectors.
+            bearing: (T,) azimuth of the camera seen from the body, radians.
+
+        Returns:
+            (T, J, 3, 3) local rotations; the root's includes the heading, in BVH's frame.
+        """
+        poses = self.validate(poses)
+        angles = poses[:, 2:].reshape(len(poses), self.skeleton.n_joints, 3)
+        mats = self.skeleton.local_matrices(np.degrees(angles))
+        heading = np.arctan2(poses[:, 1], poses[:, 0]) + np.asarray(bearing, dtype=np.float64)
+        mats[:, 0] = rotation_about_y(heading) @ mats[:, 0]
+        return mats
+
+    def angles(self, poses: np.ndarray) -> np.ndarray:
+        """(T, 1 + 3 J) angles in radians: the heading, then every joint's three angles."""
+        poses = np.asarray(poses, dtype=np.float64)
+        return np.concatenate([np.arctan2(poses[..., 1], poses[..., 0])[..., None], poses[..., 2:]], axis=-1)

@@ -1,0 +1,79 @@
+"""Contact sheet of a clip: silhouettes from several viewpoints, and shaded frames.
+
+    python -m sma_env.preview walk --out sheet.png
+    python -m sma_env.preview ../shared/mocap/cmu_07_01_walk.bvh --out walk.png --views 8 --frames 10
+
+Rows are viewpoints, columns are frames evenly spaced through the clip; the last row is the
+shaded view from the first viewpoint, at three times the size. Prints a JSON line at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sma_env.camera import ring_viewpoints
+from sma_env.env import SilhouettePoseEnv
+
+_BORDER = 2
+_LABEL = 14
+
+
+def contact_sheet(env: SilhouettePoseEnv, clip: int, frames: np.ndarray) -> np.ndarray:
+    """(rows, cols, 3) uint8 BGR image: silhouettes per viewpoint, then a shaded row."""
+    height, width = env.image_size
+    rows = []
+    for view, viewpoint in enumerate(env.viewpoints):
+        silhouettes = env.render_frames(clip, view, frames, rng=np.random.default_rng(view))["silhouettes"]
+        tiles = [cv2.cvtColor(s, cv2.COLOR_GRAY2BGR) for s in silhouettes]
+        rows.append(_row(tiles, f"azimuth {viewpoint.azimuth:g}, elevation {viewpoint.elevation:g}"))
+    shaded = []
+    for t in frames:
+        env.reset(seed=0, options={"clip": clip, "view": 0, "frame": int(t)})
+        shaded.append(cv2.cvtColor(env.render(), cv2.COLOR_RGB2BGR))
+    rows.append(_row(shaded, "shaded, first viewpoint"))
+    sheet_width = max(r.shape[1] for r in rows)
+    rows = [np.pad(r, ((0, 0), (0, sheet_width - r.shape[1]), (0, 0))) for r in rows]
+    return np.vstack(rows)
+
+
+def _row(tiles: list[np.ndarray], label: str) -> np.ndarray:
+    padded = [np.pad(t, ((_BORDER, _BORDER), (_BORDER, _BORDER), (0, 0)), constant_values=60) for t in tiles]
+    row = np.hstack(padded)
+    header = np.zeros((_LABEL, row.shape[1], 3), dtype=np.uint8)
+    cv2.putText(header, label, (4, _LABEL - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (200, 200, 200), 1, cv2.LINE_AA)
+    return np.vstack([header, row])
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m sma_env.preview", description=__doc__.split("\n")[0])
+    parser.add_argument("clip", help="a built-in clip name (walk, run, ...) or a .bvh file")
+    parser.add_argument("--out", default="sheet.png", help="PNG file to write (default sheet.png)")
+    parser.add_argument("--views", type=int, default=8, help="viewpoints (a ring of this many azimuths)")
+    parser.add_argument("--frames", type=int, default=8, help="frames per row, evenly spaced")
+    parser.add_argument("--corruption", default=None, help="a corruption preset: mild, moderate, severe")
+    args = parser.parse_args(argv)
+    if args.views < 1 or args.frames < 1:
+        parser.error("--views and --frames must be at least 1")
+    env = SilhouettePoseEnv(
+        clips=[args.clip], viewpoints=ring_viewpoints(args.views), corruption=args.corruption, render_mode="rgb_array"
+    )
+    clip = env.clips[0]
+    frames = np.unique(np.round(np.linspace(0, clip.n_frames - 1, args.frames)).astype(int))
+    sheet = contact_sheet(env, 0, frames)
+    env.close()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), sheet):
+        raise SystemExit(f"could not write {out}")
+    summary = {"out": str(out), "clip": clip.name, "frames": clip.n_frames, "views": args.views, "size": list(sheet.shape[:2])}
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main()

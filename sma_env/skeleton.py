@@ -1,0 +1,245 @@
+"""Skeletons: joint tree, rest offsets, rotation orders, and vectorised forward kinematics.
+
+Conventions follow BVH, because every clip comes from one or is built like one: each joint has a
+rest offset from its parent in the parent's frame, a local rotation given as Euler angles in the
+joint's own order (intrinsic, so ``"ZXY"`` means ``R = Rz @ Rx @ Ry``), Y is up and the body
+faces +Z at rest with its left side towards +X. Lengths are in the skeleton's own units; the body
+builder scales them to a stature in metres.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+# The 15 joints HumanEva scores, with the names they carry in the skeletons we know: the
+# default humanoid, CMU's Daz-friendly and MotionBuilder-friendly conversions (and its
+# 3ds Max-friendly sibling, which shares the MotionBuilder names).
+LANDMARK_ALIASES: dict[str, tuple[str, ...]] = {
+    "pelvis": ("pelvis", "hip", "Hips", "hips"),
+    "left_hip": ("left_hip", "lThigh", "LeftUpLeg", "LeftHip"),
+    "right_hip": ("right_hip", "rThigh", "RightUpLeg", "RightHip"),
+    "left_knee": ("left_knee", "lShin", "LeftLeg", "LeftKnee"),
+    "right_knee": ("right_knee", "rShin", "RightLeg", "RightKnee"),
+    "left_ankle": ("left_ankle", "lFoot", "LeftFoot", "LeftAnkle"),
+    "right_ankle": ("right_ankle", "rFoot", "RightFoot", "RightAnkle"),
+    "left_shoulder": ("left_shoulder", "lShldr", "LeftArm"),
+    "right_shoulder": ("right_shoulder", "rShldr", "RightArm"),
+    "left_elbow": ("left_elbow", "lForeArm", "LeftForeArm"),
+    "right_elbow": ("right_elbow", "rForeArm", "RightForeArm"),
+    "left_wrist": ("left_wrist", "lHand", "LeftHand"),
+    "right_wrist": ("right_wrist", "rHand", "RightHand"),
+    "neck": ("neck", "Neck"),
+    "head": ("head", "Head"),
+}
+LANDMARKS: tuple[str, ...] = tuple(LANDMARK_ALIASES)
+
+# Joints whose rotations no silhouette can show and no score counts: fingers, eyes, toes.
+_MINOR_JOINT = re.compile(
+    r"(thumb|index|mid|ring|pinky|finger|eye|toe|hand_end|site)", flags=re.IGNORECASE
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Skeleton:
+    """A joint tree in rest pose.
+
+    Attributes:
+        names: (J,) joint names; joint 0 is the root and parents come before children.
+        parents: (J,) int64, the parent index of each joint, -1 for the root.
+        offsets: (J, 3) float64, rest offset of each joint from its parent, in the parent's frame.
+        rotation_orders: (J,) intrinsic Euler orders such as ``"ZXY"``, one per joint.
+        end_offsets: (E, 3) float64, offsets of the end sites (bone tips with no joint).
+        end_parents: (E,) int64, the joint each end site hangs from.
+    """
+
+    names: tuple[str, ...]
+    parents: np.ndarray
+    offsets: np.ndarray
+    rotation_orders: tuple[str, ...]
+    end_offsets: np.ndarray
+    end_parents: np.ndarray
+
+    def __post_init__(self) -> None:
+        names = tuple(str(n) for n in self.names)
+        parents = _frozen(np.asarray(self.parents, dtype=np.int64))
+        offsets = _frozen(np.asarray(self.offsets, dtype=np.float64))
+        orders = tuple(str(o).upper() for o in self.rotation_orders)
+        end_offsets = _frozen(np.asarray(self.end_offsets, dtype=np.float64).reshape(-1, 3))
+        end_parents = _frozen(np.asarray(self.end_parents, dtype=np.int64).reshape(-1))
+        n = len(names)
+        if n == 0:
+            raise ValueError("Skeleton needs at least one joint, got none")
+        if len(set(names)) != n:
+            raise ValueError(f"Skeleton joint names must be unique, got {names}")
+        if parents.shape != (n,) or offsets.shape != (n, 3) or len(orders) != n:
+            raise ValueError(
+                f"Skeleton with {n} joints expects parents (J,), offsets (J, 3) and J rotation "
+                f"orders; got {parents.shape}, {offsets.shape} and {len(orders)}"
+            )
+        if parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, n)):
+            raise ValueError(
+                "Skeleton joints must be ordered parents first, with joint 0 the only root "
+                f"(parent -1); got parents {parents.tolist()}"
+            )
+        for order in orders:
+            if sorted(order) != ["X", "Y", "Z"]:
+                raise ValueError(f"rotation order must be a permutation of 'XYZ', got {order!r}")
+        if end_parents.shape != (len(end_offsets),) or np.any(end_parents >= n):
+            raise ValueError("Skeleton end_parents must name one joint per end site")
+        if not np.all(np.isfinite(offsets)) or not np.all(np.isfinite(end_offsets)):
+            raise ValueError("Skeleton offsets must be finite")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "parents", parents)
+        object.__setattr__(self, "offsets", offsets)
+        object.__setattr__(self, "rotation_orders", orders)
+        object.__setattr__(self, "end_offsets", end_offsets)
+        object.__setattr__(self, "end_parents", end_parents)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        """The index of the joint called ``name``."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise ValueError(f"skeleton has no joint {name!r}; its joints are {self.names}") from None
+
+    def children(self, joint: int) -> list[int]:
+        return [j for j in range(self.n_joints) if self.parents[j] == joint]
+
+    @property
+    def major_joints(self) -> np.ndarray:
+        """(J,) bool: joints whose angles are scored (not fingers, eyes or toes)."""
+        return np.array([_MINOR_JOINT.search(n) is None for n in self.names])
+
+    def landmarks(self) -> dict[str, int]:
+        """The joint index of each of the 15 HumanEva landmarks (``LANDMARKS``).
+
+        Raises:
+            ValueError: if the skeleton's joint names match none of a landmark's known aliases.
+        """
+        found, missing = {}, []
+        for landmark, aliases in LANDMARK_ALIASES.items():
+            hit = next((self.names.index(a) for a in aliases if a in self.names), None)
+            if hit is None:
+                missing.append(landmark)
+            else:
+                found[landmark] = hit
+        if missing:
+            raise ValueError(
+                f"cannot find the joints {missing} in a skeleton with joints {self.names}; "
+                "known names are listed in sma_env.skeleton.LANDMARK_ALIASES"
+            )
+        return found
+
+    def same_as(self, other: Skeleton) -> bool:
+        """True when both skeletons have the same joints, tree, orders and offsets."""
+        return (
+            self.names == other.names
+            and self.rotation_orders == other.rotation_orders
+            and np.array_equal(self.parents, other.parents)
+            and np.allclose(self.offsets, other.offsets)
+            and np.array_equal(self.end_parents, other.end_parents)
+            and np.allclose(self.end_offsets, other.end_offsets)
+        )
+
+    def rest_points(self) -> np.ndarray:
+        """(J + E, 3) positions of the joints and end sites at rest, root at the origin."""
+        positions, _ = self.forward_kinematics(
+            np.zeros((1, 3)), np.zeros((1, self.n_joints, 3)), with_end_sites=True
+        )
+        return positions[0]
+
+    def local_matrices(self, rotations_deg: np.ndarray) -> np.ndarray:
+        """Local rotation matrices from Euler angles.
+
+        Args:
+            rotations_deg: (..., J, 3) float, Euler angles in degrees in each joint's order.
+
+        Returns:
+            (..., J, 3, 3) float64 rotation matrices.
+        """
+        rotations_deg = np.asarray(rotations_deg, dtype=np.float64)
+        if rotations_deg.shape[-2:] != (self.n_joints, 3):
+            raise ValueError(
+                f"expected rotations of shape (..., {self.n_joints}, 3), got {rotations_deg.shape}"
+            )
+        lead = rotations_deg.shape[:-2]
+        flat = rotations_deg.reshape(-1, self.n_joints, 3)
+        out = np.empty((flat.shape[0], self.n_joints, 3, 3))
+        for order in set(self.rotation_orders):
+            joints = [j for j, o in enumerate(self.rotation_orders) if o == order]
+            angles = flat[:, joints].reshape(-1, 3)
+            mats = Rotation.from_euler(order, angles, degrees=True).as_matrix()
+            out[:, joints] = mats.reshape(flat.shape[0], len(joints), 3, 3)
+        return out.reshape(*lead, self.n_joints, 3, 3)
+
+    def euler_from_matrices(self, matrices: np.ndarray) -> np.ndarray:
+        """Inverse of ``local_matrices``: (..., J, 3, 3) -> (..., J, 3) degrees."""
+        matrices = np.asarray(matrices, dtype=np.float64)
+        lead = matrices.shape[:-3]
+        flat = matrices.reshape(-1, self.n_joints, 3, 3)
+        out = np.empty((flat.shape[0], self.n_joints, 3))
+        for order in set(self.rotation_orders):
+            joints = [j for j, o in enumerate(self.rotation_orders) if o == order]
+            mats = flat[:, joints].reshape(-1, 3, 3)
+            angles = Rotation.from_matrix(mats).as_euler(order, degrees=True)
+            out[:, joints] = angles.reshape(flat.shape[0], len(joints), 3)
+        return out.reshape(*lead, self.n_joints, 3)
+
+    def forward_kinematics(
+        self,
+        root_positions: np.ndarray,
+        rotations_deg: np.ndarray | None = None,
+        *,
+        local_matrices: np.ndarray | None = None,
+        root_matrix: np.ndarray | None = None,
+        scale: float = 1.0,
+        with_end_sites: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Global joint positions and orientations for a batch of poses.
+
+        Args:
+            root_positions: (T, 3) root positions, already in output units.
+            rotations_deg: (T, J, 3) Euler angles in degrees (or give ``local_matrices``).
+            local_matrices: (T, J, 3, 3) local rotations, instead of ``rotations_deg``.
+            root_matrix: optional (3, 3) rotation applied above the root, for example the
+                change from BVH's Y-up frame to a Z-up world.
+            scale: multiplies every offset (skeleton units to output units).
+            with_end_sites: append the E end sites after the J joints.
+
+        Returns:
+            positions (T, J [+ E], 3) and global rotations (T, J, 3, 3), float64.
+        """
+        if local_matrices is None:
+            local_matrices = self.local_matrices(rotations_deg)
+        root_positions = np.asarray(root_positions, dtype=np.float64)
+        n = root_positions.shape[0]
+        globals_ = np.empty((n, self.n_joints, 3, 3))
+        positions = np.empty((n, self.n_joints, 3))
+        top = np.eye(3) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
+        globals_[:, 0] = top @ local_matrices[:, 0]
+        positions[:, 0] = root_positions
+        offsets = self.offsets * scale
+        for j in range(1, self.n_joints):
+            p = self.parents[j]
+            positions[:, j] = positions[:, p] + globals_[:, p] @ offsets[j]
+            globals_[:, j] = globals_[:, p] @ local_matrices[:, j]
+        if with_end_sites and len(self.end_parents):
+            ends = positions[:, self.end_parents] + np.einsum(
+                "teij,ej->tei", globals_[:, self.end_parents], self.end_offsets * scale
+            )
+            positions = np.concatenate([positions, ends], axis=1)
+        return positions, globals_
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array = np.array(array, copy=True)
+    array.setflags(write=False)
+    return array

@@ -1,0 +1,153 @@
+import numpy as np
+import pytest
+from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap
+
+from sma_env.bvh import load_bvh
+from sma_env.bvh import save_bvh
+from sma_env.clip import Clip
+from sma_env.skeleton import Skeleton
+
+pytestmark = needs_mocap
+
+
+@pytest.mark.parametrize("path", MOCAP_FILES, ids=[p.stem for p in MOCAP_FILES])
+def test_every_cmu_file_loads(path):
+    clip = load_bvh(path)
+    assert clip.skeleton.n_joints in (31, 43)
+    assert clip.frame_rate == pytest.approx(120, rel=1e-3)
+    assert clip.rotations.shape == (clip.n_frames, clip.skeleton.n_joints, 3)
+    assert set(clip.skeleton.landmarks()) == {
+        "pelvis", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle", "left_shoulder",
+        "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "neck", "head",
+    }
+
+
+def test_the_two_cmu_conventions():
+    daz, mb = load_bvh(DAZ_WALK), load_bvh(MB_JUMPS)
+    assert daz.skeleton.n_joints == 43 and daz.skeleton.names[0] == "hip"
+    assert daz.skeleton.rotation_orders[0] == "ZYX" and daz.skeleton.rotation_orders[1] == "ZXY"
+    assert mb.skeleton.n_joints == 31 and mb.skeleton.names[0] == "Hips"
+    assert set(mb.skeleton.rotation_orders) == {"ZYX"}
+    # Daz's units are about a centimetre, MotionBuilder's about five times larger.
+    assert daz.root_positions[:, 1].mean() / mb.root_positions[:, 1].mean() > 3
+
+
+def test_arrays_are_read_only():
+    clip = load_bvh(DAZ_WALK)
+    with pytest.raises(ValueError, match="read-only"):
+        clip.rotations[0, 0, 0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        clip.skeleton.offsets[0, 0] = 1.0
+
+
+def test_reference_frame_and_blend_in_are_dropped():
+    daz, mb = load_bvh(DAZ_WALK), load_bvh(MB_JUMPS)
+    daz_trimmed = load_bvh(DAZ_WALK, drop_reference_frame=True)
+    mb_trimmed = load_bvh(MB_JUMPS, drop_reference_frame=True)
+    # Daz-friendly files blend from the T-pose over frames 1-3; MotionBuilder's have frame 0 only.
+    assert daz.n_frames - daz_trimmed.n_frames == 4
+    assert mb.n_frames - mb_trimmed.n_frames == 1
+    np.testing.assert_array_equal(daz_trimmed.rotations[0], daz.rotations[4])
+
+
+def test_resampling_to_30_fps():
+    clip = load_bvh(DAZ_WALK)
+    resampled = load_bvh(DAZ_WALK, frame_rate=30)
+    assert resampled.frame_rate == 30
+    assert resampled.n_frames == int(np.floor(clip.duration * 30 + 1e-9)) + 1
+    # Resampled frame k lies at source time 4k (to 1e-5 frames): joints land where the source puts them.
+    positions, _ = clip.skeleton.forward_kinematics(clip.root_positions[::4][:10], clip.rotations[::4][:10])
+    resampled_positions, _ = resampled.skeleton.forward_kinematics(resampled.root_positions[:10], resampled.rotations[:10])
+    assert np.abs(positions - resampled_positions).max() < 0.05  # units of about a centimetre
+
+
+def test_save_and_load_round_trip(tmp_path):
+    clip = load_bvh(MB_JUMPS).slice(0, 50)
+    save_bvh(clip, tmp_path / "copy.bvh")
+    copy = load_bvh(tmp_path / "copy.bvh")
+    assert copy.skeleton.same_as(clip.skeleton)
+    np.testing.assert_allclose(copy.rotations, clip.rotations)
+    np.testing.assert_allclose(copy.root_positions, clip.root_positions)
+    assert copy.frame_rate == pytest.approx(clip.frame_rate)
+
+
+def test_two_rotation_orders_of_one_clip_decode_alike(tmp_path):
+    """The same motion written with XYZ channels instead of ZXY gives the same joint positions."""
+    clip = load_bvh(DAZ_WALK).slice(10, 30)
+    skeleton = clip.skeleton
+    reordered = Skeleton(skeleton.names, skeleton.parents, skeleton.offsets, ("XYZ",) * skeleton.n_joints,
+                         skeleton.end_offsets, skeleton.end_parents)
+    rotations = reordered.euler_from_matrices(skeleton.local_matrices(clip.rotations))
+    save_bvh(Clip("xyz", reordered, clip.root_positions, rotations, clip.frame_rate), tmp_path / "xyz.bvh")
+    other = load_bvh(tmp_path / "xyz.bvh")
+    assert other.skeleton.rotation_orders[5] == "XYZ"
+    expected, _ = skeleton.forward_kinematics(clip.root_positions, clip.rotations, with_end_sites=True)
+    got, _ = other.skeleton.forward_kinematics(other.root_positions, other.rotations, with_end_sites=True)
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "bad.bvh"
+    path.write_text(text)
+    return path
+
+
+GOOD = """HIERARCHY
+ROOT hip
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
+  JOINT knee
+  {
+    OFFSET 0 -40 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 0 -40 0
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.033333
+0 80 0 0 0 0 10 20 30
+0 80 1 0 5 0 15 20 30
+"""
+
+
+def test_a_small_file_reads(tmp_path):
+    clip = load_bvh(_write(tmp_path, GOOD))
+    assert clip.skeleton.names == ("hip", "knee")
+    assert clip.skeleton.rotation_orders == ("ZYX", "ZXY")
+    np.testing.assert_allclose(clip.rotations[1, 1], [15, 20, 30])
+    np.testing.assert_allclose(clip.root_positions[1], [0, 80, 1])
+
+
+@pytest.mark.parametrize(
+    "broken, match",
+    [
+        (GOOD.replace("0 80 1 0 5 0 15 20 30\n", ""), r"bad.bvh, line \d+: expected 2 frames .* ends after 1"),
+        (GOOD[: GOOD.index("MOTION")], r"bad.bvh, line \d+: expected 'MOTION'"),
+        (GOOD[: GOOD.index("    End Site")], r"bad.bvh, line \d+: expected 'JOINT', 'End Site' or '}'"),
+        (GOOD.replace("0 80 1 0 5 0 15 20 30", "0 80 1 0 5 0 15 20"), r"line 20: expected 9 values .* found 8"),
+        (GOOD.replace("0 80 1 0 5 0 15 20 30", "0 80 1 0 5 0 15 abc 30"), r"line 20: expected numbers, found 'abc'"),
+        (GOOD.replace("Zrotation Xrotation Yrotation", "Zrotation Xrotation Wrotation"), r"line 9: expected one of"),
+        (GOOD.replace("CHANNELS 3", "CHANNELS x"), r"line 9: expected a channel count"),
+        (GOOD.replace("OFFSET 0 -40 0\n    CHANNELS", "OFFSET 0 -4o 0\n    CHANNELS"), r"line 8: expected an OFFSET"),
+        (GOOD.replace("Frames: 2", "Frames: two"), r"line 17: expected a number after 'Frames:'"),
+        (GOOD.replace("Frame Time: 0.033333", "Frame Time: 0"), r"line 18: expected a positive Frame Time"),
+        (GOOD.replace("CHANNELS 3 Zrotation", "CHANNELS 4 Xposition Zrotation"), r"line 9: expected rotation channels only"),
+        ("", r"bad.bvh, line 1: expected 'HIERARCHY', found an empty file"),
+        (GOOD.replace("0 80 1 0 5 0 15 20 30", "0 80 1 0 5 0 15 20 nan"), r"line 20: expected finite numbers"),
+    ],
+    ids=["truncated", "no-motion", "truncated-hierarchy", "channel-count", "non-numeric", "unknown-channel",
+         "bad-count", "bad-offset", "bad-frames", "zero-frame-time", "position-on-child", "empty", "nan"],
+)
+def test_malformed_files_name_file_line_and_expectation(tmp_path, broken, match):
+    with pytest.raises(ValueError, match=match):
+        load_bvh(_write(tmp_path, broken))
+
+
+def test_missing_file():
+    with pytest.raises(FileNotFoundError):
+        load_bvh("no/such/file.bvh")

@@ -1,0 +1,223 @@
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap
+from gymnasium.utils.env_checker import check_env
+
+import sma_env
+from sma_env import BUILTIN_NAMES, SilhouettePoseEnv
+from sma_env.body import skeleton_qpos
+from sma_env.render import BodyRenderer
+
+
+@pytest.fixture(scope="module")
+def walk_env():
+    env = SilhouettePoseEnv(clips=["walk", "run"], viewpoints=8, render_mode="rgb_array")
+    yield env
+    env.close()
+
+
+def test_registered_and_made_by_id():
+    env = gym.make(sma_env.ENV_ID, clips=["walk"], viewpoints=4)
+    silhouette, info = env.reset(seed=1)
+    assert silhouette.shape == (128, 64) and silhouette.dtype == np.uint8
+    assert set(np.unique(silhouette)) <= {0, 255} and silhouette.any()
+    assert env.unwrapped.pose_layout[:2] == ("heading.cos", "heading.sin")
+    assert env.action_space.shape == (len(env.unwrapped.pose_layout),)
+    env.close()
+
+
+def test_check_env_passes():
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=4, render_mode="rgb_array")
+    check_env(env, skip_render_check=False)
+    env.close()
+
+
+def test_returning_the_last_truth_scores_exactly_zero(walk_env):
+    _, info = walk_env.reset(seed=3)
+    for _ in range(10):
+        previous = info
+        _, reward, terminated, truncated, info = walk_env.step(previous["pose"])
+        assert reward == 0.0
+        for key in ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "marker_error_pct_height"):
+            assert info[key] == 0.0, key
+        assert info["frame"] == previous["frame"] + 1
+
+
+def test_a_wrong_estimate_scores_badly(walk_env):
+    _, info = walk_env.reset(seed=3)
+    wrong = info["pose"].copy()
+    wrong[:2] = -wrong[:2]  # facing the other way
+    _, reward, *_, scored = walk_env.step(wrong)
+    assert reward == -scored["angle_error_deg"] and scored["angle_error_deg"] > 3
+    assert scored["mpjpe_mm"] > 50 and scored["marker_error_pct_height"] > 1
+
+
+def test_info_holds_the_truth_of_the_frame_returned(walk_env):
+    silhouette, info = walk_env.reset(seed=5, options={"clip": "walk", "view": 2})
+    assert info["clip"] == "walk" and info["frame"] == 0 and info["camera"]["view"] == 2
+    assert info["camera"]["azimuth_deg"] == 90.0
+    assert info["joints_3d"].shape == (15, 3) and info["joints_2d"].shape == (15, 2)
+    np.testing.assert_allclose(info["joints_3d"][0], 0.0)  # root-relative; the pelvis is the root
+    # The projected joints fall on the silhouette.
+    columns, rows = np.round(info["joints_2d"]).astype(int).T
+    inside = (rows >= 0) & (rows < 128) & (columns >= 0) & (columns < 64)
+    assert inside.all()
+    assert (silhouette[rows, columns] > 0).mean() >= 0.9
+
+
+def test_re_rendering_the_true_pose_reproduces_the_silhouette(walk_env):
+    silhouette, info = walk_env.reset(seed=0, options={"clip": 1, "view": 5})
+    env = walk_env
+    renderer = BodyRenderer(env.body, *env.image_size)
+    episode = env._episode
+    local = env.codec.decode(info["pose"], episode["bearing"][:1])
+    qpos = np.zeros(env.body.model.nq)
+    qpos[env.body.qpos_index()] = skeleton_qpos(env.body, episode["root"][:1], local)[0]
+    renderer.set_pose(qpos, episode["cameras"][0])
+    again = renderer.silhouette()
+    renderer.close()
+    iou = np.logical_and(again, silhouette).sum() / np.logical_or(again, silhouette).sum()
+    assert iou > 0.99
+
+
+def test_the_camera_follows_the_root(walk_env):
+    walk_env.reset(seed=0, options={"clip": "walk", "view": 2})
+    centres = []
+    done = False
+    info = None
+    while not done:
+        silhouette, _, done, _, info = walk_env.step(walk_env._episode["poses"][walk_env._episode["frame"]])
+        centres.append(np.nonzero(silhouette)[1].mean())
+    assert np.ptp(centres) < 16  # a side view of a walk across several metres stays in frame
+    assert info["frame"] == walk_env.clips[0].n_frames - 1
+
+
+def test_rgb_array_draws_the_ghost(walk_env):
+    _, info = walk_env.reset(seed=0, options={"clip": "walk", "view": 0})
+    before = walk_env.render()
+    assert before.shape == (384, 192, 3) and before.dtype == np.uint8
+    wrong = info["pose"].copy()
+    wrong[:2] = [0.0, 1.0]
+    walk_env.step(wrong)
+    after = walk_env.render()
+    assert np.abs(after.astype(int) - before.astype(int)).sum() > 0
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        (np.full(56, np.nan), "expected a finite action"),
+        (np.full(56, np.inf), "expected a finite action"),
+        (np.zeros(55), r"expected the action to have shape \(56,\)"),
+        (np.zeros((2, 56)), r"shape \(56,\)"),
+    ],
+    ids=["nan", "inf", "short", "batched"],
+)
+def test_bad_actions_raise(walk_env, action, match):
+    walk_env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        walk_env.step(action)
+
+
+def test_same_seed_same_bytes():
+    def run(seed):
+        env = SilhouettePoseEnv(clips=["walk", "jump"], viewpoints=32, corruption="moderate")
+        frames = []
+        observation, info = env.reset(seed=seed)
+        frames.append(observation.tobytes())
+        for _ in range(8):
+            observation, *_, info = env.step(info["pose"])
+            frames.append(observation.tobytes())
+        env.close()
+        return frames, info["clip"], info["camera"]["view"]
+
+    assert run(11) == run(11)
+    assert run(11) != run(12)
+
+
+def _make_walk():
+    return gym.make(sma_env.ENV_ID, clips=["walk"], viewpoints=8)
+
+
+def _run_vector(vector):
+    observations, infos = vector.reset(seed=[0, 1])
+    assert observations.shape == (2, 128, 64)
+    for _ in range(3):
+        observations, rewards, terminated, truncated, infos = vector.step(infos["pose"].astype(np.float32))
+        assert np.all(rewards <= 0) and np.all(rewards > -1e-3)  # float32 rounding of a perfect estimate
+    vector.close()
+
+
+def test_sync_and_spawned_async_vector_envs():
+    _run_vector(gym.vector.SyncVectorEnv([_make_walk, _make_walk]))
+    _run_vector(gym.vector.AsyncVectorEnv([_make_walk, _make_walk], context="spawn"))
+
+
+def test_forked_async_vector_env_in_a_fresh_process():
+    """The default (fork) context works when the parent has not rendered: contexts are lazy."""
+    script = (
+        "import gymnasium as gym, numpy as np, sma_env\n"
+        "make = lambda: gym.make(sma_env.ENV_ID, clips=['walk'], viewpoints=8)\n"
+        "vector = gym.vector.AsyncVectorEnv([make, make], context='fork')\n"
+        "observations, infos = vector.reset(seed=[0, 1])\n"
+        "observations, rewards, *_ = vector.step(infos['pose'].astype(np.float32))\n"
+        "print(observations.shape, float(np.abs(rewards).max()))\n"
+        "vector.close()\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("(2, 128, 64)")
+
+
+def test_fork_after_a_gl_context_is_an_error_not_a_hang(walk_env):
+    walk_env.reset(seed=0)  # this process now has a GL context
+    with pytest.raises(RuntimeError, match="context='spawn'"):
+        gym.vector.AsyncVectorEnv([_make_walk, _make_walk], context="fork").reset(seed=0)
+
+
+def test_bad_configuration_raises():
+    with pytest.raises(ValueError, match="built-in clip name"):
+        SilhouettePoseEnv(clips=["moonwalk"])
+    with pytest.raises(ValueError, match="render_mode None or 'rgb_array'"):
+        SilhouettePoseEnv(clips=["walk"], render_mode="human")
+    with pytest.raises(ValueError, match="expected reset options"):
+        SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"speed": 2})
+    with pytest.raises(ValueError, match=r"options\['view'\]"):
+        SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"view": 7})
+    with pytest.raises(ValueError, match="clip name among"):
+        SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"clip": "run"})
+
+
+@needs_mocap
+def test_mixing_skeletons_is_an_error():
+    with pytest.raises(ValueError, match="share a skeleton"):
+        SilhouettePoseEnv(clips=["walk", str(DAZ_WALK)])
+    with pytest.raises(ValueError, match="share a skeleton"):
+        SilhouettePoseEnv(clips=[str(DAZ_WALK), str(MB_JUMPS)])
+
+
+def _every_clip():
+    return [(name,) for name in BUILTIN_NAMES] + [(str(path),) for path in MOCAP_FILES]
+
+
+@pytest.mark.parametrize("clip", [c[0] for c in _every_clip()], ids=lambda c: c.rsplit("/", 1)[-1])
+def test_every_clip_plays_to_the_end_and_is_seen_from_every_view(clip):
+    env = SilhouettePoseEnv(clips=[clip], viewpoints=32)
+    n_frames = env.clips[0].n_frames
+    for view in range(32):
+        frames = np.linspace(0, n_frames - 1, 5).astype(int)
+        rendered = env.render_frames(0, view, frames)
+        areas = (rendered["silhouettes"] > 0).sum(axis=(1, 2))
+        assert areas.min() > 150, f"view {view}: a near-empty silhouette"
+    _, info = env.reset(seed=0, options={"view": 3})
+    steps, done = 0, False
+    while not done:
+        _, reward, done, truncated, info = env.step(info["pose"])
+        assert reward == 0.0 and not truncated
+        steps += 1
+    assert steps == n_frames - 1
+    env.close()

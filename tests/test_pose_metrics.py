@@ -1,0 +1,113 @@
+import mujoco
+import numpy as np
+import pytest
+from conftest import DAZ_WALK, MB_JUMPS, needs_mocap
+
+from sma_env import metrics
+from sma_env.body import BVH_TO_WORLD, build_body, skeleton_qpos
+from sma_env.builtin import builtin_clip
+from sma_env.bvh import load_bvh
+from sma_env.pose import PoseCodec
+
+
+def _clips():
+    clips = [builtin_clip("dance")]
+    if DAZ_WALK.exists():
+        clips += [load_bvh(DAZ_WALK, frame_rate=30, drop_reference_frame=True),
+                  load_bvh(MB_JUMPS, frame_rate=30, drop_reference_frame=True).slice(0, 120)]
+    return clips
+
+
+@pytest.mark.parametrize("clip", _clips(), ids=lambda c: c.name)
+def test_numpy_kinematics_match_mujoco(clip):
+    """The vectorised forward kinematics put every joint where MuJoCo's body tree does."""
+    body = build_body(clip.skeleton)
+    data = mujoco.MjData(body.model)
+    local = clip.skeleton.local_matrices(clip.rotations)
+    root = clip.root_positions @ BVH_TO_WORLD.T * body.scale
+    positions, _ = clip.skeleton.forward_kinematics(root, local_matrices=local, root_matrix=BVH_TO_WORLD,
+                                                    scale=body.scale)
+    qpos = skeleton_qpos(body, root, local)
+    bodies = [body.model.body(name).id for name in clip.skeleton.names]
+    for t in range(0, clip.n_frames, 17):
+        data.qpos[body.qpos_index()] = qpos[t]
+        mujoco.mj_kinematics(body.model, data)
+        np.testing.assert_allclose(data.xpos[bodies], positions[t], atol=1e-9)
+
+
+@pytest.mark.parametrize("clip", _clips(), ids=lambda c: c.name)
+def test_pose_vectors_round_trip(clip):
+    codec = PoseCodec(clip.skeleton)
+    bearing = np.linspace(-3, 3, clip.n_frames)
+    poses = codec.encode(clip.rotations, bearing)
+    assert poses.shape == (clip.n_frames, 2 + 3 * clip.skeleton.n_joints)
+    assert np.all(np.abs(poses[:, 2:]) <= np.pi)
+    np.testing.assert_allclose(np.hypot(poses[:, 0], poses[:, 1]), 1.0)
+    np.testing.assert_allclose(codec.decode(poses, bearing), clip.skeleton.local_matrices(clip.rotations), atol=1e-9)
+
+
+def test_heading_is_relative_to_the_camera():
+    clip = builtin_clip("walk")
+    codec = PoseCodec(clip.skeleton)
+    a = codec.encode(clip.rotations, np.zeros(clip.n_frames))
+    b = codec.encode(clip.rotations, np.full(clip.n_frames, 0.5))
+    heading = np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(b[:, 1], b[:, 0])
+    np.testing.assert_allclose(np.mod(heading + np.pi, 2 * np.pi) - np.pi, 0.5, atol=1e-9)
+    np.testing.assert_array_equal(a[:, 2:], b[:, 2:])  # the rest does not depend on the camera
+
+
+def test_layout_names_and_scored_entries():
+    clip = builtin_clip("walk")
+    codec = PoseCodec(clip.skeleton)
+    assert codec.names[:3] == ("heading.cos", "heading.sin", "pelvis.rz")
+    assert len(codec.names) == codec.dim == 2 + 3 * 18
+    assert codec.scored_angles.sum() == 1 + 3 * 18  # every default joint is a major one
+    if DAZ_WALK.exists():
+        daz = PoseCodec(load_bvh(DAZ_WALK).skeleton)
+        scored = {name.split(".")[0] for name, s in zip(daz.names[2:], daz.scored_angles[1:]) if s}
+        assert "lShin" in scored and "rIndex1" not in scored and "leftEye" not in scored
+        assert len(scored) == 21
+
+
+@pytest.mark.parametrize(
+    "pose, match",
+    [(np.zeros(5), r"shape \(56,\)"), (np.full(56, np.nan), "finite"), (np.zeros(56), r"non-zero vector")],
+    ids=["shape", "nan", "zero-heading"],
+)
+def test_bad_poses_are_rejected(pose, match):
+    codec = PoseCodec(builtin_clip("walk").skeleton)
+    with pytest.raises(ValueError, match=match):
+        codec.validate(pose)
+
+
+def test_angle_error_is_eq6_with_wrap_around():
+    estimate, truth = np.radians([[179.0, 10.0, -90.0]]), np.radians([[-179.0, 0.0, 90.0]])
+    np.testing.assert_allclose(metrics.angle_error_deg(estimate, truth), [(2 + 10 + 180) / 3])
+    np.testing.assert_allclose(metrics.angle_rms_deg(estimate, truth), [np.sqrt((4 + 100 + 180**2) / 3)])
+    np.testing.assert_allclose(metrics.angle_error_deg(estimate, truth, mask=[True, True, False]), [6.0])
+    with pytest.raises(ValueError, match=r"mask of shape \(3,\)"):
+        metrics.angle_error_deg(estimate, truth, mask=[True])
+
+
+def test_position_errors():
+    truth = np.zeros((2, 15, 3))
+    estimate = truth.copy()
+    estimate[1, :, 0] = 0.01
+    np.testing.assert_allclose(metrics.mpjpe_mm(estimate, truth), [0.0, 10.0])
+    np.testing.assert_allclose(metrics.marker_error_pct_height(estimate[..., :2] * 100, truth[..., :2], 50.0), [0, 2])
+    with pytest.raises(ValueError, match=r"\(\.\.\., K, 3\)"):
+        metrics.mpjpe_mm(estimate[..., :2], truth[..., :2])
+    with pytest.raises(ValueError, match="positive body height"):
+        metrics.marker_error_pct_height(truth[..., :2], truth[..., :2], 0.0)
+
+
+@needs_mocap
+def test_bodies_are_scaled_to_the_stature():
+    for path in (DAZ_WALK, MB_JUMPS):
+        skeleton = load_bvh(path).skeleton
+        body = build_body(skeleton, stature=1.8)
+        rest = skeleton.rest_points() * body.scale
+        head = skeleton.landmarks()["head"]
+        assert (rest[head, 1] - rest[:, 1].min()) == pytest.approx(0.87 * 1.8)
+    with pytest.raises(ValueError, match="stature must be a positive"):
+        build_body(skeleton, stature=0)
