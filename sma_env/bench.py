@@ -65,7 +65,8 @@ def time_env(env: SilhouettePoseEnv, steps: int, seed: int) -> dict[str, float]:
 
 
 def time_bare_renderer(env: SilhouettePoseEnv, steps: int) -> float:
-    """Mean milliseconds per frame of set qpos, ``mj_kinematics`` and a segmentation render."""
+    """Mean milliseconds per frame of setting qpos and camera, ``mj_kinematics`` and a
+    segmentation render, over the frames and cameras of the episode ``reset(seed=0)`` plays."""
     model = env.body.model
     data = mujoco.MjData(model)
     quality = model.vis.quality
@@ -76,12 +77,16 @@ def time_bare_renderer(env: SilhouettePoseEnv, steps: int) -> float:
     option.geomgroup[:] = 0
     option.geomgroup[2] = 1
     env.reset(seed=0)
-    qpos = env._episode["qpos"]
+    qpos, cameras = env._episode["qpos"], env._episode["cameras"]
+    positions = np.array([c.position for c in cameras])
+    quats = np.array([_quat(c.rotation) for c in cameras])
     index = env.body.qpos_index()
     camera = model.camera("view").id
     start = time.perf_counter()
     for i in range(steps):
-        data.qpos[index] = qpos[i % len(qpos)]
+        t = i % len(qpos)
+        data.qpos[index] = qpos[t]
+        model.cam_pos[camera], model.cam_quat[camera] = positions[t], quats[t]
         mujoco.mj_kinematics(model, data)
         mujoco.mj_camlight(model, data)
         renderer.update_scene(data, camera=camera, scene_option=option)
@@ -89,6 +94,12 @@ def time_bare_renderer(env: SilhouettePoseEnv, steps: int) -> float:
     seconds = time.perf_counter() - start
     renderer.close()
     return 1000 * seconds / steps
+
+
+def _quat(matrix: np.ndarray) -> np.ndarray:
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix).reshape(9))
+    return quat
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -122,8 +133,10 @@ def main(argv: list[str] | None = None) -> dict:
         "target_env_over_bare": 1.3,
     }
     env.close()
-    print(f"env: {figures['env_steps_per_s']} steps/s ({best['step_ms']:.2f} ms: kinematics {best['kinematics_ms']:.2f}, "
-          f"render {best['render_ms']:.2f}, rest {best['rest_ms']:.2f})")
+    print(
+        f"env: {figures['env_steps_per_s']} steps/s ({best['step_ms']:.2f} ms: kinematics {best['kinematics_ms']:.2f}, "
+        f"render {best['render_ms']:.2f}, rest {best['rest_ms']:.2f})"
+    )
     print(f"bare mujoco.Renderer segmentation: {figures['bare_renderer_fps']} frames/s ({bare:.2f} ms)")
     print(f"env / bare = {figures['env_over_bare']:.3f} (target <= 1.3)")
     print(json.dumps(figures))

@@ -157,19 +157,25 @@ def build_body(
     spec.compiler.boundinertia = 1e-9
     spec.visual.global_.offheight = max(480, int(image_size[0]))
     spec.visual.global_.offwidth = max(640, int(image_size[1]))
-    spec.visual.quality.shadowsize = 2048
     world = spec.worldbody
     _add_floor(spec, world)
-    world.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, diffuse=[0.7, 0.7, 0.7])
+    spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]
+    spec.visual.headlight.ambient = [0.25, 0.25, 0.25]
+    world.add_light(
+        name="sun",
+        pos=[0, 0, 6],
+        dir=[0.3, 0.4, -1],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        diffuse=[0.5, 0.5, 0.5],
+        castshadow=False,
+    )
     world.add_camera(name="view", pos=[0, -4, 0.85], fovy=fovy)
     _add_skeleton(world, skeleton, scale, stature, prefix="", group=BODY_GROUP, rgba=BODY_RGBA)
     if ghost:
         _add_skeleton(world, skeleton, scale, stature, prefix="ghost/", group=GHOST_GROUP, rgba=GHOST_RGBA)
     model = spec.compile()
     addresses = np.array([model.joint(name).qposadr[0] for name in skeleton.names])
-    ghost_addresses = (
-        np.array([model.joint("ghost/" + name).qposadr[0] for name in skeleton.names]) if ghost else None
-    )
+    ghost_addresses = np.array([model.joint("ghost/" + name).qposadr[0] for name in skeleton.names]) if ghost else None
     body_geoms = np.flatnonzero(model.geom_group == BODY_GROUP)
     return Body(model, skeleton, scale, stature, addresses, ghost_addresses, body_geoms)
 

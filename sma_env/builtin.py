@@ -452,9 +452,7 @@ def _flight_lift(phase: np.ndarray, windows: tuple[tuple[float, float], ...], cy
     return lift
 
 
-def _grounded_root(
-    skeleton: Skeleton, rotations: np.ndarray, lift: np.ndarray, heading_deg: np.ndarray
-) -> np.ndarray:
+def _grounded_root(skeleton: Skeleton, rotations: np.ndarray, lift: np.ndarray, heading_deg: np.ndarray) -> np.ndarray:
     """(T, 3) root positions: lowest foot point on y = 0 (plus ``lift``), the contact not sliding.
 
     On the ground the root moves so the lowest foot point keeps its floor position from frame to
@@ -558,9 +556,7 @@ def make_clip(
     heading = _heading(times, turn_rate, style.spiral)
     # The root turns by the heading about the vertical, above its own bend, lean and twist.
     body = Rotation.from_euler(_ORDER, angles[:, 0], degrees=True)
-    angles[:, 0] = (Rotation.from_euler("Y", heading[:, None], degrees=True) * body).as_euler(
-        _ORDER, degrees=True
-    )
+    angles[:, 0] = (Rotation.from_euler("Y", heading[:, None], degrees=True) * body).as_euler(_ORDER, degrees=True)
     angles = _clip_to_limits(skeleton, angles)
     lift = gain * _flight_lift(phase, style.flight, cycle_hz)
     root = _grounded_root(skeleton, angles, lift, heading)

@@ -128,7 +128,9 @@ def load_bvh(
         hierarchy_lines = lines[:motion_line]
     hierarchy = _parse_hierarchy(_Tokens(where, hierarchy_lines))
     if motion_line is None:
-        raise ValueError(f"{where}, line {len(lines)}: expected 'MOTION' after the hierarchy, found the end of the file")
+        raise ValueError(
+            f"{where}, line {len(lines)}: expected 'MOTION' after the hierarchy, found the end of the file"
+        )
     root, rotations, file_rate = _parse_motion(where, lines, motion_line, hierarchy)
     skeleton = Skeleton(
         names=tuple(hierarchy.names),
@@ -234,7 +236,9 @@ def _parse_motion(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     n_frames = _header_value(where, lines, motion_line + 1, "Frames:")
     if n_frames != int(n_frames) or n_frames < 1:
-        raise ValueError(f"{where}, line {motion_line + 2}: expected a positive whole number of frames, got {n_frames:g}")
+        raise ValueError(
+            f"{where}, line {motion_line + 2}: expected a positive whole number of frames, got {n_frames:g}"
+        )
     n_frames = int(n_frames)
     frame_time = _header_value(where, lines, motion_line + 2, "Frame Time:")
     if not (np.isfinite(frame_time) and frame_time > 0):
@@ -317,8 +321,14 @@ def save_bvh(clip: Clip, path: str | os.PathLike) -> None:
         offset = skeleton.offsets[joint]
         rotations = " ".join(f"{axis}rotation" for axis in skeleton.rotation_orders[joint])
         channels = f"6 Xposition Yposition Zposition {rotations}" if joint == 0 else f"3 {rotations}"
-        lines.extend([f"{pad}{keyword} {skeleton.names[joint]}", f"{pad}{{", f"{pad}  OFFSET {_numbers(offset)}",
-                      f"{pad}  CHANNELS {channels}"])
+        lines.extend(
+            [
+                f"{pad}{keyword} {skeleton.names[joint]}",
+                f"{pad}{{",
+                f"{pad}  OFFSET {_numbers(offset)}",
+                f"{pad}  CHANNELS {channels}",
+            ]
+        )
         for child in skeleton.children(joint):
             write(child, depth + 1)
         for tip in ends.get(joint, []):

@@ -65,9 +65,9 @@ class CameraConfig:
             position on the first frame (False).
     """
 
-    distance: float = 4.0
+    distance: float = 4.3
     fovy: float = 30.0
-    target_height: float = 0.5
+    target_height: float = 0.55
     follow: bool = True
 
     def __post_init__(self) -> None:

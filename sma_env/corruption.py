@@ -241,9 +241,7 @@ class Corruption:
         """
         mask = _checked_silhouette(silhouette)
         if not isinstance(rng, np.random.Generator):
-            raise TypeError(
-                f"rng must be a np.random.Generator (for example np.random.default_rng(seed)); got {rng!r}"
-            )
+            raise TypeError(f"rng must be a np.random.Generator (for example np.random.default_rng(seed)); got {rng!r}")
         n_drop, n_bar = int(self.drop_rate > 0), int(self.occluder > 0)
         n_holes, n_blobs = _DRAWS_PER_HOLE * self.holes, _DRAWS_PER_BLOB * self.blobs
         uniforms = rng.random(n_drop + n_holes + n_blobs + n_bar)
@@ -404,9 +402,7 @@ PRESETS: Mapping[str, Corruption] = MappingProxyType(
     {
         "none": Corruption(),
         "mild": Corruption(pixel_noise=0.003, holes=1, morphology=0, blobs=1, occluder=0.03, drop_rate=0.01),
-        "moderate": Corruption(
-            pixel_noise=0.01, holes=2, morphology=0, blobs=2, occluder=0.06, drop_rate=0.02
-        ),
+        "moderate": Corruption(pixel_noise=0.01, holes=2, morphology=0, blobs=2, occluder=0.06, drop_rate=0.02),
         "severe": Corruption(pixel_noise=0.03, holes=4, morphology=1, blobs=4, occluder=0.12, drop_rate=0.05),
     }
 )

@@ -119,7 +119,9 @@ def build_dataset(
         if path.exists():
             return PoseDataset.load(path)
     generator = np.random.default_rng(rng)
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("silhouettes", "poses", "joints_3d", "joints_2d", "body_height_px", "frames", "views", "clips")}
+    parts: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("silhouettes", "poses", "joints_3d", "joints_2d", "body_height_px", "frames", "views", "clips")
+    }
     pairs = [(c, v) for c in range(len(env.clips)) for v in range(len(env.viewpoints))]
     for c, v in tqdm(pairs, desc="rendering", unit="clip-view", disable=not progress):
         rendered = env.render_frames(c, v, selections[c], rng=generator)
@@ -156,9 +158,18 @@ def _cache_key(env: SilhouettePoseEnv, selections: list[np.ndarray], rng: int | 
         skeleton = clip.skeleton
         digest.update(clip.name.encode())
         digest.update(repr((skeleton.names, skeleton.rotation_orders, clip.frame_rate)).encode())
-        for array in (skeleton.parents, skeleton.offsets, skeleton.end_offsets, clip.root_positions, clip.rotations, frames):
+        for array in (
+            skeleton.parents,
+            skeleton.offsets,
+            skeleton.end_offsets,
+            clip.root_positions,
+            clip.rotations,
+            frames,
+        ):
             digest.update(np.ascontiguousarray(array).tobytes())
     digest.update(repr([(v.azimuth, v.elevation) for v in env.viewpoints]).encode())
     digest.update(repr((env.image_size, env.camera_config, env.body.stature, env.corruption, rng)).encode())
-    digest.update(repr(sorted((k, repr(v)) for k, v in env_kwargs.items() if k not in ("corruption", "camera"))).encode())
+    digest.update(
+        repr(sorted((k, repr(v)) for k, v in env_kwargs.items() if k not in ("corruption", "camera"))).encode()
+    )
     return digest.hexdigest()[:20]

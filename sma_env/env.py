@@ -53,7 +53,9 @@ def resolve_clips(
             files = sorted(Path(spec).glob("*.bvh"))
             if not files:
                 raise ValueError(f"folder {spec} holds no .bvh files")
-            resolved.extend(load_bvh(f, frame_rate=frame_rate, drop_reference_frame=drop_reference_frame) for f in files)
+            resolved.extend(
+                load_bvh(f, frame_rate=frame_rate, drop_reference_frame=drop_reference_frame) for f in files
+            )
         elif isinstance(spec, (str, os.PathLike)) and (str(spec).lower().endswith(".bvh") or Path(spec).is_file()):
             resolved.append(load_bvh(spec, frame_rate=frame_rate, drop_reference_frame=drop_reference_frame))
         elif isinstance(spec, str) and spec in BUILTIN_NAMES:
@@ -164,7 +166,10 @@ class SilhouettePoseEnv(gym.Env):
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.frame_rate = float(frame_rate)
         self.body = build_body(
-            skeleton, stature=stature, ghost=render_mode == "rgb_array", image_size=self.image_size,
+            skeleton,
+            stature=stature,
+            ghost=render_mode == "rgb_array",
+            image_size=self.image_size,
             fovy=self.camera_config.fovy,
         )
         self.codec = PoseCodec(skeleton)
@@ -203,10 +208,6 @@ class SilhouettePoseEnv(gym.Env):
         positions = self._world_kinematics(clip, self.skeleton.local_matrices(clip.rotations), root)
         return float(positions[..., 2].min())
 
-    def _camera(self, target: np.ndarray, view: Viewpoint) -> CameraPose:
-        position = target + self.camera_config.distance * view.direction()
-        return CameraPose(position, look_at(position, target), self.camera_config.fovy, *self.image_size)
-
     def _start_episode(self, clip_index: int, view_index: int) -> None:
         clip, view = self.clips[clip_index], self.viewpoints[view_index]
         scale, stature = self.body.scale, self.body.stature
@@ -215,7 +216,10 @@ class SilhouettePoseEnv(gym.Env):
         target = np.column_stack([root[:, :2], np.full(len(root), self.camera_config.target_height * stature)])
         if not self.camera_config.follow:
             target[:] = target[0]
-        cameras = [self._camera(t, view) for t in target]
+        # Target and camera move together (or not at all), so the camera's orientation is fixed.
+        offset = self.camera_config.distance * view.direction()
+        rotation = look_at(offset, np.zeros(3))
+        cameras = [CameraPose(t + offset, rotation, self.camera_config.fovy, *self.image_size) for t in target]
         bearing = np.array([camera.bearing(r) for camera, r in zip(cameras, root)])
         local = self.skeleton.local_matrices(clip.rotations)
         positions = self._world_kinematics(clip, local, root)[:, self._markers]
@@ -261,7 +265,7 @@ class SilhouettePoseEnv(gym.Env):
         if t >= len(episode["poses"]) - 1:  # the last frame was returned with terminated=True
             raise RuntimeError("the episode has terminated (the clip ended); call reset()")
         scores = self.score(action, t)
-        self._ghost_pose = self.codec.validate(action, "action", single=True)[0]
+        self._ghost_pose = np.array(action, dtype=np.float64)
         episode["frame"] = t + 1
         observation = self._observe()
         info = {**self._truth_info(), **scores}
@@ -311,14 +315,16 @@ class SilhouettePoseEnv(gym.Env):
             "angle_rms_deg": float(metrics.angle_rms_deg(estimated_angles, true_angles, mask)),
             "mpjpe_mm": float(metrics.mpjpe_mm(estimated - root, true - root)),
             "marker_error_pct_height": float(
-                metrics.marker_error_pct_height(camera.project(estimated), camera.project(true), episode["height_px"][t])
+                metrics.marker_error_pct_height(
+                    camera.project(estimated), camera.project(true), episode["height_px"][t]
+                )
             ),
         }
 
     def _markers_of(self, pose: np.ndarray, t: int) -> np.ndarray:
         """World positions (K, 3) of the scored joints of a (1, D) pose at frame t's root and camera."""
         episode = self._episode
-        local = self.codec.decode(pose, episode["bearing"][t : t + 1])
+        local = self.codec.decode(pose, episode["bearing"][t : t + 1], checked=True)
         positions, _ = self.skeleton.forward_kinematics(
             episode["root"][t : t + 1], local_matrices=local, root_matrix=BVH_TO_WORLD, scale=self.body.scale
         )

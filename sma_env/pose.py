@@ -30,9 +30,11 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
 
 def rotation_about_y(angle: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotations about BVH's vertical axis (Y) by ``angle`` radians."""
+    angle = np.asarray(angle, dtype=np.float64)
     c, s = np.cos(angle), np.sin(angle)
-    zero, one = np.zeros_like(c), np.ones_like(c)
-    return np.stack([np.stack([c, zero, s], -1), np.stack([zero, one, zero], -1), np.stack([-s, zero, c], -1)], -2)
+    out = np.zeros((*angle.shape, 3, 3))
+    out[..., 0, 0], out[..., 0, 2], out[..., 1, 1], out[..., 2, 0], out[..., 2, 2] = c, s, 1.0, -s, c
+    return out
 
 
 def heading_of(root_matrices: np.ndarray) -> np.ndarray:
@@ -103,17 +105,18 @@ class PoseCodec:
             raise ValueError(f"expected the {what}'s heading (cos, sin) to be a non-zero vector, got (0, 0)")
         return batch
 
-    def decode(self, poses: np.ndarray, bearing: np.ndarray) -> np.ndarray:
+    def decode(self, poses: np.ndarray, bearing: np.ndarray, *, checked: bool = False) -> np.ndarray:
         """Local rotation matrices from pose vectors (the inverse of ``encode``).
 
         Args:
             poses: (T, D) pose vectors.
             bearing: (T,) azimuth of the camera seen from the body, radians.
+            checked: ``poses`` already passed ``validate`` (skip checking again).
 
         Returns:
             (T, J, 3, 3) local rotations; the root's includes the heading, in BVH's frame.
         """
-        poses = self.validate(poses)
+        poses = poses if checked else self.validate(poses)
         angles = poses[:, 2:].reshape(len(poses), self.skeleton.n_joints, 3)
         mats = self.skeleton.local_matrices(np.degrees(angles))
         heading = np.arctan2(poses[:, 1], poses[:, 0]) + np.asarray(bearing, dtype=np.float64)

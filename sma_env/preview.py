@@ -4,7 +4,7 @@
     python -m sma_env.preview ../shared/mocap/cmu_07_01_walk.bvh --out walk.png --views 8 --frames 10
 
 Rows are viewpoints, columns are frames evenly spaced through the clip; the last row is the
-shaded view from the first viewpoint, at three times the size. Prints a JSON line at the end.
+shaded view from the first viewpoint. Tiles are drawn at twice the silhouette's size. Prints a JSON line at the end.
 """
 
 from __future__ import annotations
@@ -29,12 +29,15 @@ def contact_sheet(env: SilhouettePoseEnv, clip: int, frames: np.ndarray) -> np.n
     rows = []
     for view, viewpoint in enumerate(env.viewpoints):
         silhouettes = env.render_frames(clip, view, frames, rng=np.random.default_rng(view))["silhouettes"]
-        tiles = [cv2.cvtColor(s, cv2.COLOR_GRAY2BGR) for s in silhouettes]
+        tiles = [
+            cv2.resize(cv2.cvtColor(s, cv2.COLOR_GRAY2BGR), (2 * width, 2 * height), interpolation=cv2.INTER_NEAREST)
+            for s in silhouettes
+        ]
         rows.append(_row(tiles, f"azimuth {viewpoint.azimuth:g}, elevation {viewpoint.elevation:g}"))
     shaded = []
     for t in frames:
         env.reset(seed=0, options={"clip": clip, "view": 0, "frame": int(t)})
-        shaded.append(cv2.cvtColor(env.render(), cv2.COLOR_RGB2BGR))
+        shaded.append(cv2.resize(cv2.cvtColor(env.render(), cv2.COLOR_RGB2BGR), (2 * width, 2 * height)))
     rows.append(_row(shaded, "shaded, first viewpoint"))
     sheet_width = max(r.shape[1] for r in rows)
     rows = [np.pad(r, ((0, 0), (0, sheet_width - r.shape[1]), (0, 0))) for r in rows]
@@ -70,7 +73,13 @@ def main(argv: list[str] | None = None) -> dict:
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), sheet):
         raise SystemExit(f"could not write {out}")
-    summary = {"out": str(out), "clip": clip.name, "frames": clip.n_frames, "views": args.views, "size": list(sheet.shape[:2])}
+    summary = {
+        "out": str(out),
+        "clip": clip.name,
+        "frames": clip.n_frames,
+        "views": args.views,
+        "size": list(sheet.shape[:2]),
+    }
     print(json.dumps(summary))
     return summary
 

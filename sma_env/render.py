@@ -101,7 +101,14 @@ class BodyRenderer:
         _claim_gl()
         quality = self.body.model.vis.quality
         quality.numslices, quality.numstacks = slices, slices // 2
-        return mujoco.Renderer(self.body.model, height, width)
+        try:
+            return mujoco.Renderer(self.body.model, height, width)
+        except mujoco.FatalError as error:
+            raise RuntimeError(
+                f"MuJoCo could not make an offscreen GL context ({error}). With no display, set "
+                "MUJOCO_GL=egl before mujoco is first imported: import sma_env before mujoco, or "
+                f"export MUJOCO_GL=egl (now MUJOCO_GL={os.environ.get('MUJOCO_GL')!r})"
+            ) from error
 
     def close(self) -> None:
         for renderer in (self._silhouette_renderer, self._shaded_renderer):

@@ -38,9 +38,7 @@ LANDMARK_ALIASES: dict[str, tuple[str, ...]] = {
 LANDMARKS: tuple[str, ...] = tuple(LANDMARK_ALIASES)
 
 # Joints whose rotations no silhouette can show and no score counts: fingers, eyes, toes.
-_MINOR_JOINT = re.compile(
-    r"(thumb|index|mid|ring|pinky|finger|eye|toe|hand_end|site)", flags=re.IGNORECASE
-)
+_MINOR_JOINT = re.compile(r"(thumb|index|mid|ring|pinky|finger|eye|toe|hand_end|site)", flags=re.IGNORECASE)
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,6 +96,21 @@ class Skeleton:
         object.__setattr__(self, "rotation_orders", orders)
         object.__setattr__(self, "end_offsets", end_offsets)
         object.__setattr__(self, "end_parents", end_parents)
+        # Derived, for speed: joints grouped by the axis of each Euler slot, and by tree depth.
+        axes_by_slot = tuple(
+            tuple(
+                (axis, np.array([j for j, o in enumerate(orders) if "XYZ".index(o[slot]) == axis]))
+                for axis in range(3)
+                if any("XYZ".index(o[slot]) == axis for o in orders)
+            )
+            for slot in range(3)
+        )
+        depth = np.zeros(n, dtype=np.int64)
+        for j in range(1, n):
+            depth[j] = depth[parents[j]] + 1
+        levels = tuple(np.flatnonzero(depth == d) for d in range(1, int(depth.max()) + 1))
+        object.__setattr__(self, "_axes_by_slot", axes_by_slot)
+        object.__setattr__(self, "_levels", levels)
 
     @property
     def n_joints(self) -> int:
@@ -151,9 +164,7 @@ class Skeleton:
 
     def rest_points(self) -> np.ndarray:
         """(J + E, 3) positions of the joints and end sites at rest, root at the origin."""
-        positions, _ = self.forward_kinematics(
-            np.zeros((1, 3)), np.zeros((1, self.n_joints, 3)), with_end_sites=True
-        )
+        positions, _ = self.forward_kinematics(np.zeros((1, 3)), np.zeros((1, self.n_joints, 3)), with_end_sites=True)
         return positions[0]
 
     def local_matrices(self, rotations_deg: np.ndarray) -> np.ndarray:
@@ -163,22 +174,27 @@ class Skeleton:
             rotations_deg: (..., J, 3) float, Euler angles in degrees in each joint's order.
 
         Returns:
-            (..., J, 3, 3) float64 rotation matrices.
+            (..., J, 3, 3) float64 rotation matrices, ``R = R_a1 @ R_a2 @ R_a3`` for order a1 a2 a3.
         """
         rotations_deg = np.asarray(rotations_deg, dtype=np.float64)
         if rotations_deg.shape[-2:] != (self.n_joints, 3):
-            raise ValueError(
-                f"expected rotations of shape (..., {self.n_joints}, 3), got {rotations_deg.shape}"
-            )
-        lead = rotations_deg.shape[:-2]
-        flat = rotations_deg.reshape(-1, self.n_joints, 3)
-        out = np.empty((flat.shape[0], self.n_joints, 3, 3))
-        for order in set(self.rotation_orders):
-            joints = [j for j, o in enumerate(self.rotation_orders) if o == order]
-            angles = flat[:, joints].reshape(-1, 3)
-            mats = Rotation.from_euler(order, angles, degrees=True).as_matrix()
-            out[:, joints] = mats.reshape(flat.shape[0], len(joints), 3, 3)
-        return out.reshape(*lead, self.n_joints, 3, 3)
+            raise ValueError(f"expected rotations of shape (..., {self.n_joints}, 3), got {rotations_deg.shape}")
+        radians = np.radians(rotations_deg)
+        cos, sin = np.cos(radians), np.sin(radians)
+        out = None
+        for slot in range(3):
+            elementary = np.zeros((*radians.shape[:-1], 3, 3))
+            c, s_ = cos[..., slot], sin[..., slot]
+            # Each joint turns about its own axis in this slot: fill the 2 x 2 block of that axis.
+            for axis, joints in self._axes_by_slot[slot]:
+                i, k = (axis + 1) % 3, (axis + 2) % 3
+                elementary[..., joints, axis, axis] = 1.0
+                elementary[..., joints, i, i] = c[..., joints]
+                elementary[..., joints, k, k] = c[..., joints]
+                elementary[..., joints, i, k] = -s_[..., joints]
+                elementary[..., joints, k, i] = s_[..., joints]
+            out = elementary if out is None else out @ elementary
+        return out
 
     def euler_from_matrices(self, matrices: np.ndarray) -> np.ndarray:
         """Inverse of ``local_matrices``: (..., J, 3, 3) -> (..., J, 3) degrees."""
@@ -227,10 +243,10 @@ class Skeleton:
         globals_[:, 0] = top @ local_matrices[:, 0]
         positions[:, 0] = root_positions
         offsets = self.offsets * scale
-        for j in range(1, self.n_joints):
-            p = self.parents[j]
-            positions[:, j] = positions[:, p] + globals_[:, p] @ offsets[j]
-            globals_[:, j] = globals_[:, p] @ local_matrices[:, j]
+        for level in self._levels:  # all joints of one depth at once
+            parent = self.parents[level]
+            positions[:, level] = positions[:, parent] + (globals_[:, parent] @ offsets[level][:, :, None])[..., 0]
+            globals_[:, level] = globals_[:, parent] @ local_matrices[:, level]
         if with_end_sites and len(self.end_parents):
             ends = positions[:, self.end_parents] + np.einsum(
                 "teij,ej->tei", globals_[:, self.end_parents], self.end_offsets * scale

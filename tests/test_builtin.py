@@ -62,9 +62,7 @@ def _rest_pose(**angles: tuple[float, float, float]) -> np.ndarray:
 
 def test_default_skeleton_is_the_18_joint_tree():
     assert SKELETON.names == NAMES
-    parent = {
-        name: (SKELETON.names[p] if p >= 0 else None) for name, p in zip(NAMES, SKELETON.parents, strict=True)
-    }
+    parent = {name: (SKELETON.names[p] if p >= 0 else None) for name, p in zip(NAMES, SKELETON.parents, strict=True)}
     assert parent["pelvis"] is None
     assert [n for n, p in parent.items() if p == "pelvis"] == ["chest", "left_hip", "right_hip"]
     assert [n for n, p in parent.items() if p == "chest"] == ["neck", "left_collar", "right_collar"]
@@ -209,9 +207,7 @@ def test_builtin_clips_are_seeded_one_stream_per_clip():
     for x, y, z in zip(first, again, other, strict=True):
         np.testing.assert_array_equal(x.rotations, y.rotations)
         assert not np.array_equal(x.rotations, z.rotations)
-    np.testing.assert_array_equal(
-        builtin_clip("run", rng=5).rotations, first[BUILTIN_NAMES.index("run")].rotations
-    )
+    np.testing.assert_array_equal(builtin_clip("run", rng=5).rotations, first[BUILTIN_NAMES.index("run")].rotations)
     assert builtin_clips(frame_rate=60.0)[0].frame_rate == 60.0
 
 

@@ -2,8 +2,7 @@ import numpy as np
 import pytest
 from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap
 
-from sma_env.bvh import load_bvh
-from sma_env.bvh import save_bvh
+from sma_env.bvh import load_bvh, save_bvh
 from sma_env.clip import Clip
 from sma_env.skeleton import Skeleton
 
@@ -17,8 +16,21 @@ def test_every_cmu_file_loads(path):
     assert clip.frame_rate == pytest.approx(120, rel=1e-3)
     assert clip.rotations.shape == (clip.n_frames, clip.skeleton.n_joints, 3)
     assert set(clip.skeleton.landmarks()) == {
-        "pelvis", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle", "left_shoulder",
-        "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "neck", "head",
+        "pelvis",
+        "left_hip",
+        "right_hip",
+        "left_knee",
+        "right_knee",
+        "left_ankle",
+        "right_ankle",
+        "left_shoulder",
+        "right_shoulder",
+        "left_elbow",
+        "right_elbow",
+        "left_wrist",
+        "right_wrist",
+        "neck",
+        "head",
     }
 
 
@@ -57,7 +69,9 @@ def test_resampling_to_30_fps():
     assert resampled.n_frames == int(np.floor(clip.duration * 30 + 1e-9)) + 1
     # Resampled frame k lies at source time 4k (to 1e-5 frames): joints land where the source puts them.
     positions, _ = clip.skeleton.forward_kinematics(clip.root_positions[::4][:10], clip.rotations[::4][:10])
-    resampled_positions, _ = resampled.skeleton.forward_kinematics(resampled.root_positions[:10], resampled.rotations[:10])
+    resampled_positions, _ = resampled.skeleton.forward_kinematics(
+        resampled.root_positions[:10], resampled.rotations[:10]
+    )
     assert np.abs(positions - resampled_positions).max() < 0.05  # units of about a centimetre
 
 
@@ -75,8 +89,14 @@ def test_two_rotation_orders_of_one_clip_decode_alike(tmp_path):
     """The same motion written with XYZ channels instead of ZXY gives the same joint positions."""
     clip = load_bvh(DAZ_WALK).slice(10, 30)
     skeleton = clip.skeleton
-    reordered = Skeleton(skeleton.names, skeleton.parents, skeleton.offsets, ("XYZ",) * skeleton.n_joints,
-                         skeleton.end_offsets, skeleton.end_parents)
+    reordered = Skeleton(
+        skeleton.names,
+        skeleton.parents,
+        skeleton.offsets,
+        ("XYZ",) * skeleton.n_joints,
+        skeleton.end_offsets,
+        skeleton.end_parents,
+    )
     rotations = reordered.euler_from_matrices(skeleton.local_matrices(clip.rotations))
     save_bvh(Clip("xyz", reordered, clip.root_positions, rotations, clip.frame_rate), tmp_path / "xyz.bvh")
     other = load_bvh(tmp_path / "xyz.bvh")
@@ -136,12 +156,28 @@ def test_a_small_file_reads(tmp_path):
         (GOOD.replace("OFFSET 0 -40 0\n    CHANNELS", "OFFSET 0 -4o 0\n    CHANNELS"), r"line 8: expected an OFFSET"),
         (GOOD.replace("Frames: 2", "Frames: two"), r"line 17: expected a number after 'Frames:'"),
         (GOOD.replace("Frame Time: 0.033333", "Frame Time: 0"), r"line 18: expected a positive Frame Time"),
-        (GOOD.replace("CHANNELS 3 Zrotation", "CHANNELS 4 Xposition Zrotation"), r"line 9: expected rotation channels only"),
+        (
+            GOOD.replace("CHANNELS 3 Zrotation", "CHANNELS 4 Xposition Zrotation"),
+            r"line 9: expected rotation channels only",
+        ),
         ("", r"bad.bvh, line 1: expected 'HIERARCHY', found an empty file"),
         (GOOD.replace("0 80 1 0 5 0 15 20 30", "0 80 1 0 5 0 15 20 nan"), r"line 20: expected finite numbers"),
     ],
-    ids=["truncated", "no-motion", "truncated-hierarchy", "channel-count", "non-numeric", "unknown-channel",
-         "bad-count", "bad-offset", "bad-frames", "zero-frame-time", "position-on-child", "empty", "nan"],
+    ids=[
+        "truncated",
+        "no-motion",
+        "truncated-hierarchy",
+        "channel-count",
+        "non-numeric",
+        "unknown-channel",
+        "bad-count",
+        "bad-offset",
+        "bad-frames",
+        "zero-frame-time",
+        "position-on-child",
+        "empty",
+        "nan",
+    ],
 )
 def test_malformed_files_name_file_line_and_expectation(tmp_path, broken, match):
     with pytest.raises(ValueError, match=match):

@@ -137,9 +137,7 @@ def test_dilation_grows_and_keeps_the_silhouette() -> None:
     damaged = Corruption(morphology=2).apply(PERSON, np.random.default_rng(0))
     assert np.all(damaged[PERSON > 0] == 255)
     assert np.count_nonzero(damaged) > AREA
-    np.testing.assert_array_equal(
-        damaged, cv2.dilate(PERSON, np.ones((3, 3), np.uint8), iterations=2) & damaged
-    )
+    np.testing.assert_array_equal(damaged, cv2.dilate(PERSON, np.ones((3, 3), np.uint8), iterations=2) & damaged)
 
 
 def test_erosion_shrinks_within_the_silhouette() -> None:
@@ -149,10 +147,7 @@ def test_erosion_shrinks_within_the_silhouette() -> None:
 
 
 def test_larger_radius_does_more() -> None:
-    areas = [
-        np.count_nonzero(Corruption(morphology=r).apply(PERSON, np.random.default_rng(0)))
-        for r in range(-2, 3)
-    ]
+    areas = [np.count_nonzero(Corruption(morphology=r).apply(PERSON, np.random.default_rng(0))) for r in range(-2, 3)]
     assert areas == sorted(areas)
     assert len(set(areas)) == 5
 
@@ -232,9 +227,7 @@ def test_pixel_noise_flips_about_p_of_the_pixels(probability: float) -> None:
 
 
 def test_pixel_noise_one_inverts() -> None:
-    np.testing.assert_array_equal(
-        Corruption(pixel_noise=1.0).apply(PERSON, np.random.default_rng(0)), 255 - PERSON
-    )
+    np.testing.assert_array_equal(Corruption(pixel_noise=1.0).apply(PERSON, np.random.default_rng(0)), 255 - PERSON)
 
 
 # --- degenerate silhouettes ---------------------------------------------------------------------------
@@ -308,9 +301,7 @@ def test_from_spec_accepts_each_form() -> None:
 
 
 def test_fields_are_normalised_and_frozen() -> None:
-    corruption = Corruption(
-        pixel_noise=np.float32(0.5), holes=np.int64(3), morphology=np.int8(-2), occluder=1
-    )
+    corruption = Corruption(pixel_noise=np.float32(0.5), holes=np.int64(3), morphology=np.int8(-2), occluder=1)
     assert type(corruption.pixel_noise) is float
     assert type(corruption.occluder) is float
     assert type(corruption.holes) is int
@@ -399,24 +390,18 @@ def test_level_out_of_range(value: float) -> None:
 
 @pytest.mark.parametrize("value", [True, [0.5], None], ids=["bool", "list", "None"])
 def test_level_of_wrong_type(value: object) -> None:
-    with pytest.raises(
-        TypeError, match=r"a corruption level is a preset name .* or a float in \[0, 1\]; got"
-    ):
+    with pytest.raises(TypeError, match=r"a corruption level is a preset name .* or a float in \[0, 1\]; got"):
         Corruption.level(value)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("spec", [[0.5], (1, 2), True, b"mild"], ids=["list", "tuple", "bool", "bytes"])
 def test_from_spec_of_wrong_type(spec: object) -> None:
-    with pytest.raises(
-        TypeError, match=r"corruption must be None, a Corruption, a preset name .* dict of fields"
-    ):
+    with pytest.raises(TypeError, match=r"corruption must be None, a Corruption, a preset name .* dict of fields"):
         Corruption.from_spec(spec)  # type: ignore[arg-type]
 
 
 def test_from_spec_unknown_key() -> None:
-    with pytest.raises(
-        ValueError, match=r"unknown corruption field\(s\) \['hole', 'noise'\]; expected keys from"
-    ):
+    with pytest.raises(ValueError, match=r"unknown corruption field\(s\) \['hole', 'noise'\]; expected keys from"):
         Corruption.from_spec({"hole": 1, "noise": 0.1})
 
 

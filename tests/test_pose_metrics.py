@@ -13,8 +13,10 @@ from sma_env.pose import PoseCodec
 def _clips():
     clips = [builtin_clip("dance")]
     if DAZ_WALK.exists():
-        clips += [load_bvh(DAZ_WALK, frame_rate=30, drop_reference_frame=True),
-                  load_bvh(MB_JUMPS, frame_rate=30, drop_reference_frame=True).slice(0, 120)]
+        clips += [
+            load_bvh(DAZ_WALK, frame_rate=30, drop_reference_frame=True),
+            load_bvh(MB_JUMPS, frame_rate=30, drop_reference_frame=True).slice(0, 120),
+        ]
     return clips
 
 
@@ -25,8 +27,9 @@ def test_numpy_kinematics_match_mujoco(clip):
     data = mujoco.MjData(body.model)
     local = clip.skeleton.local_matrices(clip.rotations)
     root = clip.root_positions @ BVH_TO_WORLD.T * body.scale
-    positions, _ = clip.skeleton.forward_kinematics(root, local_matrices=local, root_matrix=BVH_TO_WORLD,
-                                                    scale=body.scale)
+    positions, _ = clip.skeleton.forward_kinematics(
+        root, local_matrices=local, root_matrix=BVH_TO_WORLD, scale=body.scale
+    )
     qpos = skeleton_qpos(body, root, local)
     bodies = [body.model.body(name).id for name in clip.skeleton.names]
     for t in range(0, clip.n_frames, 17):
