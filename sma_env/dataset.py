@@ -19,7 +19,7 @@ from tqdm.auto import tqdm
 
 from sma_env.env import ClipSpec, SilhouettePoseEnv
 
-_FORMAT = 1  # bump when what is stored, or how it is computed, changes
+_FORMAT = 2  # bump when what is stored, or how it is computed, changes
 
 
 def default_cache_dir() -> Path:
@@ -57,16 +57,22 @@ class PoseDataset:
         return len(self.poses)
 
     def save(self, path: str | os.PathLike) -> None:
-        arrays = {k: getattr(self, k) for k in _ARRAYS}
-        meta = json.dumps({"clip_names": self.clip_names, "pose_layout": self.pose_layout, "format": _FORMAT})
-        np.savez(path, meta=np.array(meta), **arrays)
+        """Write a ``.npz``; silhouettes are stored as packed bits (one eighth of the bytes)."""
+        arrays = {k: getattr(self, k) for k in _ARRAYS if k != "silhouettes"}
+        arrays["silhouette_bits"] = np.packbits(self.silhouettes > 0, axis=-1)
+        meta = {"clip_names": self.clip_names, "pose_layout": self.pose_layout, "format": _FORMAT}
+        meta["image"] = list(self.silhouettes.shape[1:])
+        np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PoseDataset:
         try:
             with np.load(path, allow_pickle=False) as stored:
                 meta = json.loads(str(stored["meta"]))
-                arrays = {k: stored[k] for k in _ARRAYS}
+                arrays = {k: stored[k] for k in _ARRAYS if k != "silhouettes"}
+                width = meta["image"][1]
+                bits = np.unpackbits(stored["silhouette_bits"], axis=-1, count=width)
+                arrays["silhouettes"] = bits * np.uint8(255)
         except (OSError, KeyError, ValueError) as error:
             raise ValueError(f"{path}: not a readable PoseDataset file ({error})") from error
         if meta.get("format") != _FORMAT:
@@ -173,3 +179,43 @@ def _cache_key(env: SilhouettePoseEnv, selections: list[np.ndarray], rng: int | 
         repr(sorted((k, repr(v)) for k, v in env_kwargs.items() if k not in ("corruption", "camera"))).encode()
     )
     return digest.hexdigest()[:20]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """``python -m sma_env.dataset``: build (or load from the cache) a training set and report it."""
+    import argparse
+    import time
+
+    parser = argparse.ArgumentParser(prog="python -m sma_env.dataset", description=main.__doc__)
+    parser.add_argument(
+        "clips", nargs="*", help="built-in names, .bvh files or folders (default: the built-in library)"
+    )
+    parser.add_argument("--views", type=int, default=32, help="viewpoints, a ring of this many azimuths (default 32)")
+    parser.add_argument("--frames-per-clip", type=int, default=None, help="at most this many frames of each clip")
+    parser.add_argument("--frame-step", type=int, default=1, help="keep every n-th frame")
+    parser.add_argument("--corruption", default=None, help="a corruption preset: mild, moderate, severe")
+    parser.add_argument("--cache-dir", default=None, help=f"cache folder (default {default_cache_dir()})")
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    data = build_dataset(
+        args.clips or None,
+        args.views,
+        frame_step=args.frame_step,
+        max_frames_per_clip=args.frames_per_clip,
+        cache_dir=args.cache_dir,
+        corruption=args.corruption,
+    )
+    summary = {
+        "pairs": len(data),
+        "clips": len(data.clip_names),
+        "views": len(data.viewpoints),
+        "pose_dim": data.poses.shape[1],
+        "image": list(data.silhouettes.shape[1:]),
+        "seconds": round(time.perf_counter() - start, 2),
+    }
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -54,7 +54,7 @@ def _row(tiles: list[np.ndarray], label: str) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_env.preview", description=__doc__.split("\n")[0])
-    parser.add_argument("clip", help="a built-in clip name (walk, run, ...) or a .bvh file")
+    parser.add_argument("clip", nargs="?", default="walk", help="a built-in clip name or a .bvh file (default walk)")
     parser.add_argument("--out", default="sheet.png", help="PNG file to write (default sheet.png)")
     parser.add_argument("--views", type=int, default=8, help="viewpoints (a ring of this many azimuths)")
     parser.add_argument("--frames", type=int, default=8, help="frames per row, evenly spaced")

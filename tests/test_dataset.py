@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+from conftest import DAZ_WALK, needs_mocap
+
+from sma_env.dataset import PoseDataset, build_dataset
+
+
+def test_builds_frames_times_views(tmp_path):
+    data = build_dataset(["walk", "squat"], 4, max_frames_per_clip=6, cache_dir=tmp_path, progress=False)
+    assert len(data) == 2 * 6 * 4
+    assert data.silhouettes.shape == (48, 128, 64) and data.silhouettes.dtype == np.uint8
+    assert data.poses.shape == (48, 56) and data.joints_3d.shape == (48, 15, 3)
+    assert data.clip_names == ("walk", "squat") and data.pose_layout[0] == "heading.cos"
+    np.testing.assert_array_equal(np.bincount(data.views), [12, 12, 12, 12])
+    assert (data.silhouettes > 0).sum(axis=(1, 2)).min() > 150
+    # One frame seen from two azimuths: the same joint angles, headings a quarter turn apart.
+    a, b = (np.flatnonzero((data.clips == 0) & (data.frames == 0) & (data.views == v))[0] for v in (0, 1))
+    np.testing.assert_allclose(data.poses[a, 2:], data.poses[b, 2:])
+    heading = np.arctan2(data.poses[[a, b], 1], data.poses[[a, b], 0])
+    assert np.degrees(np.mod(heading[0] - heading[1], 2 * np.pi)) == pytest.approx(90.0)
+
+
+def test_cache_is_keyed_by_inputs(tmp_path):
+    first = build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    files = list(tmp_path.glob("dataset-*.npz"))
+    assert len(files) == 1
+    again = build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    np.testing.assert_array_equal(again.silhouettes, first.silhouettes)
+    np.testing.assert_array_equal(again.poses, first.poses)
+    assert len(list(tmp_path.glob("dataset-*.npz"))) == 1  # read from the cache, not rebuilt
+    build_dataset(["walk"], 3, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False, corruption="mild")
+    assert len(list(tmp_path.glob("dataset-*.npz"))) == 3
+
+
+def test_corrupted_cache_file_is_a_clear_error(tmp_path):
+    path = tmp_path / "broken.npz"
+    path.write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="broken.npz: not a readable PoseDataset"):
+        PoseDataset.load(path)
+
+
+def test_bad_selection_raises():
+    with pytest.raises(ValueError, match="frame_step must be a positive"):
+        build_dataset(["walk"], 2, frame_step=0, cache_dir="", progress=False)
+    with pytest.raises(ValueError, match="max_frames_per_clip must be positive"):
+        build_dataset(["walk"], 2, max_frames_per_clip=0, cache_dir="", progress=False)
+
+
+@needs_mocap
+def test_from_a_cmu_file(tmp_path):
+    data = build_dataset([str(DAZ_WALK)], 2, frame_step=20, cache_dir="", progress=False)
+    assert data.poses.shape[1] == 2 + 3 * 43 and len(data) == 2 * 4

@@ -1,0 +1,141 @@
+"""Validation of the value types and configuration: every error names what was expected."""
+
+import numpy as np
+import pytest
+
+from sma_env import CameraConfig, Clip, SilhouettePoseEnv, Skeleton, builtin_clip, ring_viewpoints
+from sma_env.camera import CameraPose, Viewpoint, look_at, sphere_viewpoints
+from sma_env.env import resolve_clips, resolve_viewpoints
+
+
+def _skeleton(**change):
+    fields = dict(
+        names=("root", "knee"),
+        parents=[-1, 0],
+        offsets=[[0, 0, 0], [0, -1, 0]],
+        rotation_orders=("ZXY", "ZXY"),
+        end_offsets=[[0, -1, 0]],
+        end_parents=[1],
+    )
+    fields.update(change)
+    return Skeleton(**fields)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (dict(names=("a", "a")), "names must be unique"),
+        (dict(parents=[-1, 1]), "ordered parents first"),
+        (dict(parents=[0, 0]), "ordered parents first"),
+        (dict(offsets=[[0, 0, 0]]), r"offsets \(J, 3\)"),
+        (dict(rotation_orders=("ZXY", "ZZY")), "permutation of 'XYZ'"),
+        (dict(offsets=[[0, 0, 0], [0, np.nan, 0]]), "offsets must be finite"),
+        (dict(end_parents=[5]), "end_parents must name one joint"),
+    ],
+)
+def test_bad_skeletons(change, match):
+    with pytest.raises(ValueError, match=match):
+        _skeleton(**change)
+
+
+def test_skeleton_lookups():
+    skeleton = _skeleton()
+    assert skeleton.index("knee") == 1 and skeleton.children(0) == [1]
+    with pytest.raises(ValueError, match="has no joint 'ankle'"):
+        skeleton.index("ankle")
+    with pytest.raises(ValueError, match="cannot find the joints"):
+        skeleton.landmarks()
+    with pytest.raises(ValueError, match=r"rotations of shape \(\.\.\., 2, 3\)"):
+        skeleton.local_matrices(np.zeros((4, 3, 3)))
+
+
+def test_euler_matrices_follow_the_intrinsic_convention():
+    from scipy.spatial.transform import Rotation
+
+    skeleton = _skeleton(rotation_orders=("ZXY", "YXZ"))
+    angles = np.random.default_rng(0).uniform(-180, 180, (50, 2, 3))
+    mats = skeleton.local_matrices(angles)
+    np.testing.assert_allclose(
+        mats[:, 0], Rotation.from_euler("ZXY", angles[:, 0], degrees=True).as_matrix(), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        mats[:, 1], Rotation.from_euler("YXZ", angles[:, 1], degrees=True).as_matrix(), atol=1e-12
+    )
+    np.testing.assert_allclose(skeleton.local_matrices(skeleton.euler_from_matrices(mats)), mats, atol=1e-9)
+
+
+def test_bad_clips():
+    skeleton = _skeleton()
+    with pytest.raises(ValueError, match=r"root_positions must be \(T, 3\)"):
+        Clip("c", skeleton, np.zeros((0, 3)), np.zeros((0, 2, 3)), 30)
+    with pytest.raises(ValueError, match=r"rotations must be \(T, J, 3\) = \(2, 2, 3\)"):
+        Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 3, 3)), 30)
+    with pytest.raises(ValueError, match="must be finite"):
+        Clip("c", skeleton, np.full((2, 3), np.inf), np.zeros((2, 2, 3)), 30)
+    with pytest.raises(ValueError, match="frame_rate must be positive"):
+        Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 2, 3)), 0)
+    clip = Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 2, 3)), 30)
+    with pytest.raises(ValueError, match="select nothing"):
+        clip.slice(5)
+    with pytest.raises(ValueError, match="frame_rate must be positive"):
+        clip.resampled(-1)
+
+
+def test_resampling_interpolates_rotations():
+    skeleton = _skeleton()
+    rotations = np.zeros((3, 2, 3))
+    rotations[:, 1, 1] = [0.0, 40.0, 80.0]  # the knee's X angle
+    clip = Clip("c", skeleton, np.zeros((3, 3)), rotations, 10).resampled(20)
+    assert clip.n_frames == 5
+    np.testing.assert_allclose(clip.rotations[:, 1, 1], [0, 20, 40, 60, 80], atol=1e-9)
+
+
+def test_viewpoints_and_camera():
+    ring = ring_viewpoints(4)
+    assert [v.azimuth for v in ring] == [0, 90, 180, 270]
+    np.testing.assert_allclose(Viewpoint(0).direction(), [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(Viewpoint(90).direction(), [1, 0, 0], atol=1e-12)
+    sphere = sphere_viewpoints(100)
+    elevations = np.array([v.elevation for v in sphere])
+    assert elevations.min() >= -30 and elevations.max() <= 75 and len(set(np.round(elevations))) > 20
+    position = np.array([0.0, -4.0, 1.0])
+    camera = CameraPose(position, look_at(position, [0, 0, 1]), 30.0, 128, 64)
+    np.testing.assert_allclose(camera.project(np.array([0, 0, 1.0])), [32, 64])
+    column, row = camera.project(np.array([0.1, 0, 1.2]))
+    assert column > 32 and row < 64  # right is +X seen from the front, up is the image's top
+    assert camera.bearing(np.zeros(3)) == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: ring_viewpoints(0), "at least one viewpoint"),
+        (lambda: sphere_viewpoints(10, 20, 10), "min_elevation < max_elevation"),
+        (lambda: CameraConfig(distance=0), "distance must be positive"),
+        (lambda: CameraConfig(fovy=200), r"fovy must be in \(0, 180\)"),
+        (lambda: resolve_viewpoints("cube"), "expected viewpoints 'sphere'"),
+        (lambda: resolve_viewpoints([(1, 2, 3)]), "azimuth or"),
+        (lambda: resolve_viewpoints([]), "at least one viewpoint"),
+        (lambda: resolve_clips([], 30), "at least one clip"),
+        (lambda: resolve_clips(["no/such/file.bvh"], 30), "No such file|no/such/file.bvh"),
+        (lambda: SilhouettePoseEnv(clips=["walk"], image_size=(4, 4)), "at least 8 pixels"),
+    ],
+)
+def test_bad_configuration(call, match):
+    with pytest.raises((ValueError, FileNotFoundError), match=match):
+        call()
+
+
+def test_env_accepts_clip_objects_and_viewpoint_lists():
+    env = SilhouettePoseEnv(clips=builtin_clip("wave").resampled(15), viewpoints=[0, (45, 20)], frame_rate=15)
+    _, info = env.reset(seed=0, options={"view": 1})
+    assert info["camera"]["elevation_deg"] == 20 and env.clips[0].frame_rate == 15
+    with pytest.raises(ValueError, match=r"options\['frame'\]"):
+        env.reset(options={"frame": 10_000})
+    with pytest.raises(ValueError, match="pass rng="):
+        SilhouettePoseEnv(clips=["wave"], corruption="mild").render_frames(0, 0, [0])
+    with pytest.raises(ValueError, match="frame indices in"):
+        env.render_frames(0, 0, [-1])
+    with pytest.raises(RuntimeError, match="call reset"):
+        SilhouettePoseEnv(clips=["wave"]).step(np.zeros(56))
+    env.close()
