@@ -401,10 +401,13 @@ def _cycle_noise(cycles: np.ndarray, noise: float, rng: np.random.Generator) -> 
 
 
 def _euler_angles(
-    skeleton: Skeleton, channels: dict[str, np.ndarray], gain: np.ndarray, arm_swing: float
+    skeleton: Skeleton, channels: dict[str, np.ndarray], gain: np.ndarray, arm_swing: float, stride: float = 1.0
 ) -> np.ndarray:
     """(T, J, 3) ZXY angles from anatomical channels; the pelvis holds its body-frame tilt."""
     channels = {key: gain * values for key, values in channels.items()}
+    for key in channels:  # the legs' swing, before the feet are kept flat from it
+        if key.split(".")[0].removeprefix("left_").removeprefix("right_") in ("hip", "knee") and key.endswith(".flex"):
+            channels[key] = stride * channels[key]
     for side in _SIDES:  # flat feet: the foot's pitch is the sum of the pitches above it
         if f"{side}_ankle.flex" not in channels:
             zero = np.zeros_like(gain)
@@ -499,6 +502,7 @@ def make_clip(
     speed: float = 1.0,
     amplitude: float = 1.0,
     arm_swing: float = 1.0,
+    stride: float = 1.0,
     turn_rate: float | None = None,
     phase_noise: float = 0.05,
     rng: None | int | np.random.Generator = None,
@@ -513,6 +517,8 @@ def make_clip(
             scale with it; so does the ground a walk or run covers).
         amplitude: scales every joint excursion from the rest pose and a jump's height; in [0, 2].
         arm_swing: scales the arms' excursions on top of ``amplitude``; in [0, 2].
+        stride: scales hip and knee flexion on top of ``amplitude`` (longer or shorter steps,
+            deeper or shallower squats and kicks); in [0, 2].
         turn_rate: heading change in degrees per second, positive to the left (default: the
             motion's own, nonzero only for ``walk_circle`` and ``turn``). Walking with a turn
             rate follows a circle (``walk_circle``: an outward spiral).
@@ -542,6 +548,7 @@ def make_clip(
     speed = _check("speed", speed, 1e-9, inf, "a positive multiple of the natural tempo (1 = natural)")
     amplitude = _check("amplitude", amplitude, 0, 2, "between 0 and 2 (1 = natural)")
     arm_swing = _check("arm_swing", arm_swing, 0, 2, "between 0 and 2 (1 = natural)")
+    stride = _check("stride", stride, 0, 2, "between 0 and 2 (1 = natural)")
     turn_rate = style.turn_rate if turn_rate is None else turn_rate
     turn_rate = _check("turn_rate", turn_rate, -inf, inf, "finite")
     phase_noise = _check("phase_noise", phase_noise, 0, 0.2, "between 0 and 0.2 cycles")
@@ -552,7 +559,7 @@ def make_clip(
     cycle_hz = style.cycle_hz * speed
     phase, gain = _cycle_noise(cycle_hz * times, phase_noise, rng)
     gain = amplitude * gain
-    angles = _euler_angles(skeleton, style.pose(phase, turn_rate / cycle_hz), gain, arm_swing)
+    angles = _euler_angles(skeleton, style.pose(phase, turn_rate / cycle_hz), gain, arm_swing, stride)
     heading = _heading(times, turn_rate, style.spiral)
     # The root turns by the heading about the vertical, above its own bend, lean and twist.
     body = Rotation.from_euler(_ORDER, angles[:, 0], degrees=True)

@@ -23,7 +23,15 @@ from sma_env import metrics
 from sma_env.body import BVH_TO_WORLD, build_body, skeleton_qpos
 from sma_env.builtin import BUILTIN_NAMES, builtin_clips
 from sma_env.bvh import load_bvh
-from sma_env.camera import CameraConfig, CameraPose, Viewpoint, look_at, ring_viewpoints, sphere_viewpoints
+from sma_env.camera import (
+    CameraConfig,
+    CameraPose,
+    Viewpoint,
+    look_at,
+    ring_and_elevation_viewpoints,
+    ring_viewpoints,
+    sphere_viewpoints,
+)
 from sma_env.clip import Clip
 from sma_env.corruption import Corruption
 from sma_env.pose import PoseCodec
@@ -78,14 +86,16 @@ def _builtin_library(frame_rate: float) -> dict[str, Clip]:
 
 def resolve_viewpoints(viewpoints: Any) -> tuple[Viewpoint, ...]:
     """Viewpoints from None (the thesis' 32 azimuths), a count (a ring of that many), ``"sphere"``
-    (64 directions over the view sphere), or a sequence of Viewpoints, azimuths (degrees) or
-    (azimuth, elevation) pairs."""
+    (64 directions over the view sphere), ``"elevations"`` (rings of 32 at 0, 15 and 30 degrees),
+    or a sequence of Viewpoints, azimuths (degrees) or (azimuth, elevation) pairs."""
     if viewpoints is None:
         return ring_viewpoints(32)
     if isinstance(viewpoints, str):
         if viewpoints == "sphere":
             return sphere_viewpoints()
-        raise ValueError(f"expected viewpoints 'sphere', a count or a list, got {viewpoints!r}")
+        if viewpoints == "elevations":
+            return ring_and_elevation_viewpoints()
+        raise ValueError(f"expected viewpoints 'sphere', 'elevations', a count or a list, got {viewpoints!r}")
     if isinstance(viewpoints, (int, np.integer)):
         return ring_viewpoints(int(viewpoints))
     resolved = []

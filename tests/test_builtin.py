@@ -235,6 +235,8 @@ def test_walk_moves_the_root_forward_where_the_body_faces(clips):
     assert np.ptp(heading) < np.radians(15)
     faster = make_clip("walk", speed=1.5, rng=0)
     assert faster.root_positions[-1, 2] > 1.3 * travel[2]
+    longer = make_clip("walk", stride=1.5, rng=0)  # the same cadence, longer steps
+    assert longer.root_positions[-1, 2] > 1.2 * travel[2]
 
 
 def test_walk_circle_turns_more_than_half_a_turn_along_its_path(clips):
@@ -315,6 +317,7 @@ def test_unknown_names_are_rejected_with_the_known_ones():
         ({"speed": -0.5}, r"speed must be a positive multiple of the natural tempo"),
         ({"amplitude": 3.0}, r"amplitude must be between 0 and 2"),
         ({"arm_swing": -0.1}, r"arm_swing must be between 0 and 2"),
+        ({"stride": 2.5}, r"stride must be between 0 and 2"),
         ({"turn_rate": float("inf")}, r"turn_rate must be finite"),
         ({"phase_noise": 0.5}, r"phase_noise must be between 0 and 0.2"),
         ({"duration": float("nan")}, r"duration must be a positive number of seconds, got nan"),
@@ -326,6 +329,7 @@ def test_unknown_names_are_rejected_with_the_known_ones():
         "speed",
         "amplitude",
         "arm-swing",
+        "stride",
         "turn-rate",
         "phase-noise",
         "nan",

@@ -95,6 +95,7 @@ def test_viewpoints_and_camera():
     assert [v.azimuth for v in ring] == [0, 90, 180, 270]
     np.testing.assert_allclose(Viewpoint(0).direction(), [0, -1, 0], atol=1e-12)
     np.testing.assert_allclose(Viewpoint(90).direction(), [1, 0, 0], atol=1e-12)
+    assert len(resolve_viewpoints("elevations")) == 96 and resolve_viewpoints("elevations")[-1].elevation == 30
     sphere = sphere_viewpoints(100)
     elevations = np.array([v.elevation for v in sphere])
     assert elevations.min() >= -30 and elevations.max() <= 75 and len(set(np.round(elevations))) > 20
