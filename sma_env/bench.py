@@ -5,8 +5,9 @@
 
 The env's step is split into kinematics (``mj_kinematics`` and camera placement), rendering
 (scene update and segmentation render) and the rest (scoring the action, info, bookkeeping).
-The bare loop poses the same model with the same qpos sequence and renders it by segmentation
-with the same scene options: the floor of what any env built on ``mujoco.Renderer`` can cost.
+The bare loop replays the very frames the env rendered (qpos and camera) on the same model and
+renders them by segmentation with the same scene options: the floor of what any env built on
+``mujoco.Renderer`` can cost.
 Both are timed in the same process, interleaved in rounds so that a busy machine slows both.
 The last line printed is a JSON object with the figures.
 """
@@ -24,10 +25,10 @@ from sma_env.env import SilhouettePoseEnv
 
 
 class _Timer:
-    """Wraps a method and adds its wall time to a running total."""
+    """Wraps a method, adds its wall time to a running total and keeps its arguments."""
 
-    def __init__(self, function):
-        self.function, self.seconds = function, 0.0
+    def __init__(self, function, keep: bool = False):
+        self.function, self.seconds, self.calls = function, 0.0, [] if keep else None
 
     def __call__(self, *args, **kwargs):
         start = time.perf_counter()
@@ -35,12 +36,15 @@ class _Timer:
             return self.function(*args, **kwargs)
         finally:
             self.seconds += time.perf_counter() - start
+            if self.calls is not None:
+                self.calls.append(tuple(np.array(a, copy=True) if isinstance(a, np.ndarray) else a for a in args))
 
 
-def time_env(env: SilhouettePoseEnv, steps: int, seed: int) -> dict[str, float]:
-    """Mean milliseconds per step of an ``env.step`` loop whose agent returns the last truth."""
+def time_env(env: SilhouettePoseEnv, steps: int, seed: int) -> tuple[dict[str, float], list]:
+    """Mean milliseconds per step of an ``env.step`` loop whose agent returns the last truth,
+    and the (qpos, camera) of every frame it rendered."""
     renderer = env._renderer
-    kinematics, render = _Timer(renderer.set_pose), _Timer(renderer.silhouette)
+    kinematics, render = _Timer(renderer.set_pose, keep=True), _Timer(renderer.silhouette)
     renderer.set_pose, renderer.silhouette = kinematics, render
     try:
         _, info = env.reset(seed=seed)
@@ -56,17 +60,19 @@ def time_env(env: SilhouettePoseEnv, steps: int, seed: int) -> dict[str, float]:
     finally:
         del renderer.set_pose, renderer.silhouette
     per_step = 1000 * total / count
+    # Frames rendered by reset are not in the step total: leave them out of the split too.
+    per_frame = count / len(kinematics.calls)
     return {
         "step_ms": per_step,
-        "kinematics_ms": 1000 * kinematics.seconds / count,
-        "render_ms": 1000 * render.seconds / count,
-        "rest_ms": per_step - 1000 * (kinematics.seconds + render.seconds) / count,
-    }
+        "kinematics_ms": 1000 * kinematics.seconds * per_frame / count,
+        "render_ms": 1000 * render.seconds * per_frame / count,
+        "rest_ms": per_step - 1000 * (kinematics.seconds + render.seconds) * per_frame / count,
+    }, kinematics.calls
 
 
-def time_bare_renderer(env: SilhouettePoseEnv, steps: int) -> float:
+def time_bare_renderer(env: SilhouettePoseEnv, frames: list) -> float:
     """Mean milliseconds per frame of setting qpos and camera, ``mj_kinematics`` and a
-    segmentation render, over the frames and cameras of the episode ``reset(seed=0)`` plays."""
+    segmentation render, replaying the (qpos, camera) frames that ``time_env`` rendered."""
     model = env.body.model
     data = mujoco.MjData(model)
     quality = model.vis.quality
@@ -76,24 +82,21 @@ def time_bare_renderer(env: SilhouettePoseEnv, steps: int) -> float:
     option = mujoco.MjvOption()
     option.geomgroup[:] = 0
     option.geomgroup[2] = 1
-    env.reset(seed=0)
-    qpos, cameras = env._episode["qpos"], env._episode["cameras"]
-    positions = np.array([c.position for c in cameras])
-    quats = np.array([_quat(c.rotation) for c in cameras])
-    index = env.body.qpos_index()
+    qpos = [q for q, _ in frames]
+    positions = [c.position for _, c in frames]
+    quats = [_quat(c.rotation) for _, c in frames]
     camera = model.camera("view").id
     start = time.perf_counter()
-    for i in range(steps):
-        t = i % len(qpos)
-        data.qpos[index] = qpos[t]
-        model.cam_pos[camera], model.cam_quat[camera] = positions[t], quats[t]
+    for q, position, quat in zip(qpos, positions, quats):
+        data.qpos[:] = q
+        model.cam_pos[camera], model.cam_quat[camera] = position, quat
         mujoco.mj_kinematics(model, data)
         mujoco.mj_camlight(model, data)
         renderer.update_scene(data, camera=camera, scene_option=option)
         renderer.render()
     seconds = time.perf_counter() - start
     renderer.close()
-    return 1000 * seconds / steps
+    return 1000 * seconds / len(frames)
 
 
 def _quat(matrix: np.ndarray) -> np.ndarray:
@@ -106,16 +109,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_env.bench", description=__doc__.split("\n")[0])
     parser.add_argument("--clip", default="walk", help="a built-in clip name or a .bvh file (default walk)")
     parser.add_argument("--steps", type=int, default=300, help="steps per round (default 300)")
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the best is reported")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds; the best is reported (default 5)")
     args = parser.parse_args(argv)
     env = SilhouettePoseEnv(clips=[args.clip])
     env.reset(seed=0)
     env.step(env.reset(seed=0)[1]["pose"].astype(np.float32))  # warm up: make the GL context
-    time_bare_renderer(env, 20)
     env_rounds, bare_rounds = [], []
-    for _ in range(args.rounds):
-        env_rounds.append(time_env(env, args.steps, seed=0))
-        bare_rounds.append(time_bare_renderer(env, args.steps))
+    for round_ in range(args.rounds):
+        figures, frames = time_env(env, args.steps, seed=round_)
+        env_rounds.append(figures)
+        bare_rounds.append(time_bare_renderer(env, frames))
     best = min(env_rounds, key=lambda r: r["step_ms"])
     bare = min(bare_rounds)
     figures = {

@@ -314,31 +314,29 @@ class SilhouettePoseEnv(gym.Env):
         t = episode["frame"] if frame is None else frame
         estimate = self.codec.validate(action, "action", single=True)
         truth = episode["poses"][t : t + 1]
-        root, camera = episode["root"][t], episode["cameras"][t]
-        # The truth goes through the very computation the estimate does, so that returning
-        # info["pose"] scores exactly zero, not a rounding error away from it.
-        estimated, true = (self._markers_of(pose, t) for pose in (estimate, truth))
-        estimated_angles, true_angles = self.codec.angles(estimate[0]), self.codec.angles(truth[0])
+        # Estimate and truth go through one computation, as the two rows of one batch, so that
+        # returning info["pose"] scores exactly zero rather than a rounding error away from it.
+        poses = np.concatenate([estimate, truth])
+        local = self.codec.decode(poses, np.repeat(episode["bearing"][t], 2), checked=True)
+        positions, _ = self.skeleton.forward_kinematics(
+            np.repeat(episode["root"][t : t + 1], 2, axis=0),
+            local_matrices=local,
+            root_matrix=BVH_TO_WORLD,
+            scale=self.body.scale,
+        )
+        markers = positions[:, self._markers]
+        pixels = episode["cameras"][t].project(markers)
+        angles = self.codec.angles(poses)
         mask = self.codec.scored_angles
+        root = episode["root"][t]
         return {
-            "angle_error_deg": float(metrics.angle_error_deg(estimated_angles, true_angles, mask)),
-            "angle_rms_deg": float(metrics.angle_rms_deg(estimated_angles, true_angles, mask)),
-            "mpjpe_mm": float(metrics.mpjpe_mm(estimated - root, true - root)),
+            "angle_error_deg": float(metrics.angle_error_deg(angles[0], angles[1], mask)),
+            "angle_rms_deg": float(metrics.angle_rms_deg(angles[0], angles[1], mask)),
+            "mpjpe_mm": float(metrics.mpjpe_mm(markers[0] - root, markers[1] - root)),
             "marker_error_pct_height": float(
-                metrics.marker_error_pct_height(
-                    camera.project(estimated), camera.project(true), episode["height_px"][t]
-                )
+                metrics.marker_error_pct_height(pixels[0], pixels[1], episode["height_px"][t])
             ),
         }
-
-    def _markers_of(self, pose: np.ndarray, t: int) -> np.ndarray:
-        """World positions (K, 3) of the scored joints of a (1, D) pose at frame t's root and camera."""
-        episode = self._episode
-        local = self.codec.decode(pose, episode["bearing"][t : t + 1], checked=True)
-        positions, _ = self.skeleton.forward_kinematics(
-            episode["root"][t : t + 1], local_matrices=local, root_matrix=BVH_TO_WORLD, scale=self.body.scale
-        )
-        return positions[0, self._markers]
 
     def render_frames(
         self, clip: int | str, view: int, frames: np.ndarray | None = None, rng: np.random.Generator | None = None

@@ -36,11 +36,13 @@ def test_check_env_passes():
     env.close()
 
 
-def test_returning_the_last_truth_scores_exactly_zero(walk_env):
-    _, info = walk_env.reset(seed=3)
-    for _ in range(10):
+@pytest.mark.parametrize("clip", ["walk", "run"])
+def test_returning_the_last_truth_scores_exactly_zero(walk_env, clip):
+    _, info = walk_env.reset(seed=3, options={"clip": clip})
+    done = False
+    while not done:
         previous = info
-        _, reward, terminated, truncated, info = walk_env.step(previous["pose"])
+        _, reward, done, truncated, info = walk_env.step(previous["pose"])
         assert reward == 0.0
         for key in ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "marker_error_pct_height"):
             assert info[key] == 0.0, key

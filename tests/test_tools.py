@@ -1,0 +1,32 @@
+"""The command-line tools run end to end (their figures are benchmarks, not asserted here)."""
+
+import json
+
+import cv2
+from conftest import DAZ_WALK, needs_mocap
+
+from sma_env import bench, preview
+
+
+def test_preview_writes_a_contact_sheet(tmp_path, capsys):
+    out = tmp_path / "sheet.png"
+    summary = preview.main(["walk", "--out", str(out), "--views", "2", "--frames", "3"])
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape[:2] == tuple(summary["size"])
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["clip"] == "walk"
+    # Three rows (two viewpoints and the shaded row), each with some white silhouette or body.
+    assert (image > 200).any(axis=2).sum() > 1000
+
+
+@needs_mocap
+def test_preview_of_a_cmu_file(tmp_path):
+    summary = preview.main([str(DAZ_WALK), "--out", str(tmp_path / "cmu.png"), "--views", "1", "--frames", "2"])
+    assert summary["clip"] == "cmu_07_01_walk"
+
+
+def test_bench_ends_with_its_json_figures(capsys):
+    figures = bench.main(["--steps", "5", "--rounds", "1"])
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last == figures
+    for key in ("env_steps_per_s", "kinematics_ms", "render_ms", "rest_ms", "bare_renderer_ms", "env_over_bare"):
+        assert last[key] > 0
