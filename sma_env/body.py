@@ -217,16 +217,18 @@ def _add_skeleton(world, skeleton: Skeleton, scale: float, stature: float, prefi
             body.add_joint(name=prefix + name, type=mujoco.mjtJoint.mjJNT_BALL)
         bodies.append(body)
     capsule = dict(type=mujoco.mjtGeom.mjGEOM_CAPSULE, group=group, rgba=rgba, contype=0, conaffinity=0)
-    for j in range(1, len(names)):
-        parent = skeleton.parents[j]
-        radius = bone_radius(names[j], names[parent]) * stature
-        if radius > 0 and np.linalg.norm(offsets[j]) > _MIN_BONE and not _is_head(skeleton, parent):
-            bodies[parent].add_geom(fromto=[0, 0, 0, *offsets[j]], size=[radius, 0, 0], **capsule)
-    for tip, parent in zip(skeleton.end_offsets * scale, skeleton.end_parents):
-        radius = end_site_radius(names[parent]) * stature
-        if radius > 0 and np.linalg.norm(tip) > _MIN_BONE and not _is_head(skeleton, parent):
-            bodies[parent].add_geom(fromto=[0, 0, 0, *tip], size=[radius, 0, 0], **capsule)
     head = _head_index(skeleton)
+    # Bones from the head (to eyes, to the top of the skull) are inside the head capsule.
+    bones = [
+        (int(skeleton.parents[j]), offsets[j], bone_radius(names[j], names[skeleton.parents[j]]))
+        for j in range(1, len(names))
+    ]
+    bones += [
+        (int(p), tip, end_site_radius(names[p])) for tip, p in zip(skeleton.end_offsets * scale, skeleton.end_parents)
+    ]
+    for parent, tip, radius in bones:
+        if radius > 0 and np.linalg.norm(tip) > _MIN_BONE and parent != head:
+            bodies[parent].add_geom(fromto=[0, 0, 0, *tip], size=[radius * stature, 0, 0], **capsule)
     if head is not None:
         up = offsets[head] / max(np.linalg.norm(offsets[head]), _MIN_BONE)
         start, end = up * _HEAD_FROM * stature, up * _HEAD_TO * stature
@@ -238,10 +240,6 @@ def _head_index(skeleton: Skeleton) -> int | None:
         return skeleton.landmarks()["head"]
     except ValueError:
         return None
-
-
-def _is_head(skeleton: Skeleton, joint: int) -> bool:
-    return joint == _head_index(skeleton)
 
 
 def _quat(matrix: np.ndarray) -> np.ndarray:

@@ -205,8 +205,8 @@ class SilhouettePoseEnv(gym.Env):
 
     # -- geometry ------------------------------------------------------------------------------
 
-    def _world_kinematics(self, clip: Clip, local_matrices: np.ndarray, root: np.ndarray):
-        """World positions (T, J + E, 3) of a clip's joints and end sites, root at ``root``."""
+    def _world_kinematics(self, local_matrices: np.ndarray, root: np.ndarray) -> np.ndarray:
+        """World positions (T, J + E, 3) of the joints and end sites, the root at ``root``."""
         positions, _ = self.skeleton.forward_kinematics(
             root, local_matrices=local_matrices, root_matrix=BVH_TO_WORLD, scale=self.body.scale, with_end_sites=True
         )
@@ -215,7 +215,7 @@ class SilhouettePoseEnv(gym.Env):
     def _ground_height(self, clip: Clip) -> float:
         """World height of the clip's lowest point, which the floor is put under."""
         root = clip.root_positions @ BVH_TO_WORLD.T * self.body.scale
-        positions = self._world_kinematics(clip, self.skeleton.local_matrices(clip.rotations), root)
+        positions = self._world_kinematics(self.skeleton.local_matrices(clip.rotations), root)
         return float(positions[..., 2].min())
 
     def _start_episode(self, clip_index: int, view_index: int) -> None:
@@ -232,7 +232,7 @@ class SilhouettePoseEnv(gym.Env):
         cameras = [CameraPose(t + offset, rotation, self.camera_config.fovy, *self.image_size) for t in target]
         bearing = np.array([camera.bearing(r) for camera, r in zip(cameras, root)])
         local = self.skeleton.local_matrices(clip.rotations)
-        positions = self._world_kinematics(clip, local, root)[:, self._markers]
+        positions = self._world_kinematics(local, root)[:, self._markers]
         depth = np.array([-(r - c.position) @ c.rotation[:, 2] for c, r in zip(cameras, root)])
         self._episode = {
             "clip": clip_index,
