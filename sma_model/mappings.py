@@ -1,0 +1,337 @@
+"""The Specialized Mappings Architecture: M maps from inputs to outputs, learned together by EM.
+
+Each map k is a one-hidden-layer perceptron phi_k (sigmoid hidden units, linear outputs) with a
+prior lambda_k and an output covariance Sigma_k, so p(y | x, k) = N(y; phi_k(x), Sigma_k)
+(thesis ch. 3, case 2). EM alternates a log-space E-step (eq. 3.7) whose responsibilities are
+annealed, r <- r^(1/T) renormalised with T decaying exponentially (eq. 3.17), and an M-step
+(eqs. 3.14-3.16): priors and covariances in closed form, map weights by a few optimiser steps on
+the responsibility-weighted, Sigma-whitened squared error over random mini-batches (the partial
+M-step). All M maps are one batched torch module; numpy goes in and out.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+
+class ConvergenceWarning(UserWarning):
+    """EM stopped at ``max_iter`` before its stopping rules were met."""
+
+
+class BatchedMaps(nn.Module):
+    """M one-hidden-layer perceptrons evaluated together: (n, d_in) -> (M, n, d_out)."""
+
+    def __init__(self, n_maps: int, n_inputs: int, n_hidden: int, n_outputs: int, generator: torch.Generator):
+        super().__init__()
+        scale_in, scale_hidden = 1.0 / math.sqrt(n_inputs), 1.0 / math.sqrt(n_hidden)
+        self.w_in = nn.Parameter(
+            torch.randn(n_maps, n_inputs, n_hidden, generator=generator, dtype=torch.float64) * scale_in * 2
+        )
+        self.b_in = nn.Parameter(torch.randn(n_maps, 1, n_hidden, generator=generator, dtype=torch.float64))
+        self.w_out = nn.Parameter(
+            torch.randn(n_maps, n_hidden, n_outputs, generator=generator, dtype=torch.float64) * scale_hidden
+        )
+        self.b_out = nn.Parameter(torch.zeros(n_maps, 1, n_outputs, dtype=torch.float64))
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        hidden = torch.sigmoid(torch.einsum("ni,mih->mnh", inputs, self.w_in) + self.b_in)
+        return torch.bmm(hidden, self.w_out) + self.b_out
+
+
+@dataclass
+class _Standardiser:
+    mean: np.ndarray
+    scale: np.ndarray
+
+    @classmethod
+    def fit(cls, data: np.ndarray) -> _Standardiser:
+        scale = data.std(axis=0)
+        return cls(data.mean(axis=0), np.where(scale > 1e-12, scale, 1.0))
+
+    def forward(self, data: np.ndarray) -> np.ndarray:
+        return (data - self.mean) / self.scale
+
+    def inverse(self, data: np.ndarray) -> np.ndarray:
+        return data * self.scale + self.mean
+
+
+def _as_2d(name: str, array: np.ndarray) -> np.ndarray:
+    array = np.asarray(array, dtype=np.float64)
+    if array.ndim == 1:
+        array = array[:, None]
+    if array.ndim != 2 or array.shape[0] == 0:
+        raise ValueError(f"expected {name} as an (n, d) array with n >= 1, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"expected finite {name}, got NaN or infinity")
+    return array
+
+
+class SpecializedMappings:
+    """Specialized maps from features to pose, learned by EM.
+
+    Args:
+        n_maps: M, the number of specialized maps.
+        n_hidden: hidden units per map.
+        max_iter: at most this many EM iterations (the thesis: 200).
+        m_step_iters: optimiser iterations per partial M-step (L-BFGS iterations, or Adam steps).
+        batch_size: points per M-step, drawn at random each iteration.
+        learning_rate: Adam's step size for the map weights (``optimizer="adam"``).
+        temperature: initial annealing temperature T_0 (1 turns annealing off).
+        temperature_decay: T_t = max(1, T_0 * decay^t).
+        tol: stop when the training log-likelihood changes by less than this fraction,
+            averaged over the last ``patience`` iterations (the thesis: 0.5 %).
+        patience: iterations averaged by both stopping rules (the thesis: 10).
+        validation_fraction: held-out share for the second stopping rule (0 disables it).
+        init: ``"outputs"`` (cluster the outputs, as the thesis' first system), ``"joint"``
+            (cluster inputs and outputs together) or ``"random"`` responsibilities.
+        n_init: EM restarts; the one with the best training log-likelihood is kept.
+        min_covar: added to each covariance's diagonal (in standardised units).
+        optimizer: ``"lbfgs"`` (with a strong Wolfe line search) or ``"adam"`` for the maps.
+        rng: seed or generator; the same seed gives the same model.
+
+    Attributes (after ``fit``):
+        priors_: (M,) lambda_k. covariances_: (M, d, d) Sigma_k in standardised output units.
+        log_likelihood_history_: training log-likelihood (mean per point) per iteration.
+        validation_history_: the same on the held-out points. n_iter_, converged_.
+    """
+
+    def __init__(
+        self,
+        n_maps: int = 15,
+        n_hidden: int = 15,
+        *,
+        max_iter: int = 200,
+        m_step_iters: int = 3,
+        batch_size: int = 256,
+        learning_rate: float = 0.03,
+        temperature: float = 10.0,
+        temperature_decay: float = 0.9,
+        tol: float = 0.005,
+        patience: int = 10,
+        validation_fraction: float = 0.1,
+        init: str = "outputs",
+        n_init: int = 1,
+        min_covar: float = 1e-6,
+        optimizer: str = "lbfgs",
+        rng: None | int | np.random.Generator = None,
+    ) -> None:
+        self.optimizer = optimizer
+        self.n_maps = n_maps
+        self.n_hidden = n_hidden
+        self.max_iter = max_iter
+        self.m_step_iters = m_step_iters
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.temperature = temperature
+        self.temperature_decay = temperature_decay
+        self.tol = tol
+        self.patience = patience
+        self.validation_fraction = validation_fraction
+        self.init = init
+        self.n_init = n_init
+        self.min_covar = min_covar
+        self.rng = rng
+
+    # -- fitting ---------------------------------------------------------------------------------
+
+    def _check_parameters(self) -> None:
+        for name in ("n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "patience", "n_init"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+        if not self.temperature >= 1:
+            raise ValueError(f"temperature must be at least 1, got {self.temperature}")
+        if not 0 < self.temperature_decay <= 1:
+            raise ValueError(f"temperature_decay must be in (0, 1], got {self.temperature_decay}")
+        if not 0 <= self.validation_fraction < 1:
+            raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
+        if self.optimizer not in ("lbfgs", "adam"):
+            raise ValueError(f"optimizer must be 'lbfgs' or 'adam', got {self.optimizer!r}")
+        if self.init not in ("outputs", "joint", "random"):
+            raise ValueError(f"init must be 'outputs', 'joint' or 'random', got {self.init!r}")
+
+    def fit(self, inputs: np.ndarray, outputs: np.ndarray) -> SpecializedMappings:
+        """Learn the maps from (n, d_in) inputs and (n, d_out) outputs; returns self."""
+        self._check_parameters()
+        inputs, outputs = _as_2d("inputs", inputs), _as_2d("outputs", outputs)
+        if len(inputs) != len(outputs):
+            raise ValueError(f"expected as many inputs as outputs, got {len(inputs)} and {len(outputs)}")
+        if len(inputs) < 2 * self.n_maps:
+            raise ValueError(f"expected at least {2 * self.n_maps} points for {self.n_maps} maps, got {len(inputs)}")
+        rng = np.random.default_rng(self.rng)
+        self.input_scaler_ = _Standardiser.fit(inputs)
+        self.output_scaler_ = _Standardiser.fit(outputs)
+        x, y = self.input_scaler_.forward(inputs), self.output_scaler_.forward(outputs)
+        order = rng.permutation(len(x))
+        n_held = int(round(self.validation_fraction * len(x)))
+        held, train = order[:n_held], order[n_held:]
+        best = None
+        for _ in range(self.n_init):
+            run = self._fit_once(x[train], y[train], x[held], y[held], rng)
+            if best is None or run["history"][-1] > best["history"][-1]:
+                best = run
+        self._maps = best["maps"]
+        self.priors_ = best["priors"]
+        self.covariances_ = best["covariances"]
+        self.log_likelihood_history_ = best["history"]
+        self.validation_history_ = best["validation"]
+        self.n_iter_ = len(best["history"])
+        self.converged_ = best["converged"]
+        self.n_inputs_, self.n_outputs_ = inputs.shape[1], outputs.shape[1]
+        if not self.converged_:
+            warnings.warn(
+                f"EM stopped after max_iter={self.max_iter} iterations without meeting its stopping rules; "
+                "raise max_iter or check the data",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        return self
+
+    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator)
+        optimiser = (
+            torch.optim.LBFGS(maps.parameters(), lr=1.0, max_iter=self.m_step_iters, line_search_fn="strong_wolfe")
+            if self.optimizer == "lbfgs"
+            else torch.optim.Adam(maps.parameters(), lr=self.learning_rate)
+        )
+        xt, yt = torch.from_numpy(x), torch.from_numpy(y)
+        responsibilities = self._initial_responsibilities(x, y, rng)
+        priors, covariances = self._closed_form_m_step(responsibilities, y, y[None].repeat(self.n_maps, 0))
+        history, validation, converged = [], [], False
+        annealed_at = None  # the stopping rules look at the iterations after annealing only
+        for iteration in range(self.max_iter):
+            # Partial M-step for the map weights, against the current responsibilities.
+            precision = torch.from_numpy(np.linalg.inv(covariances))
+            weights = torch.from_numpy(responsibilities)
+            for _ in range(1 if self.optimizer == "lbfgs" else self.m_step_iters):
+                batch = torch.from_numpy(rng.choice(len(x), size=min(self.batch_size, len(x)), replace=False))
+
+                def closure(batch=batch):
+                    errors = yt[batch][None] - maps(xt[batch])  # (M, b, d)
+                    whitened = torch.einsum("mbd,mde,mbe->mb", errors, precision, errors)
+                    loss = (weights[batch].T * whitened).sum() / len(batch)
+                    optimiser.zero_grad()
+                    loss.backward()
+                    return loss
+
+                optimiser.step(closure)
+            with torch.no_grad():
+                predictions = maps(xt).numpy()
+            priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
+            # E-step (eq. 3.7), in log space, then annealed (eq. 3.17).
+            log_joint = self._log_joint(y, predictions, priors, covariances)
+            log_total = np.logaddexp.reduce(log_joint, axis=1)
+            history.append(float(log_total.mean()))
+            temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
+            responsibilities = _softmax(log_joint / temperature)
+            if len(x_held):
+                with torch.no_grad():
+                    held = maps(torch.from_numpy(x_held)).numpy()
+                held_joint = self._log_joint(y_held, held, priors, covariances)
+                validation.append(float(np.logaddexp.reduce(held_joint, axis=1).mean()))
+            if temperature == 1.0:
+                annealed_at = iteration if annealed_at is None else annealed_at
+                if self._should_stop(history[annealed_at:], validation[annealed_at:]):
+                    converged = True
+                    break
+        return {
+            "maps": maps,
+            "priors": priors,
+            "covariances": covariances,
+            "history": history,
+            "validation": validation,
+            "converged": converged,
+        }
+
+    def _should_stop(self, history: list[float], validation: list[float]) -> bool:
+        k = self.patience
+        if len(history) <= k:
+            return False
+        changes = np.abs(np.diff(history[-k - 1 :])) / np.maximum(np.abs(history[-k - 1 : -1]), 1e-12)
+        if changes.mean() < self.tol:
+            return True
+        return len(validation) > k and np.mean(np.diff(validation[-k - 1 :])) < 0
+
+    def _initial_responsibilities(self, x: np.ndarray, y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if self.init == "random":
+            return rng.dirichlet(np.ones(self.n_maps), size=len(x))
+        data = y if self.init == "outputs" else np.hstack([x, y])
+        labels = _kmeans(data, self.n_maps, rng)
+        return np.eye(self.n_maps)[labels]
+
+    def _closed_form_m_step(self, responsibilities: np.ndarray, y: np.ndarray, predictions: np.ndarray):
+        """Priors (eq. 3.15) and covariances (eq. 3.16) given responsibilities (n, M)."""
+        totals = responsibilities.sum(axis=0) + 1e-12
+        priors = totals / totals.sum()
+        errors = y[None] - predictions  # (M, n, d)
+        covariances = np.einsum("nm,mnd,mne->mde", responsibilities, errors, errors) / totals[:, None, None]
+        covariances += self.min_covar * np.eye(y.shape[1])
+        return priors, covariances
+
+    @staticmethod
+    def _log_joint(y, predictions, priors, covariances) -> np.ndarray:
+        """(n, M) log lambda_k + log N(y_i; phi_k(x_i), Sigma_k)."""
+        d = y.shape[1]
+        cholesky = np.linalg.cholesky(covariances)  # (M, d, d)
+        errors = y[None] - predictions  # (M, n, d)
+        solved = np.linalg.solve(cholesky, errors.transpose(0, 2, 1))  # (M, d, n)
+        mahalanobis = np.sum(solved**2, axis=1).T  # (n, M)
+        log_det = 2 * np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
+        return np.log(priors) - 0.5 * (mahalanobis + log_det + d * np.log(2 * np.pi))
+
+    # -- inference -------------------------------------------------------------------------------
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "priors_"):
+            raise RuntimeError("this SpecializedMappings is not fitted yet: call fit(inputs, outputs) first")
+
+    def hypotheses(self, inputs: np.ndarray) -> np.ndarray:
+        """(n, M, d_out) the output of every map for every input, in output units."""
+        self._check_fitted()
+        inputs = _as_2d("inputs", inputs)
+        if inputs.shape[1] != self.n_inputs_:
+            raise ValueError(f"expected inputs with {self.n_inputs_} features, got {inputs.shape[1]}")
+        with torch.no_grad():
+            predictions = self._maps(torch.from_numpy(self.input_scaler_.forward(inputs))).numpy()
+        return self.output_scaler_.inverse(predictions.transpose(1, 0, 2))
+
+    def log_likelihood(self, inputs: np.ndarray, outputs: np.ndarray) -> float:
+        """Mean log p(y | x) per point, in standardised output units."""
+        hypotheses = self.hypotheses(inputs)
+        y = self.output_scaler_.forward(_as_2d("outputs", outputs))
+        predictions = self.output_scaler_.forward(hypotheses).transpose(1, 0, 2)
+        joint = self._log_joint(y, predictions, self.priors_, self.covariances_)
+        return float(np.logaddexp.reduce(joint, axis=1).mean())
+
+
+def _softmax(logits: np.ndarray) -> np.ndarray:
+    shifted = logits - logits.max(axis=1, keepdims=True)
+    weights = np.exp(shifted)
+    return weights / weights.sum(axis=1, keepdims=True)
+
+
+def _kmeans(data: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 50) -> np.ndarray:
+    """Labels (n,) of Lloyd's k-means with k-means++ seeding."""
+    centres = [data[rng.integers(len(data))]]
+    for _ in range(1, k):
+        distance = np.min(((data[:, None] - np.array(centres)[None]) ** 2).sum(-1), axis=1)
+        centres.append(
+            data[rng.choice(len(data), p=distance / distance.sum())]
+            if distance.sum() > 0
+            else data[rng.integers(len(data))]
+        )
+    centres = np.array(centres)
+    for _ in range(iterations):
+        labels = np.argmin(((data[:, None] - centres[None]) ** 2).sum(-1), axis=1)
+        updated = np.array([data[labels == j].mean(axis=0) if np.any(labels == j) else centres[j] for j in range(k)])
+        if np.allclose(updated, centres):
+            break
+        centres = updated
+    return labels

@@ -1,0 +1,61 @@
+"""The SMA's EM on small synthetic problems (the thesis-scale checks are benchmarks)."""
+
+import numpy as np
+import pytest
+
+from sma_model.mappings import SpecializedMappings
+
+
+def _two_lines(n, rng):
+    """One input, two outputs per input: y = 2x + 1 or y = -x (a one-to-many map)."""
+    x = rng.uniform(-1, 1, n)
+    branch = rng.integers(2, size=n)
+    return x, np.where(branch == 0, 2 * x + 1, -x)
+
+
+def test_recovers_two_known_linear_maps():
+    x, y = _two_lines(400, np.random.default_rng(0))
+    model = SpecializedMappings(2, 4, m_step_iters=20, init="joint", rng=0).fit(x, y)
+    grid = np.linspace(-0.9, 0.9, 7)
+    hypotheses = model.hypotheses(grid)[..., 0]  # (7, 2)
+    truth = np.stack([2 * grid + 1, -grid], axis=1)
+    # Each true line is matched by one map (in some order), to within a few hundredths.
+    errors = [np.abs(hypotheses[:, perm] - truth).max() for perm in ([0, 1], [1, 0])]
+    assert min(errors) < 0.05
+    np.testing.assert_allclose(model.priors_.sum(), 1.0)
+    assert model.log_likelihood(x, y) > 0.5  # far above a single Gaussian on y (about -1.4)
+
+
+def test_same_seed_same_model():
+    x, y = _two_lines(200, np.random.default_rng(1))
+    a = SpecializedMappings(2, 3, m_step_iters=5, max_iter=15, rng=7)
+    b = SpecializedMappings(2, 3, m_step_iters=5, max_iter=15, rng=7)
+    with pytest.warns(UserWarning, match="max_iter"):
+        a.fit(x, y)
+    with pytest.warns(UserWarning, match="max_iter"):
+        b.fit(x, y)
+    np.testing.assert_array_equal(a.hypotheses(x), b.hypotheses(x))
+    np.testing.assert_array_equal(a.covariances_, b.covariances_)
+    assert a.log_likelihood_history_ == b.log_likelihood_history_
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda m: m.hypotheses(np.zeros((3, 1))), "not fitted yet"),
+        (lambda m: m.fit(np.zeros((10, 1)), np.zeros((9, 1))), "as many inputs as outputs"),
+        (lambda m: m.fit(np.zeros((3, 1)), np.zeros((3, 1))), "at least 4 points"),
+        (lambda m: m.fit(np.full((10, 1), np.nan), np.zeros((10, 1))), "finite inputs"),
+    ],
+    ids=["unfitted", "lengths", "too-few", "nan"],
+)
+def test_bad_input(call, match):
+    with pytest.raises((ValueError, RuntimeError), match=match):
+        call(SpecializedMappings(2, 3))
+
+
+def test_bad_hyperparameters():
+    with pytest.raises(ValueError, match="n_maps must be a positive whole number"):
+        SpecializedMappings(0).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="init must be"):
+        SpecializedMappings(2, init="kmeans").fit(np.zeros((10, 1)), np.zeros((10, 1)))
