@@ -213,7 +213,7 @@ class SpecializedMappings:
             for _ in range(1 if self.optimizer == "lbfgs" else self.m_step_iters):
                 batch = torch.from_numpy(rng.choice(len(x), size=min(self.batch_size, len(x)), replace=False))
 
-                def closure(batch=batch):
+                def closure(batch=batch, precision=precision, weights=weights):
                     errors = yt[batch][None] - maps(xt[batch])  # (M, b, d)
                     whitened = torch.einsum("mbd,mde,mbe->mb", errors, precision, errors)
                     loss = (weights[batch].T * whitened).sum() / len(batch)
