@@ -11,6 +11,7 @@ M-step). All M maps are one batched torch module; numpy goes in and out.
 
 from __future__ import annotations
 
+import copy
 import math
 import warnings
 from dataclasses import dataclass
@@ -90,7 +91,7 @@ class SpecializedMappings:
         validation_fraction: held-out share for the second stopping rule (0 disables it).
         init: ``"outputs"`` (cluster the outputs, as the thesis' first system), ``"joint"``
             (cluster inputs and outputs together) or ``"random"`` responsibilities.
-        n_init: EM restarts; the one with the best training log-likelihood is kept.
+        n_init: EM restarts; the one with the best held-out (else training) log-likelihood is kept.
         min_covar: added to each covariance's diagonal (in standardised units).
         optimizer: ``"lbfgs"`` (with a strong Wolfe line search) or ``"adam"`` for the maps.
         rng: seed or generator; the same seed gives the same model.
@@ -99,6 +100,8 @@ class SpecializedMappings:
         priors_: (M,) lambda_k. covariances_: (M, d, d) Sigma_k in standardised output units.
         log_likelihood_history_: training log-likelihood (mean per point) per iteration.
         validation_history_: the same on the held-out points. n_iter_, converged_.
+        best_iteration_: the iteration whose parameters are kept: after annealing, the best
+            held-out log-likelihood (the training one when nothing is held out).
     """
 
     def __init__(
@@ -174,7 +177,7 @@ class SpecializedMappings:
         best = None
         for _ in range(self.n_init):
             run = self._fit_once(x[train], y[train], x[held], y[held], rng)
-            if best is None or run["history"][-1] > best["history"][-1]:
+            if best is None or run["score"] > best["score"]:
                 best = run
         self._maps = best["maps"]
         self.priors_ = best["priors"]
@@ -182,6 +185,7 @@ class SpecializedMappings:
         self.log_likelihood_history_ = best["history"]
         self.validation_history_ = best["validation"]
         self.n_iter_ = len(best["history"])
+        self.best_iteration_ = best["best_iteration"]
         self.converged_ = best["converged"]
         self.n_inputs_, self.n_outputs_ = inputs.shape[1], outputs.shape[1]
         if not self.converged_:
@@ -206,6 +210,7 @@ class SpecializedMappings:
         priors, covariances = self._closed_form_m_step(responsibilities, y, y[None].repeat(self.n_maps, 0))
         history, validation, converged = [], [], False
         annealed_at = None  # the stopping rules look at the iterations after annealing only
+        best = None
         for iteration in range(self.max_iter):
             # Partial M-step for the map weights, against the current responsibilities.
             precision = torch.from_numpy(np.linalg.inv(covariances))
@@ -238,16 +243,37 @@ class SpecializedMappings:
                 validation.append(float(np.logaddexp.reduce(held_joint, axis=1).mean()))
             if temperature == 1.0:
                 annealed_at = iteration if annealed_at is None else annealed_at
+                # Keep the parameters with the best held-out likelihood seen since annealing ended.
+                score = validation[-1] if validation else history[-1]
+                if best is None or score > best["score"]:
+                    best = {
+                        "score": score,
+                        "state": copy.deepcopy(maps.state_dict()),
+                        "priors": priors,
+                        "covariances": covariances,
+                        "iteration": iteration,
+                    }
                 if self._should_stop(history[annealed_at:], validation[annealed_at:]):
                     converged = True
                     break
+        if best is None:  # annealing never ended: keep the last parameters
+            best = {
+                "score": validation[-1] if validation else history[-1],
+                "state": maps.state_dict(),
+                "priors": priors,
+                "covariances": covariances,
+                "iteration": len(history) - 1,
+            }
+        maps.load_state_dict(best["state"])
         return {
             "maps": maps,
-            "priors": priors,
-            "covariances": covariances,
+            "priors": best["priors"],
+            "covariances": best["covariances"],
             "history": history,
             "validation": validation,
             "converged": converged,
+            "score": best["score"],
+            "best_iteration": best["iteration"],
         }
 
     def _should_stop(self, history: list[float], validation: list[float]) -> bool:

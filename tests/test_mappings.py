@@ -59,3 +59,24 @@ def test_bad_hyperparameters():
         SpecializedMappings(0).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="init must be"):
         SpecializedMappings(2, init="kmeans").fit(np.zeros((10, 1)), np.zeros((10, 1)))
+
+
+def test_the_mfa_command_runs_a_cell(tmp_path, capsys):
+    import json
+
+    from sma_model import mfa
+
+    figures = mfa.main(["--maps", "2", "--hidden", "3", "--n-init", "1", "--max-iter", "5", "--out", str(tmp_path)])
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["cells_compared"] == 1 and last["cells"][0]["thesis_rmse"] == 0.10420
+    assert figures["best_test_rmse"] == last["best_test_rmse"] > 0
+    assert (tmp_path / "mfa_maps.png").exists() and (tmp_path / "mfa_log_likelihood.png").exists()
+
+
+def test_mfa_data_follow_the_thesis_f1():
+    from sma_model.mfa import function_values, make_data
+
+    x = np.linspace(0, 1, 5)
+    np.testing.assert_allclose(function_values(x, np.zeros(5, int)), 0.2397 * (np.cos(20 * x) - np.cos(5 * x)) + 0.4377)
+    inputs, outputs = make_data(750, np.random.default_rng(0))
+    assert inputs.shape == outputs.shape == (750,) and 0 <= inputs.min() and inputs.max() <= 1

@@ -1,0 +1,153 @@
+"""The thesis' 1D multiple-function task (sec. 6.1, Table 6.1): one input, three functions of it.
+
+    python -m sma_model.mfa --out report/mfa            # the full 4 x 4 grid of (maps, hidden units)
+    python -m sma_model.mfa --maps 7 --hidden 7         # one cell
+
+Data: 750 training and 750 test points; each picks one of three functions at random and an
+input uniformly in [0, 1], with no noise (sec. 6.1.1). f1 is the thesis' own; f2 and f3 are ours,
+of the same form a [cos(w1 x) - cos(w2 x)] + c with other amplitudes and frequencies (the thesis
+does not give them): f2 = 0.30 [cos 16x - cos 6x] - 0.25 and f3 = 0.20 [cos 22x - cos 4x] + 0.10,
+frequencies near f1's so that, as the thesis says, all three are about equally complex; they
+cross f1 and each other several times on [0, 1].
+
+Score: the test RMSE of the best of the M hypotheses at each test point, i.e. what an ideal
+feedback function would pick; Table 6.1 does not say which prediction its RMSE is of.
+Writes a plot of the learned maps over the test data and one of the log-likelihood curves, and
+prints our table beside the thesis' and, last, a JSON line of the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+
+# (amplitude, first frequency, second frequency, offset) of a [cos(w1 x) - cos(w2 x)] + c.
+FUNCTIONS = ((0.2397, 20.0, 5.0, 0.4377), (0.30, 16.0, 6.0, -0.25), (0.20, 22.0, 4.0, 0.10))
+
+# Table 6.1: test RMSE by number of maps (rows) and hidden units (columns).
+THESIS_RMSE = {
+    2: {3: 0.10420, 5: 0.07427, 7: 0.06800, 9: 0.06333},
+    3: {3: 0.06953, 5: 0.04451, 7: 0.02597, 9: 0.01804},
+    5: {3: 0.03481, 5: 0.02216, 7: 0.00765, 9: 0.01127},
+    7: {3: 0.02137, 5: 0.00870, 7: 0.00562, 9: 0.00881},
+}
+
+
+def function_values(x: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """f_which(x) for arrays of inputs and function indices (0, 1, 2)."""
+    amplitude, w1, w2, offset = np.array(FUNCTIONS)[np.asarray(which)].T
+    return amplitude * (np.cos(w1 * x) - np.cos(w2 * x)) + offset
+
+
+def make_data(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """n (input, output) pairs as in sec. 6.1.1."""
+    which = rng.integers(len(FUNCTIONS), size=n)
+    x = rng.uniform(0.0, 1.0, size=n)
+    return x, function_values(x, which)
+
+
+def best_hypothesis_rmse(model: SpecializedMappings, x: np.ndarray, y: np.ndarray) -> float:
+    hypotheses = model.hypotheses(x)[..., 0]  # (n, M)
+    return float(np.sqrt(np.mean(np.min((hypotheses - y[:, None]) ** 2, axis=1))))
+
+
+def run_cell(n_maps: int, n_hidden: int, data, seed: int, **settings) -> dict:
+    (x_train, y_train), (x_test, y_test) = data
+    start = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConvergenceWarning)
+        model = SpecializedMappings(n_maps, n_hidden, rng=seed, **settings).fit(x_train, y_train)
+    return {
+        "maps": n_maps,
+        "hidden": n_hidden,
+        "test_rmse": best_hypothesis_rmse(model, x_test, y_test),
+        "train_rmse": best_hypothesis_rmse(model, x_train, y_train),
+        "thesis_rmse": THESIS_RMSE.get(n_maps, {}).get(n_hidden),
+        "iterations": model.n_iter_,
+        "converged": not any(issubclass(w.category, ConvergenceWarning) for w in caught),
+        "train_log_likelihood": model.log_likelihood_history_[-1],
+        "seconds": time.perf_counter() - start,
+        "model": model,
+    }
+
+
+def _plots(results: list[dict], data, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (_, _), (x_test, y_test) = data
+    maps = sorted({r["maps"] for r in results})
+    hidden = sorted({r["hidden"] for r in results})
+    grid = np.linspace(0, 1, 400)
+    figure, axes = plt.subplots(len(maps), len(hidden), figsize=(3 * len(hidden), 2.4 * len(maps)), squeeze=False)
+    for r in results:
+        axis = axes[maps.index(r["maps"]), hidden.index(r["hidden"])]
+        axis.scatter(x_test, y_test, s=1, color="black", alpha=0.4)
+        axis.plot(grid, r["model"].hypotheses(grid)[..., 0], linewidth=1)
+        axis.set_title(f"M={r['maps']} W={r['hidden']}: {r['test_rmse']:.4f}", fontsize=8)
+        axis.tick_params(labelsize=6)
+    figure.tight_layout()
+    maps_path = out / "mfa_maps.png"
+    figure.savefig(maps_path, dpi=110)
+    plt.close(figure)
+    figure, axis = plt.subplots(figsize=(6, 4))
+    for r in results:
+        axis.plot(r["model"].log_likelihood_history_, linewidth=1, label=f"M={r['maps']} W={r['hidden']}")
+    axis.set_xlabel("EM iteration")
+    axis.set_ylabel("training log-likelihood per point")
+    axis.legend(fontsize=5, ncol=2)
+    figure.tight_layout()
+    curves_path = out / "mfa_log_likelihood.png"
+    figure.savefig(curves_path, dpi=110)
+    plt.close(figure)
+    return [str(maps_path), str(curves_path)]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m sma_model.mfa", description=__doc__.split("\n")[0])
+    parser.add_argument("--maps", type=int, nargs="+", default=[2, 3, 5, 7], help="numbers of maps M")
+    parser.add_argument("--hidden", type=int, nargs="+", default=[3, 5, 7, 9], help="hidden units W")
+    parser.add_argument("--seed", type=int, default=0, help="seed for the data and the models")
+    parser.add_argument("--n-init", type=int, default=4, help="EM restarts per cell")
+    parser.add_argument("--m-step-iters", type=int, default=20, help="L-BFGS iterations per M-step")
+    parser.add_argument("--max-iter", type=int, default=200, help="EM iterations at most")
+    parser.add_argument("--out", default="report/mfa", help="folder for the plots")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    data = (make_data(750, rng), make_data(750, rng))
+    settings = dict(
+        n_init=args.n_init, m_step_iters=args.m_step_iters, max_iter=args.max_iter, batch_size=750, init="joint"
+    )
+    results = [run_cell(m, w, data, args.seed, **settings) for m in args.maps for w in args.hidden]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    plots = _plots(results, data, out)
+    print("test RMSE, ours (thesis):")
+    print("M \\ W " + "".join(f"{w:>20}" for w in args.hidden))
+    for m in args.maps:
+        cells = [r for r in results if r["maps"] == m]
+        print(f"{m:<6}" + "".join(f"{r['test_rmse']:>11.5f} ({r['thesis_rmse'] or float('nan'):.5f})" for r in cells))
+    compared = [r for r in results if r["thesis_rmse"] is not None]
+    figures = {
+        "cells": [{k: v for k, v in r.items() if k != "model"} for r in results],
+        "best_test_rmse": min(r["test_rmse"] for r in results),
+        "cells_at_or_below_thesis": sum(r["test_rmse"] <= r["thesis_rmse"] for r in compared),
+        "cells_compared": len(compared),
+        "plots": plots,
+        "settings": settings,
+    }
+    print(json.dumps(figures))
+    return figures
+
+
+if __name__ == "__main__":
+    main()
