@@ -336,6 +336,64 @@ class SpecializedMappings:
         joint = self._log_joint(y, predictions, self.priors_, self.covariances_)
         return float(np.logaddexp.reduce(joint, axis=1).mean())
 
+    # -- inference with feedback ----------------------------------------------------------------
+
+    def predict(self, inputs: np.ndarray, feedback=None, method: str = "mo", n_samples: int = 100, rng=None):
+        """Point estimates (n, d_out) of the outputs.
+
+        Args:
+            inputs: (n, d_in) features.
+            feedback: a fitted feedback function (``transform`` and ``noise_covariance_``).
+            method: ``"mo"`` (mean output: the map output whose feedback best explains x),
+                ``"ms"`` (multiple sampling: the best of ``n_samples`` draws from the mixture) or
+                ``"prior"`` (eq. 3.46, the input-independent choice; no feedback, for illustration).
+            n_samples, rng: for ``"ms"``.
+        """
+        if method == "prior":
+            return self.hypotheses(inputs)[:, self.input_independent_choice()]
+        if method not in ("mo", "ms"):
+            raise ValueError(f"method must be 'mo', 'ms' or 'prior', got {method!r}")
+        if feedback is None:
+            raise ValueError(f"method {method!r} needs a feedback function (LearnedFeedback or RenderedFeedback)")
+        inputs = _as_2d("inputs", inputs)
+        if method == "mo":
+            candidates = self.hypotheses(inputs)
+        else:
+            candidates, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
+        costs = _feedback_costs(feedback, inputs, candidates)
+        return candidates[np.arange(len(inputs)), np.argmin(costs, axis=1)]
+
+    def sample(self, inputs: np.ndarray, feedback, n_samples: int, rng=None):
+        """The weighted sample set approximating p(h | x) (eq. 3.48).
+
+        Returns:
+            samples (n, S, d_out) drawn from sum_k lambda_k N(phi_k(x), Sigma_k), and
+            log_weights (n, S), log N(x; zeta(h_s), Sigma_zeta) normalised so that each row's
+            weights sum to one. This is what the trackers are seeded with.
+        """
+        inputs = _as_2d("inputs", inputs)
+        samples, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
+        log_weights = -0.5 * _feedback_costs(feedback, inputs, samples)
+        log_weights -= np.logaddexp.reduce(log_weights, axis=1, keepdims=True)
+        return samples, log_weights
+
+    def _draw(self, inputs: np.ndarray, n_samples: int, rng: np.random.Generator):
+        if not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+            raise ValueError(f"n_samples must be a positive whole number, got {n_samples!r}")
+        means = self.output_scaler_.forward(self.hypotheses(inputs))  # (n, M, d), standardised
+        n, _, dim = means.shape
+        maps = rng.choice(self.n_maps, size=(n, n_samples), p=self.priors_)
+        cholesky = np.linalg.cholesky(self.covariances_)  # (M, d, d)
+        noise = np.einsum("nsij,nsj->nsi", cholesky[maps], rng.standard_normal((n, n_samples, dim)))
+        drawn = means[np.arange(n)[:, None], maps] + noise
+        return self.output_scaler_.inverse(drawn), maps
+
+    def input_independent_choice(self) -> int:
+        """The map eq. 3.46 picks without feedback: argmin_k log|Sigma_k| / lambda_k."""
+        self._check_fitted()
+        _, log_det = np.linalg.slogdet(self.covariances_)
+        return int(np.argmin(log_det / self.priors_))
+
 
 def _softmax(logits: np.ndarray) -> np.ndarray:
     shifted = logits - logits.max(axis=1, keepdims=True)
@@ -361,3 +419,17 @@ def _kmeans(data: np.ndarray, k: int, rng: np.random.Generator, iterations: int 
             break
         centres = updated
     return labels
+
+
+def _feedback_costs(feedback, inputs: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """(n, C) Mahalanobis costs (x - zeta(h))^T Sigma_zeta^-1 (x - zeta(h)) of (n, C, D) candidates."""
+    n, count, dim = candidates.shape
+    predicted = np.asarray(feedback.transform(candidates.reshape(n * count, dim))).reshape(n, count, -1)
+    if predicted.shape[-1] != inputs.shape[1]:
+        raise ValueError(
+            f"the feedback function gives {predicted.shape[-1]} features, the inputs have {inputs.shape[1]}"
+        )
+    residuals = inputs[:, None, :] - predicted
+    cholesky = np.linalg.cholesky(np.asarray(feedback.noise_covariance_, dtype=np.float64))
+    whitened = np.linalg.solve(cholesky, residuals.reshape(-1, inputs.shape[1]).T).T
+    return np.sum(whitened**2, axis=1).reshape(n, count)

@@ -1,0 +1,132 @@
+"""Feedback functions zeta: pose -> features, and their noise, for scoring SMA hypotheses.
+
+The SMA's maps give M candidate poses per input; the feedback function maps each candidate back
+to feature space, where p(x | h) = N(x; zeta(h), Sigma_zeta) says how well it explains the
+observed features (thesis secs. 3.7-3.9). ``LearnedFeedback`` is a one-hidden-layer perceptron
+fit on (pose, feature) pairs (the thesis used 25 hidden units); ``RenderedFeedback`` renders the
+pose with the env's body and camera and computes the features of the silhouette (zeta*). Both
+estimate Sigma_zeta from the residuals on their training pairs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from sma_model.mappings import BatchedMaps, _as_2d, _Standardiser
+
+
+class Feedback(Protocol):
+    """What inference needs of a feedback function."""
+
+    noise_covariance_: np.ndarray  # (F, F)
+
+    def transform(self, poses: np.ndarray) -> np.ndarray:
+        """(n, D) poses -> (n, F) predicted features."""
+
+
+def residual_covariance(residuals: np.ndarray, min_variance: float = 1e-8) -> np.ndarray:
+    """(F, F) covariance of (n, F) residuals, with a floor on the diagonal so it inverts."""
+    residuals = np.asarray(residuals, dtype=np.float64)
+    covariance = np.cov(residuals, rowvar=False).reshape(residuals.shape[1], residuals.shape[1])
+    floor = max(min_variance, 1e-6 * float(np.mean(np.diag(covariance))))
+    return covariance + floor * np.eye(len(covariance))
+
+
+class LearnedFeedback:
+    """A learned zeta: a one-hidden-layer sigmoid perceptron from pose to features.
+
+    Args:
+        n_hidden: hidden units (the thesis: 25).
+        max_iter: L-BFGS iterations.
+        weight_decay: L2 penalty on the weights (standardised units).
+        rng: seed or generator for the initial weights.
+
+    Attributes (after ``fit``): ``noise_covariance_`` (F, F) Sigma_zeta in feature units,
+    ``n_features_``, ``n_poses_``.
+
+    Example:
+        >>> rng = np.random.default_rng(0)
+        >>> poses = rng.normal(size=(200, 3))
+        >>> features = np.column_stack([np.sin(poses[:, 0]), poses[:, 1] * poses[:, 2]])
+        >>> feedback = LearnedFeedback(n_hidden=10, rng=0).fit(poses, features)
+        >>> feedback.transform(poses[:5]).shape
+        (5, 2)
+    """
+
+    def __init__(self, n_hidden: int = 25, *, max_iter: int = 500, weight_decay: float = 1e-4, rng=None) -> None:
+        self.n_hidden = n_hidden
+        self.max_iter = max_iter
+        self.weight_decay = weight_decay
+        self.rng = rng
+
+    def fit(self, poses: np.ndarray, features: np.ndarray) -> LearnedFeedback:
+        poses, features = _as_2d("poses", poses), _as_2d("features", features)
+        if len(poses) != len(features):
+            raise ValueError(f"expected as many poses as feature rows, got {len(poses)} and {len(features)}")
+        if not isinstance(self.n_hidden, (int, np.integer)) or self.n_hidden < 1:
+            raise ValueError(f"n_hidden must be a positive whole number, got {self.n_hidden!r}")
+        rng = np.random.default_rng(self.rng)
+        self.pose_scaler_ = _Standardiser.fit(poses)
+        self.feature_scaler_ = _Standardiser.fit(features)
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        self.network_ = BatchedMaps(1, poses.shape[1], self.n_hidden, features.shape[1], generator)
+        x = torch.from_numpy(self.pose_scaler_.forward(poses))
+        y = torch.from_numpy(self.feature_scaler_.forward(features))
+        optimiser = torch.optim.LBFGS(
+            self.network_.parameters(), lr=1.0, max_iter=self.max_iter, line_search_fn="strong_wolfe"
+        )
+
+        def closure():
+            optimiser.zero_grad()
+            loss = ((self.network_(x)[0] - y) ** 2).mean()
+            loss = loss + self.weight_decay * sum((p**2).sum() for p in (self.network_.w_in, self.network_.w_out))
+            loss.backward()
+            return loss
+
+        optimiser.step(closure)
+        self.n_poses_, self.n_features_ = poses.shape[1], features.shape[1]
+        self.noise_covariance_ = residual_covariance(features - self.transform(poses))
+        return self
+
+    def transform(self, poses: np.ndarray) -> np.ndarray:
+        if not hasattr(self, "network_"):
+            raise RuntimeError("this LearnedFeedback is not fitted yet: call fit(poses, features) first")
+        poses = _as_2d("poses", poses)
+        if poses.shape[1] != self.n_poses_:
+            raise ValueError(f"expected poses with {self.n_poses_} entries, got {poses.shape[1]}")
+        with torch.no_grad():
+            scaled = self.network_(torch.from_numpy(self.pose_scaler_.forward(poses)))[0].numpy()
+        return self.feature_scaler_.inverse(scaled)
+
+
+class RenderedFeedback:
+    """The rendered zeta*: pose -> the env's renderer -> silhouette -> features.
+
+    Args:
+        render: a function from (n, D) poses to (n, H, W) silhouettes, such as
+            ``SilhouettePoseEnv.render_poses``.
+        features: a function from (n, H, W) silhouettes to (n, F) features, such as a fitted
+            ``ShapeContextHistogram().transform``.
+
+    ``fit(poses, features)`` estimates Sigma_zeta from the residuals between the features of the
+    re-rendered poses and the observed ones (which differ by rendering noise and corruption).
+    """
+
+    def __init__(self, render: Callable[[np.ndarray], np.ndarray], features: Callable[[np.ndarray], np.ndarray]):
+        self.render = render
+        self.features = features
+
+    def fit(self, poses: np.ndarray, features: np.ndarray) -> RenderedFeedback:
+        poses, features = _as_2d("poses", poses), _as_2d("features", features)
+        if len(poses) != len(features):
+            raise ValueError(f"expected as many poses as feature rows, got {len(poses)} and {len(features)}")
+        self.noise_covariance_ = residual_covariance(features - self.transform(poses))
+        return self
+
+    def transform(self, poses: np.ndarray) -> np.ndarray:
+        poses = _as_2d("poses", poses)
+        return np.asarray(self.features(self.render(poses)), dtype=np.float64)

@@ -1,0 +1,104 @@
+"""SMA inference with feedback: mean output, multiple sampling, the weighted sample set."""
+
+import numpy as np
+import pytest
+
+from sma_model.feedback import LearnedFeedback, RenderedFeedback, residual_covariance
+from sma_model.mappings import SpecializedMappings, _feedback_costs
+
+
+class CubeFeedback:
+    """An exact feedback for outputs y = cbrt(x) branches: zeta(y) = y**3 (a known function)."""
+
+    def __init__(self, variance=1e-3):
+        self.noise_covariance_ = np.array([[variance]])
+
+    def transform(self, poses):
+        return np.asarray(poses)[:, :1] ** 3
+
+
+@pytest.fixture(scope="module")
+def two_branch_model():
+    # Inputs x in [0.1, 1]; outputs y = x**(1/3) or y = -x**(1/3) + 3: zeta(y) = y**3 tells them apart.
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0.1, 1.0, 500)
+    y = np.where(rng.integers(2, size=500) == 0, np.cbrt(x), 3 - np.cbrt(x))
+    return SpecializedMappings(2, 4, m_step_iters=20, init="joint", rng=0).fit(x, y), x, y
+
+
+def test_mean_output_picks_the_hypothesis_feedback_explains(two_branch_model):
+    model, _, _ = two_branch_model
+    x = np.linspace(0.15, 0.95, 9)
+    feedback = CubeFeedback()
+    chosen = model.predict(x, feedback, method="mo")[:, 0]
+    hypotheses = model.hypotheses(x)[..., 0]
+    costs = _feedback_costs(feedback, x[:, None], hypotheses[..., None])
+    np.testing.assert_array_equal(chosen, hypotheses[np.arange(9), np.argmin(costs, axis=1)])
+    # The true branch whose cube is x is y = cbrt(x): feedback picks it every time.
+    np.testing.assert_allclose(chosen, np.cbrt(x), atol=0.05)
+    # Without feedback the choice is one map for every input (eq. 3.46), right for at most some.
+    assert model.predict(x, method="prior").shape == (9, 1)
+    assert 0 <= model.input_independent_choice() < 2
+
+
+def test_multiple_sampling_and_the_weighted_set(two_branch_model):
+    model, _, _ = two_branch_model
+    x = np.array([0.2, 0.5, 0.8])
+    feedback = CubeFeedback()
+    samples, log_weights = model.sample(x, feedback, 200, rng=1)
+    assert samples.shape == (3, 200, 1) and log_weights.shape == (3, 200)
+    np.testing.assert_allclose(np.exp(log_weights).sum(axis=1), 1.0)
+    again, again_weights = model.sample(x, feedback, 200, rng=1)
+    np.testing.assert_array_equal(again, samples)
+    np.testing.assert_array_equal(again_weights, log_weights)
+    # The weighted mean sits on the branch the feedback supports.
+    weighted_mean = np.sum(np.exp(log_weights) * samples[..., 0], axis=1)
+    np.testing.assert_allclose(weighted_mean, np.cbrt(x), atol=0.05)
+    best = model.predict(x, feedback, method="ms", n_samples=200, rng=1)[:, 0]
+    np.testing.assert_allclose(best, np.cbrt(x), atol=0.05)
+
+
+def test_learned_feedback_fits_and_estimates_its_noise():
+    rng = np.random.default_rng(0)
+    poses = rng.uniform(-1, 1, (400, 2))
+    features = np.column_stack([np.sin(2 * poses[:, 0]), poses[:, 0] * poses[:, 1]]) + rng.normal(0, 0.01, (400, 2))
+    feedback = LearnedFeedback(n_hidden=12, rng=0).fit(poses, features)
+    residual = features - feedback.transform(poses)
+    assert np.sqrt(np.mean(residual**2)) < 0.03
+    assert np.all(np.linalg.eigvalsh(feedback.noise_covariance_) > 0)
+    np.testing.assert_allclose(np.diag(feedback.noise_covariance_), residual.var(axis=0), rtol=0.1)
+    same = LearnedFeedback(n_hidden=12, rng=0).fit(poses, features)
+    np.testing.assert_array_equal(same.transform(poses), feedback.transform(poses))
+
+
+def test_rendered_feedback_composes_render_and_features():
+    feedback = RenderedFeedback(
+        render=lambda poses: poses[:, :, None] * np.ones((1, 1, 3)), features=lambda s: s.sum(-1)
+    )
+    poses = np.arange(6.0).reshape(3, 2)
+    np.testing.assert_allclose(feedback.transform(poses), 3 * poses)
+    feedback.fit(poses, 3 * poses + np.array([[0.1, 0], [-0.1, 0.1], [0, -0.1]]))
+    assert feedback.noise_covariance_.shape == (2, 2)
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda m: m.predict([[0.5]], method="mo"), "needs a feedback function"),
+        (lambda m: m.predict([[0.5]], CubeFeedback(), method="best"), "method must be"),
+        (lambda m: m.sample([[0.5]], CubeFeedback(), 0), "n_samples must be a positive"),
+        (lambda m: m.predict([[0.5, 0.1]], CubeFeedback()), "expected inputs with 1 features"),
+    ],
+    ids=["no-feedback", "method", "samples", "features"],
+)
+def test_bad_inference_calls(two_branch_model, call, match):
+    with pytest.raises(ValueError, match=match):
+        call(two_branch_model[0])
+
+
+def test_feedback_errors():
+    with pytest.raises(RuntimeError, match="not fitted yet"):
+        LearnedFeedback().transform(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="as many poses as feature rows"):
+        LearnedFeedback().fit(np.zeros((4, 3)), np.zeros((3, 2)))
+    assert residual_covariance(np.zeros((5, 2)))[0, 0] > 0  # a floor keeps it invertible
