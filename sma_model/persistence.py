@@ -1,0 +1,152 @@
+"""Saving and loading a fitted SMA in one file that loading never executes.
+
+The file is a NumPy ``.npz`` read with ``allow_pickle=False``: the model's arrays (map weights,
+priors, covariances, scalers), a JSON header (format, version, hyperparameters, histories, the pose
+layout) and, optionally, the shape-context codebook's state under ``features/``. Anything wrong
+with a file (not an archive, truncated, a missing or misshapen field, another format or version)
+is a ``ValueError`` that names the file and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sma_model.features import ShapeContextHistogram
+from sma_model.mappings import BatchedMaps, SpecializedMappings, _Standardiser
+
+FORMAT, VERSION = "sma-model", 1
+_HYPERPARAMETERS = (
+    "n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "learning_rate", "temperature",
+    "temperature_decay", "tol", "patience", "validation_fraction", "init", "n_init", "min_covar", "optimizer",
+)  # fmt: skip
+_WEIGHTS = ("w_in", "b_in", "w_out", "b_out")
+
+
+@dataclass(frozen=True)
+class SavedModel:
+    """What a model file holds."""
+
+    model: SpecializedMappings
+    features: ShapeContextHistogram | None
+    pose_layout: tuple[str, ...] | None
+    settings: dict
+
+
+def save_model(
+    path: str | os.PathLike,
+    model: SpecializedMappings,
+    *,
+    features: ShapeContextHistogram | None = None,
+    pose_layout: tuple[str, ...] | None = None,
+    settings: dict | None = None,
+) -> None:
+    """Write a fitted model (and its feature codebook, pose layout and free-form JSON settings)."""
+    model._check_fitted()
+    header = {
+        "format": FORMAT,
+        "version": VERSION,
+        "hyperparameters": {name: getattr(model, name) for name in _HYPERPARAMETERS},
+        "n_inputs": model.n_inputs_,
+        "n_outputs": model.n_outputs_,
+        "n_iter": model.n_iter_,
+        "best_iteration": model.best_iteration_,
+        "converged": model.converged_,
+        "log_likelihood_history": model.log_likelihood_history_,
+        "validation_history": model.validation_history_,
+        "pose_layout": list(pose_layout) if pose_layout is not None else None,
+        "settings": settings or {},
+        "has_features": features is not None,
+    }
+    arrays = {
+        "priors": model.priors_,
+        "covariances": model.covariances_,
+        "input_mean": model.input_scaler_.mean,
+        "input_scale": model.input_scaler_.scale,
+        "output_mean": model.output_scaler_.mean,
+        "output_scale": model.output_scaler_.scale,
+    }
+    arrays |= {name: getattr(model._maps, name).detach().numpy() for name in _WEIGHTS}
+    if features is not None:
+        arrays |= {f"features/{key}": np.asarray(value) for key, value in features.get_state().items()}
+    with open(path, "wb") as file:
+        np.savez(file, header=np.array(json.dumps(header)), **arrays)
+
+
+def load_model(path: str | os.PathLike) -> SavedModel:
+    """Read a file written by ``save_model``.
+
+    Raises:
+        ValueError: the file is not such a file, or a field is missing or malformed.
+        FileNotFoundError: there is no such file.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no model file at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as stored:
+            contents = {key: stored[key] for key in stored.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
+        raise ValueError(f"{path}: not a readable SMA model file (a NumPy .npz archive): {error}") from error
+    if "header" not in contents:
+        raise ValueError(f"{path}: no 'header' field; not a file written by sma_model.save_model")
+    try:
+        header = json.loads(str(contents["header"]))
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: the 'header' field is not JSON ({error})") from error
+    if header.get("format") != FORMAT or header.get("version") != VERSION:
+        raise ValueError(
+            f"{path}: expected format {FORMAT!r} version {VERSION}, got {header.get('format')!r} "
+            f"version {header.get('version')!r}"
+        )
+
+    def field(name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+        if name not in contents:
+            raise ValueError(f"{path}: the field {name!r} is missing")
+        array = np.asarray(contents[name], dtype=np.float64)
+        if array.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, array.shape)):
+            raise ValueError(f"{path}: the field {name!r} has shape {array.shape}, expected {shape}")
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"{path}: the field {name!r} holds NaN or infinity")
+        return array
+
+    try:
+        params = header["hyperparameters"]
+        m, hidden = int(params["n_maps"]), int(params["n_hidden"])
+        d_in, d_out = int(header["n_inputs"]), int(header["n_outputs"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"{path}: the header lacks or garbles {error}") from error
+    model = SpecializedMappings(**{name: params[name] for name in _HYPERPARAMETERS if name in params})
+    maps = BatchedMaps(m, d_in, hidden, d_out, torch.Generator().manual_seed(0))
+    shapes = {"w_in": (m, d_in, hidden), "b_in": (m, 1, hidden), "w_out": (m, hidden, d_out), "b_out": (m, 1, d_out)}
+    with torch.no_grad():
+        for name, shape in shapes.items():
+            getattr(maps, name).copy_(torch.from_numpy(field(name, shape)))
+    model._maps = maps
+    model.priors_ = field("priors", (m,))
+    model.covariances_ = field("covariances", (m, d_out, d_out))
+    model.input_scaler_ = _Standardiser(field("input_mean", (d_in,)), field("input_scale", (d_in,)))
+    model.output_scaler_ = _Standardiser(field("output_mean", (d_out,)), field("output_scale", (d_out,)))
+    model.n_inputs_, model.n_outputs_ = d_in, d_out
+    model.n_iter_ = header.get("n_iter")
+    model.best_iteration_ = header.get("best_iteration")
+    model.converged_ = header.get("converged")
+    model.log_likelihood_history_ = header.get("log_likelihood_history", [])
+    model.validation_history_ = header.get("validation_history", [])
+    features = None
+    if header.get("has_features"):
+        state = {key.removeprefix("features/"): value for key, value in contents.items() if key.startswith("features/")}
+        try:
+            features = ShapeContextHistogram.from_state(state)
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"{path}: the feature codebook under 'features/' is malformed: {error}") from error
+    layout = header.get("pose_layout")
+    if layout is not None and len(layout) != d_out:
+        raise ValueError(f"{path}: the pose layout names {len(layout)} entries, the model outputs {d_out}")
+    return SavedModel(model, features, tuple(layout) if layout is not None else None, header.get("settings", {}))

@@ -1,0 +1,75 @@
+"""A fitted model saves to one file and loads back; bad files are clear errors, never code."""
+
+import json
+
+import numpy as np
+import pytest
+
+import sma_env
+from sma_model.features import ShapeContextHistogram
+from sma_model.mappings import SpecializedMappings
+from sma_model.persistence import load_model, save_model
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (120, 2))
+    y = np.column_stack([x[:, 0] ** 2, np.where(x[:, 1] > 0, 1.0, -1.0) * x[:, 0]])
+    model = SpecializedMappings(2, 3, m_step_iters=5, max_iter=30, rng=0)
+    with pytest.warns(UserWarning):
+        model.fit(x, y)
+    env = sma_env.SilhouettePoseEnv(clips=["walk"], viewpoints=4)
+    silhouettes = env.render_frames(0, 0, np.arange(0, 120, 10))["silhouettes"]
+    features = ShapeContextHistogram(n_centres=8, rng=0).fit(silhouettes)
+    path = tmp_path_factory.mktemp("model") / "sma.npz"
+    save_model(path, model, features=features, pose_layout=("a", "b"), settings={"views": 4})
+    return path, model, features, x, silhouettes
+
+
+def test_round_trip(saved):
+    path, model, features, x, silhouettes = saved
+    loaded = load_model(path)
+    np.testing.assert_array_equal(loaded.model.hypotheses(x), model.hypotheses(x))
+    np.testing.assert_array_equal(loaded.model.covariances_, model.covariances_)
+    np.testing.assert_array_equal(loaded.features.transform(silhouettes), features.transform(silhouettes))
+    assert loaded.pose_layout == ("a", "b") and loaded.settings == {"views": 4}
+    assert loaded.model.log_likelihood_history_ == model.log_likelihood_history_
+
+
+def _rewrite(path, target, drop=(), change=None, header=None):
+    with np.load(path, allow_pickle=False) as stored:
+        contents = {k: stored[k] for k in stored.files if k not in drop}
+    if change:
+        contents.update(change)
+    if header is not None:
+        contents["header"] = np.array(json.dumps(header))
+    np.savez(target, **contents)
+    return target
+
+
+def test_bad_files(saved, tmp_path):
+    path = saved[0]
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"definitely not a zip archive")
+    with pytest.raises(ValueError, match="garbage.npz: not a readable SMA model file"):
+        load_model(garbage)
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    with pytest.raises(ValueError, match="truncated.npz: not a readable SMA model file"):
+        load_model(truncated)
+    with pytest.raises(ValueError, match="the field 'priors' is missing"):
+        load_model(_rewrite(path, tmp_path / "missing.npz", drop=("priors",)))
+    with pytest.raises(ValueError, match=r"the field 'covariances' has shape \(3, 3\)"):
+        load_model(_rewrite(path, tmp_path / "shape.npz", change={"covariances": np.eye(3)}))
+    with pytest.raises(ValueError, match="expected format 'sma-model' version 1"):
+        load_model(_rewrite(path, tmp_path / "format.npz", header={"format": "other", "version": 9}))
+    with pytest.raises(FileNotFoundError, match="no model file"):
+        load_model(tmp_path / "absent.npz")
+
+
+def test_loading_never_unpickles(saved, tmp_path):
+    """An object array (which would need pickle, and could run code) is refused."""
+    path = _rewrite(saved[0], tmp_path / "pickled.npz", change={"priors": np.array([object()], dtype=object)})
+    with pytest.raises(ValueError, match="pickled.npz: not a readable SMA model file"):
+        load_model(path)
