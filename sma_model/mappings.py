@@ -45,6 +45,18 @@ class BatchedMaps(nn.Module):
         return torch.bmm(hidden, self.w_out) + self.b_out
 
 
+class LinearMaps(nn.Module):
+    """M affine maps evaluated together: (n, d_in) -> (M, n, d_out); case (1)'s conditionals."""
+
+    def __init__(self, weight: np.ndarray, bias: np.ndarray):
+        super().__init__()
+        self.weight = nn.Parameter(torch.as_tensor(weight, dtype=torch.float64))  # (M, d_in, d_out)
+        self.bias = nn.Parameter(torch.as_tensor(bias, dtype=torch.float64))  # (M, 1, d_out)
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        return torch.einsum("ni,mio->mno", inputs, self.weight) + self.bias
+
+
 @dataclass
 class _Standardiser:
     mean: np.ndarray
@@ -94,6 +106,8 @@ class SpecializedMappings:
         n_init: EM restarts; the one with the best held-out (else training) log-likelihood is kept.
         min_covar: added to each covariance's diagonal (in standardised units).
         optimizer: ``"lbfgs"`` (with a strong Wolfe line search) or ``"adam"`` for the maps.
+        case: 2 (the main one: MLP maps, p(y | x, k) Gaussian) or 1 (a Gaussian mixture over
+            (x, y) jointly, learned by exact EM; its conditionals are linear maps, eqs. 3.9-3.11).
         rng: seed or generator; the same seed gives the same model.
 
     Attributes (after ``fit``):
@@ -122,8 +136,10 @@ class SpecializedMappings:
         n_init: int = 1,
         min_covar: float = 1e-6,
         optimizer: str = "lbfgs",
+        case: int = 2,
         rng: None | int | np.random.Generator = None,
     ) -> None:
+        self.case = case
         self.optimizer = optimizer
         self.n_maps = n_maps
         self.n_hidden = n_hidden
@@ -154,6 +170,8 @@ class SpecializedMappings:
             raise ValueError(f"temperature_decay must be in (0, 1], got {self.temperature_decay}")
         if not 0 <= self.validation_fraction < 1:
             raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
+        if self.case not in (1, 2):
+            raise ValueError(f"case must be 1 (joint Gaussian mixture) or 2 (MLP maps), got {self.case!r}")
         if self.optimizer not in ("lbfgs", "adam"):
             raise ValueError(f"optimizer must be 'lbfgs' or 'adam', got {self.optimizer!r}")
         if self.init not in ("outputs", "joint", "random"):
@@ -176,7 +194,8 @@ class SpecializedMappings:
         held, train = order[:n_held], order[n_held:]
         best = None
         for _ in range(self.n_init):
-            run = self._fit_once(x[train], y[train], x[held], y[held], rng)
+            fit_once = self._fit_joint if self.case == 1 else self._fit_once
+            run = fit_once(x[train], y[train], x[held], y[held], rng)
             if best is None or run["score"] > best["score"]:
                 best = run
         self._maps = best["maps"]
@@ -274,6 +293,42 @@ class SpecializedMappings:
             "converged": converged,
             "score": best["score"],
             "best_iteration": best["iteration"],
+        }
+
+    def _fit_joint(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
+        """Case (1): exact EM for a Gaussian mixture over z = (x, y), then its linear conditionals."""
+        z, d_in = np.hstack([x, y]), x.shape[1]
+        responsibilities = self._initial_responsibilities(x, y, rng)
+        history, converged = [], False
+        for iteration in range(self.max_iter):
+            totals = responsibilities.sum(axis=0) + 1e-12
+            priors = totals / totals.sum()
+            means = responsibilities.T @ z / totals[:, None]  # (M, p)
+            centred = z[None] - means[:, None]  # (M, n, p)
+            covariances = np.einsum("nm,mnp,mnq->mpq", responsibilities, centred, centred) / totals[:, None, None]
+            covariances += self.min_covar * np.eye(z.shape[1])
+            log_joint = self._log_joint(z, means[:, None].repeat(len(z), 1), priors, covariances)
+            history.append(float(np.logaddexp.reduce(log_joint, axis=1).mean()))
+            temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
+            responsibilities = _softmax(log_joint / temperature)
+            if temperature == 1.0 and self._should_stop(history, []):
+                converged = True
+                break
+        # p(y | x, k) = N(mu_y + S_yx S_xx^-1 (x - mu_x), S_yy - S_yx S_xx^-1 S_xy).
+        s_xx, s_yx, s_yy = covariances[:, :d_in, :d_in], covariances[:, d_in:, :d_in], covariances[:, d_in:, d_in:]
+        gain = np.linalg.solve(s_xx, s_yx.transpose(0, 2, 1)).transpose(0, 2, 1)  # (M, d_out, d_in)
+        bias = means[:, d_in:] - np.einsum("moi,mi->mo", gain, means[:, :d_in])
+        maps = LinearMaps(gain.transpose(0, 2, 1), bias[:, None])
+        conditional = s_yy - gain @ s_yx.transpose(0, 2, 1) + self.min_covar * np.eye(y.shape[1])
+        return {
+            "maps": maps,
+            "priors": priors,
+            "covariances": conditional,
+            "history": history,
+            "validation": [],
+            "converged": converged,
+            "score": history[-1],
+            "best_iteration": len(history) - 1,
         }
 
     def _should_stop(self, history: list[float], validation: list[float]) -> bool:

@@ -19,14 +19,15 @@ import numpy as np
 import torch
 
 from sma_model.features import ShapeContextHistogram
-from sma_model.mappings import BatchedMaps, SpecializedMappings, _Standardiser
+from sma_model.mappings import BatchedMaps, LinearMaps, SpecializedMappings, _Standardiser
 
 FORMAT, VERSION = "sma-model", 1
 _HYPERPARAMETERS = (
     "n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "learning_rate", "temperature",
     "temperature_decay", "tol", "patience", "validation_fraction", "init", "n_init", "min_covar", "optimizer",
+    "case",
 )  # fmt: skip
-_WEIGHTS = ("w_in", "b_in", "w_out", "b_out")
+_WEIGHTS = {"mlp": ("w_in", "b_in", "w_out", "b_out"), "linear": ("weight", "bias")}
 
 
 @dataclass(frozen=True)
@@ -72,7 +73,9 @@ def save_model(
         "output_mean": model.output_scaler_.mean,
         "output_scale": model.output_scaler_.scale,
     }
-    arrays |= {name: getattr(model._maps, name).detach().numpy() for name in _WEIGHTS}
+    kind = "linear" if isinstance(model._maps, LinearMaps) else "mlp"
+    header["map_kind"] = kind
+    arrays |= {name: getattr(model._maps, name).detach().numpy() for name in _WEIGHTS[kind]}
     if features is not None:
         arrays |= {f"features/{key}": np.asarray(value) for key, value in features.get_state().items()}
     with open(path, "wb") as file:
@@ -123,11 +126,22 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     except (KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{path}: the header lacks or garbles {error}") from error
     model = SpecializedMappings(**{name: params[name] for name in _HYPERPARAMETERS if name in params})
-    maps = BatchedMaps(m, d_in, hidden, d_out, torch.Generator().manual_seed(0))
-    shapes = {"w_in": (m, d_in, hidden), "b_in": (m, 1, hidden), "w_out": (m, hidden, d_out), "b_out": (m, 1, d_out)}
-    with torch.no_grad():
-        for name, shape in shapes.items():
-            getattr(maps, name).copy_(torch.from_numpy(field(name, shape)))
+    kind = header.get("map_kind")
+    if kind == "linear":
+        maps = LinearMaps(field("weight", (m, d_in, d_out)), field("bias", (m, 1, d_out)))
+    elif kind == "mlp":
+        maps = BatchedMaps(m, d_in, hidden, d_out, torch.Generator().manual_seed(0))
+        shapes = {
+            "w_in": (m, d_in, hidden),
+            "b_in": (m, 1, hidden),
+            "w_out": (m, hidden, d_out),
+            "b_out": (m, 1, d_out),
+        }
+        with torch.no_grad():
+            for name, shape in shapes.items():
+                getattr(maps, name).copy_(torch.from_numpy(field(name, shape)))
+    else:
+        raise ValueError(f"{path}: the header's map_kind is {kind!r}, expected 'mlp' or 'linear'")
     model._maps = maps
     model.priors_ = field("priors", (m,))
     model.covariances_ = field("covariances", (m, d_out, d_out))

@@ -80,3 +80,32 @@ def test_mfa_data_follow_the_thesis_f1():
     np.testing.assert_allclose(function_values(x, np.zeros(5, int)), 0.2397 * (np.cos(20 * x) - np.cos(5 * x)) + 0.4377)
     inputs, outputs = make_data(750, np.random.default_rng(0))
     assert inputs.shape == outputs.shape == (750,) and 0 <= inputs.min() and inputs.max() <= 1
+
+
+def test_case_1_exact_em_never_lowers_the_likelihood():
+    """Without annealing, EM for the joint Gaussian mixture is exact: the likelihood never falls."""
+    x, y = _two_lines(400, np.random.default_rng(2))
+    model = SpecializedMappings(3, case=1, temperature=1.0, init="random", tol=1e-9, max_iter=60, rng=0)
+    with pytest.warns(UserWarning, match="max_iter"):
+        model.fit(x, y)
+    history = np.array(model.log_likelihood_history_)
+    assert np.all(np.diff(history) >= -1e-9)
+    assert history[-1] > history[0] + 0.1
+
+
+def test_case_1_recovers_a_piecewise_linear_map():
+    """y = 2x + 1 left of 0 and 1 - x right of it: each mixture component takes one piece."""
+    x = np.random.default_rng(3).uniform(-1, 1, 600)
+    y = np.where(x < 0, 2 * x + 1, 1 - x)
+    model = SpecializedMappings(2, case=1, init="joint", rng=0).fit(x, y)
+    left, right = np.linspace(-0.9, -0.2, 5), np.linspace(0.2, 0.9, 5)
+    for grid, truth in ((left, 2 * left + 1), (right, 1 - right)):
+        hypotheses = model.hypotheses(grid)[..., 0]  # (5, 2)
+        assert np.abs(hypotheses - truth[:, None]).max(axis=0).min() < 0.02
+
+
+def test_mlp_em_likelihood_rises_overall():
+    x, y = _two_lines(400, np.random.default_rng(4))
+    model = SpecializedMappings(2, 4, m_step_iters=10, temperature=1.0, init="random", rng=0).fit(x, y)
+    history = model.log_likelihood_history_
+    assert history[-1] > history[0] + 0.5

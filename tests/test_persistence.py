@@ -73,3 +73,12 @@ def test_loading_never_unpickles(saved, tmp_path):
     path = _rewrite(saved[0], tmp_path / "pickled.npz", change={"priors": np.array([object()], dtype=object)})
     with pytest.raises(ValueError, match="pickled.npz: not a readable SMA model file"):
         load_model(path)
+
+
+def test_case_1_round_trip(tmp_path):
+    x = np.random.default_rng(1).uniform(-1, 1, (200, 1))
+    model = SpecializedMappings(2, case=1, rng=0).fit(x, np.abs(x))
+    save_model(tmp_path / "linear.npz", model)
+    loaded = load_model(tmp_path / "linear.npz")
+    np.testing.assert_array_equal(loaded.model.hypotheses(x), model.hypotheses(x))
+    assert loaded.features is None and loaded.pose_layout is None
