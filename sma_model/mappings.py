@@ -106,6 +106,8 @@ class SpecializedMappings:
         n_init: EM restarts; the one with the best held-out (else training) log-likelihood is kept.
         min_covar: added to each covariance's diagonal (in standardised units).
         optimizer: ``"lbfgs"`` (with a strong Wolfe line search) or ``"adam"`` for the maps.
+        output_components: learn in the span of this many principal components of the
+            (standardised) outputs, as the thesis does for body pose; None keeps every output.
         case: 2 (the main one: MLP maps, p(y | x, k) Gaussian) or 1 (a Gaussian mixture over
             (x, y) jointly, learned by exact EM; its conditionals are linear maps, eqs. 3.9-3.11).
         rng: seed or generator; the same seed gives the same model.
@@ -137,8 +139,10 @@ class SpecializedMappings:
         min_covar: float = 1e-6,
         optimizer: str = "lbfgs",
         case: int = 2,
+        output_components: int | None = None,
         rng: None | int | np.random.Generator = None,
     ) -> None:
+        self.output_components = output_components
         self.case = case
         self.optimizer = optimizer
         self.n_maps = n_maps
@@ -170,6 +174,12 @@ class SpecializedMappings:
             raise ValueError(f"temperature_decay must be in (0, 1], got {self.temperature_decay}")
         if not 0 <= self.validation_fraction < 1:
             raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
+        if self.output_components is not None and (
+            not isinstance(self.output_components, (int, np.integer)) or self.output_components < 1
+        ):
+            raise ValueError(
+                f"output_components must be a positive whole number or None, got {self.output_components!r}"
+            )
         if self.case not in (1, 2):
             raise ValueError(f"case must be 1 (joint Gaussian mixture) or 2 (MLP maps), got {self.case!r}")
         if self.optimizer not in ("lbfgs", "adam"):
@@ -189,6 +199,14 @@ class SpecializedMappings:
         self.input_scaler_ = _Standardiser.fit(inputs)
         self.output_scaler_ = _Standardiser.fit(outputs)
         x, y = self.input_scaler_.forward(inputs), self.output_scaler_.forward(outputs)
+        self.output_basis_ = None  # (k, d_out) rows spanning the outputs the maps learn
+        if self.output_components is not None:
+            if self.output_components > outputs.shape[1]:
+                raise ValueError(f"output_components={self.output_components} exceeds the {outputs.shape[1]} outputs")
+            _, singular, basis = np.linalg.svd(y - y.mean(axis=0), full_matrices=False)
+            self.output_basis_ = basis[: self.output_components]
+            self.explained_variance_ratio_ = (singular**2 / np.sum(singular**2))[: self.output_components]
+            y = y @ self.output_basis_.T
         order = rng.permutation(len(x))
         n_held = int(round(self.validation_fraction * len(x)))
         held, train = order[:n_held], order[n_held:]
@@ -379,16 +397,29 @@ class SpecializedMappings:
         inputs = _as_2d("inputs", inputs)
         if inputs.shape[1] != self.n_inputs_:
             raise ValueError(f"expected inputs with {self.n_inputs_} features, got {inputs.shape[1]}")
+        return self._from_model(self._model_predictions(inputs))
+
+    def _model_predictions(self, inputs: np.ndarray) -> np.ndarray:
+        """(n, M, k) map outputs in the space the maps learn (standardised, maybe PCA-reduced)."""
         with torch.no_grad():
             predictions = self._maps(torch.from_numpy(self.input_scaler_.forward(inputs))).numpy()
-        return self.output_scaler_.inverse(predictions.transpose(1, 0, 2))
+        return predictions.transpose(1, 0, 2)
+
+    def _from_model(self, values: np.ndarray) -> np.ndarray:
+        if self.output_basis_ is not None:
+            values = values @ self.output_basis_
+        return self.output_scaler_.inverse(values)
+
+    def _to_model(self, outputs: np.ndarray) -> np.ndarray:
+        values = self.output_scaler_.forward(outputs)
+        return values if self.output_basis_ is None else values @ self.output_basis_.T
 
     def log_likelihood(self, inputs: np.ndarray, outputs: np.ndarray) -> float:
-        """Mean log p(y | x) per point, in standardised output units."""
-        hypotheses = self.hypotheses(inputs)
-        y = self.output_scaler_.forward(_as_2d("outputs", outputs))
-        predictions = self.output_scaler_.forward(hypotheses).transpose(1, 0, 2)
-        joint = self._log_joint(y, predictions, self.priors_, self.covariances_)
+        """Mean log p(y | x) per point, in the maps' (standardised) output space."""
+        self._check_fitted()
+        predictions = self._model_predictions(_as_2d("inputs", inputs))
+        y = self._to_model(_as_2d("outputs", outputs))
+        joint = self._log_joint(y, predictions.transpose(1, 0, 2), self.priors_, self.covariances_)
         return float(np.logaddexp.reduce(joint, axis=1).mean())
 
     # -- inference with feedback ----------------------------------------------------------------
@@ -435,13 +466,14 @@ class SpecializedMappings:
     def _draw(self, inputs: np.ndarray, n_samples: int, rng: np.random.Generator):
         if not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
             raise ValueError(f"n_samples must be a positive whole number, got {n_samples!r}")
-        means = self.output_scaler_.forward(self.hypotheses(inputs))  # (n, M, d), standardised
+        self.hypotheses(inputs[:1])  # checks the model and the inputs
+        means = self._model_predictions(inputs)  # (n, M, k) in the maps' own space
         n, _, dim = means.shape
         maps = rng.choice(self.n_maps, size=(n, n_samples), p=self.priors_)
         cholesky = np.linalg.cholesky(self.covariances_)  # (M, d, d)
         noise = np.einsum("nsij,nsj->nsi", cholesky[maps], rng.standard_normal((n, n_samples, dim)))
         drawn = means[np.arange(n)[:, None], maps] + noise
-        return self.output_scaler_.inverse(drawn), maps
+        return self._from_model(drawn), maps
 
     def input_independent_choice(self) -> int:
         """The map eq. 3.46 picks without feedback: argmin_k log|Sigma_k| / lambda_k."""

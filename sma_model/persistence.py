@@ -25,7 +25,7 @@ FORMAT, VERSION = "sma-model", 1
 _HYPERPARAMETERS = (
     "n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "learning_rate", "temperature",
     "temperature_decay", "tol", "patience", "validation_fraction", "init", "n_init", "min_covar", "optimizer",
-    "case",
+    "case", "output_components",
 )  # fmt: skip
 _WEIGHTS = {"mlp": ("w_in", "b_in", "w_out", "b_out"), "linear": ("weight", "bias")}
 
@@ -73,6 +73,8 @@ def save_model(
         "output_mean": model.output_scaler_.mean,
         "output_scale": model.output_scaler_.scale,
     }
+    if model.output_basis_ is not None:
+        arrays["output_basis"] = model.output_basis_
     kind = "linear" if isinstance(model._maps, LinearMaps) else "mlp"
     header["map_kind"] = kind
     arrays |= {name: getattr(model._maps, name).detach().numpy() for name in _WEIGHTS[kind]}
@@ -126,17 +128,14 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     except (KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{path}: the header lacks or garbles {error}") from error
     model = SpecializedMappings(**{name: params[name] for name in _HYPERPARAMETERS if name in params})
+    k = int(params.get("output_components") or d_out)
+    model.output_basis_ = field("output_basis", (k, d_out)) if params.get("output_components") else None
     kind = header.get("map_kind")
     if kind == "linear":
-        maps = LinearMaps(field("weight", (m, d_in, d_out)), field("bias", (m, 1, d_out)))
+        maps = LinearMaps(field("weight", (m, d_in, k)), field("bias", (m, 1, k)))
     elif kind == "mlp":
-        maps = BatchedMaps(m, d_in, hidden, d_out, torch.Generator().manual_seed(0))
-        shapes = {
-            "w_in": (m, d_in, hidden),
-            "b_in": (m, 1, hidden),
-            "w_out": (m, hidden, d_out),
-            "b_out": (m, 1, d_out),
-        }
+        maps = BatchedMaps(m, d_in, hidden, k, torch.Generator().manual_seed(0))
+        shapes = {"w_in": (m, d_in, hidden), "b_in": (m, 1, hidden), "w_out": (m, hidden, k), "b_out": (m, 1, k)}
         with torch.no_grad():
             for name, shape in shapes.items():
                 getattr(maps, name).copy_(torch.from_numpy(field(name, shape)))
@@ -144,7 +143,7 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         raise ValueError(f"{path}: the header's map_kind is {kind!r}, expected 'mlp' or 'linear'")
     model._maps = maps
     model.priors_ = field("priors", (m,))
-    model.covariances_ = field("covariances", (m, d_out, d_out))
+    model.covariances_ = field("covariances", (m, k, k))
     model.input_scaler_ = _Standardiser(field("input_mean", (d_in,)), field("input_scale", (d_in,)))
     model.output_scaler_ = _Standardiser(field("output_mean", (d_out,)), field("output_scale", (d_out,)))
     model.n_inputs_, model.n_outputs_ = d_in, d_out

@@ -109,3 +109,15 @@ def test_mlp_em_likelihood_rises_overall():
     model = SpecializedMappings(2, 4, m_step_iters=10, temperature=1.0, init="random", rng=0).fit(x, y)
     history = model.log_likelihood_history_
     assert history[-1] > history[0] + 0.5
+
+
+def test_outputs_reduced_by_pca():
+    """Three outputs on a line in output space: one principal component carries them all."""
+    x, y = _two_lines(300, np.random.default_rng(5))
+    outputs = np.column_stack([y, 2 * y - 1, -y])
+    model = SpecializedMappings(2, 4, m_step_iters=20, init="joint", output_components=1, rng=0).fit(x, outputs)
+    assert model.covariances_.shape == (2, 1, 1) and model.explained_variance_ratio_[0] > 0.999
+    hypotheses = model.hypotheses(np.array([0.5]))[0]  # (2, 3)
+    np.testing.assert_allclose(hypotheses[:, 1], 2 * hypotheses[:, 0] - 1, atol=1e-9)
+    with pytest.raises(ValueError, match="exceeds the 3 outputs"):
+        SpecializedMappings(2, output_components=4).fit(x, outputs)

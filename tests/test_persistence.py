@@ -16,7 +16,7 @@ def saved(tmp_path_factory):
     rng = np.random.default_rng(0)
     x = rng.uniform(-1, 1, (120, 2))
     y = np.column_stack([x[:, 0] ** 2, np.where(x[:, 1] > 0, 1.0, -1.0) * x[:, 0]])
-    model = SpecializedMappings(2, 3, m_step_iters=5, max_iter=30, rng=0)
+    model = SpecializedMappings(2, 3, m_step_iters=5, max_iter=30, output_components=1, rng=0)
     with pytest.warns(UserWarning):
         model.fit(x, y)
     env = sma_env.SilhouettePoseEnv(clips=["walk"], viewpoints=4)
@@ -60,7 +60,7 @@ def test_bad_files(saved, tmp_path):
         load_model(truncated)
     with pytest.raises(ValueError, match="the field 'priors' is missing"):
         load_model(_rewrite(path, tmp_path / "missing.npz", drop=("priors",)))
-    with pytest.raises(ValueError, match=r"the field 'covariances' has shape \(3, 3\)"):
+    with pytest.raises(ValueError, match=r"the field 'covariances' has shape \(3, 3\), expected \(2, 1, 1\)"):
         load_model(_rewrite(path, tmp_path / "shape.npz", change={"covariances": np.eye(3)}))
     with pytest.raises(ValueError, match="expected format 'sma-model' version 1"):
         load_model(_rewrite(path, tmp_path / "format.npz", header={"format": "other", "version": 9}))
