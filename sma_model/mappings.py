@@ -482,6 +482,47 @@ class SpecializedMappings:
         return int(np.argmin(log_det / self.priors_))
 
 
+class FirstSystem(SpecializedMappings):
+    """The thesis' first system (sec. 4.2): cluster the outputs, then train one map per cluster.
+
+    One E-step (the clustering, hard) and one winner-take-all M-step: each map is fit by L-BFGS,
+    for up to ``max_iter`` iterations, to the points of its own cluster only; priors and
+    covariances follow from the same hard assignment. A baseline, and what EM starts from with
+    ``init="outputs"``; further EM iterations can only raise its likelihood (sec. 4.2.7).
+    Takes ``SpecializedMappings``' arguments; ``init`` is always ``"outputs"``.
+    """
+
+    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
+        labels = _kmeans(y, self.n_maps, rng)
+        responsibilities = np.eye(self.n_maps)[labels]
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator)
+        optimiser = torch.optim.LBFGS(maps.parameters(), lr=1.0, max_iter=self.max_iter, line_search_fn="strong_wolfe")
+        xt, yt, weights = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(responsibilities)
+
+        def closure():
+            optimiser.zero_grad()
+            loss = (weights.T * ((yt[None] - maps(xt)) ** 2).sum(-1)).sum() / len(x)
+            loss.backward()
+            return loss
+
+        optimiser.step(closure)
+        with torch.no_grad():
+            predictions = maps(xt).numpy()
+        priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
+        history = [float(np.logaddexp.reduce(self._log_joint(y, predictions, priors, covariances), axis=1).mean())]
+        return {
+            "maps": maps,
+            "priors": priors,
+            "covariances": covariances,
+            "history": history,
+            "validation": [],
+            "converged": True,
+            "score": history[-1],
+            "best_iteration": 0,
+        }
+
+
 def _softmax(logits: np.ndarray) -> np.ndarray:
     shifted = logits - logits.max(axis=1, keepdims=True)
     weights = np.exp(shifted)

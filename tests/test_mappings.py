@@ -121,3 +121,13 @@ def test_outputs_reduced_by_pca():
     np.testing.assert_allclose(hypotheses[:, 1], 2 * hypotheses[:, 0] - 1, atol=1e-9)
     with pytest.raises(ValueError, match="exceeds the 3 outputs"):
         SpecializedMappings(2, output_components=4).fit(x, outputs)
+
+
+def test_first_system_is_a_baseline_em_improves_on():
+    from sma_model.mappings import FirstSystem
+
+    x, y = _two_lines(400, np.random.default_rng(6))
+    first = FirstSystem(2, 4, max_iter=200, rng=0).fit(x, y)
+    assert first.n_iter_ == 1 and first.hypotheses(x).shape == (400, 2, 1)
+    em = SpecializedMappings(2, 4, m_step_iters=20, init="outputs", rng=0).fit(x, y)
+    assert em.log_likelihood(x, y) > first.log_likelihood(x, y)
