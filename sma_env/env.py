@@ -374,6 +374,27 @@ class SilhouettePoseEnv(gym.Env):
             "frames": frames,
         }
 
+    def render_poses(self, poses: np.ndarray, view: int = 0) -> np.ndarray:
+        """Silhouettes (n, H, W) uint8 of pose vectors, each standing at the origin with its root
+        at its rest height, seen from viewpoint ``view``; no corruption. This is the rendered
+        feedback function's renderer (pose -> silhouette). It does not disturb an episode."""
+        poses = self.codec.validate(poses)
+        view_index = self._choose("view", view, None)
+        offset = self.camera_config.distance * self.viewpoints[view_index].direction()
+        target = np.array([0.0, 0.0, self.camera_config.target_height * self.body.stature])
+        camera = CameraPose(target + offset, look_at(offset, np.zeros(3)), self.camera_config.fovy, *self.image_size)
+        rest = self.skeleton.rest_points()
+        root = np.tile([0.0, 0.0, (rest[0, 1] - rest[:, 1].min()) * self.body.scale], (len(poses), 1))
+        local = self.codec.decode(poses, np.full(len(poses), camera.bearing(root[0])), checked=True)
+        qpos_rows = skeleton_qpos(self.body, root, local)
+        qpos = np.zeros(self.body.model.nq)
+        silhouettes = np.empty((len(poses), *self.image_size), dtype=np.uint8)
+        for i, row in enumerate(qpos_rows):
+            qpos[self._truth_qpos_index] = row
+            self._renderer.set_pose(qpos, camera)
+            silhouettes[i] = self._renderer.silhouette()
+        return silhouettes
+
     # -- internals -------------------------------------------------------------------------------
 
     def _choose(self, what: str, requested: Any, names: list[str] | None) -> int:

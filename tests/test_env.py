@@ -223,3 +223,26 @@ def test_every_clip_plays_to_the_end_and_is_seen_from_every_view(clip):
         steps += 1
     assert steps == n_frames - 1
     env.close()
+
+
+def test_render_poses_draws_a_pose_where_the_env_would(walk_env):
+    """A pose rendered standing at the origin has the silhouette of the frame it came from,
+    up to where it stands in the image (the env's camera follows the root; this one is fixed)."""
+    silhouette, info = walk_env.reset(seed=0, options={"clip": "walk", "view": 3})
+    again = walk_env.render_poses(info["pose"][None], view=3)[0]
+    assert again.dtype == np.uint8 and again.shape == silhouette.shape
+    area, area_again = (silhouette > 0).sum(), (again > 0).sum()
+    assert abs(area - area_again) / area < 0.08
+
+    # Aligned on their centroids, the two silhouettes overlap almost entirely.
+    def centred(mask):
+        rows, columns = np.nonzero(mask)
+        return np.roll(mask > 0, (64 - int(rows.mean()), 32 - int(columns.mean())), axis=(0, 1))
+
+    a, b = centred(silhouette), centred(again)
+    assert (a & b).sum() / (a | b).sum() > 0.8
+    # It does not disturb the episode: the next step is scored as before.
+    _, reward, *_ = walk_env.step(info["pose"])
+    assert reward == 0.0
+    with pytest.raises(ValueError, match="to have shape"):
+        walk_env.render_poses(np.zeros((2, 5)))

@@ -102,3 +102,19 @@ def test_feedback_errors():
     with pytest.raises(ValueError, match="as many poses as feature rows"):
         LearnedFeedback().fit(np.zeros((4, 3)), np.zeros((3, 2)))
     assert residual_covariance(np.zeros((5, 2)))[0, 0] > 0  # a floor keeps it invertible
+
+
+def test_rendered_feedback_through_the_env():
+    """zeta*(true pose) reproduces the observed Hu moments: the rendered feedback's residuals are
+    small next to the spread of the features over a clip."""
+    import sma_env
+    from sma_model.features import hu_moments
+
+    env = sma_env.SilhouettePoseEnv(clips=["walk"], viewpoints=8)
+    data = env.render_frames(0, 2, np.arange(0, 120, 12))
+    feedback = RenderedFeedback(render=lambda poses: env.render_poses(poses, view=2), features=hu_moments)
+    observed = hu_moments(data["silhouettes"])
+    feedback.fit(data["poses"], observed)
+    residual = observed - feedback.transform(data["poses"])
+    assert np.all(np.abs(residual[:, :2]).max(axis=0) < 0.2 * observed[:, :2].std(axis=0) + 0.05)
+    env.close()
