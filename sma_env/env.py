@@ -374,6 +374,18 @@ class SilhouettePoseEnv(gym.Env):
             "frames": frames,
         }
 
+    def pose_joints(self, poses: np.ndarray, bearing_deg: np.ndarray | float) -> np.ndarray:
+        """Root-relative positions (n, K, 3), metres, world axes, of the scored joints
+        (``marker_names``) of pose vectors whose camera bearing is ``bearing_deg`` (the
+        viewpoint's azimuth when the camera follows the root): what ``joints_3d`` holds."""
+        poses = self.codec.validate(poses)
+        bearing = np.radians(np.broadcast_to(np.asarray(bearing_deg, dtype=np.float64), (len(poses),)))
+        local = self.codec.decode(poses, bearing, checked=True)
+        positions, _ = self.skeleton.forward_kinematics(
+            np.zeros((len(poses), 3)), local_matrices=local, root_matrix=BVH_TO_WORLD, scale=self.body.scale
+        )
+        return positions[:, self._markers] - positions[:, :1]
+
     def render_poses(self, poses: np.ndarray, view: int = 0) -> np.ndarray:
         """Silhouettes (n, H, W) uint8 of pose vectors, each standing at the origin with its root
         at its rest height, seen from viewpoint ``view``; no corruption. This is the rendered

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from sma_model.features import ShapeContextHistogram
+from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import BatchedMaps, LinearMaps, SpecializedMappings, _Standardiser
 
 FORMAT, VERSION = "sma-model", 1
@@ -36,6 +37,7 @@ class SavedModel:
 
     model: SpecializedMappings
     features: ShapeContextHistogram | None
+    feedback: LearnedFeedback | None
     pose_layout: tuple[str, ...] | None
     settings: dict
 
@@ -45,10 +47,12 @@ def save_model(
     model: SpecializedMappings,
     *,
     features: ShapeContextHistogram | None = None,
+    feedback: LearnedFeedback | None = None,
     pose_layout: tuple[str, ...] | None = None,
     settings: dict | None = None,
 ) -> None:
-    """Write a fitted model (and its feature codebook, pose layout and free-form JSON settings)."""
+    """Write a fitted model (and its feature codebook, learned feedback, pose layout and
+    free-form JSON settings)."""
     model._check_fitted()
     header = {
         "format": FORMAT,
@@ -64,6 +68,7 @@ def save_model(
         "pose_layout": list(pose_layout) if pose_layout is not None else None,
         "settings": settings or {},
         "has_features": features is not None,
+        "feedback_hidden": None if feedback is None else int(feedback.n_hidden),
     }
     arrays = {
         "priors": model.priors_,
@@ -80,6 +85,14 @@ def save_model(
     arrays |= {name: getattr(model._maps, name).detach().numpy() for name in _WEIGHTS[kind]}
     if features is not None:
         arrays |= {f"features/{key}": np.asarray(value) for key, value in features.get_state().items()}
+    if feedback is not None:
+        arrays |= {f"feedback/{name}": getattr(feedback.network_, name).detach().numpy() for name in _WEIGHTS["mlp"]}
+        arrays |= {
+            "feedback/pose_mean": feedback.pose_scaler_.mean, "feedback/pose_scale": feedback.pose_scaler_.scale,
+            "feedback/feature_mean": feedback.feature_scaler_.mean,
+            "feedback/feature_scale": feedback.feature_scaler_.scale,
+            "feedback/noise_covariance": feedback.noise_covariance_,
+        }  # fmt: skip
     with open(path, "wb") as file:
         np.savez(file, header=np.array(json.dumps(header)), **arrays)
 
@@ -159,7 +172,27 @@ def load_model(path: str | os.PathLike) -> SavedModel:
             features = ShapeContextHistogram.from_state(state)
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{path}: the feature codebook under 'features/' is malformed: {error}") from error
+    feedback = None
+    if header.get("feedback_hidden") is not None:
+        hidden_f, n_features = int(header["feedback_hidden"]), len(field("feedback/feature_mean", (None,)))
+        feedback = LearnedFeedback(n_hidden=hidden_f)
+        feedback.network_ = BatchedMaps(1, d_out, hidden_f, n_features, torch.Generator().manual_seed(0))
+        shapes = {"w_in": (1, d_out, hidden_f), "b_in": (1, 1, hidden_f), "w_out": (1, hidden_f, n_features),
+                  "b_out": (1, 1, n_features)}  # fmt: skip
+        with torch.no_grad():
+            for name, shape in shapes.items():
+                getattr(feedback.network_, name).copy_(torch.from_numpy(field(f"feedback/{name}", shape)))
+        feedback.pose_scaler_ = _Standardiser(
+            field("feedback/pose_mean", (d_out,)), field("feedback/pose_scale", (d_out,))
+        )
+        feedback.feature_scaler_ = _Standardiser(
+            field("feedback/feature_mean", (n_features,)), field("feedback/feature_scale", (n_features,))
+        )
+        feedback.noise_covariance_ = field("feedback/noise_covariance", (n_features, n_features))
+        feedback.n_poses_, feedback.n_features_ = d_out, n_features
     layout = header.get("pose_layout")
     if layout is not None and len(layout) != d_out:
         raise ValueError(f"{path}: the pose layout names {len(layout)} entries, the model outputs {d_out}")
-    return SavedModel(model, features, tuple(layout) if layout is not None else None, header.get("settings", {}))
+    return SavedModel(
+        model, features, feedback, tuple(layout) if layout is not None else None, header.get("settings", {})
+    )

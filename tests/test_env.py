@@ -246,3 +246,9 @@ def test_render_poses_draws_a_pose_where_the_env_would(walk_env):
     assert reward == 0.0
     with pytest.raises(ValueError, match="to have shape"):
         walk_env.render_poses(np.zeros((2, 5)))
+
+
+def test_pose_joints_are_the_info_joints(walk_env):
+    _, info = walk_env.reset(seed=0, options={"clip": "run", "view": 5})
+    joints = walk_env.pose_joints(info["pose"][None], info["camera"]["bearing_deg"])[0]
+    np.testing.assert_allclose(joints, info["joints_3d"], atol=1e-9)

@@ -131,3 +131,20 @@ def test_first_system_is_a_baseline_em_improves_on():
     assert first.n_iter_ == 1 and first.hypotheses(x).shape == (400, 2, 1)
     em = SpecializedMappings(2, 4, m_step_iters=20, init="outputs", rng=0).fit(x, y)
     assert em.log_likelihood(x, y) > first.log_likelihood(x, y)
+
+
+def test_train_command_end_to_end(tmp_path, capsys):
+    import json
+
+    from sma_model import train
+    from sma_model.persistence import load_model
+
+    out = tmp_path / "sma.npz"
+    argv = ["walk", "squat", "--views", "4", "--frames-per-clip", "20", "--features", "moments", "--maps", "3"]
+    summary = train.main([*argv, "--hidden", "5", "--max-iter", "20", "--cache-dir", str(tmp_path), "--out", str(out)])
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last == summary and summary["pairs"] + summary["test_pairs"] == 2 * 20 * 4
+    assert 0 < summary["mo"]["angle_error_deg"] < 90 and summary["mo"]["mpjpe_mm"] > 0
+    saved = load_model(out)
+    assert saved.pose_layout[0] == "heading.cos" and saved.settings == {"features": "moments"}
+    assert saved.feedback is not None and saved.features is None  # moments need no codebook

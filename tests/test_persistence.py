@@ -7,6 +7,7 @@ import pytest
 
 import sma_env
 from sma_model.features import ShapeContextHistogram
+from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import SpecializedMappings
 from sma_model.persistence import load_model, save_model
 
@@ -22,14 +23,18 @@ def saved(tmp_path_factory):
     env = sma_env.SilhouettePoseEnv(clips=["walk"], viewpoints=4)
     silhouettes = env.render_frames(0, 0, np.arange(0, 120, 10))["silhouettes"]
     features = ShapeContextHistogram(n_centres=8, rng=0).fit(silhouettes)
+    feedback = LearnedFeedback(n_hidden=4, rng=0).fit(y, x)
     path = tmp_path_factory.mktemp("model") / "sma.npz"
-    save_model(path, model, features=features, pose_layout=("a", "b"), settings={"views": 4})
-    return path, model, features, x, silhouettes
+    save_model(path, model, features=features, feedback=feedback, pose_layout=("a", "b"), settings={"views": 4})
+    return path, model, features, x, silhouettes, feedback
 
 
 def test_round_trip(saved):
-    path, model, features, x, silhouettes = saved
+    path, model, features, x, silhouettes, feedback = saved
     loaded = load_model(path)
+    np.testing.assert_array_equal(loaded.feedback.transform(x[:, ::-1]), feedback.transform(x[:, ::-1]))
+    np.testing.assert_array_equal(loaded.feedback.noise_covariance_, feedback.noise_covariance_)
+    np.testing.assert_array_equal(loaded.model.predict(x, loaded.feedback), model.predict(x, feedback))
     np.testing.assert_array_equal(loaded.model.hypotheses(x), model.hypotheses(x))
     np.testing.assert_array_equal(loaded.model.covariances_, model.covariances_)
     np.testing.assert_array_equal(loaded.features.transform(silhouettes), features.transform(silhouettes))
@@ -81,4 +86,4 @@ def test_case_1_round_trip(tmp_path):
     save_model(tmp_path / "linear.npz", model)
     loaded = load_model(tmp_path / "linear.npz")
     np.testing.assert_array_equal(loaded.model.hypotheses(x), model.hypotheses(x))
-    assert loaded.features is None and loaded.pose_layout is None
+    assert loaded.features is None and loaded.pose_layout is None and loaded.feedback is None

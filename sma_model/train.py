@@ -1,0 +1,137 @@
+"""Train an SMA from clips over viewpoints, and report how it does on held-out data.
+
+    python -m sma_model.train                                   # built-in clips, 32 views
+    python -m sma_model.train ../shared/mocap/cmu_02_04_jump_balance.bvh ... \\
+        --test-clips ../shared/mocap/cmu_07_01_walk.bvh --test-views 8 --out sma.npz
+
+Builds (pose, silhouette) pairs with ``sma_env.dataset`` (cached), computes features (histograms
+of shape contexts, or Hu and Alt moments), fits ``SpecializedMappings`` and a ``LearnedFeedback``,
+saves both with the codebook and the pose layout in one file, and scores the mean-output estimate
+on the held-out set: test clips at test viewpoints, or else a tenth of the training frames. The
+last line printed is a JSON summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from sma_env import SilhouettePoseEnv, metrics
+from sma_env.dataset import PoseDataset, build_dataset
+from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
+from sma_model.feedback import LearnedFeedback
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.persistence import save_model
+
+FEATURE_KINDS = ("shape_context", "moments")
+
+
+def fit_features(kind: str, silhouettes: np.ndarray, rng: np.random.Generator, fit_size: int = 2000):
+    """A fitted feature extractor: (transform function, codebook or None)."""
+    if kind == "moments":
+        return (lambda s: np.hstack([hu_moments(s), alt_moments(s)])), None
+    if kind == "shape_context":
+        chosen = rng.choice(len(silhouettes), size=min(fit_size, len(silhouettes)), replace=False)
+        codebook = ShapeContextHistogram(rng=rng).fit(silhouettes[np.sort(chosen)])
+        return codebook.transform, codebook
+    raise ValueError(f"expected features in {FEATURE_KINDS}, got {kind!r}")
+
+
+def score(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset, rows: np.ndarray) -> dict[str, float]:
+    """Mean angle error (eq. 6), its RMS, and MPJPE of estimates for dataset rows."""
+    truth = data.poses[rows]
+    bearing = data.viewpoints[data.views[rows], 0]
+    angles_est, angles_true = env.codec.angles(estimates), env.codec.angles(truth)
+    mask = env.codec.scored_angles
+    joints = env.pose_joints(estimates, bearing)
+    return {
+        "angle_error_deg": float(np.mean(metrics.angle_error_deg(angles_est, angles_true, mask))),
+        "angle_rms_deg": float(np.mean(metrics.angle_rms_deg(angles_est, angles_true, mask))),
+        "mpjpe_mm": float(np.mean(metrics.mpjpe_mm(joints, data.joints_3d[rows]))),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m sma_model.train", description=__doc__.split("\n")[0])
+    parser.add_argument("clips", nargs="*", help="training clips: built-in names, .bvh files or folders")
+    parser.add_argument("--views", type=int, default=32, help="training viewpoints, a ring (default 32)")
+    parser.add_argument("--frames-per-clip", type=int, default=None, help="at most this many frames per clip")
+    parser.add_argument("--test-clips", nargs="*", default=None, help="held-out clips (default: a tenth of frames)")
+    parser.add_argument("--test-views", type=int, default=8, help="viewpoints for the test clips (default 8)")
+    parser.add_argument("--features", choices=FEATURE_KINDS, default="shape_context")
+    parser.add_argument("--maps", type=int, default=15, help="specialized maps M (default 15, the thesis' body)")
+    parser.add_argument("--hidden", type=int, default=15, help="hidden units per map (default 15)")
+    parser.add_argument("--components", type=int, default=None, help="PCA components of the pose (default all)")
+    parser.add_argument("--max-iter", type=int, default=200, help="EM iterations at most (default 200)")
+    parser.add_argument("--m-step-iters", type=int, default=3, help="optimiser iterations per M-step (default 3)")
+    parser.add_argument("--batch-size", type=int, default=2048, help="points per M-step (default 2048)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cache-dir", default=None, help="dataset cache folder (default: sma_env's)")
+    parser.add_argument("--out", default="sma.npz", help="model file to write (default sma.npz)")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    start = time.perf_counter()
+
+    train = build_dataset(
+        args.clips or None, args.views, max_frames_per_clip=args.frames_per_clip, cache_dir=args.cache_dir
+    )
+    extract, codebook = fit_features(args.features, train.silhouettes, rng)
+    train_features = extract(train.silhouettes)
+    if args.test_clips:
+        test = build_dataset(args.test_clips, args.test_views, cache_dir=args.cache_dir)
+        test_features, train_rows = extract(test.silhouettes), np.arange(len(train))
+        test_rows = np.arange(len(test))
+    else:
+        # Hold out whole frames (all their views), so no test pose is seen from another side.
+        frames = np.unique(train.clips * 100_000 + train.frames)
+        held = set(rng.choice(frames, size=max(1, len(frames) // 10), replace=False).tolist())
+        is_test = np.array([c * 100_000 + f in held for c, f in zip(train.clips, train.frames)])
+        train_rows, test_rows = np.flatnonzero(~is_test), np.flatnonzero(is_test)
+        test, test_features = train, train_features
+    features_seconds = time.perf_counter() - start
+
+    fit_start = time.perf_counter()
+    model = SpecializedMappings(
+        args.maps, args.hidden, max_iter=args.max_iter, m_step_iters=args.m_step_iters, batch_size=args.batch_size,
+        output_components=args.components, optimizer="adam", rng=rng,
+    )  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit(train_features[train_rows], train.poses[train_rows])
+    feedback = LearnedFeedback(rng=rng).fit(train.poses[train_rows], train_features[train_rows])
+    fit_seconds = time.perf_counter() - fit_start
+
+    env = SilhouettePoseEnv(clips=args.test_clips or args.clips or None, viewpoints=1)
+    estimates = model.predict(test_features[test_rows], feedback, method="mo")
+    summary = {
+        "pairs": len(train_rows),
+        "test_pairs": len(test_rows),
+        "features": args.features,
+        "maps": args.maps,
+        "hidden": args.hidden,
+        "em_iterations": model.n_iter_,
+        "feature_seconds": round(features_seconds, 1),
+        "fit_seconds": round(fit_seconds, 1),
+        "mo": score(env, estimates, test, test_rows),
+        "out": str(Path(args.out)),
+    }
+    save_model(
+        args.out, model, features=codebook, feedback=feedback, pose_layout=train.pose_layout,
+        settings={"features": args.features},
+    )  # fmt: skip
+    print(
+        f"trained on {summary['pairs']} pairs in {fit_seconds:.1f} s; held-out {summary['test_pairs']} pairs: "
+        f"{summary['mo']['angle_error_deg']:.2f} deg mean angle error, {summary['mo']['mpjpe_mm']:.0f} mm MPJPE "
+        f"(SMA mean output); model in {args.out}"
+    )
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main()
