@@ -250,7 +250,12 @@ class SpecializedMappings:
         best = None
         for iteration in range(self.max_iter):
             # Partial M-step for the map weights, against the current responsibilities.
-            precision = torch.from_numpy(np.linalg.inv(covariances))
+            # Each map's weights appear in its own term only, so scaling a term leaves its optimum
+            # where it is; scaling every precision to unit mean eigenvalue keeps one map with a
+            # tiny covariance from swamping the others' steps (and L-BFGS's curvature estimate).
+            precision = np.linalg.inv(covariances)
+            precision *= y.shape[1] / np.trace(precision, axis1=1, axis2=2)[:, None, None]
+            precision = torch.from_numpy(precision)
             weights = torch.from_numpy(responsibilities)
             for _ in range(1 if self.optimizer == "lbfgs" else self.m_step_iters):
                 batch = torch.from_numpy(rng.choice(len(x), size=min(self.batch_size, len(x)), replace=False))
@@ -356,7 +361,8 @@ class SpecializedMappings:
         changes = np.abs(np.diff(history[-k - 1 :])) / np.maximum(np.abs(history[-k - 1 : -1]), 1e-12)
         if changes.mean() < self.tol:
             return True
-        return len(validation) > k and np.mean(np.diff(validation[-k - 1 :])) < 0
+        # Held-out likelihood falling: the last k iterations average below the k before them.
+        return len(validation) >= 2 * k and np.mean(validation[-k:]) < np.mean(validation[-2 * k : -k])
 
     def _initial_responsibilities(self, x: np.ndarray, y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         if self.init == "random":
@@ -370,7 +376,8 @@ class SpecializedMappings:
         totals = responsibilities.sum(axis=0) + 1e-12
         priors = totals / totals.sum()
         errors = y[None] - predictions  # (M, n, d)
-        covariances = np.einsum("nm,mnd,mne->mde", responsibilities, errors, errors) / totals[:, None, None]
+        weighted = errors * responsibilities.T[:, :, None]
+        covariances = weighted.transpose(0, 2, 1) @ errors / totals[:, None, None]
         covariances += self.min_covar * np.eye(y.shape[1])
         return priors, covariances
 

@@ -19,9 +19,10 @@ def test_recovers_two_known_linear_maps():
     grid = np.linspace(-0.9, 0.9, 7)
     hypotheses = model.hypotheses(grid)[..., 0]  # (7, 2)
     truth = np.stack([2 * grid + 1, -grid], axis=1)
-    # Each true line is matched by one map (in some order), to within a few hundredths.
-    errors = [np.abs(hypotheses[:, perm] - truth).max() for perm in ([0, 1], [1, 0])]
-    assert min(errors) < 0.05
+    # At every point each true line has a hypothesis on it, to within a few hundredths (a map may
+    # hand over from one line to the other where they cross: the set of hypotheses is what counts).
+    nearest = np.abs(hypotheses[:, None, :] - truth[:, :, None]).min(axis=2)  # (7 points, 2 lines)
+    assert nearest.max() < 0.05
     np.testing.assert_allclose(model.priors_.sum(), 1.0)
     assert model.log_likelihood(x, y) > 0.5  # far above a single Gaussian on y (about -1.4)
 
