@@ -66,10 +66,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--features", choices=FEATURE_KINDS, default="shape_context")
     parser.add_argument("--maps", type=int, default=15, help="specialized maps M (default 15, the thesis' body)")
     parser.add_argument("--hidden", type=int, default=15, help="hidden units per map (default 15)")
-    parser.add_argument("--components", type=int, default=None, help="PCA components of the pose (default all)")
+    parser.add_argument("--components", type=int, default=20, help="PCA components of the pose (default 20)")
     parser.add_argument("--max-iter", type=int, default=200, help="EM iterations at most (default 200)")
-    parser.add_argument("--m-step-iters", type=int, default=3, help="optimiser iterations per M-step (default 3)")
-    parser.add_argument("--batch-size", type=int, default=2048, help="points per M-step (default 2048)")
+    parser.add_argument("--m-step-iters", type=int, default=10, help="L-BFGS iterations per M-step (default 10)")
+    parser.add_argument("--batch-size", type=int, default=4096, help="points per M-step (default 4096)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache-dir", default=None, help="dataset cache folder (default: sma_env's)")
     parser.add_argument("--out", default="sma.npz", help="model file to write (default sma.npz)")
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> dict:
     fit_start = time.perf_counter()
     model = SpecializedMappings(
         args.maps, args.hidden, max_iter=args.max_iter, m_step_iters=args.m_step_iters, batch_size=args.batch_size,
-        output_components=args.components, optimizer="adam", rng=rng,
+        output_components=min(args.components, train.poses.shape[1]), rng=rng,
     )  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
