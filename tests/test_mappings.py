@@ -149,3 +149,17 @@ def test_train_command_end_to_end(tmp_path, capsys):
     saved = load_model(out)
     assert saved.pose_layout[0] == "heading.cos" and saved.settings == {"features": "moments"}
     assert saved.feedback is not None and saved.features is None  # moments need no codebook
+
+
+def test_benchmark_scores_the_truth_as_zero(tmp_path):
+    from sma_env import SilhouettePoseEnv
+    from sma_env.dataset import build_dataset
+    from sma_model.benchmark import evaluate
+
+    data = build_dataset(["walk", "kick"], 4, max_frames_per_clip=5, cache_dir=tmp_path, progress=False)
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=1)
+    scores = evaluate(env, data.poses, data)
+    assert scores == {"angle_error_deg": 0.0, "mpjpe_mm": 0.0, "marker_error_pct_height": 0.0}
+    wrong = data.poses.copy()
+    wrong[:, 2:] += 0.1
+    assert all(value > 0 for value in evaluate(env, wrong, data).values())

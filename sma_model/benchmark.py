@@ -1,0 +1,162 @@
+"""Pose from silhouettes: the SMA against its baselines on held-out clips (issue 3's benchmark).
+
+    python -m sma_model.benchmark --protocol cmu        # CMU Daz clips, held-out 07_01 and 16_36
+    python -m sma_model.benchmark --protocol builtin    # built-in library, held-out walk variant
+
+``cmu``: train on the 43-joint Daz-friendly files in ../shared/mocap except cmu_07_01_walk and
+cmu_16_36_run_jog at 32 viewpoints; test on those two at 8. ``builtin``: train on the built-in
+library without its walk, test on a walk with other parameters (faster, longer strides, more arm
+swing, another seed) at 8 viewpoints. For each feature type it fits the SMA (mean output; multiple
+sampling: the best-scoring sample and the weighted mean of the ten best), the thesis' first system,
+a single MLP (M = 1), nearest neighbour and ridge regression, and prints mean angle error
+(eq. 6, degrees), MPJPE (mm) and the 2D marker error (% of body height) of each, with training
+times. The last line is a JSON object with every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from sma_env import SilhouettePoseEnv, metrics
+from sma_env.builtin import BUILTIN_NAMES, make_clip
+from sma_env.camera import look_at
+from sma_env.dataset import PoseDataset, build_dataset
+from sma_model.feedback import LearnedFeedback
+from sma_model.mappings import ConvergenceWarning, FirstSystem, SpecializedMappings
+from sma_model.train import FEATURE_KINDS, fit_features
+
+MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
+CMU_TEST = ("cmu_07_01_walk.bvh", "cmu_16_36_run_jog.bvh")
+
+
+def protocol_clips(protocol: str, mocap: Path = MOCAP) -> tuple[list, list]:
+    """(training clips, test clips) of a protocol."""
+    if protocol == "cmu":
+        files = sorted(mocap.glob("*.bvh"))
+        if not files:
+            raise SystemExit(f"no CMU clips in {mocap}; the cmu protocol needs ../shared/mocap")
+        daz = [f for f in files if "cmu_01_01" not in f.name]  # 01_01 is the 31-joint skeleton
+        return [str(f) for f in daz if f.name not in CMU_TEST], [str(mocap / name) for name in CMU_TEST]
+    if protocol == "builtin":
+        held_out = make_clip("walk", speed=1.2, stride=1.3, arm_swing=1.5, phase_noise=0.1, rng=123)
+        return [name for name in BUILTIN_NAMES if name != "walk"], [held_out]
+    raise SystemExit(f"unknown protocol {protocol!r}: expected 'cmu' or 'builtin'")
+
+
+def marker_errors(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> np.ndarray:
+    """Rosales' 2D marker error (% of body height) of estimated poses, each placed at the true
+    root (recovered from the true root's pixel and the body's height in the image)."""
+    focal = 0.5 * env.image_size[0] / np.tan(np.radians(env.camera_config.fovy) / 2)
+    centre = np.array([env.image_size[1] / 2, env.image_size[0] / 2])
+    errors = np.empty(len(estimates))
+    joints = env.pose_joints(estimates, data.viewpoints[data.views, 0])
+    for v in np.unique(data.views):
+        rows = np.flatnonzero(data.views == v)
+        azimuth, elevation = data.viewpoints[v]
+        direction = np.array([np.cos(np.radians(elevation)) * np.sin(np.radians(azimuth)),
+                              -np.cos(np.radians(elevation)) * np.cos(np.radians(azimuth)),
+                              np.sin(np.radians(elevation))])  # fmt: skip
+        rotation = look_at(direction, np.zeros(3))  # columns: right, up, backward
+        depth = focal * env.body.stature / data.body_height_px[rows]
+        root_pixel = data.joints_2d[rows, 0]
+        root_camera = np.column_stack([(root_pixel[:, 0] - centre[0]) * depth / focal,
+                                       -(root_pixel[:, 1] - centre[1]) * depth / focal, -depth])  # fmt: skip
+        local = joints[rows] @ rotation + root_camera[:, None]
+        pixels = np.stack([centre[0] + focal * local[..., 0] / -local[..., 2],
+                           centre[1] - focal * local[..., 1] / -local[..., 2]], axis=-1)  # fmt: skip
+        errors[rows] = metrics.marker_error_pct_height(pixels, data.joints_2d[rows], data.body_height_px[rows])
+    return errors
+
+
+def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> dict[str, float]:
+    mask = env.codec.scored_angles
+    angles = metrics.angle_error_deg(env.codec.angles(estimates), env.codec.angles(data.poses), mask)
+    joints = env.pose_joints(estimates, data.viewpoints[data.views, 0])
+    return {
+        "angle_error_deg": round(float(np.mean(angles)), 3),
+        "mpjpe_mm": round(float(np.mean(metrics.mpjpe_mm(joints, data.joints_3d))), 1),
+        "marker_error_pct_height": round(float(np.mean(marker_errors(env, estimates, data))), 3),
+    }
+
+
+def run_features(kind: str, train: PoseDataset, test: PoseDataset, env: SilhouettePoseEnv, rng, args) -> dict:
+    start = time.perf_counter()
+    extract, _ = fit_features(kind, train.silhouettes, rng)
+    x_train, x_test = extract(train.silhouettes), extract(test.silhouettes)
+    feature_seconds = time.perf_counter() - start
+    y = train.poses
+    components = min(args.components, y.shape[1])
+    rows, seconds = {}, {}
+
+    def timed(name, fit):
+        begin = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            result = fit()
+        seconds[name] = round(time.perf_counter() - begin, 1)
+        return result
+
+    feedback = timed("feedback", lambda: LearnedFeedback(rng=rng).fit(y, x_train))
+    sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, output_components=components, rng=rng)
+                .fit(x_train, y))  # fmt: skip
+    rows["SMA-MO"] = sma.predict(x_test, feedback, method="mo")
+    samples, log_weights = sma.sample(x_test, feedback, args.samples, rng=rng)
+    best = np.argsort(-log_weights, axis=1)
+    rows["SMA-MS best"] = samples[np.arange(len(x_test)), best[:, 0]]
+    top = np.take_along_axis(samples, best[:, :10, None], axis=1)
+    top_weights = np.exp(np.take_along_axis(log_weights, best[:, :10], axis=1))
+    rows["SMA-MS top-10"] = np.einsum("ns,nsd->nd", top_weights / top_weights.sum(1, keepdims=True), top)
+    first = timed("first system", lambda: FirstSystem(args.maps, args.hidden, output_components=components, rng=rng)
+                  .fit(x_train, y))  # fmt: skip
+    rows["first system"] = first.predict(x_test, feedback, method="mo")
+    single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, output_components=components, rng=rng)
+                   .fit(x_train, y))  # fmt: skip
+    rows["single MLP (M=1)"] = single.hypotheses(x_test)[:, 0]
+    tree = timed("nearest neighbour", lambda: cKDTree(x_train))
+    rows["nearest neighbour"] = y[tree.query(x_test)[1]]
+    design = np.hstack([x_train, np.ones((len(x_train), 1))])
+    ridge = timed("ridge", lambda: np.linalg.solve(design.T @ design + 1e-3 * len(design) * np.eye(design.shape[1]),
+                                                   design.T @ y))  # fmt: skip
+    rows["ridge"] = np.hstack([x_test, np.ones((len(x_test), 1))]) @ ridge
+    results = {name: evaluate(env, estimate, test) for name, estimate in rows.items()}
+    return {"results": results, "fit_seconds": seconds, "feature_seconds": round(feature_seconds, 1)}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m sma_model.benchmark", description=__doc__.split("\n")[0])
+    parser.add_argument("--protocol", choices=("cmu", "builtin"), default="cmu")
+    parser.add_argument("--features", nargs="+", choices=FEATURE_KINDS, default=list(FEATURE_KINDS))
+    parser.add_argument("--frames-per-clip", type=int, default=None, help="at most this many training frames per clip")
+    parser.add_argument("--maps", type=int, default=15)
+    parser.add_argument("--hidden", type=int, default=15)
+    parser.add_argument("--components", type=int, default=20)
+    parser.add_argument("--samples", type=int, default=100, help="multiple-sampling draws per input")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    train_clips, test_clips = protocol_clips(args.protocol)
+    train = build_dataset(train_clips, 32, max_frames_per_clip=args.frames_per_clip)
+    test = build_dataset(test_clips, 8)
+    env = SilhouettePoseEnv(clips=test_clips, viewpoints=1)
+    report = {"protocol": args.protocol, "train_pairs": len(train), "test_pairs": len(test), "features": {}}
+    for kind in args.features:
+        report["features"][kind] = run_features(kind, train, test, env, rng, args)
+        print(f"\n{args.protocol}, {kind} features ({len(train)} training pairs, {len(test)} test pairs):")
+        print(f"{'method':<20}{'angle (deg)':>12}{'MPJPE (mm)':>12}{'marker (%)':>12}")
+        for name, figures in report["features"][kind]["results"].items():
+            print(f"{name:<20}{figures['angle_error_deg']:>12.2f}{figures['mpjpe_mm']:>12.0f}"
+                  f"{figures['marker_error_pct_height']:>12.2f}")  # fmt: skip
+        print("fit seconds:", report["features"][kind]["fit_seconds"])
+    print(json.dumps(report))
+    return report
+
+
+if __name__ == "__main__":
+    main()
