@@ -92,7 +92,7 @@ def run_features(kind: str, train: PoseDataset, test: PoseDataset, env: Silhouet
     x_train, x_test = extract(train.silhouettes), extract(test.silhouettes)
     feature_seconds = time.perf_counter() - start
     y = train.poses
-    components = min(args.components, y.shape[1])
+    components = min(args.components, y.shape[1] - 2)
     rows, seconds = {}, {}
 
     def timed(name, fit):
@@ -104,8 +104,8 @@ def run_features(kind: str, train: PoseDataset, test: PoseDataset, env: Silhouet
         return result
 
     feedback = timed("feedback", lambda: LearnedFeedback(rng=rng).fit(y, x_train))
-    sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, output_components=components, rng=rng)
-                .fit(x_train, y))  # fmt: skip
+    reduced = dict(output_components=components, keep_outputs=(0, 1), rng=rng)  # heading pair kept whole
+    sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced).fit(x_train, y))
     rows["SMA-MO"] = sma.predict(x_test, feedback, method="mo")
     samples, log_weights = sma.sample(x_test, feedback, args.samples, rng=rng)
     best = np.argsort(-log_weights, axis=1)
@@ -113,11 +113,9 @@ def run_features(kind: str, train: PoseDataset, test: PoseDataset, env: Silhouet
     top = np.take_along_axis(samples, best[:, :10, None], axis=1)
     top_weights = np.exp(np.take_along_axis(log_weights, best[:, :10], axis=1))
     rows["SMA-MS top-10"] = np.einsum("ns,nsd->nd", top_weights / top_weights.sum(1, keepdims=True), top)
-    first = timed("first system", lambda: FirstSystem(args.maps, args.hidden, output_components=components, rng=rng)
-                  .fit(x_train, y))  # fmt: skip
+    first = timed("first system", lambda: FirstSystem(args.maps, args.hidden, **reduced).fit(x_train, y))
     rows["first system"] = first.predict(x_test, feedback, method="mo")
-    single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, output_components=components, rng=rng)
-                   .fit(x_train, y))  # fmt: skip
+    single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, **reduced).fit(x_train, y))
     rows["single MLP (M=1)"] = single.hypotheses(x_test)[:, 0]
     tree = timed("nearest neighbour", lambda: cKDTree(x_train))
     rows["nearest neighbour"] = y[tree.query(x_test)[1]]

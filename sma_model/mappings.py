@@ -111,6 +111,8 @@ class SpecializedMappings:
         optimizer: ``"lbfgs"`` (with a strong Wolfe line search) or ``"adam"`` for the maps.
         output_components: learn in the span of this many principal components of the
             (standardised) outputs, as the thesis does for body pose; None keeps every output.
+        keep_outputs: outputs kept whole beside the components (for a pose, the heading pair
+            (0, 1): its two of a hundred dimensions would otherwise fall outside the leading ones).
         case: 2 (the main one: MLP maps, p(y | x, k) Gaussian) or 1 (a Gaussian mixture over
             (x, y) jointly, learned by exact EM; its conditionals are linear maps, eqs. 3.9-3.11).
         rng: seed or generator; the same seed gives the same model.
@@ -143,9 +145,11 @@ class SpecializedMappings:
         optimizer: str = "lbfgs",
         case: int = 2,
         output_components: int | None = None,
+        keep_outputs: tuple[int, ...] = (),
         rng: None | int | np.random.Generator = None,
     ) -> None:
         self.output_components = output_components
+        self.keep_outputs = keep_outputs
         self.case = case
         self.optimizer = optimizer
         self.n_maps = n_maps
@@ -206,8 +210,18 @@ class SpecializedMappings:
         if self.output_components is not None:
             if self.output_components > outputs.shape[1]:
                 raise ValueError(f"output_components={self.output_components} exceeds the {outputs.shape[1]} outputs")
-            _, singular, basis = np.linalg.svd(y - y.mean(axis=0), full_matrices=False)
-            self.output_basis_ = basis[: self.output_components]
+            kept = np.asarray(self.keep_outputs, dtype=np.int64).reshape(-1)
+            if np.any(kept < 0) or np.any(kept >= outputs.shape[1]):
+                raise ValueError(f"keep_outputs must index the {outputs.shape[1]} outputs, got {self.keep_outputs}")
+            if self.output_components + len(kept) > outputs.shape[1]:
+                raise ValueError(
+                    f"output_components={self.output_components} plus {len(kept)} kept outputs exceeds "
+                    f"the {outputs.shape[1]} outputs"
+                )
+            rest = y - y.mean(axis=0)
+            rest[:, kept] = 0.0  # the components span the other outputs only
+            _, singular, basis = np.linalg.svd(rest, full_matrices=False)
+            self.output_basis_ = np.vstack([np.eye(outputs.shape[1])[kept], basis[: self.output_components]])
             self.explained_variance_ratio_ = (singular**2 / np.sum(singular**2))[: self.output_components]
             y = y @ self.output_basis_.T
         order = rng.permutation(len(x))

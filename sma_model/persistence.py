@@ -26,7 +26,7 @@ FORMAT, VERSION = "sma-model", 1
 _HYPERPARAMETERS = (
     "n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "learning_rate", "temperature",
     "temperature_decay", "tol", "patience", "validation_fraction", "init", "n_init", "min_covar", "optimizer",
-    "case", "output_components",
+    "case", "output_components", "keep_outputs",
 )  # fmt: skip
 _WEIGHTS = {"mlp": ("w_in", "b_in", "w_out", "b_out"), "linear": ("weight", "bias")}
 
@@ -141,7 +141,11 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     except (KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{path}: the header lacks or garbles {error}") from error
     model = SpecializedMappings(**{name: params[name] for name in _HYPERPARAMETERS if name in params})
-    k = int(params.get("output_components") or d_out)
+    k = (
+        int(params["output_components"]) + len(params.get("keep_outputs", ()))
+        if params.get("output_components")
+        else d_out
+    )
     model.output_basis_ = field("output_basis", (k, d_out)) if params.get("output_components") else None
     kind = header.get("map_kind")
     if kind == "linear":

@@ -39,7 +39,9 @@ def main(argv: list[str] | None = None) -> dict:
     start = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConvergenceWarning)
-        model = SpecializedMappings(15, 15, output_components=20, rng=rng).fit(features, data.poses)
+        model = SpecializedMappings(15, 15, output_components=20, keep_outputs=(0, 1), rng=rng).fit(
+            features, data.poses
+        )
     train_seconds = time.perf_counter() - start
     start = time.perf_counter()
     feedback = LearnedFeedback(rng=rng).fit(data.poses, features)

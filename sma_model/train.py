@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> dict:
     fit_start = time.perf_counter()
     model = SpecializedMappings(
         args.maps, args.hidden, max_iter=args.max_iter, m_step_iters=args.m_step_iters, batch_size=args.batch_size,
-        output_components=min(args.components, train.poses.shape[1]), rng=rng,
+        output_components=min(args.components, train.poses.shape[1] - 2), keep_outputs=(0, 1), rng=rng,
     )  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)

@@ -163,3 +163,15 @@ def test_benchmark_scores_the_truth_as_zero(tmp_path):
     wrong = data.poses.copy()
     wrong[:, 2:] += 0.1
     assert all(value > 0 for value in evaluate(env, wrong, data).values())
+
+
+def test_kept_outputs_stay_whole_beside_the_components():
+    """A low-variance output that PCA would drop (like a pose's heading pair among a hundred
+    angles) is kept exactly when named in keep_outputs."""
+    rng = np.random.default_rng(7)
+    x = rng.uniform(-1, 1, (300, 1))
+    outputs = np.column_stack([0.01 * np.sign(x[:, 0]), x[:, 0], 2 * x[:, 0], -x[:, 0]])
+    model = SpecializedMappings(2, 4, m_step_iters=20, output_components=1, keep_outputs=(0,), rng=0).fit(x, outputs)
+    assert model.output_basis_.shape == (2, 4) and model.output_basis_[0, 0] == 1.0
+    estimate = model.hypotheses(np.array([[0.5], [-0.5]]))  # (2, M, 4)
+    assert np.abs(estimate[:, :, 0] - np.array([[0.01], [-0.01]])).min(axis=1).max() < 0.005
