@@ -19,6 +19,13 @@ import torch
 from sma_model.mappings import BatchedMaps, _as_2d, _Standardiser
 
 
+def _training_pairs(poses: np.ndarray, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    poses, features = _as_2d("poses", poses), _as_2d("features", features)
+    if len(poses) != len(features):
+        raise ValueError(f"expected as many poses as feature rows, got {len(poses)} and {len(features)}")
+    return poses, features
+
+
 class Feedback(Protocol):
     """What inference needs of a feedback function."""
 
@@ -64,9 +71,7 @@ class LearnedFeedback:
         self.rng = rng
 
     def fit(self, poses: np.ndarray, features: np.ndarray) -> LearnedFeedback:
-        poses, features = _as_2d("poses", poses), _as_2d("features", features)
-        if len(poses) != len(features):
-            raise ValueError(f"expected as many poses as feature rows, got {len(poses)} and {len(features)}")
+        poses, features = _training_pairs(poses, features)
         if not isinstance(self.n_hidden, (int, np.integer)) or self.n_hidden < 1:
             raise ValueError(f"n_hidden must be a positive whole number, got {self.n_hidden!r}")
         rng = np.random.default_rng(self.rng)
@@ -121,9 +126,7 @@ class RenderedFeedback:
         self.features = features
 
     def fit(self, poses: np.ndarray, features: np.ndarray) -> RenderedFeedback:
-        poses, features = _as_2d("poses", poses), _as_2d("features", features)
-        if len(poses) != len(features):
-            raise ValueError(f"expected as many poses as feature rows, got {len(poses)} and {len(features)}")
+        poses, features = _training_pairs(poses, features)
         self.noise_covariance_ = residual_covariance(features - self.transform(poses))
         return self
 
