@@ -21,6 +21,7 @@ import time
 import mujoco
 import numpy as np
 
+from sma_env.body import matrix_to_quat
 from sma_env.env import SilhouettePoseEnv
 
 
@@ -84,7 +85,7 @@ def time_bare_renderer(env: SilhouettePoseEnv, frames: list) -> float:
     option.geomgroup[2] = 1
     qpos = [q for q, _ in frames]
     positions = [c.position for _, c in frames]
-    quats = [_quat(c.rotation) for _, c in frames]
+    quats = [matrix_to_quat(c.rotation) for _, c in frames]
     camera = model.camera("view").id
     start = time.perf_counter()
     for q, position, quat in zip(qpos, positions, quats):
@@ -97,12 +98,6 @@ def time_bare_renderer(env: SilhouettePoseEnv, frames: list) -> float:
     seconds = time.perf_counter() - start
     renderer.close()
     return 1000 * seconds / len(frames)
-
-
-def _quat(matrix: np.ndarray) -> np.ndarray:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix).reshape(9))
-    return quat
 
 
 def main(argv: list[str] | None = None) -> dict:

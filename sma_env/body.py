@@ -210,7 +210,7 @@ def _add_skeleton(world, skeleton: Skeleton, scale: float, stature: float, prefi
     for j, name in enumerate(names):
         parent = skeleton.parents[j]
         if parent < 0:
-            body = world.add_body(name=prefix + name, quat=_quat(BVH_TO_WORLD))
+            body = world.add_body(name=prefix + name, quat=matrix_to_quat(BVH_TO_WORLD))
             body.add_freejoint(name=prefix + name)
         else:
             body = bodies[parent].add_body(name=prefix + name, pos=offsets[j])
@@ -242,7 +242,8 @@ def _head_index(skeleton: Skeleton) -> int | None:
         return None
 
 
-def _quat(matrix: np.ndarray) -> np.ndarray:
+def matrix_to_quat(matrix: np.ndarray) -> np.ndarray:
+    """(4,) MuJoCo quaternion (w, x, y, z) of a (3, 3) rotation matrix."""
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix, dtype=np.float64).reshape(9))
     return quat

@@ -13,7 +13,7 @@ import os
 import mujoco
 import numpy as np
 
-from sma_env.body import BODY_GROUP, FLOOR_GROUP, GHOST_GROUP, Body
+from sma_env.body import BODY_GROUP, FLOOR_GROUP, GHOST_GROUP, Body, matrix_to_quat
 from sma_env.camera import CameraPose
 
 # Slices around each capsule. At 128 x 64 pixels 16 draws the same silhouette as MuJoCo's default
@@ -34,12 +34,6 @@ def _claim_gl() -> None:
             "parent, or start the workers fresh: gymnasium.vector.AsyncVectorEnv(..., context='spawn')"
         )
     _GL_PROCESS = os.getpid()
-
-
-def _quat_from_matrix(matrix: np.ndarray) -> np.ndarray:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix, dtype=np.float64).reshape(9))
-    return quat
 
 
 class BodyRenderer:
@@ -72,7 +66,7 @@ class BodyRenderer:
         self.data.qpos[:] = qpos
         model = self.body.model
         model.cam_pos[self._camera] = camera.position
-        model.cam_quat[self._camera] = _quat_from_matrix(camera.rotation)
+        model.cam_quat[self._camera] = matrix_to_quat(camera.rotation)
         model.cam_fovy[self._camera] = camera.fovy
         mujoco.mj_kinematics(model, self.data)
         mujoco.mj_camlight(model, self.data)
