@@ -218,6 +218,13 @@ class SilhouettePoseEnv(gym.Env):
         positions = self._world_kinematics(self.skeleton.local_matrices(clip.rotations), root)
         return float(positions[..., 2].min())
 
+    def _cameras(self, view: Viewpoint, targets: np.ndarray) -> list[CameraPose]:
+        """The camera of ``view`` looking at each of the (T, 3) targets."""
+        # Target and camera move together (or not at all), so the camera's orientation is fixed.
+        offset = self.camera_config.distance * view.direction()
+        rotation = look_at(offset, np.zeros(3))
+        return [CameraPose(t + offset, rotation, self.camera_config.fovy, *self.image_size) for t in targets]
+
     def _start_episode(self, clip_index: int, view_index: int) -> None:
         clip, view = self.clips[clip_index], self.viewpoints[view_index]
         scale, stature = self.body.scale, self.body.stature
@@ -226,10 +233,7 @@ class SilhouettePoseEnv(gym.Env):
         target = np.column_stack([root[:, :2], np.full(len(root), self.camera_config.target_height * stature)])
         if not self.camera_config.follow:
             target[:] = target[0]
-        # Target and camera move together (or not at all), so the camera's orientation is fixed.
-        offset = self.camera_config.distance * view.direction()
-        rotation = look_at(offset, np.zeros(3))
-        cameras = [CameraPose(t + offset, rotation, self.camera_config.fovy, *self.image_size) for t in target]
+        cameras = self._cameras(view, target)
         bearing = np.array([camera.bearing(r) for camera, r in zip(cameras, root)])
         local = self.skeleton.local_matrices(clip.rotations)
         positions = self._world_kinematics(local, root)[:, self._markers]
@@ -392,9 +396,8 @@ class SilhouettePoseEnv(gym.Env):
         feedback function's renderer (pose -> silhouette). It does not disturb an episode."""
         poses = self.codec.validate(poses)
         view_index = self._choose("view", view, None)
-        offset = self.camera_config.distance * self.viewpoints[view_index].direction()
-        target = np.array([0.0, 0.0, self.camera_config.target_height * self.body.stature])
-        camera = CameraPose(target + offset, look_at(offset, np.zeros(3)), self.camera_config.fovy, *self.image_size)
+        target = np.array([[0.0, 0.0, self.camera_config.target_height * self.body.stature]])
+        camera = self._cameras(self.viewpoints[view_index], target)[0]
         rest = self.skeleton.rest_points()
         root = np.tile([0.0, 0.0, (rest[0, 1] - rest[:, 1].min()) * self.body.scale], (len(poses), 1))
         local = self.codec.decode(poses, np.full(len(poses), camera.bearing(root[0])), checked=True)
