@@ -291,15 +291,14 @@ class SpecializedMappings:
             priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
             # E-step (eq. 3.7), in log space, then annealed (eq. 3.17).
             log_joint = self._log_joint(y, predictions, priors, covariances)
-            log_total = np.logaddexp.reduce(log_joint, axis=1)
-            history.append(float(log_total.mean()))
+            history.append(_mean_log_likelihood(log_joint))
             temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
             responsibilities = _softmax(log_joint / temperature)
             if len(x_held):
                 with torch.no_grad():
                     held = maps(torch.from_numpy(x_held)).numpy()
                 held_joint = self._log_joint(y_held, held, priors, covariances)
-                validation.append(float(np.logaddexp.reduce(held_joint, axis=1).mean()))
+                validation.append(_mean_log_likelihood(held_joint))
             if temperature == 1.0:
                 annealed_at = iteration if annealed_at is None else annealed_at
                 # Keep the parameters with the best held-out likelihood seen since annealing ended.
@@ -342,13 +341,12 @@ class SpecializedMappings:
         history, converged = [], False
         for iteration in range(self.max_iter):
             totals = responsibilities.sum(axis=0) + 1e-12
-            priors = totals / totals.sum()
             means = responsibilities.T @ z / totals[:, None]  # (M, p)
-            centred = z[None] - means[:, None]  # (M, n, p)
-            covariances = np.einsum("nm,mnp,mnq->mpq", responsibilities, centred, centred) / totals[:, None, None]
-            covariances += self.min_covar * np.eye(z.shape[1])
-            log_joint = self._log_joint(z, means[:, None].repeat(len(z), 1), priors, covariances)
-            history.append(float(np.logaddexp.reduce(log_joint, axis=1).mean()))
+            centres = np.broadcast_to(means[:, None], (self.n_maps, len(z), z.shape[1]))
+            # The same closed form as case (2), with each component's mean as its "prediction".
+            priors, covariances = self._closed_form_m_step(responsibilities, z, centres)
+            log_joint = self._log_joint(z, centres, priors, covariances)
+            history.append(_mean_log_likelihood(log_joint))
             temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
             responsibilities = _softmax(log_joint / temperature)
             if temperature == 1.0 and self._should_stop(history, []):
@@ -444,7 +442,7 @@ class SpecializedMappings:
         predictions = self._model_predictions(_as_2d("inputs", inputs))
         y = self._to_model(_as_2d("outputs", outputs))
         joint = self._log_joint(y, predictions.transpose(1, 0, 2), self.priors_, self.covariances_)
-        return float(np.logaddexp.reduce(joint, axis=1).mean())
+        return _mean_log_likelihood(joint)
 
     # -- inference with feedback ----------------------------------------------------------------
 
@@ -534,7 +532,7 @@ class FirstSystem(SpecializedMappings):
         with torch.no_grad():
             predictions = maps(xt).numpy()
         priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
-        history = [float(np.logaddexp.reduce(self._log_joint(y, predictions, priors, covariances), axis=1).mean())]
+        history = [_mean_log_likelihood(self._log_joint(y, predictions, priors, covariances))]
         return {
             "maps": maps,
             "priors": priors,
@@ -545,6 +543,11 @@ class FirstSystem(SpecializedMappings):
             "score": history[-1],
             "best_iteration": 0,
         }
+
+
+def _mean_log_likelihood(log_joint: np.ndarray) -> float:
+    """Mean over points of log sum_k of an (n, M) table of log lambda_k + log N(...)."""
+    return float(np.logaddexp.reduce(log_joint, axis=1).mean())
 
 
 def _softmax(logits: np.ndarray) -> np.ndarray:
