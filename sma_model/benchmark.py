@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from sma_env import SilhouettePoseEnv, metrics
 from sma_env.builtin import BUILTIN_NAMES, make_clip
-from sma_env.camera import look_at
+from sma_env.camera import CameraPose, Viewpoint, look_at
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, FirstSystem, SpecializedMappings
@@ -53,25 +53,22 @@ def protocol_clips(protocol: str, mocap: Path = MOCAP) -> tuple[list, list]:
 def marker_errors(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> np.ndarray:
     """Rosales' 2D marker error (% of body height) of estimated poses, each placed at the true
     root (recovered from the true root's pixel and the body's height in the image)."""
-    focal = 0.5 * env.image_size[0] / np.tan(np.radians(env.camera_config.fovy) / 2)
-    centre = np.array([env.image_size[1] / 2, env.image_size[0] / 2])
+    height, width = env.image_size
     errors = np.empty(len(estimates))
     joints = env.pose_joints(estimates, data.viewpoints[data.views, 0])
     for v in np.unique(data.views):
         rows = np.flatnonzero(data.views == v)
-        azimuth, elevation = data.viewpoints[v]
-        direction = np.array([np.cos(np.radians(elevation)) * np.sin(np.radians(azimuth)),
-                              -np.cos(np.radians(elevation)) * np.cos(np.radians(azimuth)),
-                              np.sin(np.radians(elevation))])  # fmt: skip
-        rotation = look_at(direction, np.zeros(3))  # columns: right, up, backward
-        depth = focal * env.body.stature / data.body_height_px[rows]
-        root_pixel = data.joints_2d[rows, 0]
-        root_camera = np.column_stack([(root_pixel[:, 0] - centre[0]) * depth / focal,
-                                       -(root_pixel[:, 1] - centre[1]) * depth / focal, -depth])  # fmt: skip
-        local = joints[rows] @ rotation + root_camera[:, None]
-        pixels = np.stack([centre[0] + focal * local[..., 0] / -local[..., 2],
-                           centre[1] - focal * local[..., 1] / -local[..., 2]], axis=-1)  # fmt: skip
-        errors[rows] = metrics.marker_error_pct_height(pixels, data.joints_2d[rows], data.body_height_px[rows])
+        direction = Viewpoint(*data.viewpoints[v]).direction()
+        # A camera of this view whose frame puts each sample's root at the origin of the world.
+        camera = CameraPose(np.zeros(3), look_at(direction, np.zeros(3)), env.camera_config.fovy, height, width)
+        depth = camera.focal * env.body.stature / data.body_height_px[rows]
+        offset = (data.joints_2d[rows, 0] - [width / 2, height / 2]) * depth[:, None] / camera.focal
+        root_in_camera = np.column_stack([offset[:, 0], -offset[:, 1], -depth])  # right, up, backward
+        for row, root, points in zip(rows, root_in_camera, joints[rows]):
+            placed = CameraPose(-camera.rotation @ root, camera.rotation, camera.fovy, height, width)
+            errors[row] = metrics.marker_error_pct_height(
+                placed.project(points), data.joints_2d[row], data.body_height_px[row]
+            )
     return errors
 
 
