@@ -1,8 +1,14 @@
 """Shared fixtures: the CMU clips in ../shared/mocap beside the repository."""
 
-from pathlib import Path
+import os
 
-import pytest
+# Small linear algebra on two shared cores: OpenBLAS' threads make SVDs and eigendecompositions
+# 10-100 times slower here (set before numpy is first imported by a test module).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 MOCAP_FILES = sorted(MOCAP.glob("*.bvh"))
