@@ -1,0 +1,235 @@
+"""The trackers on real renders of the built-in clips, with a small kit trained once per session."""
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+
+from sma_env import SilhouettePoseEnv
+from trackers import check_tracker
+from trackers.base import Estimate
+from trackers.condensation import ParticleFilter, circular_mean
+from trackers.likelihoods import FeatureLikelihood, SilhouetteLikelihood
+from trackers.registry import TRACKER_NAMES, make_tracker
+from trackers.training import KitSettings, load_kit, load_or_train_kit, save_kit
+
+SMALL = KitSettings(views=4, maps=4, hidden=8, components=10, max_iter=15)
+
+
+@pytest.fixture(scope="session")
+def kit_and_folder(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("cache")
+    return load_or_train_kit(["walk", "run"], SMALL, cache_dir=cache, progress=False)
+
+
+@pytest.fixture(scope="session")
+def kit(kit_and_folder):
+    return kit_and_folder[0]
+
+
+@pytest.fixture(scope="session")
+def env():
+    environment = SilhouettePoseEnv(clips=["walk"], viewpoints=4)
+    yield environment
+    environment.close()
+
+
+def _tracker(name, kit, env, n_particles=60, rng=0):
+    return make_tracker(name, kit, render=lambda poses: env.render_poses(poses, 0), n_particles=n_particles, rng=rng)
+
+
+@pytest.mark.parametrize("name", TRACKER_NAMES, ids=TRACKER_NAMES)
+def test_check_tracker_passes_for_every_tracker(name, kit, env):
+    check_tracker(_tracker(name, kit, env), env, n_steps=4)
+
+
+def test_check_tracker_catches_a_tracker_that_ignores_its_seed(kit, env):
+    class Unseeded(ParticleFilter):
+        def reset(self, observation, info=None, *, seed=None):
+            return super().reset(observation, info)  # drops the seed: two runs differ
+
+    tracker = Unseeded(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=None)
+    with pytest.raises(AssertionError, match="same seed gave different estimates"):
+        check_tracker(tracker, env, n_steps=3)
+
+
+def test_step_before_reset_raises(kit, env):
+    tracker = _tracker("sma_mo", kit, env)
+    with pytest.raises(RuntimeError, match="before reset"):
+        tracker.step(np.zeros((128, 64), np.uint8))
+
+
+def test_bad_observation_raises(kit, env):
+    tracker = _tracker("sma_mo", kit, env)
+    with pytest.raises(ValueError, match=r"silhouette of shape \(H, W\)"):
+        tracker.reset(np.zeros((2, 128, 64), np.uint8))
+    with pytest.raises(ValueError, match="finite silhouette"):
+        tracker.reset(np.full((128, 64), np.nan))
+
+
+def test_bad_tracker_arguments_raise(kit):
+    with pytest.raises(ValueError, match="alpha in"):
+        ParticleFilter(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), alpha=1.5)
+    with pytest.raises(ValueError, match="resampler in"):
+        ParticleFilter(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), resampler="best")
+    with pytest.raises(ValueError, match="tracker name among"):
+        make_tracker("oracle", kit)
+    with pytest.raises(ValueError, match="positive finite temperature"):
+        FeatureLikelihood(kit.front_end, temperature=0.0)
+
+
+def _episode(env, seed=0, frames=40):
+    observation, info = env.reset(seed=seed, options={"clip": 0, "view": 1, "frame": 0})
+    observations, truths = [observation], [info["pose"]]
+    for _ in range(frames - 1):
+        observation, _, terminated, _, info = env.step(info["pose"].astype(np.float32))
+        observations.append(observation)
+        truths.append(info["pose"])
+        if terminated:
+            break
+    return observations, truths
+
+
+def _angle_errors(env, poses, truths):
+    estimates, truth = env.unwrapped.codec.angles(np.array(poses)), env.unwrapped.codec.angles(np.array(truths))
+    difference = np.abs((np.degrees(estimates - truth) + 180) % 360 - 180)
+    return difference[:, env.unwrapped.codec.scored_angles].mean(axis=1)
+
+
+def test_dropped_frames_stay_finite_and_tracking_recovers(kit, env):
+    observations, truths = _episode(env)
+    blank = np.zeros_like(observations[0])
+    damaged = [blank if 10 <= t < 16 else o for t, o in enumerate(observations)]
+    tracker = _tracker("sma_condensation", kit, env, n_particles=200)
+    estimates = [tracker.reset(damaged[0], seed=0)] + [tracker.step(o) for o in damaged[1:]]
+    assert all(np.all(np.isfinite(e.pose)) and np.all(np.isfinite(e.weights)) for e in estimates)
+    assert not any(e.observed for e in estimates[10:16]) and all(e.observed for e in estimates[16:])
+    errors = _angle_errors(env, [e.pose for e in estimates], truths)
+    # after the gap the error comes back to what it was before it
+    assert errors[-10:].mean() < errors[:10].mean() + 3.0, errors
+
+
+def test_noise_and_an_empty_first_frame_give_finite_estimates(kit, env):
+    rng = np.random.default_rng(0)
+    noise = np.where(rng.random((128, 64)) < 0.5, 255, 0).astype(np.uint8)
+    for name in ("sma_condensation", "sma_condensation_silhouette", "kalman_ar2", "regressive"):
+        tracker = _tracker(name, kit, env)
+        estimates = [tracker.reset(np.zeros((128, 64), np.uint8), seed=1), tracker.step(noise), tracker.step(noise)]
+        assert all(np.all(np.isfinite(e.pose)) for e in estimates), name
+
+
+def test_sma_condensation_tracks_better_than_dynamics_alone(kit, env):
+    observations, truths = _episode(env, frames=60)
+    results = {}
+    for name in ("sma_condensation", "dynamics_only"):
+        tracker = _tracker(name, kit, env, n_particles=200)
+        poses = [tracker.reset(observations[0], {"pose": truths[0]}, seed=0).pose]
+        poses += [tracker.step(o).pose for o in observations[1:]]
+        results[name] = _angle_errors(env, poses, truths).mean()
+    assert results["sma_condensation"] < results["dynamics_only"], results
+
+
+def test_silhouette_overlap_is_one_for_the_observed_pose_and_shift_invariant(env):
+    observation, info = env.reset(seed=0, options={"clip": 0, "view": 0, "frame": 5})
+    likelihood = SilhouetteLikelihood(lambda poses: env.render_poses(poses, 0))
+    rendered = env.render_poses(info["pose"][None], 0)
+    assert likelihood.observe(rendered[0], None)
+    shifted = np.roll(rendered, 7, axis=1) > 0
+    assert likelihood.overlap(rendered > 0)[0] == pytest.approx(1.0)
+    assert likelihood.overlap(shifted)[0] == pytest.approx(1.0)
+    assert likelihood.overlap(np.zeros_like(shifted))[0] == 0.0
+    assert not likelihood.observe(np.zeros_like(observation), None)
+
+
+def test_particle_filter_matches_a_kalman_filter_on_a_linear_gaussian_model():
+    """A bootstrap filter with linear-Gaussian dynamics and a Gaussian likelihood estimates the
+    same posterior mean as the Kalman filter, within a few Monte-Carlo standard errors."""
+
+    class LinearDynamics:
+        def __init__(self, a, q):
+            self.a, self.q = a, q
+
+        def sample(self, prev, prev2, rng):
+            return self.a * prev + np.sqrt(self.q) * rng.standard_normal(prev.shape)
+
+        def log_density(self, states, prev, prev2):
+            return -0.5 * np.sum((states - self.a * prev) ** 2, axis=1) / self.q
+
+    class GaussianLikelihood:
+        def __init__(self, r):
+            self.r, self.z = r, None
+
+        def observe(self, observation, features):
+            self.z = observation[0, 0] / 25.0 - 5.0
+            return True
+
+        def log_likelihood(self, states):
+            return -0.5 * (states[:, 0] - self.z) ** 2 / self.r
+
+    class Start:
+        mean_features_ = None
+
+        def features(self, observation):
+            return np.zeros(1)
+
+        def posterior(self, features):
+            class Prior:
+                means = np.zeros((1, 1))
+
+                @staticmethod
+                def sample(n, rng):
+                    return rng.standard_normal((n, 1))
+
+            return Prior()
+
+    a, q, r = 0.9, 0.2, 0.5
+    rng = np.random.default_rng(3)
+    x, zs = rng.standard_normal(), []
+    for _ in range(15):
+        x = a * x + np.sqrt(q) * rng.standard_normal()
+        zs.append(x + np.sqrt(r) * rng.standard_normal())
+    observations = [np.full((2, 2), np.uint8(np.clip(round((z + 5.0) * 25.0), 0, 255))) for z in zs]
+    measured = [o[0, 0] / 25.0 - 5.0 for o in observations]  # the quantised measurements
+
+    kf = KalmanFilter(dim_x=1, dim_z=1)
+    kf.x, kf.P, kf.F, kf.H, kf.Q, kf.R = (
+        np.zeros(1),
+        np.eye(1),
+        np.array([[a]]),
+        np.eye(1),
+        np.array([[q]]),
+        np.array([[r]]),
+    )
+    kf.update(np.array([measured[0]]))
+    kalman = [kf.x[0]]
+    for z in measured[1:]:
+        kf.predict()
+        kf.update(np.array([z]))
+        kalman.append(kf.x[0])
+
+    n = 4000
+    pf = ParticleFilter(
+        Start(), LinearDynamics(a, q), GaussianLikelihood(r), n_particles=n, alpha=0.0, reseed_margin=None, rng=0
+    )
+    means = [pf.reset(observations[0]).state[0]] + [pf.step(o).state[0] for o in observations[1:]]
+    # the circular mean equals the ordinary mean to O(var^2) at these small angles
+    standard_error = np.sqrt(kf.P[0, 0] / n) * 3
+    assert np.max(np.abs(np.array(means) - np.array(kalman))) < 5 * standard_error + 0.01, (means, kalman)
+
+
+def test_circular_mean_across_the_wrap():
+    states = np.array([[np.pi - 0.1], [-np.pi + 0.1]])
+    assert abs(abs(circular_mean(states, np.array([0.5, 0.5]))[0]) - np.pi) < 1e-9
+
+
+def test_kit_round_trips_through_its_files(kit, tmp_path, env):
+    save_kit(kit, tmp_path / "kit")
+    loaded = load_kit(tmp_path / "kit")
+    observation, _ = env.reset(seed=0, options={"clip": 0, "view": 0})
+    for name in ("sma_condensation", "kalman_ar2", "regressive"):
+        a = make_tracker(name, kit, n_particles=40, rng=0).reset(observation, seed=0)
+        b = make_tracker(name, loaded, n_particles=40, rng=0).reset(observation, seed=0)
+        assert isinstance(a, Estimate)
+        np.testing.assert_array_equal(a.pose, b.pose)
+    (tmp_path / "kit" / "kit.npz").write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="not a readable tracker kit"):
+        load_kit(tmp_path / "kit")

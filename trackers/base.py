@@ -1,0 +1,123 @@
+"""What every tracker is: ``reset`` on a first silhouette, ``step`` on each next one, an ``Estimate`` out.
+
+Trackers speak filterpy's vocabulary: an estimate object per frame, and ``act(observation)`` so
+that a tracker drops straight into an ``env.step`` loop:
+
+    silhouette, info = env.reset(seed=0)
+    tracker.reset(silhouette, seed=0)
+    action = tracker.last.pose
+    while True:
+        silhouette, reward, terminated, truncated, info = env.step(action)
+        if terminated:
+            break
+        action = tracker.act(silhouette)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One frame's estimate.
+
+    Attributes:
+        pose: (D,) float64, the pose vector in the env's layout (the tracker's answer).
+        state: (d,) float64, the same pose in the trackers' angle state (heading angle, then
+            joint angles; ``trackers.dynamics.pose_to_state``).
+        covariance: (d, d) posterior covariance of the state, where the tracker has one.
+        particles: (N, d) particle states and ``weights`` (N,) summing to one, for particle filters.
+        best_pose: (D,) the pose of the highest-weighted particle (or best hypothesis).
+        effective_sample_size: 1 / sum(w^2) before resampling, for particle filters.
+        log_likelihood: log-likelihood of the observation (the log mean of the unnormalised weights).
+        observed: False when the silhouette was empty (a dropped frame) and the tracker only predicted.
+        reseeded: True when a particle filter re-drew its particles from the SMA this frame.
+    """
+
+    pose: np.ndarray
+    state: np.ndarray
+    covariance: np.ndarray | None = None
+    particles: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    best_pose: np.ndarray | None = None
+    effective_sample_size: float | None = None
+    log_likelihood: float | None = None
+    observed: bool = True
+    reseeded: bool = False
+
+
+@runtime_checkable
+class Tracker(Protocol):
+    """The interface ``trackers.check_tracker`` checks."""
+
+    name: str
+
+    def reset(self, observation: np.ndarray, info: dict | None = None, *, seed: int | None = None) -> Estimate: ...
+
+    def step(self, observation: np.ndarray) -> Estimate: ...
+
+    def act(self, observation: np.ndarray) -> np.ndarray: ...
+
+
+class TrackerBase:
+    """Shared plumbing: the generator, the last estimate, input checks and ``act``.
+
+    Subclasses implement ``_reset(observation, info)`` and ``_step(observation)``, each returning
+    an ``Estimate``; ``observation`` arrives checked, as a (H, W) uint8 array.
+    """
+
+    name = "tracker"
+
+    def __init__(self, rng=None) -> None:
+        self._seed = rng
+        self.rng = np.random.default_rng(rng)
+        self.last: Estimate | None = None
+
+    def reset(self, observation: np.ndarray, info: dict | None = None, *, seed: int | None = None) -> Estimate:
+        """Start a track on its first silhouette. ``seed`` re-seeds the tracker's generator
+        (the same seed gives the same estimates); ``info`` is the env's first ``info``, which only
+        trackers that say so use (none looks at the truth unless documented)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.last = self._reset(_check_observation(observation), info)
+        return self.last
+
+    def step(self, observation: np.ndarray) -> Estimate:
+        """The estimate for the next silhouette."""
+        if self.last is None:
+            raise RuntimeError(f"{type(self).__name__}.step called before reset: call reset(first_observation) first")
+        self.last = self._step(_check_observation(observation))
+        return self.last
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        """``step`` (or ``reset`` on the first call) and return the pose as an env action (float32)."""
+        estimate = self.reset(observation) if self.last is None else self.step(observation)
+        return estimate.pose.astype(np.float32)
+
+    def _reset(self, observation: np.ndarray, info: dict | None) -> Estimate:
+        raise NotImplementedError
+
+    def _step(self, observation: np.ndarray) -> Estimate:
+        raise NotImplementedError
+
+
+def _check_observation(observation: np.ndarray) -> np.ndarray:
+    observation = np.asarray(observation)
+    if observation.ndim != 2 or min(observation.shape) < 1:
+        raise ValueError(f"expected a silhouette of shape (H, W), got an array of shape {observation.shape}")
+    if not np.issubdtype(observation.dtype, np.number) and observation.dtype != bool:
+        raise ValueError(f"expected a numeric silhouette (uint8 0/255 or bool), got dtype {observation.dtype}")
+    if observation.dtype != np.uint8:
+        if not np.all(np.isfinite(observation)):
+            raise ValueError("expected a finite silhouette, got NaN or infinite pixels")
+        observation = np.where(observation > 0, 255, 0).astype(np.uint8)
+    return observation
+
+
+def is_empty(observation: np.ndarray) -> bool:
+    """True when a silhouette has no foreground (a dropped frame)."""
+    return not np.any(observation)

@@ -1,0 +1,221 @@
+"""The trackers SMA-seeded Condensation must beat.
+
+- ``PerFrameSMA``: the SMA on each frame alone, by mean output (thesis eq. 4.3) or multiple
+  sampling (the best-scoring of ``n_samples`` draws).
+- ``TemporalCulling``: mean output with the thesis' culling (sec. 4.2.3): a change of map is
+  taken only once the new map has won ``window`` frames in a row. (The thesis waits two or three
+  future frames before deciding; an online tracker cannot look ahead, so it delays the switch.)
+- ``KalmanTracker``: ``filterpy.kalman.KalmanFilter`` with the AR(2) dynamics over the stacked
+  state (x_t, x_{t-1}), measuring the SMA's mean output with its training error covariance.
+- ``RegressiveTracker``: Agarwal and Triggs' eq. 8, x_t = C xp_t + D z_t + e: a ridge regression
+  on the dynamical prediction and the frame's features (``train_regressive`` fits it).
+- ``DynamicsOnly``: the dynamics' mean, never looking at an observation, to show drift. It starts
+  from ``info["pose"]`` when ``reset`` is given the env's info (the truth), else from the SMA.
+
+Frames too small to describe (dropped frames) make every tracker predict without measuring.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from trackers.base import Estimate, TrackerBase
+from trackers.regression import RidgePoseRegressor
+from trackers.states import pose_to_state, state_to_pose, wrap_angle
+
+
+def _estimate(state: np.ndarray, observed: bool = True, covariance: np.ndarray | None = None) -> Estimate:
+    state = wrap_angle(np.asarray(state, dtype=np.float64))
+    return Estimate(pose=state_to_pose(state[None])[0], state=state, covariance=covariance, observed=observed)
+
+
+class PerFrameSMA(TrackerBase):
+    """The SMA frame by frame: ``method="mo"`` (mean output) or ``"ms"`` (multiple sampling)."""
+
+    def __init__(self, front_end, method: str = "mo", n_samples: int = 100, rng=None) -> None:
+        super().__init__(rng)
+        if method not in ("mo", "ms"):
+            raise ValueError(f"expected method 'mo' or 'ms', got {method!r}")
+        self.front_end, self.method, self.n_samples = front_end, method, n_samples
+        self.name = f"sma_{method}"
+
+    def _reset(self, observation, info):
+        return self._step(observation, first=True)
+
+    def _step(self, observation, first: bool = False):
+        features = self.front_end.features(observation)
+        if features is None:
+            if first:
+                return _estimate(
+                    pose_to_state(self.front_end.mean_output(self.front_end.mean_features_)[0][None])[0], False
+                )
+            return _estimate(self.last.state, observed=False)
+        if self.method == "mo":
+            pose = self.front_end.mean_output(features)[0]
+        else:
+            model, feedback = self.front_end.model, self.front_end.feedback
+            pose = model.predict(features[None], feedback, method="ms", n_samples=self.n_samples, rng=self.rng)[0]
+        return _estimate(pose_to_state(pose[None])[0])
+
+
+class TemporalCulling(TrackerBase):
+    """Mean output that switches map only after the new map has won ``window`` frames in a row."""
+
+    name = "sma_mo_culled"
+
+    def __init__(self, front_end, window: int = 2, rng=None) -> None:
+        super().__init__(rng)
+        if not isinstance(window, (int, np.integer)) or window < 1:
+            raise ValueError(f"expected window to be a whole number >= 1, got {window!r}")
+        self.front_end, self.window = front_end, int(window)
+
+    def _reset(self, observation, info):
+        features = self.front_end.features(observation)
+        features = self.front_end.mean_features_ if features is None else features
+        pose, self.current = self.front_end.mean_output(features)
+        self.candidate, self.streak = self.current, 0
+        return _estimate(pose_to_state(pose[None])[0])
+
+    def _step(self, observation):
+        features = self.front_end.features(observation)
+        if features is None:
+            return _estimate(self.last.state, observed=False)
+        hypotheses = self.front_end.hypotheses(features)
+        winner = int(np.argmin(self.front_end.feedback_costs(features, hypotheses)))
+        if winner == self.current:
+            self.streak = 0
+        else:
+            self.streak = self.streak + 1 if winner == self.candidate else 1
+            self.candidate = winner
+            if self.streak >= self.window:
+                self.current, self.streak = winner, 0
+        return _estimate(pose_to_state(hypotheses[self.current][None])[0])
+
+
+class KalmanTracker(TrackerBase):
+    """A Kalman filter (filterpy) with AR(2) dynamics, measuring the SMA's mean output.
+
+    Args:
+        front_end: the SMA (measurements are its mean outputs, as states).
+        dynamics: a fitted ``SecondOrderDynamics`` (its ``to_linear()`` gives F, the offset and Q).
+        measurement_covariance: (d, d) R, the mean output's error covariance on training data.
+    """
+
+    name = "kalman_ar2"
+
+    def __init__(self, front_end, dynamics, measurement_covariance: np.ndarray, rng=None) -> None:
+        super().__init__(rng)
+        self.front_end, self.dynamics = front_end, dynamics
+        self.measurement_covariance = np.asarray(measurement_covariance, dtype=np.float64)
+
+    def _reset(self, observation, info):
+        linear = self.dynamics.to_linear()
+        d = len(self.measurement_covariance)
+        kf = KalmanFilter(dim_x=2 * d, dim_z=d, dim_u=1)
+        kf.F, kf.B, kf.Q = linear.F, linear.offset[:, None], linear.Q
+        kf.H = np.hstack([np.eye(d), np.zeros((d, d))])
+        kf.R = self.measurement_covariance
+        self.kf, self.d = kf, d
+        features = self.front_end.features(observation)
+        features = self.front_end.mean_features_ if features is None else features
+        start = pose_to_state(self.front_end.mean_output(features)[0][None])[0]
+        kf.x = np.concatenate([start, start])
+        kf.P = np.block([[self.measurement_covariance, self.measurement_covariance]] * 2) + 1e-6 * np.eye(2 * d)
+        return _estimate(start, covariance=kf.P[:d, :d].copy())
+
+    def _step(self, observation):
+        kf, d = self.kf, self.d
+        kf.predict(u=np.ones(1))
+        self._wrap()
+        features = self.front_end.features(observation)
+        if features is not None:
+            measured = pose_to_state(self.front_end.mean_output(features)[0][None])[0]
+            kf.update(kf.x[:d] + wrap_angle(measured - kf.x[:d]))  # the innovation, wrapped
+            self._wrap()
+        return _estimate(kf.x[:d], observed=features is not None, covariance=kf.P[:d, :d].copy())
+
+    def _wrap(self) -> None:
+        """Keep x_t in (-pi, pi] and x_{t-1} beside it (their difference is the velocity)."""
+        current, previous = self.kf.x[: self.d], self.kf.x[self.d :]
+        wrapped = wrap_angle(current)
+        self.kf.x = np.concatenate([wrapped, wrapped - wrap_angle(current - previous)])
+
+
+class RegressiveTracker(TrackerBase):
+    """Agarwal and Triggs' eq. 8: x_t = C xp_t + D z_t, xp_t the dynamics' prediction."""
+
+    name = "regressive"
+
+    def __init__(self, front_end, dynamics, regressor: RidgePoseRegressor, rng=None) -> None:
+        super().__init__(rng)
+        self.front_end, self.dynamics, self.regressor = front_end, dynamics, regressor
+
+    def _reset(self, observation, info):
+        features = self.front_end.features(observation)
+        features = self.front_end.mean_features_ if features is None else features
+        self.current = pose_to_state(self.front_end.mean_output(features)[0][None])[0]
+        self.previous = self.current.copy()
+        return _estimate(self.current)
+
+    def _step(self, observation):
+        predicted = self.dynamics.predict(self.current[None], self.previous[None])[0]
+        features = self.front_end.features(observation)
+        if features is None:
+            state = predicted
+        else:
+            inputs = np.concatenate([state_to_pose(predicted[None])[0], features])
+            state = self.regressor.predict_state(inputs)
+        self.previous, self.current = self.current, wrap_angle(state)
+        return _estimate(self.current, observed=features is not None)
+
+
+def train_regressive(
+    dynamics, sequences: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator, copies: int = 3
+) -> RidgePoseRegressor:
+    """Fit eq. 8's regressor on training sequences of (poses (T, D), features (T, F)).
+
+    The inputs are dynamical predictions from the true previous two frames, perturbed (as the
+    paper does) so the regressor learns to correct a prediction that is off: Gaussian noise with
+    the dynamics' process covariance scaled by 3, plus extra spread along the trajectory's tangent
+    (the velocity, times a standard normal).
+    """
+    inputs, targets = [], []
+    for poses, features in sequences:
+        states = pose_to_state(poses)
+        previous, previous2, current = states[1:-1], states[:-2], states[2:]
+        predicted = dynamics.predict(previous, previous2)
+        velocity = wrap_angle(previous - previous2)
+        cholesky = np.linalg.cholesky(dynamics.noise_covariance_)
+        for _ in range(copies):
+            noise = 3.0 * rng.standard_normal(predicted.shape) @ cholesky.T
+            tangent = rng.standard_normal((len(predicted), 1)) * velocity
+            perturbed = wrap_angle(predicted + noise + tangent)
+            inputs.append(np.hstack([state_to_pose(perturbed), features[2:]]))
+            targets.append(state_to_pose(current))
+    return RidgePoseRegressor().fit(np.vstack(inputs), np.vstack(targets))
+
+
+class DynamicsOnly(TrackerBase):
+    """The dynamics' mean prediction alone: no observation after the first frame."""
+
+    name = "dynamics_only"
+
+    def __init__(self, front_end, dynamics, rng=None) -> None:
+        super().__init__(rng)
+        self.front_end, self.dynamics = front_end, dynamics
+
+    def _reset(self, observation, info):
+        if info is not None and "pose" in info:
+            start = pose_to_state(np.asarray(info["pose"], dtype=np.float64)[None])[0]
+        else:
+            features = self.front_end.features(observation)
+            features = self.front_end.mean_features_ if features is None else features
+            start = pose_to_state(self.front_end.mean_output(features)[0][None])[0]
+        self.current, self.previous = start, start.copy()
+        return _estimate(start)
+
+    def _step(self, observation):
+        predicted = self.dynamics.predict(self.current[None], self.previous[None])[0]
+        self.previous, self.current = self.current, wrap_angle(predicted)
+        return _estimate(self.current, observed=False)

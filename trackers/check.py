@@ -1,0 +1,76 @@
+"""``check_tracker``: the conformance checker every tracker passes, in the spirit of ``check_env``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from trackers.base import Estimate
+
+
+def _check_estimate(estimate, env, where: str) -> None:
+    if not isinstance(estimate, Estimate):
+        raise AssertionError(f"{where}: expected an Estimate, got {type(estimate).__name__}")
+    dim = len(env.unwrapped.pose_layout)
+    pose = np.asarray(estimate.pose)
+    if pose.shape != (dim,) or not np.all(np.isfinite(pose)):
+        raise AssertionError(f"{where}: expected a finite pose of shape ({dim},), got shape {pose.shape}: {pose}")
+    if np.hypot(pose[0], pose[1]) < 1e-6:
+        raise AssertionError(f"{where}: the pose's heading pair (cos h, sin h) is zero")
+    if not np.all(np.isfinite(estimate.state)) or estimate.state.shape != (dim - 1,):
+        raise AssertionError(f"{where}: expected a finite state of shape ({dim - 1},), got {np.shape(estimate.state)}")
+    if estimate.covariance is not None and not np.all(np.isfinite(estimate.covariance)):
+        raise AssertionError(f"{where}: the covariance is not finite")
+    if estimate.particles is not None:
+        weights = np.asarray(estimate.weights)
+        if estimate.particles.ndim != 2 or estimate.particles.shape[1] != dim - 1:
+            raise AssertionError(f"{where}: expected (N, {dim - 1}) particles, got {estimate.particles.shape}")
+        if weights.shape != (len(estimate.particles),) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
+            raise AssertionError(f"{where}: expected {len(estimate.particles)} finite non-negative weights")
+        if abs(weights.sum() - 1.0) > 1e-9:
+            raise AssertionError(f"{where}: the weights sum to {weights.sum()!r}, not 1")
+        ess = estimate.effective_sample_size
+        if ess is None or not 1.0 - 1e-9 <= ess <= len(weights) + 1e-9:
+            raise AssertionError(f"{where}: effective sample size {ess!r} is outside [1, N]")
+
+
+def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> list[np.ndarray]:
+    observation, info = env.reset(seed=seed, options={"frame": 0})
+    poses = [np.asarray(tracker.reset(observation, seed=seed).pose).copy()]
+    _check_estimate(tracker.last, env, "reset")
+    for t in range(n_steps):
+        observation, _, terminated, _, _ = env.step(poses[-1].astype(np.float32))
+        if terminated:
+            break
+        if blank_at is not None and t == blank_at:
+            observation = np.zeros_like(observation)
+        action = tracker.act(observation)
+        _check_estimate(tracker.last, env, f"step {t + 1}")
+        if action.dtype != np.float32 or not env.action_space.shape == action.shape:
+            raise AssertionError(
+                f"act: expected a float32 action of shape {env.action_space.shape}, got {action.dtype} {action.shape}"
+            )
+        poses.append(action.astype(np.float64))
+    return poses
+
+
+def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
+    """Check that ``tracker`` keeps the tracker contract on ``env`` (raises AssertionError if not).
+
+    Checks: ``reset`` and ``step`` return ``Estimate``s with finite poses in the env's layout (and,
+    for particle filters, weights summing to one and an effective sample size in [1, N]); ``act``
+    returns a float32 action the env accepts; ``step`` before ``reset`` raises; an empty
+    silhouette leaves everything finite; the same seed gives the same estimates; and ``reset``
+    really resets (a second run after it repeats the first).
+    """
+    for attribute in ("reset", "step", "act", "name"):
+        if not hasattr(tracker, attribute):
+            raise AssertionError(f"a tracker needs {attribute!r}; {type(tracker).__name__} has none")
+    first = _run(tracker, env, seed, n_steps)
+    second = _run(tracker, env, seed, n_steps)
+    for t, (a, b) in enumerate(zip(first, second)):
+        if not np.array_equal(a, b):
+            raise AssertionError(f"the same seed gave different estimates at frame {t}: reset does not fully reset")
+    _run(tracker, env, seed + 1, n_steps, blank_at=1)
+    # a blank first frame
+    observation, _ = env.reset(seed=seed, options={"frame": 0})
+    _check_estimate(tracker.reset(np.zeros_like(observation), seed=seed), env, "reset on an empty silhouette")

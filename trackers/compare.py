@@ -1,0 +1,371 @@
+"""Run every tracker on the same env episodes and report which tracks best, and at what cost.
+
+    python -m trackers.compare                        # the built-in default (a few minutes)
+    python -m trackers.compare --train-clips ../shared/mocap/cmu_02_04_jump_balance.bvh ... \\
+        --clips ../shared/mocap/cmu_07_01_walk.bvh ../shared/mocap/cmu_16_36_run_jog.bvh \\
+        --views 8 --seeds 5 --out report/
+
+Trains (or loads from the cache) what the trackers need on the training clips
+(``trackers.training``), then plays every test clip from every viewpoint once per seed: the
+episode's silhouettes (with the seed's corruption) are rendered once and fed to every tracker,
+so all of them see the same frames. Episodes run in parallel worker processes. Writes
+``results.md`` (the table, and which tracker won), ``results.csv``, ``results.json`` and PNG
+plots to ``--out``; the last line printed is the JSON summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from sma_env import BUILTIN_NAMES
+from sma_env.env import SilhouettePoseEnv
+from trackers.registry import DESCRIPTIONS, TRACKER_NAMES, make_tracker
+from trackers.training import KitSettings, load_kit, load_or_train_kit
+
+LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
+METRICS = ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "marker_error_pct_height")
+DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
+DEFAULT_TEST = ["walk"]
+RENDERED = {"sma_condensation_silhouette"}
+
+# -- one episode, in a worker --------------------------------------------------------------------
+
+_worker: dict = {}
+
+
+def _start_worker(kit_folder: str, env_options: dict, tracker_names: list[str], n_particles: int) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    _worker["kit"] = load_kit(Path(kit_folder))
+    _worker["env"] = SilhouettePoseEnv(**env_options)
+    _worker["names"], _worker["n_particles"] = tracker_names, n_particles
+    if RENDERED & set(tracker_names):
+        _worker["render_env"] = SilhouettePoseEnv(**{**env_options, "corruption": None, "renderer": _fast_renderer()})
+
+
+def _fast_renderer() -> str:
+    """ "fast" where the env has the batched renderer, else MuJoCo's."""
+    try:
+        SilhouettePoseEnv(clips=["walk"], viewpoints=1, renderer="fast")
+        return "fast"
+    except TypeError:
+        return "mujoco"
+
+
+def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dict:
+    """Every tracker on one (clip, view, seed) episode: per-frame scores, times and sample sizes."""
+    clip, view, seed = job
+    env, kit = _worker["env"], _worker["kit"]
+    observation, info = env.reset(seed=seed, options={"clip": clip, "view": view, "frame": 0})
+    observations, infos = [observation], [info]
+    terminated = False
+    while not terminated and (max_frames is None or len(observations) < max_frames):
+        observation, _, terminated, _, info = env.step(info["pose"].astype(np.float32))
+        observations.append(observation)
+        infos.append(info)
+    features_start = time.perf_counter()
+    for observation in observations:  # warm the front end's one-frame cache; timed separately
+        kit.front_end.features(observation)
+    features_ms = 1000 * (time.perf_counter() - features_start) / len(observations)
+
+    results = {"clip": env.clips[clip].name, "view": view, "seed": seed, "features_ms": features_ms, "trackers": {}}
+    for name in _worker["names"]:
+        render = None
+        if name in RENDERED:
+            render_env = _worker["render_env"]
+
+            def render(poses, render_env=render_env):
+                return render_env.render_poses(poses, view)
+
+        tracker = make_tracker(name, kit, render=render, n_particles=_worker["n_particles"], rng=seed)
+        estimates, seconds = [], []
+        for t, observation in enumerate(observations):
+            kit.front_end.features(observation)  # cached: features are timed once, above
+            start = time.perf_counter()
+            estimate = tracker.reset(observation, infos[0], seed=seed) if t == 0 else tracker.step(observation)
+            seconds.append(time.perf_counter() - start)
+            estimates.append(estimate)
+        scores = {m: [] for m in METRICS}
+        for t, estimate in enumerate(estimates):
+            for metric, value in env.score(estimate.pose, t).items():
+                scores[metric].append(value)
+        results["trackers"][name] = {
+            **{m: np.asarray(v) for m, v in scores.items()},
+            "ms": 1000 * np.asarray(seconds),
+            "ess": np.array(
+                [np.nan if e.effective_sample_size is None else e.effective_sample_size for e in estimates]
+            ),
+            "reseeded": int(sum(e.reseeded for e in estimates[1:])),
+            "poses": np.stack([e.pose for e in estimates]),
+        }
+    results["truth"] = np.stack([i["pose"] for i in infos])
+    return results
+
+
+# -- summaries -----------------------------------------------------------------------------------
+
+
+def lost_runs(angle: np.ndarray, mpjpe: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Frames lost (error above 30 degrees or 150 mm) and the lengths of the lost stretches that end
+    (the frames it took to recover)."""
+    lost = (angle > LOST_ANGLE_DEG) | (mpjpe > LOST_MPJPE_MM)
+    runs, length = [], 0
+    for flag in lost:
+        if flag:
+            length += 1
+        elif length:
+            runs.append(length)
+            length = 0
+    return lost, runs
+
+
+def summarise(episodes: list[dict], names: list[str]) -> list[dict]:
+    """Rows per (tracker, clip): each metric's mean +- std over seeds, lost frames, recovery, cost."""
+    rows = []
+    clips = sorted({e["clip"] for e in episodes})
+    for clip in clips:
+        mine = [e for e in episodes if e["clip"] == clip]
+        seeds = sorted({e["seed"] for e in mine})
+        for name in names:
+            row = {"tracker": name, "clip": clip, "episodes": len(mine), "frames": 0}
+            per_seed = {m: [] for m in METRICS}
+            lost_total, recover, ms, reseeded = 0, [], [], 0
+            for seed in seeds:
+                runs = [e["trackers"][name] for e in mine if e["seed"] == seed]
+                for metric in METRICS:
+                    per_seed[metric].append(np.mean(np.concatenate([r[metric] for r in runs])))
+                for r in runs:
+                    lost, stretches = lost_runs(r["angle_error_deg"], r["mpjpe_mm"])
+                    lost_total += int(lost.sum())
+                    row["frames"] += len(lost)
+                    recover.extend(stretches)
+                    ms.append(r["ms"][1:])
+                    reseeded += r["reseeded"]
+            for metric in METRICS:
+                row[metric] = float(np.mean(per_seed[metric]))
+                row[f"{metric}_std"] = float(np.std(per_seed[metric]))
+            row["lost_pct"] = 100.0 * lost_total / row["frames"]
+            row["frames_to_recover"] = float(np.mean(recover)) if recover else None
+            row["ms_per_frame"] = float(np.mean(np.concatenate(ms)))
+            row["reseeded_frames"] = reseeded
+            rows.append(row)
+    return rows
+
+
+def _cell(row: dict, metric: str, digits: int) -> str:
+    return f"{row[metric]:.{digits}f} ± {row[metric + '_std']:.{digits}f}"
+
+
+def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
+    lines = ["# Tracker comparison", ""]
+    lines += [
+        f"- training clips: {', '.join(meta['train_clips'])} "
+        f"({meta['kit']['pairs']} pairs at {meta['train_views']} views)",
+        f"- test clips: {', '.join(meta['clips'])}; {meta['views']} viewpoints x {meta['seeds']} seeds; "
+        f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles",
+        f"- features (shared by all trackers that use them): {meta['features_ms']:.1f} ms per frame, "
+        "not in ms/frame below",
+        f"- lost: angle error above {LOST_ANGLE_DEG:.0f} degrees or MPJPE above {LOST_MPJPE_MM:.0f} mm; "
+        "recover: mean length of a lost stretch",
+        "",
+    ]
+    winners = []
+    for clip in sorted({r["clip"] for r in rows}):
+        mine = sorted((r for r in rows if r["clip"] == clip), key=lambda r: r["angle_error_deg"])
+        winners.append(
+            f"**{clip}**: `{mine[0]['tracker']}` tracks best "
+            f"({mine[0]['angle_error_deg']:.2f} degrees mean angle error, {mine[0]['mpjpe_mm']:.0f} mm MPJPE)"
+        )
+        lines += [
+            f"## {clip}",
+            "",
+            "| tracker | angle (deg) | RMS (deg) | MPJPE (mm) | marker (% height) | lost (%) | "
+            "recover (frames) | ms/frame | re-seeds |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in mine:
+            recover = "-" if r["frames_to_recover"] is None else f"{r['frames_to_recover']:.1f}"
+            lines.append(
+                f"| `{r['tracker']}` | {_cell(r, 'angle_error_deg', 2)} | {_cell(r, 'angle_rms_deg', 2)} | "
+                f"{_cell(r, 'mpjpe_mm', 0)} | {_cell(r, 'marker_error_pct_height', 2)} | {r['lost_pct']:.1f} | "
+                f"{recover} | {r['ms_per_frame']:.1f} | {r['reseeded_frames']} |"
+            )
+        lines.append("")
+    lines += ["## Winner", "", *[f"- {w}" for w in winners], "", "## The trackers", ""]
+    lines += [f"- `{name}`: {DESCRIPTIONS[name]}" for name in meta["trackers"]]
+    lines += ["", "Plots: `error_by_frame.png`, `error_by_view.png`, `ess_by_frame.png`, `strip.png`.", ""]
+    text = "\n".join(lines)
+    path.write_text(text)
+    return "\n".join(winners)
+
+
+def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    clips = sorted({e["clip"] for e in episodes})
+    figure, axes = plt.subplots(len(clips), 1, figsize=(9, 3.2 * len(clips)), squeeze=False)
+    for axis, clip in zip(axes[:, 0], clips):
+        for name in names:
+            curves = [e["trackers"][name]["angle_error_deg"] for e in episodes if e["clip"] == clip]
+            length = min(len(c) for c in curves)
+            axis.plot(np.mean([c[:length] for c in curves], axis=0), label=name, lw=1.2)
+        axis.set(title=clip, xlabel="frame", ylabel="mean angle error (deg)")
+    axes[0, 0].legend(fontsize=7, ncol=2)
+    figure.tight_layout()
+    figure.savefig(out / "error_by_frame.png", dpi=110)
+    plt.close(figure)
+
+    views = sorted({e["view"] for e in episodes})
+    azimuths = np.radians(np.linspace(0, 360, len(views), endpoint=False))
+    figure = plt.figure(figsize=(6, 6))
+    axis = figure.add_subplot(projection="polar")
+    for name in names:
+        errors = [
+            np.mean([np.mean(e["trackers"][name]["angle_error_deg"]) for e in episodes if e["view"] == v])
+            for v in views
+        ]
+        axis.plot(np.append(azimuths, azimuths[0]), np.append(errors, errors[0]), label=name, lw=1.2)
+    axis.set_title("mean angle error (deg) by camera azimuth", fontsize=9)
+    axis.legend(fontsize=6, loc="lower left", bbox_to_anchor=(-0.15, -0.15), ncol=2)
+    figure.savefig(out / "error_by_view.png", dpi=110)
+    plt.close(figure)
+
+    figure, axis = plt.subplots(figsize=(9, 3.5))
+    for name in names:
+        curves = [e["trackers"][name]["ess"] for e in episodes]
+        if np.all(np.isnan(curves[0])):
+            continue
+        length = min(len(c) for c in curves)
+        axis.plot(np.mean([c[:length] for c in curves], axis=0), label=name, lw=1.2)
+    axis.set(xlabel="frame", ylabel="effective sample size (before resampling)", yscale="log")
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(out / "ess_by_frame.png", dpi=110)
+    plt.close(figure)
+
+    episode = episodes[0]
+    env = SilhouettePoseEnv(**{**env_options, "corruption": None})
+    frames = np.linspace(0, len(episode["truth"]) - 1, 6).astype(int)
+    shown = ["truth", *names]
+    figure, axes = plt.subplots(len(shown), len(frames), figsize=(0.9 * len(frames) + 1.6, 1.5 * len(shown)), squeeze=False)
+    for i, name in enumerate(shown):
+        poses = episode["truth"][frames] if name == "truth" else episode["trackers"][name]["poses"][frames]
+        images = env.render_poses(poses, episode["view"])
+        for j, image in enumerate(images):
+            axes[i, j].imshow(image, cmap="gray")
+            axes[i, j].set_xticks([])
+            axes[i, j].set_yticks([])
+            if i == 0:
+                axes[i, j].set_title(f"frame {frames[j]}", fontsize=7)
+        axes[i, 0].set_ylabel(name, fontsize=6, rotation=0, ha="right")
+    figure.suptitle(f"{episode['clip']}, view {episode['view']}: truth and estimates", fontsize=8)
+    figure.tight_layout(rect=(0, 0, 1, 0.98))
+    figure.savefig(out / "strip.png", dpi=110)
+    plt.close(figure)
+    env.close()
+
+
+# -- the command ---------------------------------------------------------------------------------
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m trackers.compare", description=__doc__.split("\n")[0])
+    parser.add_argument("--train-clips", nargs="+", default=DEFAULT_TRAIN, help="built-in names, .bvh files, folders")
+    parser.add_argument("--clips", nargs="+", default=DEFAULT_TEST, help="test clips (default: the built-in walk)")
+    parser.add_argument("--views", type=int, default=4, help="test viewpoints, a ring (default 4)")
+    parser.add_argument("--train-views", type=int, default=16, help="training viewpoints, a ring (default 16)")
+    parser.add_argument("--trackers", nargs="+", default=list(TRACKER_NAMES), help="which (default: all)")
+    parser.add_argument("--seeds", type=int, default=2, help="seeds per episode (default 2)")
+    parser.add_argument("--corruption", default=None, help="mild, moderate, severe or a level in [0, 1]")
+    parser.add_argument("--particles", type=int, default=500, help="particles per filter (default 500)")
+    parser.add_argument("--max-frames", type=int, default=None, help="at most this many frames per episode")
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
+    parser.add_argument("--cache-dir", default=None, help="cache folder (default: sma_env's)")
+    parser.add_argument("--out", default="report", help="report folder (default report/)")
+    args = parser.parse_args(argv)
+    unknown = sorted(set(args.trackers) - set(TRACKER_NAMES))
+    if unknown:
+        parser.error(f"unknown trackers {unknown}; expected names among {list(TRACKER_NAMES)}")
+    if args.views < 1 or args.seeds < 1 or args.particles < 2 or args.workers < 1:
+        parser.error("--views, --seeds and --workers must be at least 1, --particles at least 2")
+    corruption = args.corruption
+    if corruption is not None:
+        try:
+            corruption = float(corruption)
+        except ValueError:
+            pass
+    start = time.perf_counter()
+    settings = KitSettings(views=args.train_views)
+    kit, kit_folder = load_or_train_kit(args.train_clips, settings, cache_dir=args.cache_dir)
+    print(f"trackers' training: {kit.summary} (cached in {kit_folder})")
+    env_options = {"clips": args.clips, "viewpoints": args.views, "corruption": corruption}
+    env = SilhouettePoseEnv(**env_options)
+    if tuple(env.pose_layout) != tuple(kit.pose_layout):
+        raise SystemExit("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
+    jobs = [(c, v, s) for c in range(len(env.clips)) for v in range(args.views) for s in range(args.seeds)]
+    env.close()
+    names = list(args.trackers)
+    context = multiprocessing.get_context("spawn")  # GL contexts do not survive fork
+    with ProcessPoolExecutor(
+        args.workers,
+        mp_context=context,
+        initializer=_start_worker,
+        initargs=(str(kit_folder), env_options, names, args.particles),
+    ) as pool:
+        futures = [pool.submit(run_episode, job, args.max_frames) for job in jobs]
+        episodes = [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
+    rows = summarise(episodes, names)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "train_clips": [str(c) for c in args.train_clips],
+        "train_views": args.train_views,
+        "clips": [str(c) for c in args.clips],
+        "views": args.views,
+        "seeds": args.seeds,
+        "corruption": corruption,
+        "particles": args.particles,
+        "trackers": names,
+        "kit": kit.summary,
+        "settings": asdict(settings),
+        "features_ms": float(np.mean([e["features_ms"] for e in episodes])),
+    }
+    winners = write_markdown(out / "results.md", rows, meta)
+    with open(out / "results.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    write_plots(out, episodes, names, env_options)
+    print(winners)
+    print(f"report in {out}/results.md (plots beside it), {time.perf_counter() - start:.0f} s")
+    summary = {
+        "out": str(out),
+        "seconds": round(time.perf_counter() - start, 1),
+        "rows": [
+            {k: r[k] for k in ("tracker", "clip", "angle_error_deg", "mpjpe_mm", "lost_pct", "ms_per_frame")}
+            for r in rows
+        ],
+    }
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,145 @@
+"""Observation likelihoods p(z | x) for the particle filter, as small plug-ins.
+
+Each is told the frame once (``observe(observation, features)``, False when it cannot use the
+frame) and then scores any number of particle states (``log_likelihood(states) -> (n,)``):
+
+- ``FeatureLikelihood``: a Gaussian in feature space through the SMA's feedback function,
+  log p = -(z - zeta(x))^T Sigma_zeta^-1 (z - zeta(x)) / 2T.
+- ``SilhouetteLikelihood``: renders every particle (one batched call) and scores its overlap with
+  the observed silhouette, log p = -(1 - IoU) / T, after shifting the rendering vertically so its
+  centroid row meets the observation's (the renderer stands the pose at its rest height; the
+  camera follows the body across the floor, so only the root's height differs).
+- ``RegressorLikelihood``: Agarwal and Triggs' discriminative Gaussian (their sec. 5.2), centred
+  on a regressor's output for the frame, log p = log N(x; r(z), S), S learned on training data.
+- ``PosteriorLikelihood``: the same idea with the SMA as the regressor: the SMA's posterior
+  mixture q(x | z) (one Gaussian per map, weighted through the feedback function) as a
+  discriminative likelihood, log p = log q(x | z) / T (the training poses' prior taken as flat).
+
+T is a temperature (1 leaves the Gaussian as it is): a 100-D Gaussian whose errors are not
+really independent is far too sure of itself, and a particle filter needs weights that do not
+all collapse onto one particle.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from trackers.states import state_to_pose, wrap_angle
+
+
+class Likelihood(Protocol):
+    def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool: ...
+
+    def log_likelihood(self, states: np.ndarray) -> np.ndarray: ...
+
+
+def _check_temperature(temperature: float) -> float:
+    if not np.isfinite(temperature) or temperature <= 0:
+        raise ValueError(f"expected a positive finite temperature, got {temperature!r}")
+    return float(temperature)
+
+
+class FeatureLikelihood:
+    """N(z; zeta(x), Sigma_zeta)^(1/T) through a ``SMAFrontEnd``'s feedback function."""
+
+    def __init__(self, front_end, temperature: float = 1.0) -> None:
+        self.front_end = front_end
+        self.temperature = _check_temperature(temperature)
+        self._features: np.ndarray | None = None
+
+    def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
+        self._features = features
+        return features is not None
+
+    def log_likelihood(self, states: np.ndarray) -> np.ndarray:
+        return -0.5 * self.front_end.feedback_costs(self._features, state_to_pose(states)) / self.temperature
+
+
+class SilhouetteLikelihood:
+    """exp(-(1 - IoU) / T) between the observed silhouette and each particle's rendering.
+
+    Args:
+        render: (n, D) poses -> (n, H, W) uint8 silhouettes, such as ``SilhouettePoseEnv.render_poses``
+            (batched and fast with ``renderer="fast"``).
+        temperature: T.
+    """
+
+    def __init__(self, render: Callable[[np.ndarray], np.ndarray], temperature: float = 0.05) -> None:
+        self.render = render
+        self.temperature = _check_temperature(temperature)
+        self._mask: np.ndarray | None = None
+
+    def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
+        mask = observation > 0
+        if not mask.any():
+            self._mask = None
+            return False
+        self._mask = mask
+        self._row = float(np.mean(np.nonzero(mask)[0]))
+        return True
+
+    def log_likelihood(self, states: np.ndarray) -> np.ndarray:
+        renders = np.asarray(self.render(state_to_pose(states))) > 0  # (n, H, W)
+        return -(1.0 - self.overlap(renders)) / self.temperature
+
+    def overlap(self, renders: np.ndarray) -> np.ndarray:
+        """(n,) IoU of (n, H, W) boolean renderings with the observed mask, each shifted vertically
+        by a whole number of rows so that its centroid row meets the observation's."""
+        n, height, _ = renders.shape
+        row_mass = renders.sum(axis=2)  # (n, H)
+        area = row_mass.sum(axis=1)
+        rows = np.arange(height)
+        centroid = np.divide(row_mass @ rows, area, out=np.full(n, self._row), where=area > 0)
+        shift = np.rint(self._row - centroid).astype(np.int64)  # rows to move each rendering down
+        source = rows[None, :] - shift[:, None]  # (n, H): the rendered row that lands on each row
+        valid = (source >= 0) & (source < height)
+        shifted = np.take_along_axis(renders, np.clip(source, 0, height - 1)[:, :, None], axis=1) & valid[:, :, None]
+        intersection = np.count_nonzero(shifted & self._mask, axis=(1, 2))
+        union = np.count_nonzero(shifted | self._mask, axis=(1, 2))
+        return intersection / np.maximum(union, 1)
+
+
+class RegressorLikelihood:
+    """N(x; r(z), S)^(1/T): a Gaussian centred on a regressor's estimate for the frame.
+
+    Args:
+        regress: (F,) features -> (d,) state, e.g. ``RidgePoseRegressor.predict_state``.
+        covariance: (d, d) S, the regressor's error covariance on (held-out) training data.
+        temperature: T.
+    """
+
+    def __init__(self, regress: Callable[[np.ndarray], np.ndarray], covariance: np.ndarray, temperature: float = 1.0):
+        self.regress = regress
+        self.temperature = _check_temperature(temperature)
+        covariance = np.asarray(covariance, dtype=np.float64)
+        if covariance.ndim != 2 or covariance.shape[0] != covariance.shape[1]:
+            raise ValueError(f"expected a square (d, d) covariance, got shape {covariance.shape}")
+        self._whitener = np.linalg.inv(np.linalg.cholesky(covariance))
+        self._centre: np.ndarray | None = None
+
+    def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
+        self._centre = None if features is None else np.asarray(self.regress(features), dtype=np.float64)
+        return self._centre is not None
+
+    def log_likelihood(self, states: np.ndarray) -> np.ndarray:
+        whitened = wrap_angle(states - self._centre[None, :]) @ self._whitener.T
+        return -0.5 * np.sum(whitened**2, axis=1) / self.temperature
+
+
+class PosteriorLikelihood:
+    """q(x | z)^(1/T): the SMA's posterior mixture (``SMAFrontEnd.posterior``) as a likelihood."""
+
+    def __init__(self, front_end, temperature: float = 1.0) -> None:
+        self.front_end = front_end
+        self.temperature = _check_temperature(temperature)
+        self._posterior = None
+
+    def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
+        self._posterior = None if features is None else self.front_end.posterior(features)
+        return self._posterior is not None
+
+    def log_likelihood(self, states: np.ndarray) -> np.ndarray:
+        return self._posterior.log_density(states) / self.temperature

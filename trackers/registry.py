@@ -1,0 +1,93 @@
+"""The trackers by name, built from a trained ``TrackerKit``.
+
+``make_tracker(name, kit, render=None, n_particles=500, rng=None)``; ``TRACKER_NAMES`` lists them
+in the order reports show them. ``render`` ((n, D) poses -> (n, H, W) silhouettes, such as a
+``SilhouettePoseEnv(renderer="fast").render_poses``) is needed only by the silhouette likelihood.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from trackers.baselines import DynamicsOnly, KalmanTracker, PerFrameSMA, RegressiveTracker, TemporalCulling
+from trackers.condensation import ParticleFilter
+from trackers.likelihoods import FeatureLikelihood, RegressorLikelihood, SilhouetteLikelihood
+
+# Likelihood temperatures: see docs/trackers.md for how they were chosen (on training clips).
+FEATURE_TEMPERATURE = 1.0
+SILHOUETTE_TEMPERATURE = 0.05
+REGRESSOR_TEMPERATURE = 1.0
+PROCESS_NOISE_SCALE = 4.0
+
+TRACKER_NAMES = (
+    "sma_condensation",
+    "sma_condensation_silhouette",
+    "sma_icondensation",
+    "condensation",
+    "condensation_discriminative",
+    "kalman_ar2",
+    "regressive",
+    "sma_mo",
+    "sma_mo_culled",
+    "sma_ms",
+    "dynamics_only",
+)
+
+DESCRIPTIONS = {
+    "sma_condensation": "Condensation, AR(2) dynamics, every particle proposed by fusing its dynamics with the SMA's "
+    "posterior (the locally optimal proposal), re-seeded from the SMA when lost",
+    "sma_condensation_silhouette": "the same, each particle also weighed by its rendered silhouette's overlap",
+    "sma_icondensation": "ICondensation: a fraction alpha = 0.1 of particles from the SMA's posterior, the rest from "
+    "the dynamics, feature-space likelihood through the feedback function, re-seeding",
+    "condensation": "plain Condensation: AR(2) dynamics only, feature likelihood (the SMA starts it, nothing more)",
+    "condensation_discriminative": "plain Condensation weighted by a Gaussian at the ridge regressor's output "
+    "(Agarwal and Triggs sec. 5.2)",
+    "kalman_ar2": "Kalman filter (filterpy) with the AR(2) dynamics over SMA mean-output measurements",
+    "regressive": "Agarwal and Triggs' regressive tracker, eq. 8 (ridge on the dynamical prediction and features)",
+    "sma_mo": "SMA mean output, frame by frame",
+    "sma_mo_culled": "SMA mean output with the thesis' temporal culling",
+    "sma_ms": "SMA multiple sampling, frame by frame",
+    "dynamics_only": "the AR(2) dynamics alone from the true first pose, no observations (drift)",
+}
+
+
+def make_tracker(
+    name: str, kit, render: Callable[[np.ndarray], np.ndarray] | None = None, n_particles: int = 500, rng=None
+):
+    """A fresh tracker ``name`` (one of ``TRACKER_NAMES``) from ``kit``."""
+    front_end, dynamics = kit.front_end, kit.dynamics
+
+    def particle_filter(likelihood, **options):
+        return ParticleFilter(front_end, dynamics, likelihood, n_particles=n_particles, name=name, rng=rng, **options)
+
+    if name == "sma_condensation":
+        return particle_filter(None, proposal="fused", process_noise_scale=PROCESS_NOISE_SCALE)
+    if name == "sma_condensation_silhouette":
+        if render is None:
+            raise ValueError("sma_condensation_silhouette renders particles: pass render=env.render_poses")
+        likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
+        return particle_filter(likelihood, proposal="fused", process_noise_scale=PROCESS_NOISE_SCALE)
+    if name == "sma_icondensation":
+        return particle_filter(FeatureLikelihood(front_end, FEATURE_TEMPERATURE), alpha=0.1)
+    if name == "condensation":
+        return particle_filter(FeatureLikelihood(front_end, FEATURE_TEMPERATURE), alpha=0.0, reseed_margin=None)
+    if name == "condensation_discriminative":
+        likelihood = RegressorLikelihood(
+            kit.regressor.predict_state, kit.regressor.error_covariance_, REGRESSOR_TEMPERATURE
+        )
+        return particle_filter(likelihood, alpha=0.0, reseed_margin=None)
+    if name == "kalman_ar2":
+        return KalmanTracker(front_end, dynamics, kit.mean_output_covariance, rng=rng)
+    if name == "regressive":
+        return RegressiveTracker(front_end, dynamics, kit.regressive, rng=rng)
+    if name == "sma_mo":
+        return PerFrameSMA(front_end, "mo", rng=rng)
+    if name == "sma_ms":
+        return PerFrameSMA(front_end, "ms", rng=rng)
+    if name == "sma_mo_culled":
+        return TemporalCulling(front_end, rng=rng)
+    if name == "dynamics_only":
+        return DynamicsOnly(front_end, dynamics, rng=rng)
+    raise ValueError(f"expected a tracker name among {TRACKER_NAMES}, got {name!r}")

@@ -1,0 +1,238 @@
+"""Everything the trackers learn from training clips, in one ``TrackerKit``, cached on disk.
+
+``train_kit(clips, views)`` renders (pose, silhouette) pairs of the training clips at ``views``
+viewpoints (``sma_env.dataset``), fits the shape-context codebook, the SMA and its learned
+feedback (``sma_model``), the SMA's posterior over states (``SMAFrontEnd.fit_posterior``), the
+AR(2) and constant-velocity dynamics on the clips' poses at the env's frame rate, the mean
+output's error covariance (the Kalman filter's R), a ridge regressor from features to pose (the
+paper's linear regressor, the centre of the discriminative likelihood) and the regressive
+tracker's eq. 8. ``load_or_train_kit`` keeps the result in the cache folder under a name that
+hashes every input (the clips' contents included), so a second run only reads it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sma_env.dataset import build_dataset, default_cache_dir
+from sma_env.env import resolve_clips
+from sma_env.pose import PoseCodec
+from sma_model.feedback import LearnedFeedback
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.persistence import load_model, save_model
+from sma_model.train import fit_features
+from trackers.baselines import train_regressive
+from trackers.dynamics import ConstantVelocityDynamics, SecondOrderDynamics
+from trackers.regression import RidgePoseRegressor
+from trackers.sma import SMAFrontEnd
+from trackers.states import pose_to_state, wrap_angle
+
+KIT_FORMAT = 1  # bump when what a kit holds, or how it is trained, changes
+
+
+@dataclass
+class KitSettings:
+    """How the kit is trained (all of it goes into the cache key)."""
+
+    views: int = 16
+    max_frames_per_clip: int | None = None
+    maps: int = 15
+    hidden: int = 15
+    components: int = 20
+    max_iter: int = 100
+    seed: int = 0
+
+
+@dataclass
+class TrackerKit:
+    front_end: SMAFrontEnd
+    dynamics: SecondOrderDynamics
+    constant_velocity: ConstantVelocityDynamics
+    regressor: RidgePoseRegressor
+    regressive: RidgePoseRegressor
+    mean_output_covariance: np.ndarray
+    pose_layout: tuple[str, ...]
+    summary: dict
+
+
+def _clip_sequences(clips, frame_rate: float) -> list[np.ndarray]:
+    """(T, D) pose sequences of each clip, heading relative to a fixed camera bearing."""
+    resolved = resolve_clips(clips, frame_rate)
+    codec = PoseCodec(resolved[0].skeleton)
+    return [codec.encode(clip.rotations, np.zeros(clip.n_frames)) for clip in resolved]
+
+
+def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> TrackerKit:
+    """Train everything from the training ``clips`` (as the env takes them)."""
+    rng = np.random.default_rng(settings.seed)
+    start = time.perf_counter()
+    data = build_dataset(
+        clips, settings.views, max_frames_per_clip=settings.max_frames_per_clip, cache_dir=cache_dir, progress=progress
+    )
+    extract, codebook = fit_features("shape_context", data.silhouettes, rng)
+    features = extract(data.silhouettes)
+    render_seconds = time.perf_counter() - start
+
+    model = SpecializedMappings(
+        settings.maps,
+        settings.hidden,
+        max_iter=settings.max_iter,
+        output_components=settings.components,
+        keep_outputs=(0, 1),
+        rng=rng,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit(features, data.poses)
+    feedback = LearnedFeedback(rng=rng).fit(data.poses, features)
+    front_end = SMAFrontEnd(model, feedback, codebook.transform, codebook).fit_posterior(features, data.poses, rng=rng)
+
+    sequences = _clip_sequences(clips, 30.0)
+    dynamics = SecondOrderDynamics().fit(sequences)
+    constant_velocity = ConstantVelocityDynamics().fit(sequences)
+
+    subset = rng.choice(len(features), size=min(4000, len(features)), replace=False)
+    mean_output = model.predict(features[subset], feedback, method="mo")
+    errors = wrap_angle(pose_to_state(data.poses[subset]) - pose_to_state(mean_output))
+    mean_output_covariance = errors.T @ errors / len(errors) + 1e-6 * np.eye(errors.shape[1])
+    regressor = RidgePoseRegressor().fit(features, data.poses)
+
+    runs = []  # consecutive frames of one clip from one view, for eq. 8
+    for clip in np.unique(data.clips):
+        for view in np.unique(data.views):
+            rows = np.flatnonzero((data.clips == clip) & (data.views == view))
+            rows = rows[np.argsort(data.frames[rows])]
+            if len(rows) >= 3 and np.all(np.diff(data.frames[rows]) == 1):
+                runs.append((data.poses[rows], features[rows]))
+    if not runs:
+        raise ValueError("the regressive tracker needs consecutive training frames: use max_frames_per_clip=None")
+    regressive = train_regressive(dynamics, runs, rng)
+    summary = {
+        "pairs": len(data),
+        "render_and_feature_seconds": round(render_seconds, 1),
+        "train_seconds": round(time.perf_counter() - start - render_seconds, 1),
+        "em_iterations": int(model.n_iter_),
+        "dynamics_alpha": float(dynamics.alpha_),
+        "dynamics_spectral_radius": float(dynamics.spectral_radius_),
+        "posterior_temperature": front_end.temperature_,
+    }
+    return TrackerKit(
+        front_end,
+        dynamics,
+        constant_velocity,
+        regressor,
+        regressive,
+        mean_output_covariance,
+        data.pose_layout,
+        summary,
+    )
+
+
+# -- the cache -----------------------------------------------------------------------------------
+
+
+def kit_key(clips, settings: KitSettings) -> str:
+    """A hash of the training clips (file contents for BVH files), the settings and the format."""
+    digest = hashlib.sha256(json.dumps({"format": KIT_FORMAT, "settings": settings.__dict__}, sort_keys=True).encode())
+    specs = clips if isinstance(clips, (list, tuple)) else [clips]
+    for spec in specs:
+        path = Path(str(spec))
+        if path.is_file():
+            digest.update(path.read_bytes())
+        elif path.is_dir():
+            for file in sorted(path.glob("*.bvh")):
+                digest.update(file.read_bytes())
+        else:
+            digest.update(str(spec).encode())
+    return digest.hexdigest()[:20]
+
+
+_ESTIMATORS = ("dynamics", "constant_velocity", "regressor", "regressive")
+_FRONT_END = ("state_cholesky_", "state_whiteners_", "state_log_dets_", "temperature_", "mean_features_")
+
+
+def _learned(obj) -> dict[str, np.ndarray]:
+    """An estimator's learned attributes (names ending in '_') as arrays."""
+    return {k: np.asarray(v) for k, v in vars(obj).items() if k.endswith("_") and not k.startswith("_")}
+
+
+def save_kit(kit: TrackerKit, folder: Path) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    save_model(
+        folder / "sma.npz",
+        kit.front_end.model,
+        features=kit.front_end.codebook,
+        feedback=kit.front_end.feedback,
+        pose_layout=kit.pose_layout,
+    )
+    arrays = {"mean_output_covariance": kit.mean_output_covariance}
+    for name in _ESTIMATORS:
+        estimator = getattr(kit, name)
+        arrays.update({f"{name}/{k}": v for k, v in _learned(estimator).items()})
+    arrays.update({f"front_end/{k}": np.asarray(getattr(kit.front_end, k)) for k in _FRONT_END})
+    header = {
+        "format": KIT_FORMAT,
+        "summary": kit.summary,
+        "hyperparameters": {name: _hyperparameters(getattr(kit, name)) for name in _ESTIMATORS},
+    }
+    np.savez(folder / "kit.npz", header=np.array(json.dumps(header)), **arrays)
+
+
+def _hyperparameters(obj) -> dict:
+    return {k: v for k, v in vars(obj).items() if not k.endswith("_") and not k.startswith("_")}
+
+
+def load_kit(folder: Path) -> TrackerKit:
+    saved = load_model(folder / "sma.npz")
+    front_end = SMAFrontEnd.from_saved(saved)
+    path = folder / "kit.npz"
+    try:
+        with np.load(path, allow_pickle=False) as stored:
+            header = json.loads(str(stored["header"]))
+            arrays = {k: stored[k] for k in stored.files if k != "header"}
+    except (OSError, KeyError, ValueError) as error:
+        raise ValueError(f"{path}: not a readable tracker kit ({error})") from error
+    if header.get("format") != KIT_FORMAT:
+        raise ValueError(f"{path}: kit format {header.get('format')}, expected {KIT_FORMAT}")
+    for k in _FRONT_END:
+        value = arrays[f"front_end/{k}"]
+        setattr(front_end, k, float(value) if value.ndim == 0 else value)
+    classes = {
+        "dynamics": SecondOrderDynamics,
+        "constant_velocity": ConstantVelocityDynamics,
+        "regressor": RidgePoseRegressor,
+        "regressive": RidgePoseRegressor,
+    }
+    estimators = {}
+    for name, cls in classes.items():
+        estimator = cls(**header["hyperparameters"][name])
+        for key, value in arrays.items():
+            if key.startswith(f"{name}/"):
+                setattr(estimator, key.split("/", 1)[1], value.item() if value.ndim == 0 else value)
+        estimators[name] = estimator
+    return TrackerKit(
+        front_end=front_end,
+        mean_output_covariance=arrays["mean_output_covariance"],
+        pose_layout=saved.pose_layout,
+        summary=header["summary"],
+        **estimators,
+    )
+
+
+def load_or_train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> tuple[TrackerKit, Path]:
+    """The kit for these clips and settings: from the cache, or trained and then cached."""
+    root = Path(cache_dir) if cache_dir else default_cache_dir()
+    folder = root / f"trackers-{kit_key(clips, settings)}"
+    if (folder / "kit.npz").exists():
+        return load_kit(folder), folder
+    kit = train_kit(clips, settings, cache_dir=os.fspath(root), progress=progress)
+    save_kit(kit, folder)
+    return load_kit(folder), folder
