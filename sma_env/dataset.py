@@ -92,6 +92,7 @@ def build_dataset(
     cache_dir: str | os.PathLike | None = None,
     progress: bool = True,
     rng: int | None = 0,
+    renderer: str = "mujoco",
     **env_kwargs: Any,
 ) -> PoseDataset:
     """Render every chosen frame of every clip from every viewpoint.
@@ -104,6 +105,8 @@ def build_dataset(
         cache_dir: where to cache (default ``default_cache_dir()``); ``False``-y ``""`` disables.
         progress: show a progress bar.
         rng: seed for the corruption, if ``env_kwargs`` asks for one.
+        renderer: ``"mujoco"`` (the reference) or ``"fast"`` (``FastSilhouetteRenderer``, each
+            clip and viewpoint drawn in one batch); part of the cache key.
         **env_kwargs: passed to ``SilhouettePoseEnv`` (image_size, frame_rate, camera,
             corruption, stature, drop_reference_frame).
 
@@ -116,7 +119,7 @@ def build_dataset(
         raise ValueError(f"frame_step must be a positive whole number, got {frame_step}")
     if max_frames_per_clip is not None and max_frames_per_clip < 1:
         raise ValueError(f"max_frames_per_clip must be positive or None, got {max_frames_per_clip}")
-    env = SilhouettePoseEnv(clips=clips, viewpoints=viewpoints, **env_kwargs)
+    env = SilhouettePoseEnv(clips=clips, viewpoints=viewpoints, renderer=renderer, **env_kwargs)
     selections = [_select_frames(clip.n_frames, frame_step, max_frames_per_clip) for clip in env.clips]
     cache = default_cache_dir() if cache_dir is None else (Path(cache_dir) if cache_dir else None)
     path = None
@@ -175,6 +178,8 @@ def _cache_key(env: SilhouettePoseEnv, selections: list[np.ndarray], rng: int | 
             digest.update(np.ascontiguousarray(array).tobytes())
     digest.update(repr([(v.azimuth, v.elevation) for v in env.viewpoints]).encode())
     digest.update(repr((env.image_size, env.camera_config, env.body.stature, env.corruption, rng)).encode())
+    if env.renderer != "mujoco":  # left out for MuJoCo, so that sets cached before there was a choice keep their names
+        digest.update(f"renderer={env.renderer}".encode())
     digest.update(
         repr(sorted((k, repr(v)) for k, v in env_kwargs.items() if k not in ("corruption", "camera"))).encode()
     )
@@ -195,6 +200,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--frame-step", type=int, default=1, help="keep every n-th frame")
     parser.add_argument("--corruption", default=None, help="a corruption preset: mild, moderate, severe")
     parser.add_argument("--cache-dir", default=None, help=f"cache folder (default {default_cache_dir()})")
+    parser.add_argument(
+        "--renderer", choices=("mujoco", "fast"), default="mujoco", help="what draws the silhouettes (default mujoco)"
+    )
     args = parser.parse_args(argv)
     start = time.perf_counter()
     data = build_dataset(
@@ -204,6 +212,7 @@ def main(argv: list[str] | None = None) -> dict:
         max_frames_per_clip=args.frames_per_clip,
         cache_dir=args.cache_dir,
         corruption=args.corruption,
+        renderer=args.renderer,
     )
     summary = {
         "pairs": len(data),
@@ -211,6 +220,7 @@ def main(argv: list[str] | None = None) -> dict:
         "views": len(data.viewpoints),
         "pose_dim": data.poses.shape[1],
         "image": list(data.silhouettes.shape[1:]),
+        "renderer": args.renderer,
         "seconds": round(time.perf_counter() - start, 2),
     }
     print(json.dumps(summary))

@@ -34,11 +34,13 @@ from sma_env.camera import (
 )
 from sma_env.clip import Clip
 from sma_env.corruption import Corruption
+from sma_env.fast_render import FastSilhouetteRenderer
 from sma_env.pose import PoseCodec
 from sma_env.render import BodyRenderer
 from sma_env.skeleton import LANDMARKS
 
 ClipSpec = Clip | str | os.PathLike
+RENDERERS = ("mujoco", "fast")
 
 
 def resolve_clips(
@@ -128,6 +130,9 @@ class SilhouettePoseEnv(gym.Env):
         stature: body height in metres.
         render_mode: None or ``"rgb_array"`` (a shaded view with the latest estimate as a ghost).
         drop_reference_frame: drop frame 0 of BVH files (CMU's T-pose reference frame).
+        renderer: what draws the silhouettes: ``"mujoco"`` (``mujoco.Renderer``, the reference)
+            or ``"fast"`` (``FastSilhouetteRenderer``: the same capsules in NumPy, batched, with
+            no GL context). The shaded ``rgb_array`` view is always MuJoCo's.
 
     Example:
         >>> import gymnasium as gym, sma_env
@@ -153,12 +158,16 @@ class SilhouettePoseEnv(gym.Env):
         stature: float = 1.7,
         render_mode: str | None = None,
         drop_reference_frame: bool = True,
+        renderer: str = "mujoco",
     ) -> None:
+        if renderer not in RENDERERS:
+            raise ValueError(f"expected renderer 'mujoco' or 'fast', got {renderer!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"expected render_mode None or 'rgb_array', got {render_mode!r}")
         if len(image_size) != 2 or min(image_size) < 8:
             raise ValueError(f"expected image_size (height, width) of at least 8 pixels each, got {image_size}")
         self.render_mode = render_mode
+        self.renderer = renderer
         self.metadata = {**self.metadata, "render_fps": frame_rate}
         self.clips = resolve_clips(clips, frame_rate, drop_reference_frame)
         skeleton = self.clips[0].skeleton
@@ -192,6 +201,7 @@ class SilhouettePoseEnv(gym.Env):
             self.marker_names = skeleton.names
             self._markers = np.arange(skeleton.n_joints)
         self._renderer = BodyRenderer(self.body, *self.image_size)
+        self._fast_renderer = FastSilhouetteRenderer(self.body, *self.image_size) if renderer == "fast" else None
         self._truth_qpos_index = self.body.qpos_index()
         self._ghost_qpos_index = self.body.qpos_index(ghost=True) if render_mode == "rgb_array" else None
         self._ground = [self._ground_height(clip) for clip in self.clips]
@@ -246,6 +256,7 @@ class SilhouettePoseEnv(gym.Env):
             "bearing": bearing,
             "poses": self.codec.encode(clip.rotations, bearing),
             "qpos": skeleton_qpos(self.body, root, local),
+            "local": local,
             "joints_3d": positions - root[:, None],
             "joints_2d": np.stack([c.project(p) for c, p in zip(cameras, positions)]),
             "height_px": cameras[0].focal * stature / depth,
@@ -364,10 +375,17 @@ class SilhouettePoseEnv(gym.Env):
         frames = np.arange(n_frames) if frames is None else np.asarray(frames, dtype=np.int64)
         if frames.ndim != 1 or np.any(frames < 0) or np.any(frames >= n_frames):
             raise ValueError(f"expected frame indices in [0, {n_frames}), got {frames}")
-        silhouettes = np.empty((len(frames), *self.image_size), dtype=np.uint8)
-        for i, t in enumerate(frames):
-            episode["frame"] = int(t)
-            silhouettes[i] = self._observe(rng)
+        if self._fast_renderer is None:
+            silhouettes = np.empty((len(frames), *self.image_size), dtype=np.uint8)
+            for i, t in enumerate(frames):
+                episode["frame"] = int(t)
+                silhouettes[i] = self._observe(rng)
+        else:  # one batch, then the corruption frame by frame, drawing from rng as above
+            cameras = [episode["cameras"][t] for t in frames]
+            silhouettes = self._fast_renderer.silhouettes(episode["root"][frames], episode["local"][frames], cameras)
+            if not self.corruption.is_identity:
+                for i in range(len(frames)):
+                    silhouettes[i] = self.corruption.apply(silhouettes[i], rng)
         self._episode = None
         return {
             "silhouettes": silhouettes,
@@ -393,7 +411,8 @@ class SilhouettePoseEnv(gym.Env):
     def render_poses(self, poses: np.ndarray, view: int = 0) -> np.ndarray:
         """Silhouettes (n, H, W) uint8 of pose vectors, each standing at the origin with its root
         at its rest height, seen from viewpoint ``view``; no corruption. This is the rendered
-        feedback function's renderer (pose -> silhouette). It does not disturb an episode."""
+        feedback function's renderer (pose -> silhouette). It does not disturb an episode. With
+        ``renderer="fast"`` the whole batch is drawn in one call."""
         poses = self.codec.validate(poses)
         view_index = self._choose("view", view, None)
         target = np.array([[0.0, 0.0, self.camera_config.target_height * self.body.stature]])
@@ -401,6 +420,8 @@ class SilhouettePoseEnv(gym.Env):
         rest = self.skeleton.rest_points()
         root = np.tile([0.0, 0.0, (rest[0, 1] - rest[:, 1].min()) * self.body.scale], (len(poses), 1))
         local = self.codec.decode(poses, np.full(len(poses), camera.bearing(root[0])), checked=True)
+        if self._fast_renderer is not None:
+            return self._fast_renderer.silhouettes(root, local, camera)
         qpos_rows = skeleton_qpos(self.body, root, local)
         qpos = np.zeros(self.body.model.nq)
         silhouettes = np.empty((len(poses), *self.image_size), dtype=np.uint8)
@@ -426,12 +447,18 @@ class SilhouettePoseEnv(gym.Env):
 
     def _observe(self, rng: np.random.Generator | None = None) -> np.ndarray:
         episode, t = self._episode, self._episode["frame"]
-        qpos = np.zeros(self.body.model.nq)
-        qpos[self._truth_qpos_index] = episode["qpos"][t]
-        if self._ghost_qpos_index is not None:
-            qpos[self._ghost_qpos_index] = episode["qpos"][t]
-        self._renderer.set_pose(qpos, episode["cameras"][t])
-        silhouette = self._renderer.silhouette()
+        if self._fast_renderer is not None:
+            frame = slice(t, t + 1)
+            silhouette = self._fast_renderer.silhouettes(
+                episode["root"][frame], episode["local"][frame], episode["cameras"][t]
+            )[0]
+        else:
+            qpos = np.zeros(self.body.model.nq)
+            qpos[self._truth_qpos_index] = episode["qpos"][t]
+            if self._ghost_qpos_index is not None:
+                qpos[self._ghost_qpos_index] = episode["qpos"][t]
+            self._renderer.set_pose(qpos, episode["cameras"][t])
+            silhouette = self._renderer.silhouette()
         if not self.corruption.is_identity:
             silhouette = self.corruption.apply(silhouette, self.np_random if rng is None else rng)
         return silhouette

@@ -3,6 +3,7 @@ import pytest
 from conftest import DAZ_WALK, needs_mocap
 
 from sma_env.dataset import PoseDataset, build_dataset
+from sma_env.dataset import main as dataset_main
 
 
 def test_builds_frames_times_views(tmp_path):
@@ -51,3 +52,22 @@ def test_bad_selection_raises():
 def test_from_a_cmu_file(tmp_path):
     data = build_dataset([str(DAZ_WALK)], 2, frame_step=20, cache_dir="", progress=False)
     assert data.poses.shape[1] == 2 + 3 * 43 and len(data) == 2 * 4
+
+
+def test_the_fast_renderer_builds_its_own_cached_set(tmp_path):
+    reference = build_dataset(["walk"], 2, max_frames_per_clip=4, cache_dir=tmp_path, progress=False)
+    fast = build_dataset(["walk"], 2, max_frames_per_clip=4, cache_dir=tmp_path, progress=False, renderer="fast")
+    assert len(list(tmp_path.glob("dataset-*.npz"))) == 2  # the renderer is part of the key
+    np.testing.assert_array_equal(fast.poses, reference.poses)
+    a, b = fast.silhouettes > 0, reference.silhouettes > 0
+    assert ((a & b).sum(axis=(1, 2)) / (a | b).sum(axis=(1, 2))).min() > 0.97
+
+
+def test_the_command_line_takes_a_renderer(tmp_path, capsys):
+    summary = dataset_main(
+        ["walk", "--views", "2", "--frames-per-clip", "3", "--renderer", "fast"] + ["--cache-dir", str(tmp_path)]
+    )
+    assert summary["pairs"] == 6 and summary["renderer"] == "fast"
+    with pytest.raises(SystemExit):
+        dataset_main(["walk", "--renderer", "opengl"])
+    assert "invalid choice: 'opengl'" in capsys.readouterr().err
