@@ -111,7 +111,7 @@ def test_dropped_frames_stay_finite_and_tracking_recovers(kit, env):
 def test_noise_and_an_empty_first_frame_give_finite_estimates(kit, env):
     rng = np.random.default_rng(0)
     noise = np.where(rng.random((128, 64)) < 0.5, 255, 0).astype(np.uint8)
-    for name in ("sma_condensation", "sma_condensation_silhouette", "kalman_ar2", "regressive"):
+    for name in ("sma_condensation", "sma_condensation_silhouette", "sma_condensation_fused", "sma_icondensation"):
         tracker = _tracker(name, kit, env)
         estimates = [tracker.reset(np.zeros((128, 64), np.uint8), seed=1), tracker.step(noise), tracker.step(noise)]
         assert all(np.all(np.isfinite(e.pose)) for e in estimates), name

@@ -37,7 +37,7 @@ LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
 METRICS = ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "marker_error_pct_height")
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
-RENDERED = {"sma_condensation_silhouette"}
+RENDERED = {"sma_condensation_silhouette", "sma_condensation_fused"}
 
 # -- one episode, in a worker --------------------------------------------------------------------
 
@@ -263,7 +263,9 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
     env = SilhouettePoseEnv(**{**env_options, "corruption": None})
     frames = np.linspace(0, len(episode["truth"]) - 1, 6).astype(int)
     shown = ["truth", *names]
-    figure, axes = plt.subplots(len(shown), len(frames), figsize=(0.9 * len(frames) + 1.6, 1.5 * len(shown)), squeeze=False)
+    figure, axes = plt.subplots(
+        len(shown), len(frames), figsize=(0.9 * len(frames) + 1.6, 1.5 * len(shown)), squeeze=False
+    )
     for i, name in enumerate(shown):
         poses = episode["truth"][frames] if name == "truth" else episode["trackers"][name]["poses"][frames]
         images = env.render_poses(poses, episode["view"])

@@ -77,8 +77,9 @@ class SilhouetteLikelihood:
         if not mask.any():
             self._mask = None
             return False
-        self._mask = mask
+        self._mask = np.packbits(mask, axis=1)  # (H, W / 8) bytes
         self._row = float(np.mean(np.nonzero(mask)[0]))
+        self._area = int(np.count_nonzero(mask))
         return True
 
     def log_likelihood(self, states: np.ndarray) -> np.ndarray:
@@ -89,16 +90,23 @@ class SilhouetteLikelihood:
         """(n,) IoU of (n, H, W) boolean renderings with the observed mask, each shifted vertically
         by a whole number of rows so that its centroid row meets the observation's."""
         n, height, _ = renders.shape
-        row_mass = renders.sum(axis=2)  # (n, H)
+        packed = np.packbits(renders, axis=2)  # (n, H, W / 8): popcounts on bytes are 8 times cheaper
+        row_mass = np.bitwise_count(packed).sum(axis=2, dtype=np.int64)  # (n, H)
         area = row_mass.sum(axis=1)
         rows = np.arange(height)
         centroid = np.divide(row_mass @ rows, area, out=np.full(n, self._row), where=area > 0)
         shift = np.rint(self._row - centroid).astype(np.int64)  # rows to move each rendering down
-        source = rows[None, :] - shift[:, None]  # (n, H): the rendered row that lands on each row
-        valid = (source >= 0) & (source < height)
-        shifted = np.take_along_axis(renders, np.clip(source, 0, height - 1)[:, :, None], axis=1) & valid[:, :, None]
-        intersection = np.count_nonzero(shifted & self._mask, axis=(1, 2))
-        union = np.count_nonzero(shifted | self._mask, axis=(1, 2))
+        intersection = np.zeros(n, dtype=np.int64)
+        kept = np.zeros(n, dtype=np.int64)  # the rendering's area still inside the frame once shifted
+        for amount in np.unique(shift):  # a handful of distinct shifts: move the mask up instead
+            group = shift == amount
+            source = rows + amount  # the mask row that each rendered row lands on
+            inside = (source >= 0) & (source < height)
+            moved = np.zeros_like(self._mask)
+            moved[inside] = self._mask[source[inside]]
+            intersection[group] = np.bitwise_count(packed[group] & moved).sum(axis=(1, 2), dtype=np.int64)
+            kept[group] = row_mass[group][:, inside].sum(axis=1)
+        union = kept + self._area - intersection
         return intersection / np.maximum(union, 1)
 
 

@@ -14,6 +14,7 @@ import numpy as np
 from trackers.baselines import DynamicsOnly, KalmanTracker, PerFrameSMA, RegressiveTracker, TemporalCulling
 from trackers.condensation import ParticleFilter
 from trackers.likelihoods import FeatureLikelihood, RegressorLikelihood, SilhouetteLikelihood
+from trackers.rbpf import SwitchingKalmanFilter
 
 # Likelihood temperatures: see docs/trackers.md for how they were chosen (on training clips).
 FEATURE_TEMPERATURE = 1.0
@@ -24,6 +25,7 @@ PROCESS_NOISE_SCALE = 4.0
 TRACKER_NAMES = (
     "sma_condensation",
     "sma_condensation_silhouette",
+    "sma_condensation_fused",
     "sma_icondensation",
     "condensation",
     "condensation_discriminative",
@@ -36,9 +38,11 @@ TRACKER_NAMES = (
 )
 
 DESCRIPTIONS = {
-    "sma_condensation": "Condensation, AR(2) dynamics, every particle proposed by fusing its dynamics with the SMA's "
-    "posterior (the locally optimal proposal), re-seeded from the SMA when lost",
+    "sma_condensation": "Rao-Blackwellised Condensation: particles choose among the SMA's hypotheses, each carries a "
+    "Kalman filter with the AR(2) dynamics (trackers.rbpf)",
     "sma_condensation_silhouette": "the same, each particle also weighed by its rendered silhouette's overlap",
+    "sma_condensation_fused": "Condensation over poses: each particle drawn from its AR(2) prediction fused with the "
+    "SMA's posterior (the locally optimal proposal), weighed by silhouette overlap, re-seeded when lost",
     "sma_icondensation": "ICondensation: a fraction alpha = 0.1 of particles from the SMA's posterior, the rest from "
     "the dynamics, feature-space likelihood through the feedback function, re-seeding",
     "condensation": "plain Condensation: AR(2) dynamics only, feature likelihood (the SMA starts it, nothing more)",
@@ -63,10 +67,15 @@ def make_tracker(
         return ParticleFilter(front_end, dynamics, likelihood, n_particles=n_particles, name=name, rng=rng, **options)
 
     if name == "sma_condensation":
-        return particle_filter(None, proposal="fused", process_noise_scale=PROCESS_NOISE_SCALE)
+        return SwitchingKalmanFilter(front_end, dynamics, None, n_particles=n_particles, name=name, rng=rng)
     if name == "sma_condensation_silhouette":
         if render is None:
             raise ValueError("sma_condensation_silhouette renders particles: pass render=env.render_poses")
+        likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
+        return SwitchingKalmanFilter(front_end, dynamics, likelihood, n_particles=n_particles, name=name, rng=rng)
+    if name == "sma_condensation_fused":
+        if render is None:
+            raise ValueError("sma_condensation_fused renders particles: pass render=env.render_poses")
         likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
         return particle_filter(likelihood, proposal="fused", process_noise_scale=PROCESS_NOISE_SCALE)
     if name == "sma_icondensation":

@@ -109,6 +109,10 @@ class SMAFrontEnd:
         self._last = (key, features)
         return features
 
+    def clear_cache(self) -> None:
+        """Forget the last silhouette's features and posterior (benchmarks time them afresh)."""
+        self._last = self._last_posterior = None
+
     def hypotheses(self, features: np.ndarray) -> np.ndarray:
         """(M, D) the maps' outputs as pose vectors."""
         return self.model.hypotheses(features[None])[0]

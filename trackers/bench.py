@@ -1,0 +1,72 @@
+"""Frames per second of the particle filters at 500 particles (issue 4's speed figures).
+
+    python -m trackers.bench                  # the built-in default kit, the built-in walk
+    python -m trackers.bench --particles 500 --frames 90
+
+Each filter tracks the same frames of one episode; a frame's time is the whole of it: the
+silhouette's shape-context features (computed afresh for every filter: the front end's cache is
+emptied) plus the filter's step. The silhouette-overlap filters render every particle with the
+env's batched renderer (``renderer="fast"``). The last line is a JSON object with every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from sma_env.env import SilhouettePoseEnv
+from trackers.compare import DEFAULT_TRAIN
+from trackers.registry import make_tracker
+from trackers.training import KitSettings, load_or_train_kit
+
+FILTERS = (
+    "sma_condensation",
+    "sma_icondensation",
+    "condensation",
+    "sma_condensation_silhouette",
+    "sma_condensation_fused",
+)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m trackers.bench", description=__doc__.split("\n")[0])
+    parser.add_argument("--particles", type=int, default=500)
+    parser.add_argument("--frames", type=int, default=90, help="frames tracked per filter (default 90)")
+    parser.add_argument("--clip", default="walk", help="test clip (default the built-in walk)")
+    parser.add_argument("--cache-dir", default=None)
+    args = parser.parse_args(argv)
+    kit, _ = load_or_train_kit(DEFAULT_TRAIN, KitSettings(), cache_dir=args.cache_dir)
+    env = SilhouettePoseEnv(clips=[args.clip], viewpoints=8)
+    render_env = SilhouettePoseEnv(clips=[args.clip], viewpoints=8, renderer="fast")
+    observation, info = env.reset(seed=0, options={"clip": 0, "view": 1})
+    observations = [observation]
+    for _ in range(args.frames - 1):
+        observation, _, terminated, _, info = env.step(info["pose"].astype(np.float32))
+        observations.append(observation)
+        if terminated:
+            break
+    figures = {"particles": args.particles, "frames": len(observations)}
+    for name in FILTERS:
+        tracker = make_tracker(
+            name, kit, render=lambda poses: render_env.render_poses(poses, 1), n_particles=args.particles, rng=0
+        )
+        kit.front_end.clear_cache()
+        tracker.reset(observations[0], seed=0)
+        start = time.perf_counter()
+        for observation in observations[1:]:
+            kit.front_end.clear_cache()  # every frame pays for its features
+            tracker.step(observation)
+        seconds = (time.perf_counter() - start) / (len(observations) - 1)
+        figures[name] = {"ms_per_frame": round(1000 * seconds, 2), "frames_per_second": round(1 / seconds, 1)}
+        print(
+            f"{name:30s} {1000 * seconds:7.2f} ms a frame = {1 / seconds:6.1f} frames/s at {args.particles} particles"
+        )
+    print(json.dumps(figures))
+    return figures
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,144 @@
+"""Condensation over the SMA's map choices, each particle carrying a Kalman filter (Rao-Blackwellised).
+
+Which of the M specialized maps is right on a frame is a discrete unknown; given the sequence of
+choices, the AR(2) dynamics and a Gaussian error around the chosen map's output make the pose a
+linear Gaussian model that a Kalman filter solves exactly. So the particles sample only the
+choices (Doucet et al. 2000; a switching measurement model), and each carries the Kalman mean of
+the stacked state s = [x_t, x_{t-1}]. Every particle shares one covariance, because the Riccati
+recursion does not depend on which map was chosen when the maps share one error covariance S.
+Per frame, for particle j with predicted mean m_j and shared predicted covariance P:
+
+    choose map k with probability ∝ pi_k N(mu_k; H m_j, H P H^T + S)        (pi_k: the SMA's weights)
+    m_j <- m_j + G (mu_k - H m_j),  G = P H^T (H P H^T + S)^-1,  P <- (I - G H) P
+    log w_j += log sum_k pi_k N(mu_k; H m_j, H P H^T + S)  (+ the filter's own likelihood at x_t, if any)
+
+This is SMA-seeded Condensation where the dynamics' uncertainty, velocity included, is carried
+exactly instead of by a cloud of 500 points in a 260-dimensional state. The estimate is the
+weighted circular mean of the particles' x_t. Empty frames only predict.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from trackers.base import Estimate, TrackerBase
+from trackers.condensation import _finite, circular_mean
+from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
+from trackers.states import state_to_pose, wrap_angle
+
+
+class SwitchingKalmanFilter(TrackerBase):
+    """Particles over the SMA's map choices, each with a Kalman mean (shared covariance).
+
+    Args:
+        front_end: a ``SMAFrontEnd`` with a fitted posterior (its means and weights are used; the
+            maps' error covariance S is the average of its per-map covariances).
+        dynamics: a fitted dynamics model with ``to_linear()`` (``SecondOrderDynamics``).
+        likelihood: an optional extra ``Likelihood`` (e.g. ``SilhouetteLikelihood``) at x_t.
+        n_particles: N. resample_threshold, resampler: as ``ParticleFilter``.
+        name: what reports call it. rng: seed or generator.
+    """
+
+    def __init__(
+        self,
+        front_end,
+        dynamics,
+        likelihood=None,
+        n_particles: int = 200,
+        resample_threshold: float = 0.5,
+        resampler: str = "systematic",
+        name: str = "sma_switching_kalman",
+        rng=None,
+    ) -> None:
+        super().__init__(rng)
+        if not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
+            raise ValueError(f"expected n_particles to be a whole number >= 2, got {n_particles!r}")
+        if resampler not in RESAMPLERS:
+            raise ValueError(f"expected resampler in {sorted(RESAMPLERS)}, got {resampler!r}")
+        self.front_end, self.dynamics, self.likelihood = front_end, dynamics, likelihood
+        self.n_particles, self.resample_threshold, self.resampler = int(n_particles), resample_threshold, resampler
+        self.name = name
+        linear = dynamics.to_linear()
+        self._F, self._offset, self._Q = linear.F, linear.offset, linear.Q
+        self._d = len(self._F) // 2
+        cholesky = front_end.state_cholesky_
+        self._S = np.mean(cholesky @ cholesky.transpose(0, 2, 1), axis=0)
+
+    def _reset(self, observation, info):
+        d, n = self._d, self.n_particles
+        features = self.front_end.features(observation)
+        observed = features is not None and (self.likelihood is None or self.likelihood.observe(observation, features))
+        posterior = self.front_end.posterior(features if features is not None else self.front_end.mean_features_)
+        start = posterior.means[self.rng.choice(len(posterior.means), size=n, p=np.exp(posterior.log_weights))]
+        self.means = np.hstack([start, start])  # zero velocity
+        # x_t and x_{t-1} start equal, each uncertain by S
+        self.covariance = np.block([[self._S, self._S], [self._S, self._S]]) + 1e-9 * np.eye(2 * d)
+        log_likelihood = np.zeros(n)
+        if observed and self.likelihood is not None:
+            log_likelihood = self.likelihood.log_likelihood(self.means[:, :d])
+        self.log_weights = _finite(log_likelihood)
+        return self._finish(log_likelihood, observed)
+
+    def _step(self, observation):
+        d = self._d
+        # s_t = F s_{t-1} + offset, P = F P F^T + Q
+        self.means = self._wrapped(self.means @ self._F.T + self._offset)
+        self.covariance = self._F @ self.covariance @ self._F.T + self._Q
+        features = self.front_end.features(observation)
+        observed = features is not None and (self.likelihood is None or self.likelihood.observe(observation, features))
+        if not observed:
+            return self._finish(None, observed=False)
+        posterior = self.front_end.posterior(features)
+        innovation = self.covariance[:d, :d] + self._S  # H P H^T + S
+        cholesky = np.linalg.cholesky(innovation)
+        whitener = np.linalg.inv(cholesky)
+        residuals = wrap_angle(posterior.means[None, :, :] - self.means[:, None, :d])  # (n, K, d)
+        whitened = residuals @ whitener.T
+        log_joint = posterior.log_weights[None, :] - 0.5 * np.sum(whitened**2, axis=2)
+        log_joint -= np.sum(np.log(np.diag(cholesky))) + 0.5 * d * np.log(2 * np.pi)
+        log_predictive = np.logaddexp.reduce(log_joint, axis=1)
+        probabilities = np.exp(log_joint - log_predictive[:, None])
+        choice = (np.cumsum(probabilities, axis=1) < self.rng.random(len(self.means))[:, None]).sum(axis=1)
+        choice = np.minimum(choice, probabilities.shape[1] - 1)
+        # G = P H^T (H P H^T + S)^-1; m += G r; P = (I - G H) P
+        gain = np.linalg.solve(innovation, self.covariance[:d, :]).T  # (2d, d)
+        self.means = self._wrapped(self.means + residuals[np.arange(len(choice)), choice] @ gain.T)
+        self.covariance = self.covariance - gain @ self.covariance[:d, :]
+        self.covariance = 0.5 * (self.covariance + self.covariance.T)
+        log_likelihood = log_predictive
+        if self.likelihood is not None:
+            log_likelihood = log_likelihood + self.likelihood.log_likelihood(self.means[:, :d])
+        self.log_weights = _finite(self.log_weights + log_likelihood)
+        return self._finish(log_likelihood, observed=True)
+
+    def _wrapped(self, means: np.ndarray) -> np.ndarray:
+        """x_t wrapped to (-pi, pi] and x_{t-1} moved with it (their difference is the velocity)."""
+        d = self._d
+        current = wrap_angle(means[:, :d])
+        return np.hstack([current, current - wrap_angle(means[:, :d] - means[:, d:])])
+
+    def _finish(self, log_likelihood, observed: bool) -> Estimate:
+        d = self._d
+        self.log_weights = normalise_log_weights(self.log_weights)
+        weights = np.exp(self.log_weights)
+        ess = effective_sample_size(self.log_weights)
+        states = self.means[:, :d]
+        mean = circular_mean(states, weights)
+        spread = wrap_angle(states - mean)
+        covariance = self.covariance[:d, :d] + (spread * weights[:, None]).T @ spread
+        total = None if log_likelihood is None else float(np.logaddexp.reduce(log_likelihood) - np.log(len(weights)))
+        estimate = Estimate(
+            pose=state_to_pose(mean[None])[0],
+            state=mean,
+            covariance=covariance,
+            particles=states.copy(),
+            weights=weights,
+            best_pose=state_to_pose(states[int(np.argmax(weights))][None])[0],
+            effective_sample_size=ess,
+            log_likelihood=total,
+            observed=observed,
+        )
+        if ess < self.resample_threshold * self.n_particles:
+            self.means = self.means[RESAMPLERS[self.resampler](weights, self.rng)]
+            self.log_weights = np.full(self.n_particles, -np.log(self.n_particles))
+        return estimate
