@@ -8,7 +8,8 @@ How the pieces connect:
   seeded procedural clips (walk, run, jump, ...) on an 18-joint default humanoid.
 - ``body`` builds a MuJoCo model of any skeleton with ``mujoco.MjSpec`` (capsules on the bones,
   a free root, ball joints), scaled to a stature; ``camera`` places a pinhole camera around it;
-  ``render`` draws silhouettes by segmentation rendering and shaded views with a ghost.
+  ``render`` draws silhouettes by segmentation rendering and shaded views with a ghost;
+  ``fast_render`` draws batches of silhouettes of the same capsules without GL (``renderer="fast"``).
 - ``pose`` defines the pose vector (heading relative to the camera as cos/sin, then Euler
   angles) that the agent estimates; ``metrics`` scores estimates; ``corruption`` damages
   silhouettes as bad segmentation would.

@@ -233,3 +233,53 @@ def test_kit_round_trips_through_its_files(kit, tmp_path, env):
     (tmp_path / "kit" / "kit.npz").write_bytes(b"not a zip file")
     with pytest.raises(ValueError, match="not a readable tracker kit"):
         load_kit(tmp_path / "kit")
+
+
+def test_switching_kalman_filter_with_one_hypothesis_is_the_kalman_filter():
+    """With a single SMA hypothesis every particle makes the same choice, so the Rao-Blackwellised
+    filter's mean must be filterpy's Kalman filter's, exactly (up to rounding)."""
+    from trackers.dynamics import LinearTransition
+    from trackers.rbpf import SwitchingKalmanFilter
+    from trackers.sma import GaussianMixture
+
+    d, rng = 3, np.random.default_rng(5)
+    a = np.eye(d) * 0.3
+    F = np.block([[np.eye(d) * 2 + a, -np.eye(d) - a], [np.eye(d), np.zeros((d, d))]])
+    offset = np.concatenate([rng.normal(0, 0.01, d), np.zeros(d)])
+    Q = np.zeros((2 * d, 2 * d))
+    Q[:d, :d] = np.diag([1e-3, 2e-3, 5e-4])
+    S = np.diag([4e-3, 1e-3, 2e-3])
+    measurements = np.cumsum(rng.normal(0, 0.05, (12, d)), axis=0)
+
+    class Dynamics:
+        def to_linear(self):
+            return LinearTransition(F=F, offset=offset, Q=Q)
+
+    class OneHypothesis:
+        state_cholesky_ = np.linalg.cholesky(S)[None]
+        mean_features_ = np.zeros(1)
+
+        def features(self, observation):
+            return np.array([float(observation[0, 0])])
+
+        def posterior(self, features):
+            chol = self.state_cholesky_
+            return GaussianMixture(
+                measurements[int(features[0])][None], np.zeros(1), chol, np.linalg.inv(chol), np.zeros(1)
+            )
+
+    frames = [np.full((2, 2), t, np.uint8) for t in range(len(measurements))]
+    tracker = SwitchingKalmanFilter(OneHypothesis(), Dynamics(), n_particles=7, rng=0)
+    means = [tracker.reset(frames[0]).state] + [tracker.step(f).state for f in frames[1:]]
+
+    kf = KalmanFilter(dim_x=2 * d, dim_z=d, dim_u=1)
+    kf.F, kf.B, kf.Q, kf.R = F, offset[:, None], Q, S
+    kf.H = np.hstack([np.eye(d), np.zeros((d, d))])
+    kf.x = np.concatenate([measurements[0], measurements[0]])
+    kf.P = np.block([[S, S], [S, S]]) + 1e-9 * np.eye(2 * d)
+    expected = [kf.x[:d].copy()]
+    for z in measurements[1:]:
+        kf.predict(u=np.ones(1))
+        kf.update(z)
+        expected.append(kf.x[:d].copy())
+    np.testing.assert_allclose(np.array(means), np.array(expected), atol=1e-9)

@@ -58,8 +58,8 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
 
     Checks: ``reset`` and ``step`` return ``Estimate``s with finite poses in the env's layout (and,
     for particle filters, weights summing to one and an effective sample size in [1, N]); ``act``
-    returns a float32 action the env accepts; ``step`` before ``reset`` raises; an empty
-    silhouette leaves everything finite; the same seed gives the same estimates; and ``reset``
+    returns a float32 action the env accepts; an empty silhouette (first or later) leaves
+    everything finite; the same seed gives the same estimates; and ``reset``
     really resets (a second run after it repeats the first).
     """
     for attribute in ("reset", "step", "act", "name"):

@@ -38,6 +38,7 @@ METRICS = ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "marker_error_pct_hei
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
 RENDERED = {"sma_condensation_silhouette", "sma_condensation_fused"}
+SEES_TRUTH = {"dynamics_only"}  # starts from the true first pose: a reference line, not a contestant
 
 # -- one episode, in a worker --------------------------------------------------------------------
 
@@ -185,10 +186,13 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
     winners = []
     for clip in sorted({r["clip"] for r in rows}):
         mine = sorted((r for r in rows if r["clip"] == clip), key=lambda r: r["angle_error_deg"])
-        winners.append(
-            f"**{clip}**: `{mine[0]['tracker']}` tracks best "
-            f"({mine[0]['angle_error_deg']:.2f} degrees mean angle error, {mine[0]['mpjpe_mm']:.0f} mm MPJPE)"
-        )
+        contestants = [r for r in mine if r["tracker"] not in SEES_TRUTH]
+        if contestants:
+            best = contestants[0]
+            winners.append(
+                f"**{clip}**: `{best['tracker']}` tracks best ({best['angle_error_deg']:.2f} degrees mean angle error, "
+                f"{best['mpjpe_mm']:.0f} mm MPJPE; trackers marked 'sees the truth' do not compete)"
+            )
         lines += [
             f"## {clip}",
             "",
@@ -198,8 +202,9 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         ]
         for r in mine:
             recover = "-" if r["frames_to_recover"] is None else f"{r['frames_to_recover']:.1f}"
+            marked = f"`{r['tracker']}`" + (" (sees the truth)" if r["tracker"] in SEES_TRUTH else "")
             lines.append(
-                f"| `{r['tracker']}` | {_cell(r, 'angle_error_deg', 2)} | {_cell(r, 'angle_rms_deg', 2)} | "
+                f"| {marked} | {_cell(r, 'angle_error_deg', 2)} | {_cell(r, 'angle_rms_deg', 2)} | "
                 f"{_cell(r, 'mpjpe_mm', 0)} | {_cell(r, 'marker_error_pct_height', 2)} | {r['lost_pct']:.1f} | "
                 f"{recover} | {r['ms_per_frame']:.1f} | {r['reseeded_frames']} |"
             )
@@ -218,13 +223,14 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    colours = dict(zip(names, plt.get_cmap("tab20")(np.arange(len(names)) % 20)))
     clips = sorted({e["clip"] for e in episodes})
     figure, axes = plt.subplots(len(clips), 1, figsize=(9, 3.2 * len(clips)), squeeze=False)
     for axis, clip in zip(axes[:, 0], clips):
         for name in names:
             curves = [e["trackers"][name]["angle_error_deg"] for e in episodes if e["clip"] == clip]
             length = min(len(c) for c in curves)
-            axis.plot(np.mean([c[:length] for c in curves], axis=0), label=name, lw=1.2)
+            axis.plot(np.mean([c[:length] for c in curves], axis=0), label=name, lw=1.2, color=colours[name])
         axis.set(title=clip, xlabel="frame", ylabel="mean angle error (deg)")
     axes[0, 0].legend(fontsize=7, ncol=2)
     figure.tight_layout()
@@ -240,7 +246,9 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
             np.mean([np.mean(e["trackers"][name]["angle_error_deg"]) for e in episodes if e["view"] == v])
             for v in views
         ]
-        axis.plot(np.append(azimuths, azimuths[0]), np.append(errors, errors[0]), label=name, lw=1.2)
+        axis.plot(
+            np.append(azimuths, azimuths[0]), np.append(errors, errors[0]), label=name, lw=1.2, color=colours[name]
+        )
     axis.set_title("mean angle error (deg) by camera azimuth", fontsize=9)
     axis.legend(fontsize=6, loc="lower left", bbox_to_anchor=(-0.15, -0.15), ncol=2)
     figure.savefig(out / "error_by_view.png", dpi=110)
@@ -252,7 +260,7 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
         if np.all(np.isnan(curves[0])):
             continue
         length = min(len(c) for c in curves)
-        axis.plot(np.mean([c[:length] for c in curves], axis=0), label=name, lw=1.2)
+        axis.plot(np.mean([c[:length] for c in curves], axis=0), label=name, lw=1.2, color=colours[name])
     axis.set(xlabel="frame", ylabel="effective sample size (before resampling)", yscale="log")
     axis.legend(fontsize=7)
     figure.tight_layout()

@@ -17,8 +17,9 @@ size falls below ``resample_threshold`` N. Two proposals:
   130-angle state, where almost no draw from the dynamics lands where the SMA points, this is
   what lets the SMA steer every particle.
 
-Re-seeding: when the particles explain the frame worse than a typical (median) draw from the SMA's
-posterior does, by more than ``reseed_margin`` nats, or the effective sample size has collapsed to
+Re-seeding: when the particles explain the frame worse, by more than ``reseed_margin`` nats, than
+the SMA's best hypothesis (``"mixture"``) or a typical draw from its posterior (``"fused"``, whose
+weight is a density over the whole state), or the effective sample size has collapsed to
 ``reseed_ess``, every particle is re-drawn from the SMA's posterior. A frame whose silhouette is
 empty or tiny (a dropped frame) is not observed: the particles move by the dynamics and keep their
 weights. Weights stay finite whatever comes in.
@@ -50,7 +51,7 @@ class ParticleFilter(TrackerBase):
         resample_threshold: resample when the effective sample size < this fraction of N.
         resampler: "systematic", "stratified", "multinomial" or "residual".
         reseed_margin: re-seed when the best dynamics-carried particle's log-likelihood is this far
-            below the median SMA draw's (None: never, for plain Condensation).
+            below the best SMA hypothesis' (None: never, for plain Condensation).
         reseed_ess: re-seed when the effective sample size is at most this (0: never).
         process_noise_scale: multiplies the dynamics' process noise covariance (``ScaledNoise``).
         name: what reports call it.
@@ -235,17 +236,13 @@ class ParticleFilter(TrackerBase):
 
     def _lost(self, posterior, log_likelihood: np.ndarray, from_sma: np.ndarray) -> bool:
         """The track is lost when the weights have collapsed, or when the best particle the dynamics
-        carried explains the frame worse, by ``reseed_margin`` nats, than a typical (median) draw
-        from the SMA's posterior does."""
+        carried explains the frame worse, by ``reseed_margin`` nats, than the SMA's best hypothesis."""
         if self.reseed_ess > 0 and effective_sample_size(self.log_weights) <= self.reseed_ess:
             return True
         if self.reseed_margin is None or from_sma.all():
             return False
-        if from_sma.sum() >= 8:
-            sma_scores = log_likelihood[from_sma]
-        else:
-            sma_scores = self.likelihood.log_likelihood(posterior.sample(16, self.rng))
-        return float(np.max(log_likelihood[~from_sma])) < float(np.median(sma_scores)) - self.reseed_margin
+        best_hypothesis = float(np.max(self.likelihood.log_likelihood(posterior.means)))
+        return float(np.max(log_likelihood[~from_sma])) < best_hypothesis - self.reseed_margin
 
     def _finish(self, log_likelihood: np.ndarray | None, observed: bool, reseeded: bool) -> Estimate:
         """Normalise, estimate, and resample when the effective sample size is low."""
