@@ -6,7 +6,9 @@
 Each filter tracks the same frames of one episode; a frame's time is the whole of it: the
 silhouette's shape-context features (computed afresh for every filter: the front end's cache is
 emptied) plus the filter's step. The silhouette-overlap filters render every particle with the
-env's batched renderer (``renderer="fast"``). The last line is a JSON object with every figure.
+env's batched renderer (``renderer="fast"``). Then the silhouette likelihood alone (render 500
+poses, score their overlap) on the built-in body and, when ../shared/mocap is there, the 43-joint
+CMU body. The last line is a JSON object with every figure.
 """
 
 from __future__ import annotations
@@ -14,14 +16,18 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
 from sma_env.env import SilhouettePoseEnv
 from trackers.compare import DEFAULT_TRAIN
+from trackers.likelihoods import SilhouetteLikelihood
 from trackers.registry import make_tracker
+from trackers.states import pose_to_state
 from trackers.training import KitSettings, load_or_train_kit
 
+MOCAP = Path(__file__).resolve().parents[2] / "shared" / "mocap"
 FILTERS = (
     "sma_condensation",
     "sma_icondensation",
@@ -64,8 +70,31 @@ def main(argv: list[str] | None = None) -> dict:
         print(
             f"{name:30s} {1000 * seconds:7.2f} ms a frame = {1 / seconds:6.1f} frames/s at {args.particles} particles"
         )
+    for clip in (args.clip, *([str(MOCAP / "cmu_07_01_walk.bvh")] if (MOCAP / "cmu_07_01_walk.bvh").exists() else [])):
+        seconds = likelihood_seconds(clip, args.particles)
+        name = Path(clip).stem
+        figures[f"silhouette_likelihood_{name}"] = {"ms": round(1000 * seconds, 2), "per_second": round(1 / seconds, 1)}
+        print(f"silhouette likelihood alone, {name}: {1000 * seconds:.2f} ms for {args.particles} particles")
     print(json.dumps(figures))
     return figures
+
+
+def likelihood_seconds(clip, n_particles: int, repeats: int = 10) -> float:
+    """Seconds for one ``SilhouetteLikelihood`` evaluation of ``n_particles`` poses near the truth
+    (rendering with the fast renderer, then the overlap), the best of ``repeats``."""
+    env = SilhouettePoseEnv(clips=[clip], viewpoints=8, renderer="fast")
+    observation, info = env.reset(seed=0, options={"clip": 0, "view": 1, "frame": 5})
+    rng = np.random.default_rng(0)
+    states = np.repeat(pose_to_state(info["pose"])[None], n_particles, axis=0)
+    states[:, 1:] += 0.05 * rng.standard_normal(states[:, 1:].shape)
+    likelihood = SilhouetteLikelihood(lambda poses: env.render_poses(poses, 1))
+    likelihood.observe(observation, None)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        likelihood.log_likelihood(states)
+        times.append(time.perf_counter() - start)
+    return min(times)
 
 
 if __name__ == "__main__":
