@@ -34,6 +34,16 @@ from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log
 from trackers.states import state_to_pose, wrap_angle
 
 
+def check_particle_settings(n_particles: int, resample_threshold: float, resampler: str) -> None:
+    """The settings every particle filter shares, checked once at construction."""
+    if not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
+        raise ValueError(f"expected n_particles to be a whole number >= 2, got {n_particles!r}")
+    if not 0.0 <= resample_threshold <= 1.0:
+        raise ValueError(f"expected resample_threshold in [0, 1], got {resample_threshold!r}")
+    if resampler not in RESAMPLERS:
+        raise ValueError(f"expected resampler in {sorted(RESAMPLERS)}, got {resampler!r}")
+
+
 def circular_mean(states: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """(d,) the weighted circular mean of (n, d) angle states."""
     return np.arctan2(weights @ np.sin(states), weights @ np.cos(states))
@@ -78,14 +88,9 @@ class ParticleFilter(TrackerBase):
         rng=None,
     ) -> None:
         super().__init__(rng)
-        if not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
-            raise ValueError(f"expected n_particles to be a whole number >= 2, got {n_particles!r}")
+        check_particle_settings(n_particles, resample_threshold, resampler)
         if not 0.0 <= alpha <= 1.0:
             raise ValueError(f"expected alpha in [0, 1], got {alpha!r}")
-        if not 0.0 <= resample_threshold <= 1.0:
-            raise ValueError(f"expected resample_threshold in [0, 1], got {resample_threshold!r}")
-        if resampler not in RESAMPLERS:
-            raise ValueError(f"expected resampler in {sorted(RESAMPLERS)}, got {resampler!r}")
         if proposal not in ("mixture", "fused"):
             raise ValueError(f"expected proposal 'mixture' or 'fused', got {proposal!r}")
         if likelihood is None and proposal != "fused":
@@ -111,7 +116,7 @@ class ParticleFilter(TrackerBase):
         log_likelihood = np.zeros(self.n_particles)
         if observed and self.likelihood is not None:
             log_likelihood = self.likelihood.log_likelihood(self.states)
-        self.log_weights = _finite(log_likelihood)
+        self.log_weights = finite_log_weights(log_likelihood)
         return self._finish(log_likelihood, observed, reseeded=True)
 
     def _observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
@@ -146,16 +151,16 @@ class ParticleFilter(TrackerBase):
         )  # an SMA draw keeps its parent's velocity
         self.previous, self.states = previous, proposed
         if not observed:
-            self.log_weights = normalise_log_weights(_finite(log_weights))
+            self.log_weights = normalise_log_weights(finite_log_weights(log_weights))
             return self._finish(None, observed=False, reseeded=False)
         log_likelihood = self.likelihood.log_likelihood(proposed)
-        self.log_weights = _finite(log_weights + log_likelihood)
+        self.log_weights = finite_log_weights(log_weights + log_likelihood)
         if self._lost(posterior, log_likelihood, from_sma):
             self.frames_reseeded += 1
             self.states = posterior.sample(n, self.rng)
             self.previous = self.states.copy()
             log_likelihood = self.likelihood.log_likelihood(self.states)
-            self.log_weights = _finite(log_likelihood)
+            self.log_weights = finite_log_weights(log_likelihood)
             return self._finish(log_likelihood, observed=True, reseeded=True)
         return self._finish(log_likelihood, observed=True, reseeded=False)
 
@@ -199,7 +204,7 @@ class ParticleFilter(TrackerBase):
         log_likelihood = log_predictive.copy()
         if self.likelihood is not None:
             log_likelihood += self.likelihood.log_likelihood(self.states)
-        self.log_weights = _finite(self.log_weights + log_likelihood)
+        self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
         if self.reseed_margin is not None:
             typical = float(np.median(posterior.log_density(posterior.sample(16, self.rng))))
             if float(np.max(log_predictive)) < typical - self.reseed_margin:
@@ -209,7 +214,7 @@ class ParticleFilter(TrackerBase):
                 log_likelihood = np.zeros(self.n_particles)
                 if self.likelihood is not None:
                     log_likelihood = self.likelihood.log_likelihood(self.states)
-                self.log_weights = _finite(log_likelihood)
+                self.log_weights = finite_log_weights(log_likelihood)
                 return self._finish(log_likelihood, observed=True, reseeded=True)
         return self._finish(log_likelihood, observed=True, reseeded=False)
 
@@ -306,7 +311,7 @@ class ScaledNoise:
         return self.dynamics.log_density(unscaled, prev, prev2) - 0.5 * states.shape[1] * np.log(self.scale)
 
 
-def _finite(log_weights: np.ndarray) -> np.ndarray:
+def finite_log_weights(log_weights: np.ndarray) -> np.ndarray:
     """Log-weights with NaN and +inf made impossible (-inf) and an all-impossible set made uniform."""
     log_weights = np.where(np.isnan(log_weights) | (log_weights == np.inf), -np.inf, log_weights)
     if not np.isfinite(log_weights).any():

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from trackers.base import Estimate, TrackerBase
-from trackers.condensation import _finite, circular_mean
+from trackers.condensation import check_particle_settings, circular_mean, finite_log_weights
 from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
 from trackers.states import state_to_pose, wrap_angle
 
@@ -51,10 +51,7 @@ class SwitchingKalmanFilter(TrackerBase):
         rng=None,
     ) -> None:
         super().__init__(rng)
-        if not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
-            raise ValueError(f"expected n_particles to be a whole number >= 2, got {n_particles!r}")
-        if resampler not in RESAMPLERS:
-            raise ValueError(f"expected resampler in {sorted(RESAMPLERS)}, got {resampler!r}")
+        check_particle_settings(n_particles, resample_threshold, resampler)
         self.front_end, self.dynamics, self.likelihood = front_end, dynamics, likelihood
         self.n_particles, self.resample_threshold, self.resampler = int(n_particles), resample_threshold, resampler
         self.name = name
@@ -76,7 +73,7 @@ class SwitchingKalmanFilter(TrackerBase):
         log_likelihood = np.zeros(n)
         if observed and self.likelihood is not None:
             log_likelihood = self.likelihood.log_likelihood(self.means[:, :d])
-        self.log_weights = _finite(log_likelihood)
+        self.log_weights = finite_log_weights(log_likelihood)
         return self._finish(log_likelihood, observed)
 
     def _step(self, observation):
@@ -108,7 +105,7 @@ class SwitchingKalmanFilter(TrackerBase):
         log_likelihood = log_predictive
         if self.likelihood is not None:
             log_likelihood = log_likelihood + self.likelihood.log_likelihood(self.means[:, :d])
-        self.log_weights = _finite(self.log_weights + log_likelihood)
+        self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
         return self._finish(log_likelihood, observed=True)
 
     def _wrapped(self, means: np.ndarray) -> np.ndarray:
