@@ -5,6 +5,7 @@ import os
 # Small linear algebra on two shared cores: OpenBLAS' threads make SVDs and eigendecompositions
 # 10-100 times slower here (set before numpy is first imported by a test module).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # the same for torch's small CPU models
 
 from pathlib import Path  # noqa: E402
 
