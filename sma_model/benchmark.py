@@ -6,11 +6,15 @@
 ``cmu``: train on the 43-joint Daz-friendly files in ../shared/mocap except cmu_07_01_walk and
 cmu_16_36_run_jog at 32 viewpoints; test on those two at 8. ``builtin``: train on the built-in
 library without its walk, test on a walk with other parameters (faster, longer strides, more arm
-swing, another seed) at 8 viewpoints. For each feature type it fits the SMA (mean output; multiple
-sampling: the best-scoring sample and the weighted mean of the ten best), the thesis' first system,
-a single MLP (M = 1), nearest neighbour and ridge regression, and prints mean angle error
-(eq. 6, degrees), MPJPE (mm) and the 2D marker error (% of body height) of each, with training
-times. The last line is a JSON object with every figure.
+swing, another seed) at 8 viewpoints. For each feature type it fits the SMA (mean output with the
+learned feedback, and with the rendered one; the M outputs weighted by their feedback posterior;
+multiple sampling: the best-scoring sample and the weighted mean of the ten best), the thesis'
+first system, a single MLP (M = 1), nearest neighbour and ridge regression, and prints mean angle
+error (eq. 6, degrees), MPJPE (mm) and the 2D marker error (% of body height) of each, with
+training times. The MLPs (SMA, first system, single MLP) share one weight decay. Last comes a
+diagnosis, not a method: "SMA best of M (oracle)", the map output nearest the truth at each input,
+what a perfect choice among the hypotheses would score. The last line is a JSON object with every
+figure.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from sma_env import SilhouettePoseEnv, metrics
 from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
 from sma_env.dataset import PoseDataset, build_dataset
-from sma_model.feedback import LearnedFeedback
+from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.mappings import ConvergenceWarning, FirstSystem, SpecializedMappings
 from sma_model.train import FEATURE_KINDS, fit_features
 
@@ -83,7 +87,9 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
     }
 
 
-def run_features(kind: str, train: PoseDataset, test: PoseDataset, env: SilhouettePoseEnv, rng, args) -> dict:
+def run_features(
+    kind: str, train: PoseDataset, test: PoseDataset, env: SilhouettePoseEnv, rng, args, test_env=None
+) -> dict:
     start = time.perf_counter()
     extract, _ = fit_features(kind, train.silhouettes, rng)
     x_train, x_test = extract(train.silhouettes), extract(test.silhouettes)
@@ -101,9 +107,17 @@ def run_features(kind: str, train: PoseDataset, test: PoseDataset, env: Silhouet
         return result
 
     feedback = timed("feedback", lambda: LearnedFeedback(rng=rng).fit(y, x_train))
-    reduced = dict(output_components=components, keep_outputs=(0, 1), rng=rng)  # heading pair kept whole
+    reduced = dict(  # the heading pair is kept whole beside the pose components
+        output_components=components, keep_outputs=(0, 1), weight_decay=args.weight_decay, rng=rng
+    )
     sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced).fit(x_train, y))
     rows["SMA-MO"] = sma.predict(x_test, feedback, method="mo")
+    rows["SMA weighted"] = sma.predict(x_test, feedback, method="weighted")
+    hypotheses = sma.hypotheses(x_test)  # (n, M, d)
+    if args.rendered_feedback:
+        renderer = test_env() if test_env is not None else env
+        rendered = timed("rendered feedback", lambda: _rendered_feedback(renderer, extract, y, x_train, rng))
+        rows["SMA-MO rendered feedback"] = sma.predict(x_test, rendered, method="mo")
     samples, log_weights = sma.sample(x_test, feedback, args.samples, rng=rng)
     best = np.argsort(-log_weights, axis=1)
     rows["SMA-MS best"] = samples[np.arange(len(x_test)), best[:, 0]]
@@ -121,7 +135,24 @@ def run_features(kind: str, train: PoseDataset, test: PoseDataset, env: Silhouet
                                                    design.T @ y))  # fmt: skip
     rows["ridge"] = np.hstack([x_test, np.ones((len(x_test), 1))]) @ ridge
     results = {name: evaluate(env, estimate, test) for name, estimate in rows.items()}
+    # Diagnosis, not a method: the hypothesis nearest the truth in angle error at each input, i.e.
+    # what a perfect choice among the M maps would score (the feedback's choice is "SMA-MO").
+    mask = env.codec.scored_angles
+    per_map = np.stack(
+        [
+            metrics.angle_error_deg(env.codec.angles(h), env.codec.angles(test.poses), mask)
+            for h in hypotheses.swapaxes(0, 1)
+        ],
+        axis=1,
+    )  # (n, M)
+    results["SMA best of M (oracle)"] = evaluate(env, hypotheses[np.arange(len(x_test)), per_map.argmin(axis=1)], test)
     return {"results": results, "fit_seconds": seconds, "feature_seconds": round(feature_seconds, 1)}
+
+
+def _rendered_feedback(env: SilhouettePoseEnv, extract, poses, features, rng, n_fit: int = 2000) -> RenderedFeedback:
+    """zeta*: render each pose, compute its features; Sigma_zeta from n_fit training pairs."""
+    chosen = np.sort(rng.choice(len(poses), size=min(n_fit, len(poses)), replace=False))
+    return RenderedFeedback(env.render_poses, extract).fit(poses[chosen], features[chosen])
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -133,6 +164,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--hidden", type=int, default=15)
     parser.add_argument("--components", type=int, default=20)
     parser.add_argument("--samples", type=int, default=100, help="multiple-sampling draws per input")
+    parser.add_argument("--weight-decay", type=float, default=3e-3, help="L2 penalty on the MLP maps' weights")
+    parser.add_argument(
+        "--rendered-feedback",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also choose the SMA's hypotheses by rendering them (the env's fast renderer when it has one)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
@@ -140,13 +178,23 @@ def main(argv: list[str] | None = None) -> dict:
     train = build_dataset(train_clips, 32, max_frames_per_clip=args.frames_per_clip)
     test = build_dataset(test_clips, 8)
     env = SilhouettePoseEnv(clips=test_clips, viewpoints=1)
+    rendering_env = {}
+
+    def test_env() -> SilhouettePoseEnv:
+        if not rendering_env:
+            try:
+                rendering_env["env"] = SilhouettePoseEnv(clips=test_clips, viewpoints=1, renderer="fast")
+            except ValueError:  # an env without the fast renderer
+                rendering_env["env"] = env
+        return rendering_env["env"]
+
     report = {"protocol": args.protocol, "train_pairs": len(train), "test_pairs": len(test), "features": {}}
     for kind in args.features:
-        report["features"][kind] = run_features(kind, train, test, env, rng, args)
+        report["features"][kind] = run_features(kind, train, test, env, rng, args, test_env)
         print(f"\n{args.protocol}, {kind} features ({len(train)} training pairs, {len(test)} test pairs):")
-        print(f"{'method':<20}{'angle (deg)':>12}{'MPJPE (mm)':>12}{'marker (%)':>12}")
+        print(f"{'method':<26}{'angle (deg)':>12}{'MPJPE (mm)':>12}{'marker (%)':>12}")
         for name, figures in report["features"][kind]["results"].items():
-            print(f"{name:<20}{figures['angle_error_deg']:>12.2f}{figures['mpjpe_mm']:>12.0f}"
+            print(f"{name:<26}{figures['angle_error_deg']:>12.2f}{figures['mpjpe_mm']:>12.0f}"
                   f"{figures['marker_error_pct_height']:>12.2f}")  # fmt: skip
         print("fit seconds:", report["features"][kind]["fit_seconds"])
     print(json.dumps(report))

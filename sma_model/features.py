@@ -317,7 +317,7 @@ def _squared_distances(points: np.ndarray, centres: np.ndarray, point_norms: np.
     return np.maximum(squared, 0, out=squared)
 
 
-def _kmeans_plus_plus(points: np.ndarray, n_centres: int, rng: np.random.Generator) -> np.ndarray:
+def _kmeans_plus_plus(points: np.ndarray, n_centres: int, rng: np.random.Generator, what: str) -> np.ndarray:
     """k-means++ seeding (Arthur and Vassilvitskii, 2007): indices of the initial centres."""
     chosen = np.empty(n_centres, dtype=np.intp)
     chosen[0] = rng.integers(len(points))
@@ -326,8 +326,8 @@ def _kmeans_plus_plus(points: np.ndarray, n_centres: int, rng: np.random.Generat
         cumulative = np.cumsum(closest)
         if cumulative[-1] <= 0:
             raise ValueError(
-                f"the training shape contexts have only {c} distinct values; expected at least "
-                f"n_centres={n_centres}: fit on more (or more varied) silhouettes, or lower n_centres"
+                f"the {what} have only {c} distinct values; expected at least n_centres={n_centres}: "
+                "use more (or more varied) data, or fewer centres"
             )
         # P(choose j) is proportional to the squared distance from j to its closest chosen centre
         chosen[c] = min(np.searchsorted(cumulative, rng.random() * cumulative[-1], side="right"), len(points) - 1)
@@ -335,12 +335,31 @@ def _kmeans_plus_plus(points: np.ndarray, n_centres: int, rng: np.random.Generat
     return chosen
 
 
-def _kmeans(points: np.ndarray, n_centres: int, rng: np.random.Generator) -> tuple[np.ndarray, int, bool]:
-    """Lloyd's k-means from a k-means++ start: (centres (n_centres, D) float64, iterations, converged)."""
-    centres = points[_kmeans_plus_plus(points, n_centres, rng)].copy()
+def kmeans(
+    points: np.ndarray, n_centres: int, rng: np.random.Generator, *, what: str = "points"
+) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    """Lloyd's k-means from a k-means++ start, in O(n k) memory (no (n, k, D) intermediate).
+
+    Shared by the shape-context codebook and the SMA's initial responsibilities.
+
+    Args:
+        points: (n, D) float64.
+        n_centres: k, at most the number of distinct points.
+        rng: the generator for the seeding.
+        what: how error messages name the points.
+
+    Returns:
+        centres (k, D) float64, labels (n,) int (each point's nearest centre), iterations run, and
+        whether the centres settled (squared shift below 1e-6 of the points' mean variance).
+
+    Raises:
+        ValueError: fewer distinct points than ``n_centres``.
+    """
+    centres = points[_kmeans_plus_plus(points, n_centres, rng, what)].copy()
     point_norms = (points * points).sum(axis=1)
     tolerance = _KMEANS_TOL * points.var(axis=0).mean()
-    for iteration in range(1, _KMEANS_MAX_ITER + 1):
+    converged = False
+    for iteration in range(1, _KMEANS_MAX_ITER + 1):  # noqa: B007 (the count is returned)
         squared = _squared_distances(points, centres, point_norms)
         labels = squared.argmin(axis=1)
         counts = np.bincount(labels, minlength=n_centres)
@@ -355,8 +374,10 @@ def _kmeans(points: np.ndarray, n_centres: int, rng: np.random.Generator) -> tup
         shift = ((updated - centres) ** 2).sum()
         centres = updated
         if shift <= tolerance:
-            return centres, iteration, True
-    return centres, _KMEANS_MAX_ITER, False
+            converged = True
+            break
+    labels = _squared_distances(points, centres, point_norms).argmin(axis=1)
+    return centres, labels, iteration, converged
 
 
 class ShapeContextHistogram:
@@ -464,7 +485,9 @@ class ShapeContextHistogram:
             )
         if len(contexts) > self.max_fit_contexts:
             contexts = contexts[np.sort(rng.choice(len(contexts), size=self.max_fit_contexts, replace=False))]
-        codebook, n_iter, converged = _kmeans(contexts.astype(np.float64), self.n_centres, rng)
+        codebook, _, n_iter, converged = kmeans(
+            contexts.astype(np.float64), self.n_centres, rng, what="training shape contexts"
+        )
         if not converged:
             warnings.warn(
                 f"k-means did not converge in {_KMEANS_MAX_ITER} iterations; the codebook may be suboptimal",

@@ -6,7 +6,12 @@ prior lambda_k and an output covariance Sigma_k, so p(y | x, k) = N(y; phi_k(x),
 annealed, r <- r^(1/T) renormalised with T decaying exponentially (eq. 3.17), and an M-step
 (eqs. 3.14-3.16): priors and covariances in closed form, map weights by a few optimiser steps on
 the responsibility-weighted, Sigma-whitened squared error over random mini-batches (the partial
-M-step). All M maps are one batched torch module; numpy goes in and out.
+M-step), optionally with weight decay. EM stops by the thesis' rules (sec. 6.1.2) on a held-out
+set, drawn from the training data or given apart; ``n_init`` restarts are kept by their held-out
+or their training log-likelihood. Initial responsibilities come from k-means (the one in
+``features``, shared with the shape-context codebook). Inference: the M hypotheses, the mean
+output chosen by a feedback function, multiple sampling, the feedback-posterior weighted mean and
+the weighted sample set of eq. 3.48. All M maps are one batched torch module; numpy goes in and out.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from sma_model.features import kmeans
+
 
 class ConvergenceWarning(UserWarning):
     """EM stopped at ``max_iter`` before its stopping rules were met."""
@@ -28,13 +35,25 @@ class ConvergenceWarning(UserWarning):
 class BatchedMaps(nn.Module):
     """M one-hidden-layer perceptrons evaluated together: (n, d_in) -> (M, n, d_out)."""
 
-    def __init__(self, n_maps: int, n_inputs: int, n_hidden: int, n_outputs: int, generator: torch.Generator):
+    def __init__(
+        self,
+        n_maps: int,
+        n_inputs: int,
+        n_hidden: int,
+        n_outputs: int,
+        generator: torch.Generator,
+        init_scale: float = 1.0,
+    ):
         super().__init__()
-        scale_in, scale_hidden = 1.0 / math.sqrt(n_inputs), 1.0 / math.sqrt(n_hidden)
+        # Hidden pre-activations of standardised inputs have standard deviation about 2 * init_scale,
+        # so a larger init_scale starts with steeper sigmoids whose steps spread over the inputs.
+        scale_in, scale_hidden = 2.0 * init_scale / math.sqrt(n_inputs), 1.0 / math.sqrt(n_hidden)
         self.w_in = nn.Parameter(
-            torch.randn(n_maps, n_inputs, n_hidden, generator=generator, dtype=torch.float64) * scale_in * 2
+            torch.randn(n_maps, n_inputs, n_hidden, generator=generator, dtype=torch.float64) * scale_in
         )
-        self.b_in = nn.Parameter(torch.randn(n_maps, 1, n_hidden, generator=generator, dtype=torch.float64))
+        self.b_in = nn.Parameter(
+            torch.randn(n_maps, 1, n_hidden, generator=generator, dtype=torch.float64) * init_scale
+        )
         self.w_out = nn.Parameter(
             torch.randn(n_maps, n_hidden, n_outputs, generator=generator, dtype=torch.float64) * scale_hidden
         )
@@ -106,7 +125,14 @@ class SpecializedMappings:
         validation_fraction: held-out share for the second stopping rule (0 disables it).
         init: ``"outputs"`` (cluster the outputs, as the thesis' first system), ``"joint"``
             (cluster inputs and outputs together) or ``"random"`` responsibilities.
-        n_init: EM restarts; the one with the best held-out (else training) log-likelihood is kept.
+        n_init: EM restarts, each from its own initial weights and responsibilities.
+        selection: which restart is kept: ``"validation"`` (the best held-out log-likelihood; the
+            training one when nothing is held out) or ``"training"`` (the best training
+            log-likelihood, as a mixture's restarts are usually chosen).
+        init_scale: spread of the maps' initial input weights and hidden biases (1: the hidden
+            pre-activations of standardised inputs have standard deviation about 2).
+        weight_decay: L2 penalty on the maps' weights (not biases) added to the partial M-step's
+            loss, the responsibility-weighted whitened squared error per point (0: none).
         min_covar: added to each covariance's diagonal (in standardised units).
         optimizer: ``"lbfgs"`` (with a strong Wolfe line search) or ``"adam"`` for the maps.
         output_components: learn in the span of this many principal components of the
@@ -141,6 +167,9 @@ class SpecializedMappings:
         validation_fraction: float = 0.1,
         init: str = "outputs",
         n_init: int = 1,
+        selection: str = "validation",
+        init_scale: float = 1.0,
+        weight_decay: float = 0.0,
         min_covar: float = 1e-6,
         optimizer: str = "lbfgs",
         case: int = 2,
@@ -165,7 +194,10 @@ class SpecializedMappings:
         self.validation_fraction = validation_fraction
         self.init = init
         self.n_init = n_init
+        self.selection = selection
+        self.init_scale = init_scale
         self.min_covar = min_covar
+        self.weight_decay = weight_decay
         self.rng = rng
 
     # -- fitting ---------------------------------------------------------------------------------
@@ -193,13 +225,47 @@ class SpecializedMappings:
             raise ValueError(f"optimizer must be 'lbfgs' or 'adam', got {self.optimizer!r}")
         if self.init not in ("outputs", "joint", "random"):
             raise ValueError(f"init must be 'outputs', 'joint' or 'random', got {self.init!r}")
+        if self.selection not in ("validation", "training"):
+            raise ValueError(f"selection must be 'validation' or 'training', got {self.selection!r}")
+        if not self.weight_decay >= 0:
+            raise ValueError(f"weight_decay must be zero or positive, got {self.weight_decay!r}")
+        if not self.init_scale > 0:
+            raise ValueError(f"init_scale must be positive, got {self.init_scale!r}")
 
-    def fit(self, inputs: np.ndarray, outputs: np.ndarray) -> SpecializedMappings:
-        """Learn the maps from (n, d_in) inputs and (n, d_out) outputs; returns self."""
+    def fit(
+        self,
+        inputs: np.ndarray,
+        outputs: np.ndarray,
+        *,
+        validation: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> SpecializedMappings:
+        """Learn the maps from (n, d_in) inputs and (n, d_out) outputs; returns self.
+
+        Args:
+            inputs: (n, d_in) float64 features.
+            outputs: (n, d_out) float64 outputs (poses).
+            validation: held-out (inputs, outputs) for the second stopping rule and the choice of
+                parameters; when given, every training point is trained on and
+                ``validation_fraction`` is not used (the thesis draws its held-out data apart,
+                sec. 6.1.2).
+        """
         self._check_parameters()
         inputs, outputs = _as_2d("inputs", inputs), _as_2d("outputs", outputs)
         if len(inputs) != len(outputs):
             raise ValueError(f"expected as many inputs as outputs, got {len(inputs)} and {len(outputs)}")
+        if validation is not None:
+            held_inputs, held_outputs = (
+                _as_2d(f"validation {n}", a) for n, a in zip(("inputs", "outputs"), validation)
+            )
+            if held_inputs.shape[1] != inputs.shape[1] or held_outputs.shape[1] != outputs.shape[1]:
+                raise ValueError(
+                    f"expected validation data shaped like the training data ({inputs.shape[1]} inputs, "
+                    f"{outputs.shape[1]} outputs), got {held_inputs.shape[1]} and {held_outputs.shape[1]}"
+                )
+            if len(held_inputs) != len(held_outputs):
+                raise ValueError(
+                    f"expected as many validation inputs as outputs, got {len(held_inputs)} and {len(held_outputs)}"
+                )
         if len(inputs) < 2 * self.n_maps:
             raise ValueError(f"expected at least {2 * self.n_maps} points for {self.n_maps} maps, got {len(inputs)}")
         rng = np.random.default_rng(self.rng)
@@ -224,15 +290,20 @@ class SpecializedMappings:
             self.output_basis_ = np.vstack([np.eye(outputs.shape[1])[kept], basis[: self.output_components]])
             self.explained_variance_ratio_ = (singular**2 / np.sum(singular**2))[: self.output_components]
             y = y @ self.output_basis_.T
-        order = rng.permutation(len(x))
-        n_held = int(round(self.validation_fraction * len(x)))
-        held, train = order[:n_held], order[n_held:]
-        best = None
+        if validation is None:
+            order = rng.permutation(len(x))
+            n_held = int(round(self.validation_fraction * len(x)))
+            held, train = order[:n_held], order[n_held:]
+            x, y, x_held, y_held = x[train], y[train], x[held], y[held]
+        else:
+            x_held, y_held = self.input_scaler_.forward(held_inputs), self._to_model(held_outputs)
+        best, best_score = None, -np.inf
+        fit_once = self._fit_joint if self.case == 1 else self._fit_once
         for _ in range(self.n_init):
-            fit_once = self._fit_joint if self.case == 1 else self._fit_once
-            run = fit_once(x[train], y[train], x[held], y[held], rng)
-            if best is None or run["score"] > best["score"]:
-                best = run
+            run = fit_once(x, y, x_held, y_held, rng)
+            score = run["training_score"] if self.selection == "training" else run["score"]
+            if best is None or score > best_score:
+                best, best_score = run, score  # the first run is kept even if its score is NaN
         self._maps = best["maps"]
         self.priors_ = best["priors"]
         self.covariances_ = best["covariances"]
@@ -253,7 +324,7 @@ class SpecializedMappings:
 
     def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
-        maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator)
+        maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)
         optimiser = (
             torch.optim.LBFGS(maps.parameters(), lr=1.0, max_iter=self.m_step_iters, line_search_fn="strong_wolfe")
             if self.optimizer == "lbfgs"
@@ -281,6 +352,8 @@ class SpecializedMappings:
                     errors = yt[batch][None] - maps(xt[batch])  # (M, b, d)
                     whitened = torch.einsum("mbd,mde,mbe->mb", errors, precision, errors)
                     loss = (weights[batch].T * whitened).sum() / len(batch)
+                    if self.weight_decay:
+                        loss = loss + self.weight_decay * ((maps.w_in**2).sum() + (maps.w_out**2).sum())
                     optimiser.zero_grad()
                     loss.backward()
                     return loss
@@ -306,6 +379,7 @@ class SpecializedMappings:
                 if best is None or score > best["score"]:
                     best = {
                         "score": score,
+                        "training_score": history[-1],
                         "state": copy.deepcopy(maps.state_dict()),
                         "priors": priors,
                         "covariances": covariances,
@@ -317,6 +391,7 @@ class SpecializedMappings:
         if best is None:  # annealing never ended: keep the last parameters
             best = {
                 "score": validation[-1] if validation else history[-1],
+                "training_score": history[-1],
                 "state": maps.state_dict(),
                 "priors": priors,
                 "covariances": covariances,
@@ -331,6 +406,7 @@ class SpecializedMappings:
             "validation": validation,
             "converged": converged,
             "score": best["score"],
+            "training_score": best["training_score"],
             "best_iteration": best["iteration"],
         }
 
@@ -366,6 +442,7 @@ class SpecializedMappings:
             "validation": [],
             "converged": converged,
             "score": history[-1],
+            "training_score": history[-1],
             "best_iteration": len(history) - 1,
         }
 
@@ -383,7 +460,9 @@ class SpecializedMappings:
         if self.init == "random":
             return rng.dirichlet(np.ones(self.n_maps), size=len(x))
         data = y if self.init == "outputs" else np.hstack([x, y])
-        labels = _kmeans(data, self.n_maps, rng)
+        _, labels, _, _ = kmeans(
+            data, self.n_maps, rng, what="outputs" if self.init == "outputs" else "(input, output) pairs"
+        )
         return np.eye(self.n_maps)[labels]
 
     def _closed_form_m_step(self, responsibilities: np.ndarray, y: np.ndarray, predictions: np.ndarray):
@@ -453,22 +532,28 @@ class SpecializedMappings:
             inputs: (n, d_in) features.
             feedback: a fitted feedback function (``transform`` and ``noise_covariance_``).
             method: ``"mo"`` (mean output: the map output whose feedback best explains x),
-                ``"ms"`` (multiple sampling: the best of ``n_samples`` draws from the mixture) or
+                ``"ms"`` (multiple sampling: the best of ``n_samples`` draws from the mixture),
+                ``"weighted"`` (the M map outputs averaged with weights
+                lambda_k N(x; zeta(h_k), Sigma_zeta), their posterior given the feedback) or
                 ``"prior"`` (eq. 3.46, the input-independent choice; no feedback, for illustration).
             n_samples, rng: for ``"ms"``.
         """
         if method == "prior":
             return self.hypotheses(inputs)[:, self.input_independent_choice()]
-        if method not in ("mo", "ms"):
-            raise ValueError(f"method must be 'mo', 'ms' or 'prior', got {method!r}")
+        if method not in ("mo", "ms", "weighted"):
+            raise ValueError(f"method must be 'mo', 'ms', 'weighted' or 'prior', got {method!r}")
         if feedback is None:
             raise ValueError(f"method {method!r} needs a feedback function (LearnedFeedback or RenderedFeedback)")
         inputs = _as_2d("inputs", inputs)
-        if method == "mo":
-            candidates = self.hypotheses(inputs)
-        else:
+        if method == "ms":
             candidates, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
+        else:
+            candidates = self.hypotheses(inputs)
         costs = _feedback_costs(feedback, inputs, candidates)
+        if method == "weighted":
+            log_weights = np.log(self.priors_)[None] - 0.5 * costs
+            weights = _softmax(log_weights)  # (n, M)
+            return np.einsum("nm,nmd->nd", weights, candidates)
         return candidates[np.arange(len(inputs)), np.argmin(costs, axis=1)]
 
     def sample(self, inputs: np.ndarray, feedback, n_samples: int, rng=None):
@@ -515,10 +600,10 @@ class FirstSystem(SpecializedMappings):
     """
 
     def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
-        labels = _kmeans(y, self.n_maps, rng)
+        _, labels, _, _ = kmeans(y, self.n_maps, rng, what="outputs")
         responsibilities = np.eye(self.n_maps)[labels]
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
-        maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator)
+        maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)
         optimiser = torch.optim.LBFGS(maps.parameters(), lr=1.0, max_iter=self.max_iter, line_search_fn="strong_wolfe")
         xt, yt, weights = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(responsibilities)
 
@@ -541,6 +626,7 @@ class FirstSystem(SpecializedMappings):
             "validation": [],
             "converged": True,
             "score": history[-1],
+            "training_score": history[-1],
             "best_iteration": 0,
         }
 
@@ -554,26 +640,6 @@ def _softmax(logits: np.ndarray) -> np.ndarray:
     shifted = logits - logits.max(axis=1, keepdims=True)
     weights = np.exp(shifted)
     return weights / weights.sum(axis=1, keepdims=True)
-
-
-def _kmeans(data: np.ndarray, k: int, rng: np.random.Generator, iterations: int = 50) -> np.ndarray:
-    """Labels (n,) of Lloyd's k-means with k-means++ seeding."""
-    centres = [data[rng.integers(len(data))]]
-    for _ in range(1, k):
-        distance = np.min(((data[:, None] - np.array(centres)[None]) ** 2).sum(-1), axis=1)
-        centres.append(
-            data[rng.choice(len(data), p=distance / distance.sum())]
-            if distance.sum() > 0
-            else data[rng.integers(len(data))]
-        )
-    centres = np.array(centres)
-    for _ in range(iterations):
-        labels = np.argmin(((data[:, None] - centres[None]) ** 2).sum(-1), axis=1)
-        updated = np.array([data[labels == j].mean(axis=0) if np.any(labels == j) else centres[j] for j in range(k)])
-        if np.allclose(updated, centres):
-            break
-        centres = updated
-    return labels
 
 
 def _feedback_costs(feedback, inputs: np.ndarray, candidates: np.ndarray) -> np.ndarray:

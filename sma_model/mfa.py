@@ -3,15 +3,28 @@
     python -m sma_model.mfa --out report/mfa            # the full 4 x 4 grid of (maps, hidden units)
     python -m sma_model.mfa --maps 7 --hidden 7         # one cell
 
-Data: 750 training and 750 test points; each picks one of three functions at random and an
-input uniformly in [0, 1], with no noise (sec. 6.1.1). f1 is the thesis' own; f2 and f3 are ours,
+Data: 750 training and 750 test points, and 750 held-out points for the stopping rules, drawn
+the same way (sec. 6.1.2); each picks one of three functions at random and an input uniformly in
+[0, 1], with no noise (sec. 6.1.1). f1 is the thesis' own; f2 and f3 are ours,
 of the same form a [cos(w1 x) - cos(w2 x)] + c with other amplitudes and frequencies (the thesis
 does not give them): f2 = 0.30 [cos 16x - cos 6x] - 0.25 and f3 = 0.20 [cos 22x - cos 4x] + 0.10,
 frequencies near f1's so that, as the thesis says, all three are about equally complex; they
 cross f1 and each other several times on [0, 1].
 
 Score: the test RMSE of the best of the M hypotheses at each test point, i.e. what an ideal
-feedback function would pick; Table 6.1 does not say which prediction its RMSE is of.
+feedback function would pick. Table 6.1 does not say which prediction its RMSE is of; there is no
+feedback function in this task, and its log-likelihoods (about 1.9 nats per point for M = 7,
+W = 7) fit maps whose errors are of the size of its RMSE. Its "Var(test)" column exceeds the
+square of its RMSE in five cells, which a variance of per-point errors cannot do if the RMSE is
+a root mean square; so its "RMSE" may be a mean of per-point absolute errors. We print the mean
+absolute error and its variance too (``test_mae``, ``test_abs_var``); our RMSE, never below our
+mean absolute error, is the harder one to bring under the thesis' figure.
+
+With two maps for three functions no pair of maps, however flexible, can do better than
+``lower_bound_rmse``: at each input the best two values for three function values leave the
+closest pair's half-gap on two of them. For our f2 and f3 that bound (0.119) is above every M = 2
+cell of Table 6.1, so the thesis' f2 and f3 must lie closer together than ours, and its M = 2 row
+cannot be met with these functions.
 Writes a plot of the learned maps over the test data and one of the log-likelihood curves, and
 prints our table beside the thesis' and, last, a JSON line of the figures.
 """
@@ -30,6 +43,18 @@ from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 
 # (amplitude, first frequency, second frequency, offset) of a [cos(w1 x) - cos(w2 x)] + c.
 FUNCTIONS = ((0.2397, 20.0, 5.0, 0.4377), (0.30, 16.0, 6.0, -0.25), (0.20, 22.0, 4.0, 0.10))
+
+# Two ways to start EM; each cell runs n_init restarts of each and keeps the best training
+# log-likelihood. "annealed": responsibilities from k-means on (x, y), annealed from T = 10, 20
+# L-BFGS iterations per M-step. "steep": no annealing, steeper initial sigmoids spread over the
+# inputs, 5 L-BFGS iterations per M-step. Annealing lets maps split into upper and lower envelopes
+# that switch functions where the functions cross, a strong local optimum; without it, fewer
+# restarts are needed to find one map per function (M = 3), while with M = 7 the annealed scheme
+# fits its pieces more closely.
+SCHEMES = {
+    "annealed": {"temperature": 10.0, "init_scale": 1.0, "m_step_iters": 20},
+    "steep": {"temperature": 1.0, "init_scale": 2.0, "m_step_iters": 5},
+}
 
 # Table 6.1: test RMSE by number of maps (rows) and hidden units (columns).
 THESIS_RMSE = {
@@ -53,26 +78,67 @@ def make_data(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]
     return x, function_values(x, which)
 
 
-def best_hypothesis_rmse(model: SpecializedMappings, x: np.ndarray, y: np.ndarray) -> float:
+def best_hypothesis_errors(model: SpecializedMappings, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(n,) absolute error of the hypothesis closest to each output."""
     hypotheses = model.hypotheses(x)[..., 0]  # (n, M)
-    return float(np.sqrt(np.mean(np.min((hypotheses - y[:, None]) ** 2, axis=1))))
+    return np.min(np.abs(hypotheses - y[:, None]), axis=1)
 
 
-def run_cell(n_maps: int, n_hidden: int, data, seed: int, **settings) -> dict:
-    (x_train, y_train), (x_test, y_test) = data
+def best_hypothesis_rmse(model: SpecializedMappings, x: np.ndarray, y: np.ndarray) -> float:
+    """RMSE of the best of the M hypotheses at each point."""
+    return float(np.sqrt(np.mean(best_hypothesis_errors(model, x, y) ** 2)))
+
+
+def lower_bound_rmse(n_maps: int, grid_size: int = 20001) -> float:
+    """The least best-of-M RMSE any M functions of x can reach on the three functions (equal odds).
+
+    At each x the best M values for three function values: with M >= 3 all three (0); with two,
+    one value on the isolated function and one midway between the closest pair, which leaves
+    (gap / 2)^2 on two of the three.
+    """
+    if n_maps >= len(FUNCTIONS):
+        return 0.0
+    x = np.linspace(0.0, 1.0, grid_size)
+    values = np.sort(np.stack([function_values(x, np.full(grid_size, k)) for k in range(len(FUNCTIONS))]), axis=0)
+    if n_maps == 1:
+        return float(np.sqrt(np.mean(values.var(axis=0))))
+    gap = np.minimum(values[1] - values[0], values[2] - values[1])
+    return float(np.sqrt(np.mean(gap**2 / 6)))
+
+
+def run_cell(
+    n_maps: int, n_hidden: int, data, seed: int, schemes: tuple[str, ...] = tuple(SCHEMES), **settings
+) -> dict:
+    """Fit one (M, W) cell on (train, test[, held-out]) data with each scheme's restarts and score
+    the fit with the best training log-likelihood (so the choice sees training data only)."""
+    (x_train, y_train), (x_test, y_test), *held = data
     start = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConvergenceWarning)
-        model = SpecializedMappings(n_maps, n_hidden, rng=seed, **settings).fit(x_train, y_train)
+    fits = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # reported as "converged"
+        for scheme in schemes:
+            model = SpecializedMappings(n_maps, n_hidden, rng=seed, **{**settings, **SCHEMES[scheme]})
+            model.fit(x_train, y_train, validation=held[0] if held else None)
+            fits.append((model.log_likelihood(x_train, y_train), scheme, model))
+    train_log_likelihood, scheme, model = max(fits, key=lambda fit: fit[0])
+    test_errors = best_hypothesis_errors(model, x_test, y_test)
     return {
         "maps": n_maps,
         "hidden": n_hidden,
-        "test_rmse": best_hypothesis_rmse(model, x_test, y_test),
+        "test_rmse": float(np.sqrt(np.mean(test_errors**2))),
+        "test_mae": float(np.mean(test_errors)),
+        "test_abs_var": float(np.var(test_errors)),
         "train_rmse": best_hypothesis_rmse(model, x_train, y_train),
+        "lower_bound_rmse": lower_bound_rmse(n_maps),
         "thesis_rmse": THESIS_RMSE.get(n_maps, {}).get(n_hidden),
+        "scheme": scheme,
+        "schemes": {
+            name: {"train_log_likelihood": ll, "test_rmse": best_hypothesis_rmse(fit, x_test, y_test)}
+            for ll, name, fit in fits
+        },
         "iterations": model.n_iter_,
-        "converged": not any(issubclass(w.category, ConvergenceWarning) for w in caught),
-        "train_log_likelihood": model.log_likelihood_history_[-1],
+        "converged": model.converged_,
+        "train_log_likelihood": train_log_likelihood,
         "seconds": time.perf_counter() - start,
         "model": model,
     }
@@ -84,7 +150,7 @@ def _plots(results: list[dict], data, out: Path) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    (_, _), (x_test, y_test) = data
+    _, (x_test, y_test), *_ = data
     maps = sorted({r["maps"] for r in results})
     hidden = sorted({r["hidden"] for r in results})
     grid = np.linspace(0, 1, 400)
@@ -117,17 +183,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--maps", type=int, nargs="+", default=[2, 3, 5, 7], help="numbers of maps M")
     parser.add_argument("--hidden", type=int, nargs="+", default=[3, 5, 7, 9], help="hidden units W")
     parser.add_argument("--seed", type=int, default=0, help="seed for the data and the models")
-    parser.add_argument("--n-init", type=int, default=4, help="EM restarts per cell")
-    parser.add_argument("--m-step-iters", type=int, default=20, help="L-BFGS iterations per M-step")
+    parser.add_argument("--n-init", type=int, default=10, help="EM restarts per cell and scheme")
+    parser.add_argument("--schemes", nargs="+", choices=tuple(SCHEMES), default=list(SCHEMES), help="EM schemes")
     parser.add_argument("--max-iter", type=int, default=200, help="EM iterations at most")
     parser.add_argument("--out", default="report/mfa", help="folder for the plots")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
-    data = (make_data(750, rng), make_data(750, rng))
-    settings = dict(
-        n_init=args.n_init, m_step_iters=args.m_step_iters, max_iter=args.max_iter, batch_size=750, init="joint"
-    )
-    results = [run_cell(m, w, data, args.seed, **settings) for m in args.maps for w in args.hidden]
+    data = (make_data(750, rng), make_data(750, rng), make_data(750, rng))  # train, test, held out
+    settings = dict(n_init=args.n_init, max_iter=args.max_iter, batch_size=750, init="joint", selection="training")
+    schemes = tuple(args.schemes)
+    results = [run_cell(m, w, data, args.seed, schemes, **settings) for m in args.maps for w in args.hidden]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     plots = _plots(results, data, out)
@@ -143,7 +208,7 @@ def main(argv: list[str] | None = None) -> dict:
         "cells_at_or_below_thesis": sum(r["test_rmse"] <= r["thesis_rmse"] for r in compared),
         "cells_compared": len(compared),
         "plots": plots,
-        "settings": settings,
+        "settings": {**settings, "schemes": {name: SCHEMES[name] for name in schemes}},
     }
     print(json.dumps(figures))
     return figures

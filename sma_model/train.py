@@ -70,6 +70,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--max-iter", type=int, default=200, help="EM iterations at most (default 200)")
     parser.add_argument("--m-step-iters", type=int, default=10, help="L-BFGS iterations per M-step (default 10)")
     parser.add_argument("--batch-size", type=int, default=4096, help="points per M-step (default 4096)")
+    parser.add_argument(
+        "--weight-decay",
+        type=float,
+        default=3e-3,
+        help="L2 penalty on the maps' weights (default 3e-3, as the benchmark)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache-dir", default=None, help="dataset cache folder (default: sma_env's)")
     parser.add_argument("--out", default="sma.npz", help="model file to write (default sma.npz)")
@@ -98,7 +104,8 @@ def main(argv: list[str] | None = None) -> dict:
     fit_start = time.perf_counter()
     model = SpecializedMappings(
         args.maps, args.hidden, max_iter=args.max_iter, m_step_iters=args.m_step_iters, batch_size=args.batch_size,
-        output_components=min(args.components, train.poses.shape[1] - 2), keep_outputs=(0, 1), rng=rng,
+        output_components=min(args.components, train.poses.shape[1] - 2), keep_outputs=(0, 1),
+        weight_decay=args.weight_decay, rng=rng,
     )  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)

@@ -41,6 +41,26 @@ def test_mean_output_picks_the_hypothesis_feedback_explains(two_branch_model):
     assert 0 <= model.input_independent_choice() < 2
 
 
+def test_weighted_output_is_the_feedback_posterior_mean(two_branch_model):
+    model, _, _ = two_branch_model
+    x = np.linspace(0.15, 0.95, 9)
+    hypotheses = model.hypotheses(x)  # (9, 2, 1)
+    for variance in (1e-3, 1e3):
+        feedback = CubeFeedback(variance)
+        costs = _feedback_costs(feedback, x[:, None], hypotheses)
+        log_weights = np.log(model.priors_) - 0.5 * costs
+        weights = np.exp(log_weights - log_weights.max(axis=1, keepdims=True))
+        expected = np.einsum("nm,nmd->nd", weights / weights.sum(axis=1, keepdims=True), hypotheses)
+        np.testing.assert_allclose(model.predict(x, feedback, method="weighted"), expected)
+    # A sharp feedback puts its weight on the mean output; a vague one falls back on the priors.
+    np.testing.assert_allclose(
+        model.predict(x, CubeFeedback(1e-4), method="weighted"), model.predict(x, CubeFeedback(1e-4)), atol=1e-3
+    )
+    np.testing.assert_allclose(
+        model.predict(x, CubeFeedback(1e9), method="weighted"), np.einsum("m,nmd->nd", model.priors_, hypotheses)
+    )
+
+
 def test_multiple_sampling_and_the_weighted_set(two_branch_model):
     model, _, _ = two_branch_model
     x = np.array([0.2, 0.5, 0.8])

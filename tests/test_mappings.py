@@ -1,9 +1,11 @@
 """The SMA's EM on small synthetic problems (the thesis-scale checks are benchmarks)."""
 
+import warnings
+
 import numpy as np
 import pytest
 
-from sma_model.mappings import SpecializedMappings
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 
 
 def _two_lines(n, rng):
@@ -15,7 +17,10 @@ def _two_lines(n, rng):
 
 def test_recovers_two_known_linear_maps():
     x, y = _two_lines(400, np.random.default_rng(0))
-    model = SpecializedMappings(2, 4, m_step_iters=20, init="joint", rng=0).fit(x, y)
+    # One restart from this seed ends with each map on pieces of both lines (training
+    # log-likelihood -0.67); three restarts kept by training log-likelihood find the lines (4.8).
+    model = SpecializedMappings(2, 4, m_step_iters=20, init="joint", n_init=3, selection="training", rng=0)
+    model.fit(x, y)
     grid = np.linspace(-0.9, 0.9, 7)
     hypotheses = model.hypotheses(grid)[..., 0]  # (7, 2)
     truth = np.stack([2 * grid + 1, -grid], axis=1)
@@ -60,6 +65,45 @@ def test_bad_hyperparameters():
         SpecializedMappings(0).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="init must be"):
         SpecializedMappings(2, init="kmeans").fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="selection must be 'validation' or 'training'"):
+        SpecializedMappings(2, selection="test").fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="init_scale must be positive"):
+        SpecializedMappings(2, init_scale=0).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="weight_decay must be zero or positive"):
+        SpecializedMappings(2, weight_decay=-1).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+
+
+def test_constant_outputs_cannot_seed_the_maps():
+    with pytest.raises(ValueError, match="outputs have only 1 distinct values; expected at least n_centres=2"):
+        SpecializedMappings(2, init="outputs").fit(np.arange(10.0), np.zeros(10))
+
+
+def test_held_out_set_given_apart():
+    x, y = _two_lines(200, np.random.default_rng(8))
+    x_held, y_held = _two_lines(100, np.random.default_rng(9))
+    model = SpecializedMappings(2, 3, m_step_iters=5, max_iter=40, rng=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # stopping or not, the history is kept
+        model.fit(x, y, validation=(x_held, y_held))
+    assert len(model.validation_history_) == model.n_iter_
+    # The last held-out figure is the held-out log-likelihood of the parameters at that iteration;
+    # the kept parameters are the best held-out ones, so none of the history beats them by much.
+    assert model.log_likelihood(x_held, y_held) >= max(model.validation_history_[model.best_iteration_ :]) - 1e-9
+    with pytest.raises(ValueError, match="expected validation data shaped like the training data"):
+        model.fit(x, y, validation=(np.zeros((5, 2)), np.zeros(5)))
+    with pytest.raises(ValueError, match="as many validation inputs as outputs, got 5 and 4"):
+        model.fit(x, y, validation=(np.zeros(5), np.zeros(4)))
+
+
+def test_weight_decay_shrinks_the_weights():
+    x, y = _two_lines(200, np.random.default_rng(10))
+    norms = []
+    for decay in (0.0, 0.1):
+        model = SpecializedMappings(2, 4, m_step_iters=10, max_iter=30, weight_decay=decay, rng=0)
+        with pytest.warns(UserWarning, match="max_iter"):
+            model.fit(x, y)
+        norms.append(float((model._maps.w_in.detach() ** 2).sum() + (model._maps.w_out.detach() ** 2).sum()))
+    assert norms[1] < 0.5 * norms[0]
 
 
 def test_the_mfa_command_runs_a_cell(tmp_path, capsys):
@@ -70,8 +114,25 @@ def test_the_mfa_command_runs_a_cell(tmp_path, capsys):
     figures = mfa.main(["--maps", "2", "--hidden", "3", "--n-init", "1", "--max-iter", "5", "--out", str(tmp_path)])
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last["cells_compared"] == 1 and last["cells"][0]["thesis_rmse"] == 0.10420
+    cell = last["cells"][0]
+    assert set(cell["schemes"]) == {"annealed", "steep"} and cell["scheme"] in cell["schemes"]
+    # Two maps for three functions: no fit beats the bound (on 750 test points, up to sampling).
+    assert cell["test_rmse"] > 0.9 * cell["lower_bound_rmse"] > 0.1
     assert figures["best_test_rmse"] == last["best_test_rmse"] > 0
     assert (tmp_path / "mfa_maps.png").exists() and (tmp_path / "mfa_log_likelihood.png").exists()
+
+
+def test_mfa_lower_bound():
+    from sma_model.mfa import function_values, lower_bound_rmse
+
+    assert lower_bound_rmse(3) == lower_bound_rmse(7) == 0.0
+    # Brute force at a few inputs: the best pair of values for the three function values.
+    x = np.linspace(0, 1, 41)
+    values = np.stack([function_values(x, np.full(41, k)) for k in range(3)], axis=1)  # (41, 3)
+    candidates = np.linspace(-1, 1, 401)
+    cost = (values[:, :, None] - candidates) ** 2  # (41, 3, C)
+    best = np.min(np.minimum(cost[:, :, :, None], cost[:, :, None, :]).mean(axis=1), axis=(1, 2))
+    np.testing.assert_allclose(np.sqrt(best.mean()), lower_bound_rmse(2, grid_size=41), rtol=0.02)
 
 
 def test_mfa_data_follow_the_thesis_f1():
