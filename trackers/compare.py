@@ -46,7 +46,6 @@ _worker: dict = {}
 
 
 def _start_worker(kit_folder: str, env_options: dict, tracker_names: list[str], n_particles: int) -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
     torch.set_num_threads(1)
@@ -331,6 +330,10 @@ def main(argv: list[str] | None = None) -> dict:
     jobs = [(c, v, s) for c in range(len(env.clips)) for v in range(args.views) for s in range(args.seeds)]
     env.close()
     names = list(args.trackers)
+    # Each worker does small linear algebra on one core: threaded BLAS or OpenMP in every worker
+    # would oversubscribe the cores (the workers read these when they import numpy and torch).
+    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(variable, "1")
     context = multiprocessing.get_context("spawn")  # GL contexts do not survive fork
     with ProcessPoolExecutor(
         args.workers,
