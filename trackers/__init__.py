@@ -2,16 +2,18 @@
 
 How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
 
-- ``states``: the trackers' angle state (heading angle, then joint angles). ``dynamics``: the paper's AR(2)
-  model x_t = (I + A)(2 x_{t-1} - x_{t-2}) + B x_{t-1} + noise, fitted by cross-validated ridge;
+- ``states``: the trackers' angle state (heading angle, then joint angles). ``dynamics``: the
+  paper's AR(2) model x_t = (I + A)(2 x_{t-1} - x_{t-2}) + B x_{t-1} + noise, fitted by cross-validated ridge;
   a constant-velocity model beside it. ``resampling``: vectorised resamplers on log-weights.
 - ``sma``: ``SMAFrontEnd`` turns a silhouette into features, SMA hypotheses and a Gaussian-mixture
   posterior over states that proposals can sample from and evaluate.
 - ``likelihoods``: p(z | x) plug-ins (feature space through the feedback function, silhouette
   overlap by rendering, a Gaussian at a regressor's output). ``regression``: ridge to poses.
 - ``condensation.ParticleFilter``: one filter loop for any dynamics and likelihood; the SMA as
-  importance function (ICondensation) and for re-seeding. ``baselines``: per-frame SMA, temporal
-  culling, a Kalman filter, the regressive tracker, dynamics alone.
+  importance function (ICondensation, or fused with the dynamics) and for re-seeding.
+  ``rbpf.SwitchingKalmanFilter`` (the flagship ``sma_condensation``): particles over which SMA
+  hypothesis to trust, each with an exact Kalman filter of the dynamics. ``baselines``: per-frame
+  SMA, temporal culling, a Kalman filter, the regressive tracker, dynamics alone.
 - ``base``: the ``Estimate`` and the tracker interface (``reset``, ``step``, ``act``);
   ``check.check_tracker`` checks any tracker against it. ``registry`` builds trackers by name from a
   ``training.TrackerKit`` (everything learned from training clips, cached); ``compare`` is the
@@ -22,6 +24,7 @@ from trackers.base import Estimate, Tracker, TrackerBase
 from trackers.check import check_tracker
 from trackers.condensation import ParticleFilter
 from trackers.dynamics import ConstantVelocityDynamics, Dynamics, SecondOrderDynamics
+from trackers.rbpf import SwitchingKalmanFilter
 from trackers.registry import TRACKER_NAMES, make_tracker
 from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
@@ -34,6 +37,7 @@ __all__ = [
     "Estimate",
     "ParticleFilter",
     "SecondOrderDynamics",
+    "SwitchingKalmanFilter",
     "Tracker",
     "TrackerBase",
     "check_tracker",
