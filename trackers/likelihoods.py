@@ -11,9 +11,6 @@ frame) and then scores any number of particle states (``log_likelihood(states) -
   camera follows the body across the floor, so only the root's height differs).
 - ``RegressorLikelihood``: Agarwal and Triggs' discriminative Gaussian (their sec. 5.2), centred
   on a regressor's output for the frame, log p = log N(x; r(z), S), S learned on training data.
-- ``PosteriorLikelihood``: the same idea with the SMA as the regressor: the SMA's posterior
-  mixture q(x | z) (one Gaussian per map, weighted through the feedback function) as a
-  discriminative likelihood, log p = log q(x | z) / T (the training poses' prior taken as flat).
 
 T is a temperature (1 leaves the Gaussian as it is): a 100-D Gaussian whose errors are not
 really independent is far too sure of itself, and a particle filter needs weights that do not
@@ -135,19 +132,3 @@ class RegressorLikelihood:
     def log_likelihood(self, states: np.ndarray) -> np.ndarray:
         whitened = wrap_angle(states - self._centre[None, :]) @ self._whitener.T
         return -0.5 * np.sum(whitened**2, axis=1) / self.temperature
-
-
-class PosteriorLikelihood:
-    """q(x | z)^(1/T): the SMA's posterior mixture (``SMAFrontEnd.posterior``) as a likelihood."""
-
-    def __init__(self, front_end, temperature: float = 1.0) -> None:
-        self.front_end = front_end
-        self.temperature = _check_temperature(temperature)
-        self._posterior = None
-
-    def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
-        self._posterior = None if features is None else self.front_end.posterior(features)
-        return self._posterior is not None
-
-    def log_likelihood(self, states: np.ndarray) -> np.ndarray:
-        return self._posterior.log_density(states) / self.temperature

@@ -3,7 +3,7 @@
 ``train_kit(clips, views)`` renders (pose, silhouette) pairs of the training clips at ``views``
 viewpoints (``sma_env.dataset``), fits the shape-context codebook, the SMA and its learned
 feedback (``sma_model``), the SMA's posterior over states (``SMAFrontEnd.fit_posterior``), the
-AR(2) and constant-velocity dynamics on the clips' poses at the env's frame rate, the mean
+AR(2) dynamics on the clips' poses at the env's frame rate, the mean
 output's error covariance (the Kalman filter's R), a ridge regressor from features to pose (the
 paper's linear regressor, the centre of the discriminative likelihood) and the regressive
 tracker's eq. 8. ``load_or_train_kit`` keeps the result in the cache folder under a name that
@@ -30,7 +30,7 @@ from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.persistence import load_model, save_model
 from sma_model.train import fit_features
 from trackers.baselines import train_regressive
-from trackers.dynamics import ConstantVelocityDynamics, SecondOrderDynamics
+from trackers.dynamics import SecondOrderDynamics
 from trackers.regression import RidgePoseRegressor
 from trackers.sma import SMAFrontEnd
 from trackers.states import pose_to_state, wrap_angle
@@ -55,7 +55,6 @@ class KitSettings:
 class TrackerKit:
     front_end: SMAFrontEnd
     dynamics: SecondOrderDynamics
-    constant_velocity: ConstantVelocityDynamics
     regressor: RidgePoseRegressor
     regressive: RidgePoseRegressor
     mean_output_covariance: np.ndarray
@@ -97,7 +96,6 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 
     sequences = _clip_sequences(clips, 30.0)
     dynamics = SecondOrderDynamics().fit(sequences)
-    constant_velocity = ConstantVelocityDynamics().fit(sequences)
 
     subset = rng.choice(len(features), size=min(4000, len(features)), replace=False)
     mean_output = model.predict(features[subset], feedback, method="mo")
@@ -127,7 +125,6 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     return TrackerKit(
         front_end,
         dynamics,
-        constant_velocity,
         regressor,
         regressive,
         mean_output_covariance,
@@ -155,7 +152,7 @@ def kit_key(clips, settings: KitSettings) -> str:
     return digest.hexdigest()[:20]
 
 
-_ESTIMATORS = ("dynamics", "constant_velocity", "regressor", "regressive")
+_ESTIMATORS = ("dynamics", "regressor", "regressive")
 _FRONT_END = ("state_cholesky_", "state_whiteners_", "state_log_dets_", "temperature_", "mean_features_")
 
 
@@ -207,7 +204,6 @@ def load_kit(folder: Path) -> TrackerKit:
         setattr(front_end, k, float(value) if value.ndim == 0 else value)
     classes = {
         "dynamics": SecondOrderDynamics,
-        "constant_velocity": ConstantVelocityDynamics,
         "regressor": RidgePoseRegressor,
         "regressive": RidgePoseRegressor,
     }
