@@ -44,6 +44,41 @@ def check_particle_settings(n_particles: int, resample_threshold: float, resampl
         raise ValueError(f"expected resampler in {sorted(RESAMPLERS)}, got {resampler!r}")
 
 
+def particle_estimate(
+    states: np.ndarray,
+    log_weights: np.ndarray,
+    log_likelihood: np.ndarray | None,
+    observed: bool,
+    reseeded: bool = False,
+    extra_covariance: np.ndarray | None = None,
+) -> Estimate:
+    """The ``Estimate`` of (N, d) particle states with normalised (N,) log-weights: the weighted
+    circular mean, the weighted spread about it (plus ``extra_covariance``, e.g. each particle's own
+    Kalman covariance), the best particle, the effective sample size, and log (1/N) sum_i
+    p(z | x_i) from the (N,) ``log_likelihood`` (None when the frame was not observed)."""
+    weights = np.exp(log_weights)
+    mean = circular_mean(states, weights)
+    residuals = wrap_angle(states - mean)
+    covariance = (residuals * weights[:, None]).T @ residuals
+    if extra_covariance is not None:
+        covariance = extra_covariance + covariance
+    total = None
+    if log_likelihood is not None:
+        total = float(np.logaddexp.reduce(log_likelihood) - np.log(len(log_likelihood)))
+    return Estimate(
+        pose=state_to_pose(mean[None])[0],
+        state=mean,
+        covariance=covariance,
+        particles=states.copy(),
+        weights=weights,
+        best_pose=state_to_pose(states[int(np.argmax(log_weights))][None])[0],
+        effective_sample_size=effective_sample_size(log_weights),
+        log_likelihood=total,
+        observed=observed,
+        reseeded=reseeded,
+    )
+
+
 def circular_mean(states: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """(d,) the weighted circular mean of (n, d) angle states."""
     return np.arctan2(weights @ np.sin(states), weights @ np.cos(states))
@@ -134,7 +169,9 @@ class ParticleFilter(TrackerBase):
         proposed = self.dynamics.sample(self.states, self.previous, self.rng)
         velocity = wrap_angle(self.states - self.previous)
         log_weights = self.log_weights.copy()
-        posterior = self.front_end.posterior(features) if observed else None
+        # the SMA's posterior is needed only to propose from it or to tell whether the track is lost
+        needs_posterior = observed and (self.alpha > 0 or self.reseed_margin is not None or self.reseed_ess > 0)
+        posterior = self.front_end.posterior(features) if needs_posterior else None
         from_sma = np.zeros(n, dtype=bool)
         if observed and self.alpha > 0:
             from_sma = self.rng.random(n) < self.alpha
@@ -252,29 +289,9 @@ class ParticleFilter(TrackerBase):
     def _finish(self, log_likelihood: np.ndarray | None, observed: bool, reseeded: bool) -> Estimate:
         """Normalise, estimate, and resample when the effective sample size is low."""
         self.log_weights = normalise_log_weights(self.log_weights)
-        weights = np.exp(self.log_weights)
-        ess = effective_sample_size(self.log_weights)
-        mean = circular_mean(self.states, weights)
-        residuals = wrap_angle(self.states - mean)
-        covariance = (residuals * weights[:, None]).T @ residuals
-        best = int(np.argmax(self.log_weights))
-        total = None
-        if log_likelihood is not None:  # log (1/N) sum_i exp(log p(z | x_i))
-            total = float(np.logaddexp.reduce(log_likelihood) - np.log(len(log_likelihood)))
-        estimate = Estimate(
-            pose=state_to_pose(mean[None])[0],
-            state=mean,
-            covariance=covariance,
-            particles=self.states.copy(),
-            weights=weights,
-            best_pose=state_to_pose(self.states[best][None])[0],
-            effective_sample_size=ess,
-            log_likelihood=total,
-            observed=observed,
-            reseeded=reseeded,
-        )
-        if ess < self.resample_threshold * self.n_particles:
-            chosen = RESAMPLERS[self.resampler](weights, self.rng)
+        estimate = particle_estimate(self.states, self.log_weights, log_likelihood, observed, reseeded)
+        if estimate.effective_sample_size < self.resample_threshold * self.n_particles:
+            chosen = RESAMPLERS[self.resampler](estimate.weights, self.rng)
             self.states, self.previous = self.states[chosen], self.previous[chosen]
             self.log_weights = np.full(self.n_particles, -np.log(self.n_particles))
         return estimate

@@ -22,9 +22,9 @@ from __future__ import annotations
 import numpy as np
 
 from trackers.base import Estimate, TrackerBase
-from trackers.condensation import check_particle_settings, circular_mean, finite_log_weights
-from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
-from trackers.states import state_to_pose, wrap_angle
+from trackers.condensation import check_particle_settings, finite_log_weights, particle_estimate
+from trackers.resampling import RESAMPLERS, normalise_log_weights
+from trackers.states import wrap_angle
 
 
 class SwitchingKalmanFilter(TrackerBase):
@@ -117,25 +117,10 @@ class SwitchingKalmanFilter(TrackerBase):
     def _finish(self, log_likelihood, observed: bool) -> Estimate:
         d = self._d
         self.log_weights = normalise_log_weights(self.log_weights)
-        weights = np.exp(self.log_weights)
-        ess = effective_sample_size(self.log_weights)
-        states = self.means[:, :d]
-        mean = circular_mean(states, weights)
-        spread = wrap_angle(states - mean)
-        covariance = self.covariance[:d, :d] + (spread * weights[:, None]).T @ spread
-        total = None if log_likelihood is None else float(np.logaddexp.reduce(log_likelihood) - np.log(len(weights)))
-        estimate = Estimate(
-            pose=state_to_pose(mean[None])[0],
-            state=mean,
-            covariance=covariance,
-            particles=states.copy(),
-            weights=weights,
-            best_pose=state_to_pose(states[int(np.argmax(weights))][None])[0],
-            effective_sample_size=ess,
-            log_likelihood=total,
-            observed=observed,
+        estimate = particle_estimate(
+            self.means[:, :d], self.log_weights, log_likelihood, observed, extra_covariance=self.covariance[:d, :d]
         )
-        if ess < self.resample_threshold * self.n_particles:
-            self.means = self.means[RESAMPLERS[self.resampler](weights, self.rng)]
+        if estimate.effective_sample_size < self.resample_threshold * self.n_particles:
+            self.means = self.means[RESAMPLERS[self.resampler](estimate.weights, self.rng)]
             self.log_weights = np.full(self.n_particles, -np.log(self.n_particles))
         return estimate
