@@ -30,6 +30,18 @@ def _estimate(state: np.ndarray, observed: bool = True, covariance: np.ndarray |
     return Estimate(pose=state_to_pose(state[None])[0], state=state, covariance=covariance, observed=observed)
 
 
+def _mean_output_state(front_end, features: np.ndarray) -> np.ndarray:
+    """(d,) the state of the SMA's mean output for (F,) features."""
+    return pose_to_state(front_end.mean_output(features)[0][None])[0]
+
+
+def _start_state(front_end, observation: np.ndarray) -> np.ndarray:
+    """Where a track starts: the mean output of the first frame, or of the training features'
+    mean when that frame is empty."""
+    features = front_end.features(observation)
+    return _mean_output_state(front_end, front_end.mean_features_ if features is None else features)
+
+
 class PerFrameSMA(TrackerBase):
     """The SMA frame by frame: ``method="mo"`` (mean output) or ``"ms"`` (multiple sampling)."""
 
@@ -47,9 +59,7 @@ class PerFrameSMA(TrackerBase):
         features = self.front_end.features(observation)
         if features is None:
             if first:
-                return _estimate(
-                    pose_to_state(self.front_end.mean_output(self.front_end.mean_features_)[0][None])[0], False
-                )
+                return _estimate(_mean_output_state(self.front_end, self.front_end.mean_features_), False)
             return _estimate(self.last.state, observed=False)
         if self.method == "mo":
             pose = self.front_end.mean_output(features)[0]
@@ -117,9 +127,7 @@ class KalmanTracker(TrackerBase):
         kf.H = np.hstack([np.eye(d), np.zeros((d, d))])
         kf.R = self.measurement_covariance
         self.kf, self.d = kf, d
-        features = self.front_end.features(observation)
-        features = self.front_end.mean_features_ if features is None else features
-        start = pose_to_state(self.front_end.mean_output(features)[0][None])[0]
+        start = _start_state(self.front_end, observation)
         kf.x = np.concatenate([start, start])
         kf.P = np.block([[self.measurement_covariance, self.measurement_covariance]] * 2) + 1e-6 * np.eye(2 * d)
         return _estimate(start, covariance=kf.P[:d, :d].copy())
@@ -130,7 +138,7 @@ class KalmanTracker(TrackerBase):
         self._wrap()
         features = self.front_end.features(observation)
         if features is not None:
-            measured = pose_to_state(self.front_end.mean_output(features)[0][None])[0]
+            measured = _mean_output_state(self.front_end, features)
             kf.update(kf.x[:d] + wrap_angle(measured - kf.x[:d]))  # the innovation, wrapped
             self._wrap()
         return _estimate(kf.x[:d], observed=features is not None, covariance=kf.P[:d, :d].copy())
@@ -152,9 +160,7 @@ class RegressiveTracker(TrackerBase):
         self.front_end, self.dynamics, self.regressor = front_end, dynamics, regressor
 
     def _reset(self, observation, info):
-        features = self.front_end.features(observation)
-        features = self.front_end.mean_features_ if features is None else features
-        self.current = pose_to_state(self.front_end.mean_output(features)[0][None])[0]
+        self.current = _start_state(self.front_end, observation)
         self.previous = self.current.copy()
         return _estimate(self.current)
 
@@ -209,9 +215,7 @@ class DynamicsOnly(TrackerBase):
         if info is not None and "pose" in info:
             start = pose_to_state(np.asarray(info["pose"], dtype=np.float64)[None])[0]
         else:
-            features = self.front_end.features(observation)
-            features = self.front_end.mean_features_ if features is None else features
-            start = pose_to_state(self.front_end.mean_output(features)[0][None])[0]
+            start = _start_state(self.front_end, observation)
         self.current, self.previous = start, start.copy()
         return _estimate(start)
 
