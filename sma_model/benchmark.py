@@ -164,7 +164,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--hidden", type=int, default=15)
     parser.add_argument("--components", type=int, default=20)
     parser.add_argument("--samples", type=int, default=100, help="multiple-sampling draws per input")
-    parser.add_argument("--weight-decay", type=float, default=3e-3, help="L2 penalty on the SMA's and single MLP's weights (FirstSystem's fit ignores it)")
+    parser.add_argument(
+        "--weight-decay",
+        type=float,
+        default=3e-3,
+        help="L2 penalty on the SMA's and single MLP's weights (not FirstSystem's)",
+    )
     parser.add_argument(
         "--rendered-feedback",
         action=argparse.BooleanOptionalAction,
