@@ -15,7 +15,8 @@ How the pieces connect:
   silhouettes as bad segmentation would.
 - ``env.SilhouettePoseEnv`` ties them together as ``sma_env/SilhouettePose-v0``;
   ``dataset`` builds (pose, silhouette, viewpoint) training sets with an on-disk cache;
-  ``preview`` and ``bench`` are the command-line tools.
+  ``preview``, ``bench`` and ``ambiguity`` (how close the front-for-back mirror of each frame
+  comes to it) are the command-line tools.
 
 ``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and registers the env.
 """

@@ -37,7 +37,7 @@ from sma_env.corruption import Corruption
 from sma_env.fast_render import FastSilhouetteRenderer
 from sma_env.pose import PoseCodec
 from sma_env.render import BodyRenderer
-from sma_env.skeleton import LANDMARKS
+from sma_env.skeleton import LANDMARKS, mirror_partners
 
 ClipSpec = Clip | str | os.PathLike
 RENDERERS = ("mujoco", "fast")
@@ -200,6 +200,7 @@ class SilhouettePoseEnv(gym.Env):
         except ValueError:  # an unknown skeleton: score every joint
             self.marker_names = skeleton.names
             self._markers = np.arange(skeleton.n_joints)
+        self.marker_partners = mirror_partners(self.marker_names)  # each scored joint's other-side twin
         self._renderer = BodyRenderer(self.body, *self.image_size)
         self._fast_renderer = FastSilhouetteRenderer(self.body, *self.image_size) if renderer == "fast" else None
         self._truth_qpos_index = self.body.qpos_index()
@@ -343,11 +344,14 @@ class SilhouettePoseEnv(gym.Env):
         pixels = episode["cameras"][t].project(markers)
         angles = self.codec.angles(poses)
         mask = self.codec.scored_angles
-        root = episode["root"][t]
+        joints = markers - episode["root"][t]
+        mirrored = metrics.depth_mirror(joints[1], episode["cameras"][t].rotation[:, 2], self.marker_partners)
+        mpjpe = float(metrics.mpjpe_mm(joints[0], joints[1]))
         return {
             "angle_error_deg": float(metrics.angle_error_deg(angles[0], angles[1], mask)),
             "angle_rms_deg": float(metrics.angle_rms_deg(angles[0], angles[1], mask)),
-            "mpjpe_mm": float(metrics.mpjpe_mm(markers[0] - root, markers[1] - root)),
+            "mpjpe_mm": mpjpe,
+            "mpjpe_mirror_mm": min(mpjpe, float(metrics.mpjpe_mm(joints[0], mirrored))),
             "marker_error_pct_height": float(
                 metrics.marker_error_pct_height(pixels[0], pixels[1], episode["height_px"][t])
             ),
@@ -395,6 +399,15 @@ class SilhouettePoseEnv(gym.Env):
             "body_height_px": episode["height_px"][frames],
             "frames": frames,
         }
+
+    def frame_geometry(self, clip: int | str, view: int) -> dict[str, Any]:
+        """What the renderers draw for every frame of one clip from one viewpoint: ``root`` (T, 3)
+        world root positions (metres), ``local`` (T, J, 3, 3) local rotations, ``cameras`` (T
+        ``CameraPose``), and the truth's ``joints_3d`` (T, K, 3) and ``poses`` (T, D). It ends
+        any episode in progress."""
+        self._start_episode(self._choose("clip", clip, [c.name for c in self.clips]), self._choose("view", view, None))
+        episode, self._episode = self._episode, None
+        return {key: episode[key] for key in ("root", "local", "cameras", "joints_3d", "poses")}
 
     def pose_joints(self, poses: np.ndarray, bearing_deg: np.ndarray | float) -> np.ndarray:
         """Root-relative positions (n, K, 3), metres, world axes, of the scored joints

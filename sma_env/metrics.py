@@ -5,6 +5,9 @@
 - ``mpjpe_mm``: mean per-joint position error of root-relative 3D joints, millimetres.
 - ``marker_error_pct_height``: Rosales' 2D marker error, the mean image distance between
   estimated and true projected joints as a percentage of the body's height in the image.
+- ``depth_mirror``: the body a silhouette cannot tell from the true one, the truth reflected
+  in depth (front for back) with left and right exchanged; ``mpjpe_mm`` against the nearer of
+  the two is the MPJPE up to that ambiguity.
 
 Every function takes batches: leading dimensions are kept, the last (or last two) reduced.
 """
@@ -83,3 +86,39 @@ def marker_error_pct_height(estimate: np.ndarray, truth: np.ndarray, height_px: 
     if np.any(~(height > 0)):
         raise ValueError(f"expected a positive body height in pixels, got {height_px}")
     return 100.0 * np.mean(np.linalg.norm(estimate - truth, axis=-1), axis=-1) / height
+
+
+def depth_mirror(joints: np.ndarray, backward: np.ndarray, partners: np.ndarray) -> np.ndarray:
+    """Root-relative joints reflected through the plane through the root normal to the camera's
+    viewing axis, each joint taking its other-side twin's place.
+
+    Seen by an orthographic camera the reflected body has exactly the true body's silhouette
+    (and, through a perspective one, nearly), and it is a body: a reflection turns a left limb
+    into a right one, so the twins swap names. This is the front-for-back ambiguity of
+    silhouettes (a walker seen from the front, or from behind stepping with the other leg).
+
+    Args:
+        joints: (..., K, 3) root-relative joint positions, world axes.
+        backward: (..., 3) or (3,) the camera's viewing axis in the world (its backward axis,
+            ``CameraPose.rotation[:, 2]``); normalised here.
+        partners: (K,) each joint's other-side twin (``sma_env.skeleton.mirror_partners``).
+
+    Returns:
+        (..., K, 3) float64.
+
+    Example:
+        >>> joints = np.array([[0.0, 0.0, 0.0], [0.1, 0.2, 0.0], [-0.1, -0.2, 0.0]])
+        >>> depth_mirror(joints, np.array([0.0, 1.0, 0.0]), np.array([0, 2, 1])).tolist()
+        [[0.0, 0.0, 0.0], [-0.1, 0.2, 0.0], [0.1, -0.2, 0.0]]
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    axis = np.asarray(backward, dtype=np.float64)
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    if axis.shape[-1:] != (3,) or not np.all(np.isfinite(norm) & (norm > 0)):
+        raise ValueError(f"expected a non-zero, finite (..., 3) viewing axis, got shape {axis.shape}")
+    axis = (axis / norm)[..., None, :]
+    partners = np.asarray(partners)
+    if joints.shape[-1:] != (3,) or partners.shape != joints.shape[-2:-1]:
+        raise ValueError(f"expected (..., K, 3) joints and (K,) partners, got {joints.shape} and {partners.shape}")
+    reflected = joints - 2.0 * np.sum(joints * axis, axis=-1, keepdims=True) * axis
+    return reflected[..., partners, :]

@@ -37,6 +37,31 @@ LANDMARK_ALIASES: dict[str, tuple[str, ...]] = {
 }
 LANDMARKS: tuple[str, ...] = tuple(LANDMARK_ALIASES)
 
+# A joint's name with its side swapped: "left_hip" <-> "right_hip", "LeftUpLeg" <-> "RightUpLeg",
+# "lThigh" <-> "rThigh" (a lone l or r before a capital letter, as CMU's Daz-friendly names).
+_SIDE = re.compile(r"^(left|right|Left|Right|LEFT|RIGHT|l(?=[A-Z])|r(?=[A-Z]))")
+_OTHER_SIDE = {"left": "right", "Left": "Right", "LEFT": "RIGHT", "l": "r"}
+_OTHER_SIDE.update({v: k for k, v in _OTHER_SIDE.items()})
+
+
+def mirror_partners(names: tuple[str, ...] | list[str]) -> np.ndarray:
+    """(K,) int64: the index of each name's other-side twin, or its own index when it has none.
+
+    Example:
+        >>> mirror_partners(["pelvis", "left_hip", "right_hip", "lShin", "rShin"]).tolist()
+        [0, 2, 1, 4, 3]
+    """
+    names = list(names)
+    partners = np.arange(len(names))
+    for i, name in enumerate(names):
+        side = _SIDE.match(name)
+        if side is not None:
+            twin = _OTHER_SIDE[side.group(1)] + name[side.end() :]
+            if twin in names:
+                partners[i] = names.index(twin)
+    return partners
+
+
 # Joints whose rotations no silhouette can show and no score counts: fingers, eyes, toes.
 _MINOR_JOINT = re.compile(r"(thumb|index|mid|ring|pinky|finger|eye|toe|hand_end|site)", flags=re.IGNORECASE)
 

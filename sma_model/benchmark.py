@@ -10,11 +10,12 @@ swing, another seed) at 8 viewpoints. For each feature type it fits the SMA (mea
 learned feedback, and with the rendered one; the M outputs weighted by their feedback posterior;
 multiple sampling: the best-scoring sample and the weighted mean of the ten best), the thesis'
 first system, a single MLP (M = 1), nearest neighbour and ridge regression, and prints mean angle
-error (eq. 6, degrees), MPJPE (mm) and the 2D marker error (% of body height) of each, with
-training times. The MLPs (SMA, first system, single MLP) share one weight decay. Last comes a
-diagnosis, not a method: "SMA best of M (oracle)", the map output nearest the truth at each input,
-what a perfect choice among the hypotheses would score. The last line is a JSON object with every
-figure.
+error (eq. 6, degrees), MPJPE (mm), MPJPE up to the depth mirror (against the nearer of the truth
+and its front-for-back mirror, see ``sma_env.ambiguity``) and the 2D marker error (% of body
+height) of each, with training times. The MLPs (SMA, first system, single MLP) share one weight
+decay. Last comes a diagnosis, not a method: "SMA best of M (oracle)", the map output nearest the
+truth at each input, what a perfect choice among the hypotheses would score. The last line is a
+JSON object with every figure.
 """
 
 from __future__ import annotations
@@ -80,9 +81,15 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
     mask = env.codec.scored_angles
     angles = metrics.angle_error_deg(env.codec.angles(estimates), env.codec.angles(data.poses), mask)
     joints = env.pose_joints(estimates, data.viewpoints[data.views, 0])
+    # The camera looks along its view's direction (it follows the root), so that is the axis
+    # the truth's depth mirror is reflected along.
+    backward = np.stack([Viewpoint(*view).direction() for view in data.viewpoints])[data.views]
+    mirrored = metrics.depth_mirror(data.joints_3d, backward, env.marker_partners)
+    mpjpe = metrics.mpjpe_mm(joints, data.joints_3d)
     return {
         "angle_error_deg": round(float(np.mean(angles)), 3),
-        "mpjpe_mm": round(float(np.mean(metrics.mpjpe_mm(joints, data.joints_3d))), 1),
+        "mpjpe_mm": round(float(np.mean(mpjpe)), 1),
+        "mpjpe_mirror_mm": round(float(np.mean(np.minimum(mpjpe, metrics.mpjpe_mm(joints, mirrored)))), 1),
         "marker_error_pct_height": round(float(np.mean(marker_errors(env, estimates, data))), 3),
     }
 
@@ -197,10 +204,10 @@ def main(argv: list[str] | None = None) -> dict:
     for kind in args.features:
         report["features"][kind] = run_features(kind, train, test, env, rng, args, test_env)
         print(f"\n{args.protocol}, {kind} features ({len(train)} training pairs, {len(test)} test pairs):")
-        print(f"{'method':<26}{'angle (deg)':>12}{'MPJPE (mm)':>12}{'marker (%)':>12}")
+        print(f"{'method':<26}{'angle (deg)':>12}{'MPJPE (mm)':>12}{'up to mirror':>14}{'marker (%)':>12}")
         for name, figures in report["features"][kind]["results"].items():
             print(f"{name:<26}{figures['angle_error_deg']:>12.2f}{figures['mpjpe_mm']:>12.0f}"
-                  f"{figures['marker_error_pct_height']:>12.2f}")  # fmt: skip
+                  f"{figures['mpjpe_mirror_mm']:>14.0f}{figures['marker_error_pct_height']:>12.2f}")  # fmt: skip
         print("fit seconds:", report["features"][kind]["fit_seconds"])
     print(json.dumps(report))
     return report

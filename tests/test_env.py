@@ -44,7 +44,7 @@ def test_returning_the_last_truth_scores_exactly_zero(walk_env, clip):
         previous = info
         _, reward, done, truncated, info = walk_env.step(previous["pose"])
         assert reward == 0.0
-        for key in ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "marker_error_pct_height"):
+        for key in ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "mpjpe_mirror_mm", "marker_error_pct_height"):
             assert info[key] == 0.0, key
         assert info["frame"] == previous["frame"] + 1
 

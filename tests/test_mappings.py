@@ -220,7 +220,7 @@ def test_benchmark_scores_the_truth_as_zero(tmp_path):
     data = build_dataset(["walk", "kick"], 4, max_frames_per_clip=5, cache_dir=tmp_path, progress=False)
     env = SilhouettePoseEnv(clips=["walk"], viewpoints=1)
     scores = evaluate(env, data.poses, data)
-    assert scores == {"angle_error_deg": 0.0, "mpjpe_mm": 0.0, "marker_error_pct_height": 0.0}
+    assert scores == {"angle_error_deg": 0.0, "mpjpe_mm": 0.0, "mpjpe_mirror_mm": 0.0, "marker_error_pct_height": 0.0}
     wrong = data.poses.copy()
     wrong[:, 2:] += 0.1
     assert all(value > 0 for value in evaluate(env, wrong, data).values())

@@ -1,5 +1,7 @@
 """The trackers on real renders of the built-in clips, with a small kit trained once per session."""
 
+import json
+
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
@@ -283,3 +285,31 @@ def test_switching_kalman_filter_with_one_hypothesis_is_the_kalman_filter():
         kf.update(z)
         expected.append(kf.x[:d].copy())
     np.testing.assert_allclose(np.array(means), np.array(expected), atol=1e-9)
+
+
+def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, capsys):
+    """The main job end to end, on the session's small kit (found in its cache, not retrained)."""
+    from trackers.compare import main
+
+    _, folder = kit_and_folder
+    names = ["sma_condensation", "kalman_ar2", "sma_mo", "dynamics_only"]
+    small = ["--train-views", "4", "--maps", "4", "--hidden", "8", "--components", "10", "--max-iter", "15"]
+    summary = main(
+        ["--train-clips", "walk", "run", *small, "--clips", "walk", "--views", "2", "--seeds", "1"]
+        + ["--trackers", *names, "--particles", "20", "--max-frames", "10", "--workers", "1"]
+        + ["--cache-dir", str(folder.parent), "--out", str(tmp_path / "report")]
+    )
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert f"cached in {folder}" in printed[0]  # the kit was loaded, not trained again
+    assert json.loads(printed[-1]) == summary
+    assert [row["tracker"] for row in summary["rows"]] == names
+    for row in summary["rows"]:
+        assert row["mpjpe_mirror_mm"] <= row["mpjpe_mm"] and 0 <= row["lost_pct"] <= 100
+    report = (tmp_path / "report" / "results.md").read_text()
+    assert "| `dynamics_only` (sees the truth) |" in report and "tracks best" in report
+    winner = report.split("## Winner")[1].splitlines()[2]
+    assert "dynamics_only" not in winner
+    for plot in ("error_by_frame.png", "error_by_view.png", "ess_by_frame.png", "strip.png"):
+        assert (tmp_path / "report" / plot).stat().st_size > 1000
+    with open(tmp_path / "report" / "results.csv") as handle:
+        assert len(handle.readlines()) == 1 + len(names)

@@ -34,7 +34,7 @@ from trackers.registry import DESCRIPTIONS, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
 LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
-METRICS = ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "marker_error_pct_height")
+METRICS = ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "mpjpe_mirror_mm", "marker_error_pct_height")
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
 RENDERED = {"sma_condensation_silhouette", "sma_condensation_fused"}
@@ -180,6 +180,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         "not in ms/frame below",
         f"- lost: angle error above {LOST_ANGLE_DEG:.0f} degrees or MPJPE above {LOST_MPJPE_MM:.0f} mm; "
         "recover: mean length of a lost stretch",
+        "- MPJPE up to the mirror: against the nearer of the truth and its depth mirror (front for back, "
+        "left for right), which a silhouette can hardly tell apart (`python -m sma_env.ambiguity`)",
         "",
     ]
     winners = []
@@ -195,16 +197,17 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         lines += [
             f"## {clip}",
             "",
-            "| tracker | angle (deg) | RMS (deg) | MPJPE (mm) | marker (% height) | lost (%) | "
-            "recover (frames) | ms/frame | re-seeds |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| tracker | angle (deg) | RMS (deg) | MPJPE (mm) | MPJPE up to the mirror (mm) | marker (% height) | "
+            "lost (%) | recover (frames) | ms/frame | re-seeds |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in mine:
             recover = "-" if r["frames_to_recover"] is None else f"{r['frames_to_recover']:.1f}"
             marked = f"`{r['tracker']}`" + (" (sees the truth)" if r["tracker"] in SEES_TRUTH else "")
             lines.append(
                 f"| {marked} | {_cell(r, 'angle_error_deg', 2)} | {_cell(r, 'angle_rms_deg', 2)} | "
-                f"{_cell(r, 'mpjpe_mm', 0)} | {_cell(r, 'marker_error_pct_height', 2)} | {r['lost_pct']:.1f} | "
+                f"{_cell(r, 'mpjpe_mm', 0)} | {_cell(r, 'mpjpe_mirror_mm', 0)} | "
+                f"{_cell(r, 'marker_error_pct_height', 2)} | {r['lost_pct']:.1f} | "
                 f"{recover} | {r['ms_per_frame']:.1f} | {r['reseeded_frames']} |"
             )
         lines.append("")
@@ -300,6 +303,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--views", type=int, default=4, help="test viewpoints, a ring (default 4)")
     parser.add_argument("--train-views", type=int, default=16, help="training viewpoints, a ring (default 16)")
     parser.add_argument("--trackers", nargs="+", default=list(TRACKER_NAMES), help="which (default: all)")
+    defaults = KitSettings()
+    parser.add_argument("--maps", type=int, default=defaults.maps, help=f"SMA maps (default {defaults.maps})")
+    parser.add_argument("--hidden", type=int, default=defaults.hidden, help=f"hidden units ({defaults.hidden})")
+    parser.add_argument(
+        "--components", type=int, default=defaults.components, help=f"pose PCA components ({defaults.components})"
+    )
+    parser.add_argument("--max-iter", type=int, default=defaults.max_iter, help=f"EM iterations ({defaults.max_iter})")
     parser.add_argument("--seeds", type=int, default=2, help="seeds per episode (default 2)")
     parser.add_argument("--corruption", default=None, help="mild, moderate, severe or a level in [0, 1]")
     parser.add_argument("--particles", type=int, default=500, help="particles per filter (default 500)")
@@ -311,8 +321,11 @@ def main(argv: list[str] | None = None) -> dict:
     unknown = sorted(set(args.trackers) - set(TRACKER_NAMES))
     if unknown:
         parser.error(f"unknown trackers {unknown}; expected names among {list(TRACKER_NAMES)}")
-    if args.views < 1 or args.seeds < 1 or args.particles < 2 or args.workers < 1:
-        parser.error("--views, --seeds and --workers must be at least 1, --particles at least 2")
+    if min(args.views, args.train_views, args.seeds, args.workers, args.maps, args.hidden, args.max_iter) < 1:
+        parser.error("--views, --train-views, --seeds, --workers, --maps, --hidden and --max-iter must be at least 1")
+    if args.particles < 2 or args.components < 1:
+        parser.error(f"expected --particles of at least 2 and --components of at least 1, got {args.particles} "
+                     f"and {args.components}")  # fmt: skip
     corruption = args.corruption
     if corruption is not None:
         try:
@@ -320,7 +333,9 @@ def main(argv: list[str] | None = None) -> dict:
         except ValueError:
             pass
     start = time.perf_counter()
-    settings = KitSettings(views=args.train_views)
+    settings = KitSettings(
+        views=args.train_views, maps=args.maps, hidden=args.hidden, components=args.components, max_iter=args.max_iter
+    )
     kit, kit_folder = load_or_train_kit(args.train_clips, settings, cache_dir=args.cache_dir)
     print(f"trackers' training: {kit.summary} (cached in {kit_folder})")
     env_options = {"clips": args.clips, "viewpoints": args.views, "corruption": corruption}
@@ -372,7 +387,18 @@ def main(argv: list[str] | None = None) -> dict:
         "out": str(out),
         "seconds": round(time.perf_counter() - start, 1),
         "rows": [
-            {k: r[k] for k in ("tracker", "clip", "angle_error_deg", "mpjpe_mm", "lost_pct", "ms_per_frame")}
+            {
+                k: r[k]
+                for k in (
+                    "tracker",
+                    "clip",
+                    "angle_error_deg",
+                    "mpjpe_mm",
+                    "mpjpe_mirror_mm",
+                    "lost_pct",
+                    "ms_per_frame",
+                )
+            }
             for r in rows
         ],
     }

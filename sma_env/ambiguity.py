@@ -1,0 +1,130 @@
+"""How far apart are two bodies a silhouette cannot tell apart? The depth-mirror floor.
+
+    python -m sma_env.ambiguity                                   # the built-in walk, 8 views
+    python -m sma_env.ambiguity ../shared/mocap/cmu_07_01_walk.bvh ../shared/mocap/cmu_16_36_run_jog.bvh
+
+Reflect the body in depth, through the plane through its root normal to the camera's viewing
+axis, and swap left for right: this is the body seen from the other side (a walker seen from the
+front, or from behind stepping with the other leg). Through an orthographic camera its
+silhouette is the true one exactly; through this env's perspective camera nearly so. For every
+frame of every clip from every viewpoint this measures:
+
+- ``iou``: the overlap of the mirrored body's silhouette with the true one (both drawn by the
+  fast renderer); beside it, as a yardstick, ``next_frame_iou``, the overlap of the true
+  silhouette with the next frame's (the same viewpoint, one frame of motion later);
+- ``mirror_mpjpe_mm``: the MPJPE between the true joints and the mirror's
+  (``sma_env.metrics.depth_mirror``).
+
+An estimator that cannot tell the two bodies apart is, by the triangle inequality, at least half
+that distance from one of them: if the data hold each body's mirror as often as the body
+itself (a mirrored walk is a walk, and the viewpoints ring the body), its expected MPJPE is at
+least half the mean ``mirror_mpjpe_mm`` (``mpjpe_floor_mm``). ``mirror_lost_pct`` counts the
+frames whose mirror is more than 150 mm (the trackers' lost threshold) from the truth: an
+estimate that takes the mirror there is lost, however well it fits the silhouette.
+The last line printed is the JSON summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from sma_env import metrics
+from sma_env.env import SilhouettePoseEnv, resolve_clips
+from sma_env.fast_render import FastSilhouetteRenderer, rasterise_capsules
+
+LOST_MPJPE_MM = 150.0
+
+
+def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict[str, np.ndarray]:
+    """Every frame of one clip from one viewpoint, drawn as it is and mirrored in depth.
+
+    Returns:
+        ``true`` and ``mirrored`` (T, H, W) uint8 silhouettes, and ``mirror_mpjpe_mm`` (T,).
+    """
+    renderer = FastSilhouetteRenderer(env.body, *env.image_size)
+    geometry = env.frame_geometry(clip, view)
+    ends = renderer.capsules(geometry["root"], geometry["local"])  # (T, K, 2, 3), world
+    positions = np.stack([c.position for c in geometry["cameras"]])
+    rotations = np.stack([c.rotation for c in geometry["cameras"]])
+    # Into each camera's frame (right, up, backward), where depth is -z.
+    local = np.einsum("tkei,tij->tkej", ends - positions[:, None, None], rotations)
+    root = np.einsum("ti,tij->tj", geometry["root"] - positions, rotations)
+    mirrored = local.copy()
+    mirrored[..., 2] = 2.0 * root[:, None, None, 2] - local[..., 2]
+    focal = geometry["cameras"][0].focal
+    height, width = env.image_size
+    truth = geometry["joints_3d"]
+    mirror_joints = metrics.depth_mirror(truth, rotations[:, :, 2], env.marker_partners)
+    return {
+        "true": rasterise_capsules(local, renderer.radii, height, width, focal),
+        "mirrored": rasterise_capsules(mirrored, renderer.radii, height, width, focal),
+        "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth),
+    }
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) intersection over union of two (n, H, W) stacks of masks (1 where both are empty)."""
+    a, b = a > 0, b > 0
+    union = (a | b).sum(axis=(1, 2))
+    return np.where(union > 0, (a & b).sum(axis=(1, 2)) / np.maximum(union, 1), 1.0)
+
+
+def measure(clips: list[str], views: int, frame_rate: float) -> dict:
+    """The figures for each clip (all viewpoints pooled) and for all clips together."""
+    rows, pooled = [], {"iou": [], "next": [], "mirror_mpjpe_mm": []}
+    for clip in resolve_clips(clips, frame_rate, True):
+        env = SilhouettePoseEnv(clips=[clip], viewpoints=views, frame_rate=frame_rate, renderer="fast")  # no GL
+        figures = {key: [] for key in pooled}
+        for view in range(views):
+            frames = mirror_silhouettes(env, 0, view)
+            figures["iou"].append(iou(frames["true"], frames["mirrored"]))
+            figures["next"].append(iou(frames["true"][1:], frames["true"][:-1]))
+            figures["mirror_mpjpe_mm"].append(frames["mirror_mpjpe_mm"])
+        for key, values in figures.items():
+            pooled[key].extend(values)
+        rows.append({"clip": clip.name, **summarise(*(np.concatenate(figures[k]) for k in pooled))})
+        env.close()
+    total = summarise(*(np.concatenate(pooled[k]) for k in pooled))
+    return {"clips": rows, "all": total, "views": views, "frame_rate": frame_rate}
+
+
+def summarise(overlaps: np.ndarray, next_overlaps: np.ndarray, distances: np.ndarray) -> dict:
+    return {
+        "frames": int(len(overlaps)),
+        "mean_iou": float(overlaps.mean()),
+        "min_iou": float(overlaps.min()),
+        "mean_next_frame_iou": float(next_overlaps.mean()),
+        "mean_mirror_mpjpe_mm": float(distances.mean()),
+        "mpjpe_floor_mm": float(distances.mean() / 2),
+        "mirror_lost_pct": float(100 * np.mean(distances > LOST_MPJPE_MM)),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m sma_env.ambiguity", description=__doc__.split("\n")[0])
+    parser.add_argument("clips", nargs="*", default=["walk"], help="built-in names, .bvh files or folders (walk)")
+    parser.add_argument("--views", type=int, default=8, help="viewpoints on the ring (default 8)")
+    parser.add_argument("--frame-rate", type=float, default=30.0, help="clips' frame rate (default 30)")
+    args = parser.parse_args(argv)
+    if args.views < 1:
+        parser.error(f"expected --views to be a positive count, got {args.views}")
+    start = time.perf_counter()
+    result = measure(args.clips, args.views, args.frame_rate)
+    result["seconds"] = round(time.perf_counter() - start, 1)
+    print("clip | frames | mirror IoU: mean | min | next frame's IoU | mirror MPJPE (mm) | MPJPE floor | mirror lost")
+    for row in [*result["clips"], {"clip": "all", **result["all"]}]:
+        print(
+            f"{row['clip']} | {row['frames']} | {row['mean_iou']:.4f} | {row['min_iou']:.4f} | "
+            f"{row['mean_next_frame_iou']:.4f} | {row['mean_mirror_mpjpe_mm']:.0f} | {row['mpjpe_floor_mm']:.0f} | "
+            f"{row['mirror_lost_pct']:.1f} %"
+        )
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()

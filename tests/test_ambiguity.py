@@ -1,0 +1,98 @@
+"""The depth mirror: the body a silhouette can hardly tell from the true one, and the scores up to it."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import DAZ_WALK, needs_mocap
+
+from sma_env import metrics
+from sma_env.ambiguity import iou, main, mirror_silhouettes
+from sma_env.env import SilhouettePoseEnv
+from sma_env.skeleton import LANDMARKS, mirror_partners
+
+
+def test_mirror_partners_pair_every_sided_landmark():
+    partners = mirror_partners(LANDMARKS)
+    np.testing.assert_array_equal(partners[partners], np.arange(len(LANDMARKS)))  # an involution
+    for name, partner in zip(LANDMARKS, partners):
+        other = LANDMARKS[partner]
+        if name.startswith("left_"):
+            assert other == "right_" + name[5:]
+        elif not name.startswith("right_"):
+            assert other == name  # pelvis, neck, head
+
+
+@needs_mocap
+def test_mirror_partners_on_cmu_names():
+    from sma_env import load_bvh
+
+    names = load_bvh(DAZ_WALK).skeleton.names
+    partners = mirror_partners(names)
+    pairs = {names[i]: names[p] for i, p in enumerate(partners) if p != i}
+    assert pairs["lThigh"] == "rThigh" and pairs["rShldr"] == "lShldr" and pairs["leftEye"] == "rightEye"
+    assert pairs["lPinky2"] == "rPinky2" and "hip" not in pairs and "chest" not in pairs
+
+
+def test_depth_mirror_is_an_involution_that_keeps_the_image_plane():
+    rng = np.random.default_rng(0)
+    joints = rng.normal(size=(4, 15, 3))
+    axis = rng.normal(size=(4, 3))
+    partners = mirror_partners(LANDMARKS)
+    mirrored = metrics.depth_mirror(joints, axis, partners)
+    np.testing.assert_allclose(metrics.depth_mirror(mirrored, axis, partners), joints, atol=1e-12)
+    unit = axis / np.linalg.norm(axis, axis=1, keepdims=True)
+    depth = np.einsum("nkj,nj->nk", joints, unit)
+    np.testing.assert_allclose(np.einsum("nkj,nj->nk", mirrored, unit), -depth[:, partners], atol=1e-12)
+    # Across the viewing axis (the image plane) nothing moves but the names.
+    flat = joints - depth[..., None] * unit[:, None]
+    flat_mirrored = mirrored + depth[:, partners, None] * unit[:, None]
+    np.testing.assert_allclose(flat_mirrored, flat[:, partners], atol=1e-12)
+
+
+@pytest.mark.parametrize("axis", [np.zeros(3), np.array([np.nan, 0, 1]), np.ones(2)])
+def test_depth_mirror_rejects_a_bad_axis(axis):
+    with pytest.raises(ValueError, match="viewing axis"):
+        metrics.depth_mirror(np.zeros((15, 3)), axis, mirror_partners(LANDMARKS))
+
+
+def test_the_mirror_draws_the_same_silhouette_through_a_distant_camera():
+    """Orthographic in the limit: a camera 100 m away (with the field of view narrowed to keep
+    the body's size) sees the mirror's silhouette as the truth's; the env's own 4.3 m camera
+    sees it about as close as the next frame's."""
+    far = SilhouettePoseEnv(clips=["walk"], viewpoints=8, renderer="fast", camera={"distance": 100.0, "fovy": 1.32})
+    near = SilhouettePoseEnv(clips=["walk"], viewpoints=8, renderer="fast")
+    for view in (1, 2, 5):
+        distant = mirror_silhouettes(far, 0, view)
+        assert iou(distant["true"], distant["mirrored"]).mean() > 0.985
+        close = mirror_silhouettes(near, 0, view)
+        np.testing.assert_array_equal(close["true"], near.render_frames(0, view)["silhouettes"])
+        overlap = iou(close["true"], close["mirrored"])
+        assert 0.75 < overlap.mean() < 0.98
+        assert close["mirror_mpjpe_mm"].mean() > 100  # near the truth only where the limbs line up
+
+
+def test_score_up_to_the_mirror_is_the_nearer_of_truth_and_mirror():
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=8, renderer="fast")
+    rng = np.random.default_rng(1)
+    for view in range(0, 8, 3):
+        _, info = env.reset(seed=view, options={"view": view})
+        truth = info["pose"]
+        for estimate in (truth, -truth * [1, 1, *np.ones(len(truth) - 2)], truth + rng.normal(0, 0.3, truth.shape)):
+            estimate = estimate.copy()
+            estimate[:2] = estimate[:2] / np.linalg.norm(estimate[:2])
+            scores = env.score(estimate, 0)
+            joints = env.pose_joints(estimate[None], info["camera"]["bearing_deg"])[0]
+            mirrored = metrics.depth_mirror(info["joints_3d"], info["camera"]["rotation"][:, 2], env.marker_partners)
+            expected = min(metrics.mpjpe_mm(joints, info["joints_3d"]), metrics.mpjpe_mm(joints, mirrored))
+            assert scores["mpjpe_mirror_mm"] == pytest.approx(expected, abs=1e-9)
+            assert scores["mpjpe_mirror_mm"] <= scores["mpjpe_mm"]
+        assert env.score(truth, 0)["mpjpe_mirror_mm"] == 0.0
+
+
+def test_ambiguity_command_ends_with_its_json_figures(capsys):
+    result = main(["walk", "--views", "4"])
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["all"]["frames"] == result["all"]["frames"] > 0
+    assert last["all"]["mpjpe_floor_mm"] == pytest.approx(last["all"]["mean_mirror_mpjpe_mm"] / 2)
+    assert 0 < last["all"]["mean_iou"] < 1
