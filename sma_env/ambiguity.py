@@ -59,11 +59,15 @@ def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> di
     height, width = env.image_size
     truth = geometry["joints_3d"]
     mirror_joints = metrics.depth_mirror(truth, rotations[:, :, 2], env.marker_partners)
-    return {
-        "true": rasterise_capsules(local, renderer.radii, height, width, focal),
-        "mirrored": rasterise_capsules(mirrored, renderer.radii, height, width, focal),
-        "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth),
-    }
+
+    def draw(ends: np.ndarray) -> np.ndarray:  # in the renderer's chunks, to bound the memory
+        chunks = range(0, len(ends), renderer.chunk_size)
+        out = [
+            rasterise_capsules(ends[i : i + renderer.chunk_size], renderer.radii, height, width, focal) for i in chunks
+        ]
+        return np.concatenate(out) if out else np.zeros((0, height, width), dtype=np.uint8)
+
+    return {"true": draw(local), "mirrored": draw(mirrored), "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth)}
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
