@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sma_env.skeleton import Skeleton
+from sma_env.skeleton import Skeleton, mirror_partners
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -122,6 +122,38 @@ class PoseCodec:
         heading = np.arctan2(poses[:, 1], poses[:, 0]) + np.asarray(bearing, dtype=np.float64)
         mats[:, 0] = rotation_about_y(heading) @ mats[:, 0]
         return mats
+
+    def depth_mirror(self, poses: np.ndarray, elevation_deg: float = 0.0) -> np.ndarray:
+        """The pose whose body is ``poses``' body reflected in depth, front for back, as the camera
+        sees it (``sma_env.metrics.depth_mirror`` of its joints, for a skeleton whose left and
+        right sides match), at a camera ``elevation_deg`` above the body's horizon.
+
+        The reflection through the plane normal to the viewing axis, composed with the body's own
+        left-right mirror (X in BVH's rest frame), is a rotation of the root; every other joint's
+        rotation is mirrored (R -> S R S, S = diag(-1, 1, 1)) and moves to its other-side twin.
+
+        Args:
+            poses: (T, D) or (D,) pose vectors.
+
+        Returns:
+            (T, D) float64 pose vectors.
+        """
+        poses = self.validate(poses)
+        local = self.decode(poses, np.zeros(len(poses)), checked=True)  # the camera at bearing 0
+        elevation = np.radians(elevation_deg)
+        axis = np.array([0.0, np.sin(elevation), np.cos(elevation)])  # towards that camera, BVH's frame
+        reflection = np.eye(3) - 2.0 * np.outer(axis, axis)
+        sides = np.diag([-1.0, 1.0, 1.0])
+        mirrored = sides @ local[:, mirror_partners(self.skeleton.names)] @ sides
+        mirrored[:, 0] = reflection @ local[:, 0] @ sides
+        rotations = np.stack(
+            [
+                Rotation.from_matrix(mirrored[:, j]).as_euler(order, degrees=True)
+                for j, order in enumerate(self.skeleton.rotation_orders)
+            ],
+            axis=1,
+        )
+        return self.encode(rotations, np.zeros(len(poses)))
 
     def angles(self, poses: np.ndarray) -> np.ndarray:
         """(T, 1 + 3 J) angles in radians: the heading, then every joint's three angles."""

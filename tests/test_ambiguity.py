@@ -96,3 +96,38 @@ def test_ambiguity_command_ends_with_its_json_figures(capsys):
     assert last["all"]["frames"] == result["all"]["frames"] > 0
     assert last["all"]["mpjpe_floor_mm"] == pytest.approx(last["all"]["mean_mirror_mpjpe_mm"] / 2)
     assert 0 < last["all"]["mean_iou"] < 1
+
+
+@pytest.mark.parametrize("elevation", [0.0, 30.0])
+def test_pose_mirror_moves_the_joints_as_the_depth_mirror_does(elevation):
+    """PoseCodec.depth_mirror, in joint angles, puts every joint where metrics.depth_mirror (in
+    positions) does: exactly on the built-in body, whose sides match."""
+    env = SilhouettePoseEnv(clips=["walk", "kick"], viewpoints=[(a, elevation) for a in (0.0, 100.0, 225.0)])
+    for clip in (0, 1):
+        for view, viewpoint in enumerate(env.viewpoints):
+            geometry = env.frame_geometry(clip, view)
+            mirrored = env.codec.depth_mirror(geometry["poses"], elevation)
+            expected = metrics.depth_mirror(geometry["joints_3d"], viewpoint.direction(), env.marker_partners)
+            np.testing.assert_allclose(env.pose_joints(mirrored, viewpoint.azimuth), expected, atol=1e-9)
+            twice = env.codec.depth_mirror(mirrored, elevation)
+            np.testing.assert_allclose(env.pose_joints(twice, viewpoint.azimuth), geometry["joints_3d"], atol=1e-9)
+    env.close()
+
+
+@needs_mocap
+def test_pose_mirror_on_a_cmu_skeleton_is_within_its_asymmetry():
+    env = SilhouettePoseEnv(clips=[str(DAZ_WALK)], viewpoints=4)
+    geometry = env.frame_geometry(0, 1)
+    mirrored = env.codec.depth_mirror(geometry["poses"])
+    expected = metrics.depth_mirror(geometry["joints_3d"], env.viewpoints[1].direction(), env.marker_partners)
+    error = metrics.mpjpe_mm(env.pose_joints(mirrored, env.viewpoints[1].azimuth), expected)
+    assert error.max() < 2.0  # the subject's left and right bones differ by millimetres
+    env.close()
+
+
+def test_the_mirror_pose_scores_zero_up_to_the_mirror_only():
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=8, renderer="fast")
+    _, info = env.reset(seed=0, options={"view": 1, "frame": 20})
+    scores = env.score(env.codec.depth_mirror(info["pose"])[0], 20)
+    assert scores["mpjpe_mirror_mm"] < 1e-6 and scores["mpjpe_mm"] > 100
+    env.close()
