@@ -11,7 +11,8 @@ from trackers import check_tracker
 from trackers.base import Estimate
 from trackers.condensation import ParticleFilter, circular_mean
 from trackers.likelihoods import FeatureLikelihood, SilhouetteLikelihood
-from trackers.registry import TRACKER_NAMES, make_tracker
+from trackers.registry import OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
+from trackers.states import state_to_pose, wrap_angle
 from trackers.training import KitSettings, load_kit, load_or_train_kit, save_kit
 
 SMALL = KitSettings(views=4, maps=4, hidden=8, components=10, max_iter=15)
@@ -36,10 +37,15 @@ def env():
 
 
 def _tracker(name, kit, env, n_particles=60, rng=0):
-    return make_tracker(name, kit, render=lambda poses: env.render_poses(poses, 0), n_particles=n_particles, rng=rng)
+    def render(poses):
+        return env.render_poses(poses, 0)
+
+    return make_tracker(
+        name, kit, render=render, n_particles=n_particles, rng=rng, mirror=env.unwrapped.codec.depth_mirror
+    )
 
 
-@pytest.mark.parametrize("name", TRACKER_NAMES, ids=TRACKER_NAMES)
+@pytest.mark.parametrize("name", TRACKER_NAMES + OPTIONAL_TRACKER_NAMES, ids=TRACKER_NAMES + OPTIONAL_TRACKER_NAMES)
 def test_check_tracker_passes_for_every_tracker(name, kit, env):
     check_tracker(_tracker(name, kit, env), env, n_steps=4)
 
@@ -313,3 +319,28 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
         assert (tmp_path / "report" / plot).stat().st_size > 1000
     with open(tmp_path / "report" / "results.csv") as handle:
         assert len(handle.readlines()) == 1 + len(names)
+
+
+def test_mirrored_hypotheses_hold_both_sides(kit, env):
+    """sma_condensation_mirrors chooses among the SMA's outputs and their depth mirrors."""
+    tracker = _tracker("sma_condensation_mirrors", kit, env)
+    observation, _ = env.reset(seed=0, options={"view": 1})
+    features = kit.front_end.features(observation)
+    means, log_weights = tracker._hypotheses(features)
+    posterior = kit.front_end.posterior(features)
+    k = len(posterior.means)
+    assert means.shape == (2 * k, posterior.means.shape[1])
+    np.testing.assert_allclose(np.exp(log_weights).sum(), 1.0)
+    mirrored = env.unwrapped.codec.depth_mirror(state_to_pose(posterior.means))
+    np.testing.assert_allclose(wrap_angle(state_to_pose(means[k:]) - mirrored), 0.0, atol=1e-9)
+    with pytest.raises(ValueError, match="mirror=env.codec.depth_mirror"):
+        make_tracker("sma_condensation_mirrors", kit, render=lambda poses: env.render_poses(poses, 0))
+
+
+def test_mirror_command_figures(kit):
+    from trackers.mirror import measure_clip
+
+    row = measure_clip(kit, "walk", 2)
+    assert row["frames"] > 100 and row["truth_beats_mirror_pct"] > 90  # the perspective cue is there
+    assert row["nearer_mm"] <= min(row["mean_output_mm"], row["chosen_mm"])
+    assert all(np.isfinite(v) for k, v in row.items() if k.endswith("_mm"))

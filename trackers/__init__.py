@@ -12,12 +12,14 @@ How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
 - ``condensation.ParticleFilter``: one filter loop for any dynamics and likelihood; the SMA as
   importance function (ICondensation, or fused with the dynamics) and for re-seeding.
   ``rbpf.SwitchingKalmanFilter`` (the flagship ``sma_condensation``): particles over which SMA
-  hypothesis to trust, each with an exact Kalman filter of the dynamics. ``baselines``: per-frame
+  hypothesis to trust, each with an exact Kalman filter of the dynamics (optionally with each
+  hypothesis' depth mirror as well). ``baselines``: per-frame
   SMA, temporal culling, a Kalman filter, the regressive tracker, dynamics alone.
 - ``base``: the ``Estimate`` and the tracker interface (``reset``, ``step``, ``act``);
   ``check.check_tracker`` checks any tracker against it. ``registry`` builds trackers by name from a
   ``training.TrackerKit`` (everything learned from training clips, cached); ``compare`` is the
-  command that runs them all on the same episodes and writes the report.
+  command that runs them all on the same episodes and writes the report; ``mirror`` measures whether
+  a silhouette's overlap tells the SMA's estimates from their depth mirrors.
 """
 
 from trackers.base import Estimate, Tracker, TrackerBase
@@ -25,11 +27,12 @@ from trackers.check import check_tracker
 from trackers.condensation import ParticleFilter
 from trackers.dynamics import ConstantVelocityDynamics, Dynamics, SecondOrderDynamics
 from trackers.rbpf import SwitchingKalmanFilter
-from trackers.registry import TRACKER_NAMES, make_tracker
+from trackers.registry import OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
 
 __all__ = [
+    "OPTIONAL_TRACKER_NAMES",
     "RESAMPLERS",
     "TRACKER_NAMES",
     "ConstantVelocityDynamics",

@@ -30,14 +30,14 @@ from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
 from sma_env.env import SilhouettePoseEnv
-from trackers.registry import DESCRIPTIONS, TRACKER_NAMES, make_tracker
+from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
 LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
 METRICS = ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "mpjpe_mirror_mm", "marker_error_pct_height")
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
-RENDERED = {"sma_condensation_silhouette", "sma_condensation_fused"}
+RENDERED = {"sma_condensation_silhouette", "sma_condensation_mirrors", "sma_condensation_fused"}
 SEES_TRUTH = {"dynamics_only"}  # starts from the true first pose: a reference line, not a contestant
 
 # -- one episode, in a worker --------------------------------------------------------------------
@@ -83,14 +83,17 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
 
     results = {"clip": env.clips[clip].name, "view": view, "seed": seed, "features_ms": features_ms, "trackers": {}}
     for name in _worker["names"]:
-        render = None
+        render, mirror = None, None
         if name in RENDERED:
             render_env = _worker["render_env"]
 
             def render(poses, render_env=render_env):
                 return render_env.render_poses(poses, view)
 
-        tracker = make_tracker(name, kit, render=render, n_particles=_worker["n_particles"], rng=seed)
+            def mirror(poses, render_env=render_env):
+                return render_env.codec.depth_mirror(poses, render_env.viewpoints[view].elevation)
+
+        tracker = make_tracker(name, kit, render=render, n_particles=_worker["n_particles"], rng=seed, mirror=mirror)
         estimates, seconds = [], []
         for t, observation in enumerate(observations):
             kit.front_end.features(observation)  # cached: features are timed once, above
@@ -302,7 +305,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--clips", nargs="+", default=DEFAULT_TEST, help="test clips (default: the built-in walk)")
     parser.add_argument("--views", type=int, default=4, help="test viewpoints, a ring (default 4)")
     parser.add_argument("--train-views", type=int, default=16, help="training viewpoints, a ring (default 16)")
-    parser.add_argument("--trackers", nargs="+", default=list(TRACKER_NAMES), help="which (default: all)")
+    parser.add_argument(
+        "--trackers",
+        nargs="+",
+        default=list(TRACKER_NAMES),
+        help=f"which (default: all but the optional {', '.join(OPTIONAL_TRACKER_NAMES)})",
+    )
     defaults = KitSettings()
     parser.add_argument("--maps", type=int, default=defaults.maps, help=f"SMA maps (default {defaults.maps})")
     parser.add_argument("--hidden", type=int, default=defaults.hidden, help=f"hidden units ({defaults.hidden})")
@@ -318,9 +326,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--cache-dir", default=None, help="cache folder (default: sma_env's)")
     parser.add_argument("--out", default="report", help="report folder (default report/)")
     args = parser.parse_args(argv)
-    unknown = sorted(set(args.trackers) - set(TRACKER_NAMES))
+    known = TRACKER_NAMES + OPTIONAL_TRACKER_NAMES
+    unknown = sorted(set(args.trackers) - set(known))
     if unknown:
-        parser.error(f"unknown trackers {unknown}; expected names among {list(TRACKER_NAMES)}")
+        parser.error(f"unknown trackers {unknown}; expected names among {list(known)}")
     if min(args.views, args.train_views, args.seeds, args.workers, args.maps, args.hidden, args.max_iter) < 1:
         parser.error("--views, --train-views, --seeds, --workers, --maps, --hidden and --max-iter must be at least 1")
     if args.particles < 2 or args.components < 1:

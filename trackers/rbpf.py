@@ -24,7 +24,7 @@ import numpy as np
 from trackers.base import Estimate, TrackerBase
 from trackers.condensation import check_particle_settings, finite_log_weights, particle_estimate
 from trackers.resampling import RESAMPLERS, normalise_log_weights
-from trackers.states import wrap_angle
+from trackers.states import pose_to_state, state_to_pose, wrap_angle
 
 
 class SwitchingKalmanFilter(TrackerBase):
@@ -48,13 +48,14 @@ class SwitchingKalmanFilter(TrackerBase):
         resample_threshold: float = 0.5,
         resampler: str = "systematic",
         name: str = "sma_switching_kalman",
+        mirror=None,
         rng=None,
     ) -> None:
         super().__init__(rng)
         check_particle_settings(n_particles, resample_threshold, resampler)
         self.front_end, self.dynamics, self.likelihood = front_end, dynamics, likelihood
         self.n_particles, self.resample_threshold, self.resampler = int(n_particles), resample_threshold, resampler
-        self.name = name
+        self.name, self.mirror = name, mirror
         linear = dynamics.to_linear()
         self._F, self._offset, self._Q = linear.F, linear.offset, linear.Q
         self._d = len(self._F) // 2
@@ -65,8 +66,8 @@ class SwitchingKalmanFilter(TrackerBase):
         d, n = self._d, self.n_particles
         features = self.front_end.features(observation)
         observed = features is not None and (self.likelihood is None or self.likelihood.observe(observation, features))
-        posterior = self.front_end.posterior(features if features is not None else self.front_end.mean_features_)
-        start = posterior.means[self.rng.choice(len(posterior.means), size=n, p=np.exp(posterior.log_weights))]
+        means, log_weights = self._hypotheses(features if features is not None else self.front_end.mean_features_)
+        start = means[self.rng.choice(len(means), size=n, p=np.exp(log_weights))]
         self.means = np.hstack([start, start])  # zero velocity
         # x_t and x_{t-1} start equal, each uncertain by S
         self.covariance = np.block([[self._S, self._S], [self._S, self._S]]) + 1e-9 * np.eye(2 * d)
@@ -85,13 +86,13 @@ class SwitchingKalmanFilter(TrackerBase):
         observed = features is not None and (self.likelihood is None or self.likelihood.observe(observation, features))
         if not observed:
             return self._finish(None, observed=False)
-        posterior = self.front_end.posterior(features)
+        means, log_weights = self._hypotheses(features)
         innovation = self.covariance[:d, :d] + self._S  # H P H^T + S
         cholesky = np.linalg.cholesky(innovation)
         whitener = np.linalg.inv(cholesky)
-        residuals = wrap_angle(posterior.means[None, :, :] - self.means[:, None, :d])  # (n, K, d)
+        residuals = wrap_angle(means[None, :, :] - self.means[:, None, :d])  # (n, K, d)
         whitened = residuals @ whitener.T
-        log_joint = posterior.log_weights[None, :] - 0.5 * np.sum(whitened**2, axis=2)
+        log_joint = log_weights[None, :] - 0.5 * np.sum(whitened**2, axis=2)
         log_joint -= np.sum(np.log(np.diag(cholesky))) + 0.5 * d * np.log(2 * np.pi)
         log_predictive = np.logaddexp.reduce(log_joint, axis=1)
         probabilities = np.exp(log_joint - log_predictive[:, None])
@@ -107,6 +108,15 @@ class SwitchingKalmanFilter(TrackerBase):
             log_likelihood = log_likelihood + self.likelihood.log_likelihood(self.means[:, :d])
         self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
         return self._finish(log_likelihood, observed=True)
+
+    def _hypotheses(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The SMA posterior's (K, d) means and (K,) log-weights, with their mirrors if asked."""
+        posterior = self.front_end.posterior(features)
+        if self.mirror is None:
+            return posterior.means, posterior.log_weights
+        mirrored = pose_to_state(self.mirror(state_to_pose(posterior.means)))
+        log_weights = np.concatenate([posterior.log_weights, posterior.log_weights]) - np.log(2.0)
+        return np.vstack([posterior.means, mirrored]), log_weights
 
     def _wrapped(self, means: np.ndarray) -> np.ndarray:
         """x_t wrapped to (-pi, pi] and x_{t-1} moved with it (their difference is the velocity)."""

@@ -1,7 +1,8 @@
 """The trackers by name, built from a trained ``TrackerKit``.
 
-``make_tracker(name, kit, render=None, n_particles=500, rng=None)``; ``TRACKER_NAMES`` lists them
-in the order reports show them. ``render`` ((n, D) poses -> (n, H, W) silhouettes, such as a
+``make_tracker(name, kit, render=None, n_particles=500, rng=None, mirror=None)``; ``TRACKER_NAMES``
+lists the trackers a comparison runs by default, in the order reports show them, and
+``OPTIONAL_TRACKER_NAMES`` the ones it runs when named. ``render`` ((n, D) poses -> (n, H, W) silhouettes, such as a
 ``SilhouettePoseEnv(renderer="fast").render_poses``) is needed only by the silhouette likelihood.
 """
 
@@ -37,10 +38,16 @@ TRACKER_NAMES = (
     "dynamics_only",
 )
 
+# Built and measured, but not run by default: on the held-out CMU walk it tracks worse than
+# sma_condensation_silhouette (docs/trackers.md). Name it in --trackers to run it.
+OPTIONAL_TRACKER_NAMES = ("sma_condensation_mirrors",)
+
 DESCRIPTIONS = {
     "sma_condensation": "Rao-Blackwellised Condensation: particles choose among the SMA's hypotheses, each carries a "
     "Kalman filter with the AR(2) dynamics (trackers.rbpf)",
     "sma_condensation_silhouette": "the same, each particle also weighed by its rendered silhouette's overlap",
+    "sma_condensation_mirrors": "sma_condensation_silhouette whose hypotheses include each SMA output's depth mirror "
+    "(front for back, left for right), left to the dynamics and the silhouette overlap to tell apart",
     "sma_condensation_fused": "Condensation over poses: each particle drawn from its AR(2) prediction fused with the "
     "SMA's posterior (the locally optimal proposal), weighed by silhouette overlap, re-seeded when lost",
     "sma_icondensation": "ICondensation: a fraction alpha = 0.1 of particles from the SMA's posterior, the rest from "
@@ -58,9 +65,16 @@ DESCRIPTIONS = {
 
 
 def make_tracker(
-    name: str, kit, render: Callable[[np.ndarray], np.ndarray] | None = None, n_particles: int = 500, rng=None
+    name: str,
+    kit,
+    render: Callable[[np.ndarray], np.ndarray] | None = None,
+    n_particles: int = 500,
+    rng=None,
+    mirror: Callable[[np.ndarray], np.ndarray] | None = None,
 ):
-    """A fresh tracker ``name`` (one of ``TRACKER_NAMES``) from ``kit``."""
+    """A fresh tracker ``name`` (one of ``TRACKER_NAMES`` or ``OPTIONAL_TRACKER_NAMES``) from ``kit``.
+    ``mirror`` ((n, D) poses -> their depth mirrors, ``env.codec.depth_mirror``) is needed only by
+    ``sma_condensation_mirrors``."""
     front_end, dynamics = kit.front_end, kit.dynamics
 
     def particle_filter(likelihood, **options):
@@ -73,6 +87,16 @@ def make_tracker(
             raise ValueError("sma_condensation_silhouette renders particles: pass render=env.render_poses")
         likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
         return SwitchingKalmanFilter(front_end, dynamics, likelihood, n_particles=n_particles, name=name, rng=rng)
+    if name == "sma_condensation_mirrors":
+        if render is None or mirror is None:
+            raise ValueError(
+                "sma_condensation_mirrors renders particles and mirrors hypotheses: pass render=env.render_poses "
+                "and mirror=env.codec.depth_mirror"
+            )
+        likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
+        return SwitchingKalmanFilter(
+            front_end, dynamics, likelihood, n_particles=n_particles, name=name, mirror=mirror, rng=rng
+        )
     if name == "sma_condensation_fused":
         if render is None:
             raise ValueError("sma_condensation_fused renders particles: pass render=env.render_poses")
@@ -99,4 +123,4 @@ def make_tracker(
         return TemporalCulling(front_end, rng=rng)
     if name == "dynamics_only":
         return DynamicsOnly(front_end, dynamics, rng=rng)
-    raise ValueError(f"expected a tracker name among {TRACKER_NAMES}, got {name!r}")
+    raise ValueError(f"expected a tracker name among {TRACKER_NAMES + OPTIONAL_TRACKER_NAMES}, got {name!r}")
