@@ -14,8 +14,10 @@ error (eq. 6, degrees), MPJPE (mm), MPJPE up to the depth mirror (against the ne
 and its front-for-back mirror, see ``sma_env.ambiguity``) and the 2D marker error (% of body
 height) of each, with training times. The MLPs (SMA, first system, single MLP) share one weight
 decay. Last comes a diagnosis, not a method: "SMA best of M (oracle)", the map output nearest the
-truth at each input, what a perfect choice among the hypotheses would score. The last line is a
-JSON object with every figure.
+truth at each input, what a perfect choice among the hypotheses would score; and, once per
+protocol, what training poses can score at best with no features at all (each test pose's
+nearest training pose in joint angles, and the training mean pose, both given the true heading).
+The last line is a JSON object with every figure.
 """
 
 from __future__ import annotations
@@ -156,6 +158,30 @@ def run_features(
     return {"results": results, "fit_seconds": seconds, "feature_seconds": round(feature_seconds, 1)}
 
 
+def pose_space_floors(env: SilhouettePoseEnv, train: PoseDataset, test: PoseDataset) -> dict[str, dict]:
+    """What poses from the training set can score at best, whatever the features: each test
+    pose's nearest training pose in joint angles (chord distance over the scored angles), and
+    the training set's mean pose, both given the true heading. Diagnoses, not methods."""
+    mask = env.codec.scored_angles[1:]  # the joints' scored angles; the heading is taken from the truth
+
+    def embedded(poses):
+        angles = env.codec.angles(poses)[:, 1:][:, mask]
+        return np.hstack([np.cos(angles), np.sin(angles)])
+
+    def with_true_heading(poses):
+        poses = np.array(poses, dtype=np.float64)
+        poses[:, :2] = test.poses[:, :2]
+        return poses
+
+    nearest = train.poses[cKDTree(embedded(train.poses)).query(embedded(test.poses))[1]]
+    angles = env.codec.angles(train.poses)[:, 1:]
+    mean = np.concatenate([[1.0, 0.0], np.arctan2(np.sin(angles).mean(0), np.cos(angles).mean(0))])
+    return {
+        "nearest training pose, true heading": evaluate(env, with_true_heading(nearest), test),
+        "training mean pose, true heading": evaluate(env, with_true_heading(np.tile(mean, (len(test), 1))), test),
+    }
+
+
 def _rendered_feedback(env: SilhouettePoseEnv, extract, poses, features, rng, n_fit: int = 2000) -> RenderedFeedback:
     """zeta*: render each pose, compute its features; Sigma_zeta from n_fit training pairs."""
     chosen = np.sort(rng.choice(len(poses), size=min(n_fit, len(poses)), replace=False))
@@ -209,6 +235,10 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"{name:<26}{figures['angle_error_deg']:>12.2f}{figures['mpjpe_mm']:>12.0f}"
                   f"{figures['mpjpe_mirror_mm']:>14.0f}{figures['marker_error_pct_height']:>12.2f}")  # fmt: skip
         print("fit seconds:", report["features"][kind]["fit_seconds"])
+    report["floors"] = pose_space_floors(env, train, test)
+    print(f"\n{args.protocol}, what training poses can score at best (no features):")
+    for name, figures in report["floors"].items():
+        print(f"{name:<40}{figures['angle_error_deg']:>8.2f} deg{figures['mpjpe_mm']:>8.0f} mm")
     print(json.dumps(report))
     return report
 

@@ -226,6 +226,18 @@ def test_benchmark_scores_the_truth_as_zero(tmp_path):
     assert all(value > 0 for value in evaluate(env, wrong, data).values())
 
 
+def test_pose_space_floors_are_zero_when_the_test_poses_were_trained_on(tmp_path):
+    from sma_env import SilhouettePoseEnv
+    from sma_env.dataset import build_dataset
+    from sma_model.benchmark import pose_space_floors
+
+    data = build_dataset(["walk", "kick"], 4, max_frames_per_clip=8, cache_dir=tmp_path, progress=False)
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=1)
+    floors = pose_space_floors(env, data, data)
+    assert floors["nearest training pose, true heading"]["angle_error_deg"] == 0.0
+    assert floors["training mean pose, true heading"]["angle_error_deg"] > 1.0
+
+
 def test_kept_outputs_stay_whole_beside_the_components():
     """A low-variance output that PCA would drop (like a pose's heading pair among a hundred
     angles) is kept exactly when named in keep_outputs."""
