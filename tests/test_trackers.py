@@ -344,3 +344,15 @@ def test_mirror_command_figures(kit):
     assert row["frames"] > 100 and row["truth_beats_mirror_pct"] > 90  # the perspective cue is there
     assert row["nearer_mm"] <= min(row["mean_output_mm"], row["chosen_mm"])
     assert all(np.isfinite(v) for k, v in row.items() if k.endswith("_mm"))
+
+
+def test_bench_times_every_filter(kit):
+    from argparse import Namespace
+
+    from trackers.bench import FILTERS, _measure
+
+    figures = _measure(kit, Namespace(clip="walk", frames=4, particles=20, threads=1))
+    assert figures["frames"] == 4 and figures["threads"] == 1
+    for name in FILTERS:
+        assert figures[name]["frames_per_second"] > 0
+    assert figures["silhouette_likelihood_walk"]["ms"] > 0

@@ -9,6 +9,13 @@ emptied) plus the filter's step. The silhouette-overlap filters render every par
 env's batched renderer (``renderer="fast"``). Then the silhouette likelihood alone (render 500
 poses, score their overlap) on the built-in body and, when ../shared/mocap is there, the 43-joint
 CMU body. The last line is a JSON object with every figure.
+
+It runs on ``--threads`` BLAS, OpenMP and torch threads (default 1). The filters' matrices are
+small (130 x 130 at most), and on a 2-core machine threaded BLAS costs more than it saves:
+``--threads 2`` makes ``sma_icondensation`` about 2.8 times slower. Trackers inside a program
+of your own run at the figures here under ``threadpoolctl.threadpool_limits(1)`` (or with
+``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1`` set before Python starts); ``trackers.compare``
+sets that for its workers.
 """
 
 from __future__ import annotations
@@ -19,6 +26,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
+from threadpoolctl import threadpool_limits
 
 from sma_env.env import SilhouettePoseEnv
 from trackers.compare import DEFAULT_TRAIN
@@ -43,8 +52,23 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--frames", type=int, default=90, help="frames tracked per filter (default 90)")
     parser.add_argument("--clip", default="walk", help="test clip (default the built-in walk)")
     parser.add_argument("--cache-dir", default=None)
+    parser.add_argument("--threads", type=int, default=1, help="BLAS, OpenMP and torch threads (default 1)")
     args = parser.parse_args(argv)
+    if args.threads < 1 or args.particles < 2 or args.frames < 2:
+        parser.error("expected --threads of at least 1, and --particles and --frames of at least 2")
     kit, _ = load_or_train_kit(DEFAULT_TRAIN, KitSettings(), cache_dir=args.cache_dir)
+    torch_threads = torch.get_num_threads()
+    torch.set_num_threads(args.threads)
+    try:
+        with threadpool_limits(limits=args.threads):
+            figures = _measure(kit, args)
+    finally:
+        torch.set_num_threads(torch_threads)
+    print(json.dumps(figures))
+    return figures
+
+
+def _measure(kit, args) -> dict:
     env = SilhouettePoseEnv(clips=[args.clip], viewpoints=8)
     render_env = SilhouettePoseEnv(clips=[args.clip], viewpoints=8, renderer="fast")
     observation, info = env.reset(seed=0, options={"clip": 0, "view": 1})
@@ -54,7 +78,7 @@ def main(argv: list[str] | None = None) -> dict:
         observations.append(observation)
         if terminated:
             break
-    figures = {"particles": args.particles, "frames": len(observations)}
+    figures = {"particles": args.particles, "frames": len(observations), "threads": args.threads}
     for name in FILTERS:
         tracker = make_tracker(
             name, kit, render=lambda poses: render_env.render_poses(poses, 1), n_particles=args.particles, rng=0
@@ -75,7 +99,6 @@ def main(argv: list[str] | None = None) -> dict:
         name = Path(clip).stem
         figures[f"silhouette_likelihood_{name}"] = {"ms": round(1000 * seconds, 2), "per_second": round(1 / seconds, 1)}
         print(f"silhouette likelihood alone, {name}: {1000 * seconds:.2f} ms for {args.particles} particles")
-    print(json.dumps(figures))
     return figures
 
 
