@@ -17,6 +17,7 @@ decay. Last comes a diagnosis, not a method: "SMA best of M (oracle)", the map o
 truth at each input, what a perfect choice among the hypotheses would score; and, once per
 protocol, what training poses can score at best with no features at all (each test pose's
 nearest training pose in joint angles, and the training mean pose, both given the true heading).
+``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them.
 The last line is a JSON object with every figure.
 """
 
@@ -158,6 +159,25 @@ def run_features(
     return {"results": results, "fit_seconds": seconds, "feature_seconds": round(feature_seconds, 1)}
 
 
+def over_seeds(runs: list[dict]) -> dict:
+    """One feature type's figures over seeds: the run itself for one seed; for several, the mean
+    of every figure (``results``), its standard deviation (``results_std``), the mean fit times
+    and every seed's results (``per_seed``)."""
+    if len(runs) == 1:
+        return runs[0]
+    methods, metric_names = runs[0]["results"], next(iter(runs[0]["results"].values()))
+    values = {m: {k: [run["results"][m][k] for run in runs] for k in metric_names} for m in methods}
+    return {
+        "results": {m: {k: round(float(np.mean(v)), 3) for k, v in values[m].items()} for m in methods},
+        "results_std": {m: {k: round(float(np.std(v)), 3) for k, v in values[m].items()} for m in methods},
+        "fit_seconds": {
+            k: round(float(np.mean([run["fit_seconds"][k] for run in runs])), 1) for k in runs[0]["fit_seconds"]
+        },
+        "feature_seconds": round(float(np.mean([run["feature_seconds"] for run in runs])), 1),
+        "per_seed": [run["results"] for run in runs],
+    }
+
+
 def pose_space_floors(env: SilhouettePoseEnv, train: PoseDataset, test: PoseDataset) -> dict[str, dict]:
     """What poses from the training set can score at best, whatever the features: each test
     pose's nearest training pose in joint angles (chord distance over the scored angles), and
@@ -210,8 +230,10 @@ def main(argv: list[str] | None = None) -> dict:
         help="also choose the SMA's hypotheses by rendering them (the env's fast renderer when it has one)",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, default=1, help="repeat with seeds seed, seed + 1, ...: mean ± std")
     args = parser.parse_args(argv)
-    rng = np.random.default_rng(args.seed)
+    if args.seeds < 1:
+        parser.error(f"expected --seeds of at least 1, got {args.seeds}")
     train_clips, test_clips = protocol_clips(args.protocol)
     train = build_dataset(train_clips, 32, max_frames_per_clip=args.frames_per_clip)
     test = build_dataset(test_clips, 8)
@@ -227,12 +249,21 @@ def main(argv: list[str] | None = None) -> dict:
         return rendering_env["env"]
 
     report = {"protocol": args.protocol, "train_pairs": len(train), "test_pairs": len(test), "features": {}}
+    runs = []
+    for offset in range(args.seeds):  # each seed draws everything (codebook, every fit) from its own stream
+        rng = np.random.default_rng(args.seed + offset)
+        runs.append({kind: run_features(kind, train, test, env, rng, args, test_env) for kind in args.features})
     for kind in args.features:
-        report["features"][kind] = run_features(kind, train, test, env, rng, args, test_env)
-        print(f"\n{args.protocol}, {kind} features ({len(train)} training pairs, {len(test)} test pairs):")
-        print(f"{'method':<26}{'angle (deg)':>12}{'MPJPE (mm)':>12}{'up to mirror':>14}{'marker (%)':>12}")
+        report["features"][kind] = over_seeds([run[kind] for run in runs])
+        seeds = f", {args.seeds} seeds: mean ± std" if args.seeds > 1 else ""
+        print(f"\n{args.protocol}, {kind} features ({len(train)} training pairs, {len(test)} test pairs{seeds}):")
+        print(f"{'method':<26}{'angle (deg)':>14}{'MPJPE (mm)':>12}{'up to mirror':>14}{'marker (%)':>12}")
+        spread = report["features"][kind].get("results_std")
         for name, figures in report["features"][kind]["results"].items():
-            print(f"{name:<26}{figures['angle_error_deg']:>12.2f}{figures['mpjpe_mm']:>12.0f}"
+            angle = f"{figures['angle_error_deg']:.2f}"
+            if spread is not None:
+                angle += f" ± {spread[name]['angle_error_deg']:.2f}"
+            print(f"{name:<26}{angle:>14}{figures['mpjpe_mm']:>12.0f}"
                   f"{figures['mpjpe_mirror_mm']:>14.0f}{figures['marker_error_pct_height']:>12.2f}")  # fmt: skip
         print("fit seconds:", report["features"][kind]["fit_seconds"])
     report["floors"] = pose_space_floors(env, train, test)

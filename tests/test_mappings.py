@@ -238,6 +238,23 @@ def test_pose_space_floors_are_zero_when_the_test_poses_were_trained_on(tmp_path
     assert floors["training mean pose, true heading"]["angle_error_deg"] > 1.0
 
 
+def test_benchmark_figures_over_seeds():
+    from sma_model.benchmark import over_seeds
+
+    def run(angle, seconds):
+        return {
+            "results": {"SMA-MO": {"angle_error_deg": angle, "mpjpe_mm": 10 * angle}},
+            "fit_seconds": {"sma": seconds},
+            "feature_seconds": 1.0,
+        }
+
+    assert over_seeds([run(9.0, 3.0)]) == run(9.0, 3.0)
+    summary = over_seeds([run(9.0, 3.0), run(10.0, 5.0)])
+    assert summary["results"]["SMA-MO"] == {"angle_error_deg": 9.5, "mpjpe_mm": 95.0}
+    assert summary["results_std"]["SMA-MO"]["angle_error_deg"] == 0.5
+    assert summary["fit_seconds"] == {"sma": 4.0} and len(summary["per_seed"]) == 2
+
+
 def test_kept_outputs_stay_whole_beside_the_components():
     """A low-variance output that PCA would drop (like a pose's heading pair among a hundred
     angles) is kept exactly when named in keep_outputs."""
