@@ -34,7 +34,7 @@ import numpy as np
 
 from sma_env import metrics
 from sma_env.env import SilhouettePoseEnv, resolve_clips
-from sma_env.fast_render import FastSilhouetteRenderer, rasterise_capsules
+from sma_env.fast_render import FastSilhouetteRenderer
 
 LOST_MPJPE_MM = 150.0
 
@@ -47,27 +47,15 @@ def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> di
     """
     renderer = FastSilhouetteRenderer(env.body, *env.image_size)
     geometry = env.frame_geometry(clip, view)
-    ends = renderer.capsules(geometry["root"], geometry["local"])  # (T, K, 2, 3), world
-    positions = np.stack([c.position for c in geometry["cameras"]])
-    rotations = np.stack([c.rotation for c in geometry["cameras"]])
-    # Into each camera's frame (right, up, backward), where depth is -z.
-    local = np.einsum("tkei,tij->tkej", ends - positions[:, None, None], rotations)
-    root = np.einsum("ti,tij->tj", geometry["root"] - positions, rotations)
-    mirrored = local.copy()
-    mirrored[..., 2] = 2.0 * root[:, None, None, 2] - local[..., 2]
-    focal = geometry["cameras"][0].focal
-    height, width = env.image_size
+    poses = geometry["root"], geometry["local"], geometry["cameras"]
+    backward = np.stack([camera.rotation[:, 2] for camera in geometry["cameras"]])
     truth = geometry["joints_3d"]
-    mirror_joints = metrics.depth_mirror(truth, rotations[:, :, 2], env.marker_partners)
-
-    def draw(ends: np.ndarray) -> np.ndarray:  # in the renderer's chunks, to bound the memory
-        chunks = range(0, len(ends), renderer.chunk_size)
-        out = [
-            rasterise_capsules(ends[i : i + renderer.chunk_size], renderer.radii, height, width, focal) for i in chunks
-        ]
-        return np.concatenate(out) if out else np.zeros((0, height, width), dtype=np.uint8)
-
-    return {"true": draw(local), "mirrored": draw(mirrored), "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth)}
+    mirror_joints = metrics.depth_mirror(truth, backward, env.marker_partners)
+    return {
+        "true": renderer.silhouettes(*poses),
+        "mirrored": renderer.silhouettes(*poses, depth_mirror=True),
+        "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth),
+    }
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -78,7 +78,11 @@ class FastSilhouetteRenderer:
         return self._world_ends(root_positions, local_matrices)
 
     def silhouettes(
-        self, root_positions: np.ndarray, local_matrices: np.ndarray, cameras: CameraPose | Sequence[CameraPose]
+        self,
+        root_positions: np.ndarray,
+        local_matrices: np.ndarray,
+        cameras: CameraPose | Sequence[CameraPose],
+        depth_mirror: bool = False,
     ) -> np.ndarray:
         """Silhouettes (n, H, W) uint8, 255 on the body and 0 elsewhere.
 
@@ -86,6 +90,9 @@ class FastSilhouetteRenderer:
             root_positions: (n, 3) world root positions, metres.
             local_matrices: (n, J, 3, 3) local rotations, as in ``capsules``.
             cameras: one ``CameraPose`` for every pose, or a sequence of n, one per pose.
+            depth_mirror: draw each body reflected in depth through its root (the plane through
+                the root normal to the camera's viewing axis): the body seen from its other side,
+                ``sma_env.metrics.depth_mirror`` of its joints.
 
         Raises:
             ValueError: mismatched shapes, a camera of another image size, or a capsule that is
@@ -102,6 +109,9 @@ class FastSilhouetteRenderer:
             # Camera frame (right, up, backward): the rows of the camera rotation's transpose.
             offset = world - positions[chunk, None, None, :]
             local = sum(offset[..., j, None] * rotation[:, None, None, j, :] for j in range(3))
+            if depth_mirror:  # z' = 2 z_root - z in each camera's frame
+                root_depth = np.sum((root_positions[chunk] - positions[chunk]) * rotation[:, :, 2], axis=-1)
+                local[..., 2] = 2.0 * root_depth[:, None, None] - local[..., 2]
             out[chunk] = rasterise_capsules(local, self.radii, self.height, self.width, focal)
         return out
 
