@@ -58,13 +58,6 @@ def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> di
     }
 
 
-def iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(n,) intersection over union of two (n, H, W) stacks of masks (1 where both are empty)."""
-    a, b = a > 0, b > 0
-    union = (a | b).sum(axis=(1, 2))
-    return np.where(union > 0, (a & b).sum(axis=(1, 2)) / np.maximum(union, 1), 1.0)
-
-
 def measure(clips: list[str], views: int, frame_rate: float) -> dict:
     """The figures for each clip (all viewpoints pooled) and for all clips together."""
     rows, pooled = [], {"iou": [], "next": [], "mirror_mpjpe_mm": []}
@@ -73,8 +66,8 @@ def measure(clips: list[str], views: int, frame_rate: float) -> dict:
         figures = {key: [] for key in pooled}
         for view in range(views):
             frames = mirror_silhouettes(env, 0, view)
-            figures["iou"].append(iou(frames["true"], frames["mirrored"]))
-            figures["next"].append(iou(frames["true"][1:], frames["true"][:-1]))
+            figures["iou"].append(metrics.silhouette_iou(frames["true"], frames["mirrored"]))
+            figures["next"].append(metrics.silhouette_iou(frames["true"][1:], frames["true"][:-1]))
             figures["mirror_mpjpe_mm"].append(frames["mirror_mpjpe_mm"])
         for key, values in figures.items():
             pooled[key].extend(values)

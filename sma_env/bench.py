@@ -30,6 +30,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from sma_env import metrics
 from sma_env.body import matrix_to_quat
 from sma_env.builtin import BUILTIN_NAMES
 from sma_env.clip import Clip
@@ -184,9 +185,10 @@ def renderer_agreement(clips: list, views: int, frame_step: int, frame_rate: flo
             frames = np.arange(0, clip.n_frames, frame_step)
             clip_ious = []
             for v in range(views):
-                a = reference.render_frames(c, v, frames)["silhouettes"] > 0
-                b = fast.render_frames(c, v, frames)["silhouettes"] > 0
-                iou = (a & b).sum(axis=(1, 2)) / (a | b).sum(axis=(1, 2))
+                iou = metrics.silhouette_iou(
+                    reference.render_frames(c, v, frames)["silhouettes"],
+                    fast.render_frames(c, v, frames)["silhouettes"],
+                )
                 clip_ious.append(iou)
                 if iou.min() < worst[0]:
                     worst = (float(iou.min()), {"clip": clip.name, "view": v, "frame": int(frames[iou.argmin()])})

@@ -5,6 +5,7 @@
 - ``mpjpe_mm``: mean per-joint position error of root-relative 3D joints, millimetres.
 - ``marker_error_pct_height``: Rosales' 2D marker error, the mean image distance between
   estimated and true projected joints as a percentage of the body's height in the image.
+- ``silhouette_iou``: intersection over union of two stacks of silhouettes.
 - ``depth_mirror``: the body a silhouette cannot tell from the true one, the truth reflected
   in depth (front for back) with left and right exchanged; ``mpjpe_mm`` against the nearer of
   the two is the MPJPE up to that ambiguity.
@@ -86,6 +87,21 @@ def marker_error_pct_height(estimate: np.ndarray, truth: np.ndarray, height_px: 
     if np.any(~(height > 0)):
         raise ValueError(f"expected a positive body height in pixels, got {height_px}")
     return 100.0 * np.mean(np.linalg.norm(estimate - truth, axis=-1), axis=-1) / height
+
+
+def silhouette_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(...,) intersection over union of two (..., H, W) stacks of masks (nonzero is the body; 1
+    where both are empty).
+
+    Example:
+        >>> float(silhouette_iou(np.array([[1, 1, 0]]), np.array([[0, 1, 1]])))
+        0.3333333333333333
+    """
+    a, b = np.asarray(a) > 0, np.asarray(b) > 0
+    if a.shape != b.shape or a.ndim < 2:
+        raise ValueError(f"expected two (..., H, W) mask stacks of one shape, got {a.shape} and {b.shape}")
+    union = (a | b).sum(axis=(-2, -1))
+    return np.where(union > 0, (a & b).sum(axis=(-2, -1)) / np.maximum(union, 1), 1.0)
 
 
 def depth_mirror(joints: np.ndarray, backward: np.ndarray, partners: np.ndarray) -> np.ndarray:

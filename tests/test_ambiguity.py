@@ -7,7 +7,7 @@ import pytest
 from conftest import DAZ_WALK, needs_mocap
 
 from sma_env import metrics
-from sma_env.ambiguity import iou, main, mirror_silhouettes
+from sma_env.ambiguity import main, mirror_silhouettes
 from sma_env.env import SilhouettePoseEnv
 from sma_env.skeleton import LANDMARKS, mirror_partners
 
@@ -64,10 +64,10 @@ def test_the_mirror_draws_the_same_silhouette_through_a_distant_camera():
     near = SilhouettePoseEnv(clips=["walk"], viewpoints=8, renderer="fast")
     for view in (1, 2, 5):
         distant = mirror_silhouettes(far, 0, view)
-        assert iou(distant["true"], distant["mirrored"]).mean() > 0.985
+        assert metrics.silhouette_iou(distant["true"], distant["mirrored"]).mean() > 0.985
         close = mirror_silhouettes(near, 0, view)
         np.testing.assert_array_equal(close["true"], near.render_frames(0, view)["silhouettes"])
-        overlap = iou(close["true"], close["mirrored"])
+        overlap = metrics.silhouette_iou(close["true"], close["mirrored"])
         assert 0.75 < overlap.mean() < 0.98
         assert close["mirror_mpjpe_mm"].mean() > 100  # near the truth only where the limbs line up
 
