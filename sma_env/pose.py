@@ -62,6 +62,7 @@ class PoseCodec:
         self.names: tuple[str, ...] = ("heading.cos", "heading.sin", *joint_entries)
         self.dim = len(self.names)
         self.scored_angles = np.concatenate([[True], np.repeat(skeleton.major_joints, 3)])
+        self._partners = mirror_partners(skeleton.names)  # for depth_mirror
 
     def encode(self, rotations_deg: np.ndarray, bearing: np.ndarray) -> np.ndarray:
         """Pose vectors from Euler angles.
@@ -144,7 +145,7 @@ class PoseCodec:
         axis = np.array([0.0, np.sin(elevation), np.cos(elevation)])  # towards that camera, BVH's frame
         reflection = np.eye(3) - 2.0 * np.outer(axis, axis)
         sides = np.diag([-1.0, 1.0, 1.0])
-        mirrored = sides @ local[:, mirror_partners(self.skeleton.names)] @ sides
+        mirrored = sides @ local[:, self._partners] @ sides
         mirrored[:, 0] = reflection @ local[:, 0] @ sides
         rotations = np.stack(
             [

@@ -40,8 +40,8 @@ def measure_clip(kit, clip, views: int) -> dict:
     front_end, codec = kit.front_end, env.codec
     figures = {k: [] for k in ("truth_beats_mirror", "mean_output", "chosen", "nearer", "hypotheses", "with_mirrors")}
     for view, viewpoint in enumerate(env.viewpoints):
-        truth = env.frame_geometry(0, view)
-        silhouettes = env.render_frames(0, view)["silhouettes"]
+        truth = env.render_frames(0, view)  # silhouettes with their true poses and joints
+        silhouettes = truth["silhouettes"]
         likelihood = SilhouetteLikelihood(lambda poses, view=view: env.render_poses(poses, view))
         for t, silhouette in enumerate(silhouettes):
             features = front_end.features(silhouette)

@@ -36,7 +36,10 @@ class SwitchingKalmanFilter(TrackerBase):
         dynamics: a fitted dynamics model with ``to_linear()`` (``SecondOrderDynamics``).
         likelihood: an optional extra ``Likelihood`` (e.g. ``SilhouetteLikelihood``) at x_t.
         n_particles: N. resample_threshold, resampler: as ``ParticleFilter``.
-        name: what reports call it. rng: seed or generator.
+        name: what reports call it.
+        mirror: optional (n, D) poses -> their depth mirrors (``PoseCodec.depth_mirror``); when
+            given, each hypothesis' mirror joins the choices, the two sharing its weight.
+        rng: seed or generator.
     """
 
     def __init__(

@@ -2,8 +2,9 @@
 
 ``make_tracker(name, kit, render=None, n_particles=500, rng=None, mirror=None)``; ``TRACKER_NAMES``
 lists the trackers a comparison runs by default, in the order reports show them, and
-``OPTIONAL_TRACKER_NAMES`` the ones it runs when named. ``render`` ((n, D) poses -> (n, H, W) silhouettes, such as a
-``SilhouettePoseEnv(renderer="fast").render_poses``) is needed only by the silhouette likelihood.
+``OPTIONAL_TRACKER_NAMES`` the ones it runs when named. ``render`` ((n, D) poses -> (n, H, W)
+silhouettes, such as a ``SilhouettePoseEnv(renderer="fast").render_poses``) is needed only by the
+silhouette likelihood.
 """
 
 from __future__ import annotations
@@ -82,18 +83,15 @@ def make_tracker(
 
     if name == "sma_condensation":
         return SwitchingKalmanFilter(front_end, dynamics, None, n_particles=n_particles, name=name, rng=rng)
-    if name == "sma_condensation_silhouette":
+    if name in ("sma_condensation_silhouette", "sma_condensation_mirrors"):
         if render is None:
-            raise ValueError("sma_condensation_silhouette renders particles: pass render=env.render_poses")
-        likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
-        return SwitchingKalmanFilter(front_end, dynamics, likelihood, n_particles=n_particles, name=name, rng=rng)
-    if name == "sma_condensation_mirrors":
-        if render is None or mirror is None:
+            raise ValueError(f"{name} renders particles: pass render=env.render_poses")
+        if name == "sma_condensation_mirrors" and mirror is None:
             raise ValueError(
-                "sma_condensation_mirrors renders particles and mirrors hypotheses: pass render=env.render_poses "
-                "and mirror=env.codec.depth_mirror"
+                "sma_condensation_mirrors mirrors the SMA's hypotheses: pass mirror=env.codec.depth_mirror"
             )
         likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
+        mirror = mirror if name == "sma_condensation_mirrors" else None
         return SwitchingKalmanFilter(
             front_end, dynamics, likelihood, n_particles=n_particles, name=name, mirror=mirror, rng=rng
         )
