@@ -88,7 +88,7 @@ class LearnedFeedback:
         def closure():
             optimiser.zero_grad()
             loss = ((self.network_(x)[0] - y) ** 2).mean()
-            loss = loss + self.weight_decay * sum((p**2).sum() for p in (self.network_.w_in, self.network_.w_out))
+            loss = loss + self.weight_decay * self.network_.weight_penalty()
             loss.backward()
             return loss
 

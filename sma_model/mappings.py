@@ -63,6 +63,10 @@ class BatchedMaps(nn.Module):
         hidden = torch.sigmoid(torch.einsum("ni,mih->mnh", inputs, self.w_in) + self.b_in)
         return torch.bmm(hidden, self.w_out) + self.b_out
 
+    def weight_penalty(self) -> torch.Tensor:
+        """The sum of the squared weights (not biases), which weight decay multiplies."""
+        return (self.w_in**2).sum() + (self.w_out**2).sum()
+
 
 class LinearMaps(nn.Module):
     """M affine maps evaluated together: (n, d_in) -> (M, n, d_out); case (1)'s conditionals."""
@@ -353,7 +357,7 @@ class SpecializedMappings:
                     whitened = torch.einsum("mbd,mde,mbe->mb", errors, precision, errors)
                     loss = (weights[batch].T * whitened).sum() / len(batch)
                     if self.weight_decay:
-                        loss = loss + self.weight_decay * ((maps.w_in**2).sum() + (maps.w_out**2).sum())
+                        loss = loss + self.weight_decay * maps.weight_penalty()
                     optimiser.zero_grad()
                     loss.backward()
                     return loss
@@ -594,7 +598,8 @@ class FirstSystem(SpecializedMappings):
 
     One E-step (the clustering, hard) and one winner-take-all M-step: each map is fit by L-BFGS,
     for up to ``max_iter`` iterations, to the points of its own cluster only; priors and
-    covariances follow from the same hard assignment. A baseline, and what EM starts from with
+    covariances follow from the same hard assignment; ``weight_decay`` adds its penalty to that
+    fit as it does to EM's M-steps. A baseline, and what EM starts from with
     ``init="outputs"``; further EM iterations can only raise its likelihood (sec. 4.2.7).
     Takes ``SpecializedMappings``' arguments; ``init`` is always ``"outputs"``.
     """
@@ -610,6 +615,8 @@ class FirstSystem(SpecializedMappings):
         def closure():
             optimiser.zero_grad()
             loss = (weights.T * ((yt[None] - maps(xt)) ** 2).sum(-1)).sum() / len(x)
+            if self.weight_decay:
+                loss = loss + self.weight_decay * maps.weight_penalty()
             loss.backward()
             return loss
 

@@ -193,6 +193,8 @@ def test_first_system_is_a_baseline_em_improves_on():
     assert first.n_iter_ == 1 and first.hypotheses(x).shape == (400, 2, 1)
     em = SpecializedMappings(2, 4, m_step_iters=20, init="outputs", rng=0).fit(x, y)
     assert em.log_likelihood(x, y) > first.log_likelihood(x, y)
+    decayed = FirstSystem(2, 4, max_iter=200, weight_decay=0.1, rng=0).fit(x, y)
+    assert decayed._maps.weight_penalty() < 0.5 * first._maps.weight_penalty()  # the setting is applied
 
 
 def test_train_command_end_to_end(tmp_path, capsys):
