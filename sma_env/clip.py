@@ -72,6 +72,20 @@ class Clip:
             raise ValueError(f"Clip {self.name!r}: frames [{start}:{stop}] select nothing")
         return Clip(self.name, self.skeleton, root, self.rotations[start:stop], self.frame_rate, self.source)
 
+    def split(self, at: int) -> tuple[Clip, Clip]:
+        """Frames ``[:at]`` and ``[at:]`` as two clips named ``name[:at]`` and ``name[at:]``."""
+        if not 0 < at < self.n_frames:
+            raise ValueError(f"Clip {self.name!r}: expected a split inside its {self.n_frames} frames, got {at}")
+        head, tail = self.slice(0, at), self.slice(at)
+        return (
+            Clip(
+                f"{self.name}[:{at}]", self.skeleton, head.root_positions, head.rotations, self.frame_rate, self.source
+            ),
+            Clip(
+                f"{self.name}[{at}:]", self.skeleton, tail.root_positions, tail.rotations, self.frame_rate, self.source
+            ),
+        )
+
     def resampled(self, frame_rate: float) -> Clip:
         """The clip at another frame rate: positions interpolated linearly, rotations by slerp.
 

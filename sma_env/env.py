@@ -81,6 +81,31 @@ def resolve_clips(
     return tuple(resolved)
 
 
+def split_clips(
+    clips: ClipSpec | Sequence[ClipSpec], fraction: float, frame_rate: float = 30.0
+) -> tuple[list[Clip], list[Clip]]:
+    """The first ``fraction`` of each clip's frames, and the rest, at ``frame_rate``.
+
+    For protocols in which training has seen the test motion: train on the first parts (with
+    whatever else), test on the rest. Each first part keeps at least 3 frames (a second-order
+    transition) and each rest at least 2 (one scored step).
+    """
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"expected a fraction strictly between 0 and 1, got {fraction!r}")
+    seen, unseen = [], []
+    for clip in resolve_clips(clips, frame_rate):
+        at = int(round(fraction * clip.n_frames))
+        if at < 3 or clip.n_frames - at < 2:
+            raise ValueError(
+                f"clip {clip.name!r} has {clip.n_frames} frames at {frame_rate:g} fps: a {fraction:g} split "
+                "leaves fewer than 3 frames before it or 2 after it"
+            )
+        head, tail = clip.split(at)
+        seen.append(head)
+        unseen.append(tail)
+    return seen, unseen
+
+
 @functools.lru_cache(maxsize=4)
 def _builtin_library(frame_rate: float) -> dict[str, Clip]:
     return {clip.name: clip for clip in builtin_clips(frame_rate=frame_rate)}

@@ -17,6 +17,9 @@ decay. Last comes a diagnosis, not a method: "SMA best of M (oracle)", the map o
 truth at each input, what a perfect choice among the hypotheses would score; and, once per
 protocol, what training poses can score at best with no features at all (each test pose's
 nearest training pose in joint angles, and the training mean pose, both given the true heading).
+``--seen-fraction F`` moves the first F of each test clip into the training set and tests on the
+rest, so that training has seen other cycles of the test motions, as in the papers, whose
+training motions resemble their test ones.
 ``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them.
 The last line is a JSON object with every figure.
 """
@@ -36,6 +39,7 @@ from sma_env import SilhouettePoseEnv, metrics
 from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
 from sma_env.dataset import PoseDataset, build_dataset
+from sma_env.env import split_clips
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.mappings import ConvergenceWarning, FirstSystem, SpecializedMappings
 from sma_model.train import FEATURE_KINDS, fit_features
@@ -229,12 +233,23 @@ def main(argv: list[str] | None = None) -> dict:
         default=True,
         help="also choose the SMA's hypotheses by rendering them (the env's fast renderer when it has one)",
     )
+    parser.add_argument(
+        "--seen-fraction",
+        type=float,
+        default=0.0,
+        help="train also on this first fraction of each test clip and test on the rest (0: off)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--seeds", type=int, default=1, help="repeat with seeds seed, seed + 1, ...: mean ± std")
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"expected --seeds of at least 1, got {args.seeds}")
+    if not 0.0 <= args.seen_fraction < 1.0:
+        parser.error(f"expected --seen-fraction in [0, 1), got {args.seen_fraction}")
     train_clips, test_clips = protocol_clips(args.protocol)
+    if args.seen_fraction:
+        seen, test_clips = split_clips(test_clips, args.seen_fraction)
+        train_clips = [*train_clips, *seen]
     train = build_dataset(train_clips, 32, max_frames_per_clip=args.frames_per_clip)
     test = build_dataset(test_clips, 8)
     env = SilhouettePoseEnv(clips=test_clips, viewpoints=1)
@@ -248,7 +263,14 @@ def main(argv: list[str] | None = None) -> dict:
                 rendering_env["env"] = env
         return rendering_env["env"]
 
-    report = {"protocol": args.protocol, "train_pairs": len(train), "test_pairs": len(test), "features": {}}
+    report = {
+        "protocol": args.protocol,
+        "seen_fraction": args.seen_fraction,
+        "train_pairs": len(train),
+        "test_pairs": len(test),
+        "features": {},
+    }
+    label = args.protocol + (f" (first {args.seen_fraction:g} of each test clip seen)" if args.seen_fraction else "")
     runs = []
     for offset in range(args.seeds):  # each seed draws everything (codebook, every fit) from its own stream
         rng = np.random.default_rng(args.seed + offset)
@@ -256,7 +278,7 @@ def main(argv: list[str] | None = None) -> dict:
     for kind in args.features:
         report["features"][kind] = over_seeds([run[kind] for run in runs])
         seeds = f", {args.seeds} seeds: mean ± std" if args.seeds > 1 else ""
-        print(f"\n{args.protocol}, {kind} features ({len(train)} training pairs, {len(test)} test pairs{seeds}):")
+        print(f"\n{label}, {kind} features ({len(train)} training pairs, {len(test)} test pairs{seeds}):")
         print(f"{'method':<26}{'angle (deg)':>14}{'MPJPE (mm)':>12}{'up to mirror':>14}{'marker (%)':>12}")
         spread = report["features"][kind].get("results_std")
         for name, figures in report["features"][kind]["results"].items():
@@ -267,7 +289,7 @@ def main(argv: list[str] | None = None) -> dict:
                   f"{figures['mpjpe_mirror_mm']:>14.0f}{figures['marker_error_pct_height']:>12.2f}")  # fmt: skip
         print("fit seconds:", report["features"][kind]["fit_seconds"])
     report["floors"] = pose_space_floors(env, train, test)
-    print(f"\n{args.protocol}, what training poses can score at best (no features):")
+    print(f"\n{label}, what training poses can score at best (no features):")
     for name, figures in report["floors"].items():
         print(f"{name:<40}{figures['angle_error_deg']:>8.2f} deg{figures['mpjpe_mm']:>8.0f} mm")
     print(json.dumps(report))

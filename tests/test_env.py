@@ -195,6 +195,23 @@ def test_bad_configuration_raises():
 
 
 @needs_mocap
+def test_split_clips_gives_the_first_part_and_the_rest():
+    from sma_env.env import split_clips
+
+    seen, unseen = split_clips(["walk", "run"], 0.25)
+    whole = sma_env.builtin_clip("walk")
+    assert [c.name for c in seen] == [f"walk[:{seen[0].n_frames}]", f"run[:{seen[1].n_frames}]"]
+    assert seen[0].n_frames == round(0.25 * whole.n_frames) and seen[0].n_frames + unseen[0].n_frames == whole.n_frames
+    np.testing.assert_array_equal(unseen[0].rotations, whole.rotations[seen[0].n_frames :])
+    env = SilhouettePoseEnv(clips=unseen, viewpoints=1)  # the rest plays as clips of their own
+    assert env.reset(seed=0)[1]["clip"] in {c.name for c in unseen}
+    for fraction in (0.0, 1.0, -0.5):
+        with pytest.raises(ValueError, match="strictly between 0 and 1"):
+            split_clips(["walk"], fraction)
+    with pytest.raises(ValueError, match="fewer than 3 frames before it"):
+        split_clips(["walk"], 0.001)
+
+
 def test_mixing_skeletons_is_an_error():
     with pytest.raises(ValueError, match="share a skeleton"):
         SilhouettePoseEnv(clips=["walk", str(DAZ_WALK)])

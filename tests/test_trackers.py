@@ -321,6 +321,31 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
         assert len(handle.readlines()) == 1 + len(names)
 
 
+def test_compare_can_train_on_the_first_part_of_the_test_clips(tmp_path, capsys):
+    """--seen-fraction: the kit is trained with the test clip's first half, episodes play the rest."""
+    from sma_env import builtin_clip
+    from trackers.compare import main
+    from trackers.training import kit_key
+
+    small = ["--train-views", "2", "--maps", "2", "--hidden", "4", "--components", "6", "--max-iter", "5"]
+    summary = main(
+        ["--train-clips", "run", *small, "--clips", "walk", "--seen-fraction", "0.5", "--views", "1"]
+        + ["--seeds", "1", "--trackers", "sma_mo", "--max-frames", "4", "--workers", "1"]
+        + ["--cache-dir", str(tmp_path), "--out", str(tmp_path / "report")]
+    )
+    half = round(0.5 * builtin_clip("walk").n_frames)
+    assert [row["clip"] for row in summary["rows"]] == [f"walk[{half}:]"]
+    meta = json.loads((tmp_path / "report" / "results.json").read_text())["meta"]
+    assert meta["train_clips"] == ["run", f"walk[:{half}]"] and meta["seen_fraction"] == 0.5
+    assert f"walk[{half}:]" in (tmp_path / "report" / "results.md").read_text()
+    capsys.readouterr()
+    # Clip objects enter the kit's cache key by content, not by name
+    walk = builtin_clip("walk")
+    first, _ = walk.split(10)
+    other, _ = walk.slice(1).split(10)
+    assert first.name == other.name and kit_key([first], SMALL) != kit_key([other], SMALL)
+
+
 def test_mirrored_hypotheses_hold_both_sides(kit, env):
     """sma_condensation_mirrors chooses among the SMA's outputs and their depth mirrors."""
     tracker = _tracker("sma_condensation_mirrors", kit, env)

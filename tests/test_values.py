@@ -79,6 +79,18 @@ def test_bad_clips():
         clip.slice(5)
     with pytest.raises(ValueError, match="frame_rate must be positive"):
         clip.resampled(-1)
+    with pytest.raises(ValueError, match="a split inside its 2 frames, got 2"):
+        clip.split(2)
+
+
+def test_a_split_clip_is_its_two_parts_renamed():
+    skeleton = _skeleton()
+    rotations = np.arange(5 * 2 * 3, dtype=float).reshape(5, 2, 3)
+    clip = Clip("c", skeleton, np.arange(15.0).reshape(5, 3), rotations, 30, source="x.bvh")
+    head, tail = clip.split(3)
+    assert (head.name, tail.name, head.n_frames, tail.n_frames) == ("c[:3]", "c[3:]", 3, 2)
+    np.testing.assert_array_equal(np.concatenate([head.rotations, tail.rotations]), rotations)
+    assert head.source == tail.source == "x.bvh" and tail.frame_rate == 30
 
 
 def test_resampling_interpolates_rotations():

@@ -8,7 +8,9 @@
 Trains (or loads from the cache) what the trackers need on the training clips
 (``trackers.training``), then plays every test clip from every viewpoint once per seed: the
 episode's silhouettes (with the seed's corruption) are rendered once and fed to every tracker,
-so all of them see the same frames. Episodes run in parallel worker processes. Writes
+so all of them see the same frames. ``--seen-fraction F`` adds the first F of each test clip to
+the training clips and plays only the rest, so that training has seen other cycles of the test
+motions (as in the papers). Episodes run in parallel worker processes. Writes
 ``results.md`` (the table, and which tracker won), ``results.csv``, ``results.json`` and PNG
 plots to ``--out``; the last line printed is the JSON summary.
 """
@@ -29,7 +31,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
-from sma_env.env import SilhouettePoseEnv
+from sma_env.clip import Clip
+from sma_env.env import SilhouettePoseEnv, split_clips
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
@@ -172,6 +175,11 @@ def _cell(row: dict, metric: str, digits: int) -> str:
     return f"{row[metric]:.{digits}f} ± {row[metric + '_std']:.{digits}f}"
 
 
+def _clip_label(spec) -> str:
+    """A clip spec as the report names it: a path or name as given, a Clip object by its name."""
+    return spec.name if isinstance(spec, Clip) else str(spec)
+
+
 def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
     lines = ["# Tracker comparison", ""]
     lines += [
@@ -267,7 +275,10 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
         length = min(len(c) for c in curves)
         axis.plot(np.mean([c[:length] for c in curves], axis=0), label=name, lw=1.2, color=colours[name])
     axis.set(xlabel="frame", ylabel="effective sample size (before resampling)", yscale="log")
-    axis.legend(fontsize=7)
+    if axis.lines:
+        axis.legend(fontsize=7)
+    else:  # no particle filter among the trackers
+        axis.text(0.5, 0.5, "no tracker here has particles", ha="center", va="center", transform=axis.transAxes)
     figure.tight_layout()
     figure.savefig(out / "ess_by_frame.png", dpi=110)
     plt.close(figure)
@@ -319,6 +330,12 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--max-iter", type=int, default=defaults.max_iter, help=f"EM iterations ({defaults.max_iter})")
     parser.add_argument("--seeds", type=int, default=2, help="seeds per episode (default 2)")
+    parser.add_argument(
+        "--seen-fraction",
+        type=float,
+        default=0.0,
+        help="train also on this first fraction of each test clip and test on the rest (default 0: off)",
+    )
     parser.add_argument("--corruption", default=None, help="mild, moderate, severe or a level in [0, 1]")
     parser.add_argument("--particles", type=int, default=500, help="particles per filter (default 500)")
     parser.add_argument("--max-frames", type=int, default=None, help="at most this many frames per episode")
@@ -335,6 +352,12 @@ def main(argv: list[str] | None = None) -> dict:
     if args.particles < 2 or args.components < 1:
         parser.error(f"expected --particles of at least 2 and --components of at least 1, got {args.particles} "
                      f"and {args.components}")  # fmt: skip
+    if not 0.0 <= args.seen_fraction < 1.0:
+        parser.error(f"expected --seen-fraction in [0, 1), got {args.seen_fraction}")
+    train_clips, test_clips = list(args.train_clips), list(args.clips)
+    if args.seen_fraction:
+        seen, test_clips = split_clips(test_clips, args.seen_fraction)
+        train_clips += seen
     corruption = args.corruption
     if corruption is not None:
         try:
@@ -345,9 +368,9 @@ def main(argv: list[str] | None = None) -> dict:
     settings = KitSettings(
         views=args.train_views, maps=args.maps, hidden=args.hidden, components=args.components, max_iter=args.max_iter
     )
-    kit, kit_folder = load_or_train_kit(args.train_clips, settings, cache_dir=args.cache_dir)
+    kit, kit_folder = load_or_train_kit(train_clips, settings, cache_dir=args.cache_dir)
     print(f"trackers' training: {kit.summary} (cached in {kit_folder})")
-    env_options = {"clips": args.clips, "viewpoints": args.views, "corruption": corruption}
+    env_options = {"clips": test_clips, "viewpoints": args.views, "corruption": corruption}
     env = SilhouettePoseEnv(**env_options)
     if tuple(env.pose_layout) != tuple(kit.pose_layout):
         raise SystemExit("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
@@ -371,9 +394,10 @@ def main(argv: list[str] | None = None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     meta = {
-        "train_clips": [str(c) for c in args.train_clips],
+        "train_clips": [_clip_label(c) for c in train_clips],
         "train_views": args.train_views,
-        "clips": [str(c) for c in args.clips],
+        "clips": [_clip_label(c) for c in test_clips],
+        "seen_fraction": args.seen_fraction,
         "views": args.views,
         "seeds": args.seeds,
         "corruption": corruption,

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sma_env.clip import Clip
 from sma_env.dataset import build_dataset, default_cache_dir
 from sma_env.env import resolve_clips
 from sma_env.pose import PoseCodec
@@ -137,10 +138,15 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 
 
 def kit_key(clips, settings: KitSettings) -> str:
-    """A hash of the training clips (file contents for BVH files), the settings and the format."""
+    """A hash of the training clips (file contents for BVH files, the arrays of Clip objects), the
+    settings and the format."""
     digest = hashlib.sha256(json.dumps({"format": KIT_FORMAT, "settings": settings.__dict__}, sort_keys=True).encode())
     specs = clips if isinstance(clips, (list, tuple)) else [clips]
     for spec in specs:
+        if isinstance(spec, Clip):  # by content: two slices of one file differ
+            digest.update(repr((spec.name, spec.frame_rate, spec.skeleton.names)).encode())
+            digest.update(spec.root_positions.tobytes() + spec.rotations.tobytes())
+            continue
         path = Path(str(spec))
         if path.is_file():
             digest.update(path.read_bytes())
