@@ -248,7 +248,10 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"expected --seen-fraction in [0, 1), got {args.seen_fraction}")
     train_clips, test_clips = protocol_clips(args.protocol)
     if args.seen_fraction:
-        seen, test_clips = split_clips(test_clips, args.seen_fraction)
+        try:
+            seen, test_clips = split_clips(test_clips, args.seen_fraction)
+        except ValueError as error:  # a clip too short to split
+            parser.error(str(error))
         train_clips = [*train_clips, *seen]
     train = build_dataset(train_clips, 32, max_frames_per_clip=args.frames_per_clip)
     test = build_dataset(test_clips, 8)

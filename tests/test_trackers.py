@@ -338,7 +338,10 @@ def test_compare_can_train_on_the_first_part_of_the_test_clips(tmp_path, capsys)
     meta = json.loads((tmp_path / "report" / "results.json").read_text())["meta"]
     assert meta["train_clips"] == ["run", f"walk[:{half}]"] and meta["seen_fraction"] == 0.5
     assert f"walk[{half}:]" in (tmp_path / "report" / "results.md").read_text()
-    capsys.readouterr()
+    for fraction in ("0.01", "1.0"):  # too short a first part; not a fraction below 1
+        with pytest.raises(SystemExit):
+            main(["--clips", "walk", "--seen-fraction", fraction, "--cache-dir", str(tmp_path)])
+    assert "fewer than 3 frames before it" in capsys.readouterr().err
     # Clip objects enter the kit's cache key by content, not by name
     walk = builtin_clip("walk")
     first, _ = walk.split(10)

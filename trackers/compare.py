@@ -356,7 +356,10 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"expected --seen-fraction in [0, 1), got {args.seen_fraction}")
     train_clips, test_clips = list(args.train_clips), list(args.clips)
     if args.seen_fraction:
-        seen, test_clips = split_clips(test_clips, args.seen_fraction)
+        try:
+            seen, test_clips = split_clips(test_clips, args.seen_fraction)
+        except ValueError as error:  # a clip too short to split
+            parser.error(str(error))
         train_clips += seen
     corruption = args.corruption
     if corruption is not None:
