@@ -225,7 +225,7 @@ def main(argv: list[str] | None = None) -> dict:
         "--weight-decay",
         type=float,
         default=3e-3,
-        help="L2 penalty on the SMA's and single MLP's weights (not FirstSystem's)",
+        help="L2 penalty on the weights of every MLP fit: the SMA's, the first system's, the single MLP's",
     )
     parser.add_argument(
         "--rendered-feedback",
