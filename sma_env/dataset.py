@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from sma_env.clip import Clip
 from sma_env.env import ClipSpec, SilhouettePoseEnv
 
 _FORMAT = 2  # bump when what is stored, or how it is computed, changes
@@ -160,22 +161,21 @@ def _select_frames(n_frames: int, step: int, limit: int | None) -> np.ndarray:
     return frames
 
 
+def update_digest_with_clip(digest, clip: Clip) -> None:
+    """Feed a clip's name, skeleton, frame rate and motion into a ``hashlib`` digest (for cache keys)."""
+    skeleton = clip.skeleton
+    digest.update(clip.name.encode())
+    digest.update(repr((skeleton.names, skeleton.rotation_orders, clip.frame_rate)).encode())
+    for array in (skeleton.parents, skeleton.offsets, skeleton.end_offsets, clip.root_positions, clip.rotations):
+        digest.update(np.ascontiguousarray(array).tobytes())
+
+
 def _cache_key(env: SilhouettePoseEnv, selections: list[np.ndarray], rng: int | None, env_kwargs: dict) -> str:
     digest = hashlib.sha256()
     digest.update(f"format={_FORMAT}".encode())
     for clip, frames in zip(env.clips, selections):
-        skeleton = clip.skeleton
-        digest.update(clip.name.encode())
-        digest.update(repr((skeleton.names, skeleton.rotation_orders, clip.frame_rate)).encode())
-        for array in (
-            skeleton.parents,
-            skeleton.offsets,
-            skeleton.end_offsets,
-            clip.root_positions,
-            clip.rotations,
-            frames,
-        ):
-            digest.update(np.ascontiguousarray(array).tobytes())
+        update_digest_with_clip(digest, clip)
+        digest.update(np.ascontiguousarray(frames).tobytes())
     digest.update(repr([(v.azimuth, v.elevation) for v in env.viewpoints]).encode())
     digest.update(repr((env.image_size, env.camera_config, env.body.stature, env.corruption, rng)).encode())
     if env.renderer != "mujoco":  # left out for MuJoCo, so that sets cached before there was a choice keep their names

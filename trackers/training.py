@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_env.clip import Clip
-from sma_env.dataset import build_dataset, default_cache_dir
+from sma_env.dataset import build_dataset, default_cache_dir, update_digest_with_clip
 from sma_env.env import resolve_clips
 from sma_env.pose import PoseCodec
 from sma_model.feedback import LearnedFeedback
@@ -144,8 +144,7 @@ def kit_key(clips, settings: KitSettings) -> str:
     specs = clips if isinstance(clips, (list, tuple)) else [clips]
     for spec in specs:
         if isinstance(spec, Clip):  # by content: two slices of one file differ
-            digest.update(repr((spec.name, spec.frame_rate, spec.skeleton.names)).encode())
-            digest.update(spec.root_positions.tobytes() + spec.rotations.tobytes())
+            update_digest_with_clip(digest, spec)
             continue
         path = Path(str(spec))
         if path.is_file():
