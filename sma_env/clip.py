@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -76,14 +76,9 @@ class Clip:
         """Frames ``[:at]`` and ``[at:]`` as two clips named ``name[:at]`` and ``name[at:]``."""
         if not 0 < at < self.n_frames:
             raise ValueError(f"Clip {self.name!r}: expected a split inside its {self.n_frames} frames, got {at}")
-        head, tail = self.slice(0, at), self.slice(at)
         return (
-            Clip(
-                f"{self.name}[:{at}]", self.skeleton, head.root_positions, head.rotations, self.frame_rate, self.source
-            ),
-            Clip(
-                f"{self.name}[{at}:]", self.skeleton, tail.root_positions, tail.rotations, self.frame_rate, self.source
-            ),
+            replace(self.slice(0, at), name=f"{self.name}[:{at}]"),
+            replace(self.slice(at), name=f"{self.name}[{at}:]"),
         )
 
     def resampled(self, frame_rate: float) -> Clip:

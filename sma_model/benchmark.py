@@ -244,14 +244,12 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"expected --seeds of at least 1, got {args.seeds}")
-    if not 0.0 <= args.seen_fraction < 1.0:
-        parser.error(f"expected --seen-fraction in [0, 1), got {args.seen_fraction}")
     train_clips, test_clips = protocol_clips(args.protocol)
     if args.seen_fraction:
         try:
             seen, test_clips = split_clips(test_clips, args.seen_fraction)
-        except ValueError as error:  # a clip too short to split
-            parser.error(str(error))
+        except ValueError as error:  # not a fraction, or a clip too short to split
+            parser.error(f"--seen-fraction: {error}")
         train_clips = [*train_clips, *seen]
     train = build_dataset(train_clips, 32, max_frames_per_clip=args.frames_per_clip)
     test = build_dataset(test_clips, 8)

@@ -352,14 +352,12 @@ def main(argv: list[str] | None = None) -> dict:
     if args.particles < 2 or args.components < 1:
         parser.error(f"expected --particles of at least 2 and --components of at least 1, got {args.particles} "
                      f"and {args.components}")  # fmt: skip
-    if not 0.0 <= args.seen_fraction < 1.0:
-        parser.error(f"expected --seen-fraction in [0, 1), got {args.seen_fraction}")
     train_clips, test_clips = list(args.train_clips), list(args.clips)
     if args.seen_fraction:
         try:
             seen, test_clips = split_clips(test_clips, args.seen_fraction)
-        except ValueError as error:  # a clip too short to split
-            parser.error(str(error))
+        except ValueError as error:  # not a fraction, or a clip too short to split
+            parser.error(f"--seen-fraction: {error}")
         train_clips += seen
     corruption = args.corruption
     if corruption is not None:
