@@ -5,11 +5,12 @@ How the pieces connect (thesis ch. 3; ../shared/DESIGN.md, section 2):
 - ``features`` turns silhouettes into feature vectors: Hu moments, the thesis' Alt moments and
   Agarwal and Triggs' histograms of shape contexts (a k-means codebook with ``fit`` / ``transform``).
 - ``mappings.SpecializedMappings`` holds M one-hidden-layer perceptrons as one batched torch
-  module, learned by annealed EM (log-space E-step, closed-form priors and covariances, a partial
+  module (``maps.BatchedMaps``), learned by annealed EM (log-space E-step, closed-form priors and covariances, a partial
   M-step), with restarts, optional output PCA, case (1) as a joint Gaussian mixture, and the
   thesis' first system as a baseline (``FirstSystem``). Inference: ``hypotheses``, ``predict``
   (mean output, multiple sampling, the feedback-weighted output, the input-independent choice)
-  and ``sample`` (the weighted set of eq. 3.48).
+  and ``sample`` (the weighted set of eq. 3.48). Its initial responsibilities and the
+  shape-context codebook come from one ``kmeans``.
 - ``feedback`` is zeta, pose back to features: learned (``LearnedFeedback``) or rendered through
   the env (``RenderedFeedback``), each with its noise covariance.
 - ``persistence`` saves and loads a fitted model with its codebook, feedback and pose layout in

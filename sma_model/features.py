@@ -22,6 +22,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from sma_model.kmeans import MAX_ITER as KMEANS_MAX_ITER
+from sma_model.kmeans import kmeans, squared_distances
+
 MIN_FOREGROUND_PIXELS = 2
 """Fewest foreground pixels a silhouette may have for any feature here."""
 
@@ -33,9 +36,6 @@ HU_LOG_FLOOR = 1e-30
 
 ALT_MOMENT_ORDERS = ((1, 1), (0, 3), (1, 2), (2, 1), (3, 0), (0, 4), (1, 3), (2, 2), (3, 1), (4, 0))
 """(p, q) of the Alt moments mu_pq in output order: p is the power of the row, q of the column."""
-
-_KMEANS_MAX_ITER = 300
-_KMEANS_TOL = 1e-6  # squared centre shift, relative to the contexts' mean per-dimension variance
 
 
 # -- validation -------------------------------------------------------------------------------------
@@ -312,74 +312,6 @@ def shape_contexts(
     return contexts
 
 
-def _squared_distances(points: np.ndarray, centres: np.ndarray, point_norms: np.ndarray) -> np.ndarray:
-    squared = point_norms[:, None] - 2 * (points @ centres.T) + (centres * centres).sum(axis=1)[None, :]
-    return np.maximum(squared, 0, out=squared)
-
-
-def _kmeans_plus_plus(points: np.ndarray, n_centres: int, rng: np.random.Generator, what: str) -> np.ndarray:
-    """k-means++ seeding (Arthur and Vassilvitskii, 2007): indices of the initial centres."""
-    chosen = np.empty(n_centres, dtype=np.intp)
-    chosen[0] = rng.integers(len(points))
-    closest = ((points - points[chosen[0]]) ** 2).sum(axis=1)
-    for c in range(1, n_centres):
-        cumulative = np.cumsum(closest)
-        if cumulative[-1] <= 0:
-            raise ValueError(
-                f"the {what} have only {c} distinct values; expected at least n_centres={n_centres}: "
-                "use more (or more varied) data, or fewer centres"
-            )
-        # P(choose j) is proportional to the squared distance from j to its closest chosen centre
-        chosen[c] = min(np.searchsorted(cumulative, rng.random() * cumulative[-1], side="right"), len(points) - 1)
-        closest = np.minimum(closest, ((points - points[chosen[c]]) ** 2).sum(axis=1))
-    return chosen
-
-
-def kmeans(
-    points: np.ndarray, n_centres: int, rng: np.random.Generator, *, what: str = "points"
-) -> tuple[np.ndarray, np.ndarray, int, bool]:
-    """Lloyd's k-means from a k-means++ start, in O(n k) memory (no (n, k, D) intermediate).
-
-    Shared by the shape-context codebook and the SMA's initial responsibilities.
-
-    Args:
-        points: (n, D) float64.
-        n_centres: k, at most the number of distinct points.
-        rng: the generator for the seeding.
-        what: how error messages name the points.
-
-    Returns:
-        centres (k, D) float64, labels (n,) int (each point's nearest centre), iterations run, and
-        whether the centres settled (squared shift below 1e-6 of the points' mean variance).
-
-    Raises:
-        ValueError: fewer distinct points than ``n_centres``.
-    """
-    centres = points[_kmeans_plus_plus(points, n_centres, rng, what)].copy()
-    point_norms = (points * points).sum(axis=1)
-    tolerance = _KMEANS_TOL * points.var(axis=0).mean()
-    converged = False
-    for iteration in range(1, _KMEANS_MAX_ITER + 1):  # noqa: B007 (the count is returned)
-        squared = _squared_distances(points, centres, point_norms)
-        labels = squared.argmin(axis=1)
-        counts = np.bincount(labels, minlength=n_centres)
-        sums = np.zeros_like(centres)
-        np.add.at(sums, labels, points)
-        updated = sums / np.maximum(counts, 1)[:, None]
-        empty = np.flatnonzero(counts == 0)
-        if empty.size:
-            # an empty cluster restarts at the points worst served by their centres
-            worst = np.argsort(-squared[np.arange(len(points)), labels], kind="stable")[: empty.size]
-            updated[empty] = points[worst]
-        shift = ((updated - centres) ** 2).sum()
-        centres = updated
-        if shift <= tolerance:
-            converged = True
-            break
-    labels = _squared_distances(points, centres, point_norms).argmin(axis=1)
-    return centres, labels, iteration, converged
-
-
 class ShapeContextHistogram:
     """Histograms of shape contexts over a learned codebook (Agarwal and Triggs 2006, sec. 2.1.2).
 
@@ -490,11 +422,11 @@ class ShapeContextHistogram:
         )
         if not converged:
             warnings.warn(
-                f"k-means did not converge in {_KMEANS_MAX_ITER} iterations; the codebook may be suboptimal",
+                f"k-means did not converge in {KMEANS_MAX_ITER} iterations; the codebook may be suboptimal",
                 RuntimeWarning,
                 stacklevel=2,
             )
-        between = _squared_distances(codebook, codebook, (codebook * codebook).sum(axis=1))
+        between = squared_distances(codebook, codebook, (codebook * codebook).sum(axis=1))
         np.fill_diagonal(between, np.inf)
         self.codebook_ = codebook
         self.bandwidth_ = float(np.sqrt(between.min(axis=1)).mean())  # > 0: the centres are distinct

@@ -16,11 +16,11 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from sma_model.mappings import BatchedMaps, _as_2d, _Standardiser
+from sma_model.maps import BatchedMaps, Standardiser, as_2d
 
 
 def _training_pairs(poses: np.ndarray, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    poses, features = _as_2d("poses", poses), _as_2d("features", features)
+    poses, features = as_2d("poses", poses), as_2d("features", features)
     if len(poses) != len(features):
         raise ValueError(f"expected as many poses as feature rows, got {len(poses)} and {len(features)}")
     return poses, features
@@ -75,8 +75,8 @@ class LearnedFeedback:
         if not isinstance(self.n_hidden, (int, np.integer)) or self.n_hidden < 1:
             raise ValueError(f"n_hidden must be a positive whole number, got {self.n_hidden!r}")
         rng = np.random.default_rng(self.rng)
-        self.pose_scaler_ = _Standardiser.fit(poses)
-        self.feature_scaler_ = _Standardiser.fit(features)
+        self.pose_scaler_ = Standardiser.fit(poses)
+        self.feature_scaler_ = Standardiser.fit(features)
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
         self.network_ = BatchedMaps(1, poses.shape[1], self.n_hidden, features.shape[1], generator)
         x = torch.from_numpy(self.pose_scaler_.forward(poses))
@@ -100,7 +100,7 @@ class LearnedFeedback:
     def transform(self, poses: np.ndarray) -> np.ndarray:
         if not hasattr(self, "network_"):
             raise RuntimeError("this LearnedFeedback is not fitted yet: call fit(poses, features) first")
-        poses = _as_2d("poses", poses)
+        poses = as_2d("poses", poses)
         if poses.shape[1] != self.n_poses_:
             raise ValueError(f"expected poses with {self.n_poses_} entries, got {poses.shape[1]}")
         with torch.no_grad():
@@ -131,5 +131,5 @@ class RenderedFeedback:
         return self
 
     def transform(self, poses: np.ndarray) -> np.ndarray:
-        poses = _as_2d("poses", poses)
+        poses = as_2d("poses", poses)
         return np.asarray(self.features(self.render(poses)), dtype=np.float64)

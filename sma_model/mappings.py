@@ -8,8 +8,8 @@ annealed, r <- r^(1/T) renormalised with T decaying exponentially (eq. 3.17), an
 the responsibility-weighted, Sigma-whitened squared error over random mini-batches (the partial
 M-step), optionally with weight decay. EM stops by the thesis' rules (sec. 6.1.2) on a held-out
 set, drawn from the training data or given apart; ``n_init`` restarts are kept by their held-out
-or their training log-likelihood. Initial responsibilities come from k-means (the one in
-``features``, shared with the shape-context codebook). Inference: the M hypotheses, the mean
+or their training log-likelihood. Initial responsibilities come from k-means (``sma_model.kmeans``,
+shared with the shape-context codebook). Inference: the M hypotheses, the mean
 output chosen by a feedback function, multiple sampling, the feedback-posterior weighted mean and
 the weighted sample set of eq. 3.48. All M maps are one batched torch module; numpy goes in and out.
 """
@@ -17,95 +17,17 @@ the weighted sample set of eq. 3.48. All M maps are one batched torch module; nu
 from __future__ import annotations
 
 import copy
-import math
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch import nn
 
-from sma_model.features import kmeans
+from sma_model.kmeans import kmeans
+from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d
 
 
 class ConvergenceWarning(UserWarning):
     """EM stopped at ``max_iter`` before its stopping rules were met."""
-
-
-class BatchedMaps(nn.Module):
-    """M one-hidden-layer perceptrons evaluated together: (n, d_in) -> (M, n, d_out)."""
-
-    def __init__(
-        self,
-        n_maps: int,
-        n_inputs: int,
-        n_hidden: int,
-        n_outputs: int,
-        generator: torch.Generator,
-        init_scale: float = 1.0,
-    ):
-        super().__init__()
-        # Hidden pre-activations of standardised inputs have standard deviation about 2 * init_scale,
-        # so a larger init_scale starts with steeper sigmoids whose steps spread over the inputs.
-        scale_in, scale_hidden = 2.0 * init_scale / math.sqrt(n_inputs), 1.0 / math.sqrt(n_hidden)
-        self.w_in = nn.Parameter(
-            torch.randn(n_maps, n_inputs, n_hidden, generator=generator, dtype=torch.float64) * scale_in
-        )
-        self.b_in = nn.Parameter(
-            torch.randn(n_maps, 1, n_hidden, generator=generator, dtype=torch.float64) * init_scale
-        )
-        self.w_out = nn.Parameter(
-            torch.randn(n_maps, n_hidden, n_outputs, generator=generator, dtype=torch.float64) * scale_hidden
-        )
-        self.b_out = nn.Parameter(torch.zeros(n_maps, 1, n_outputs, dtype=torch.float64))
-
-    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
-        hidden = torch.sigmoid(torch.einsum("ni,mih->mnh", inputs, self.w_in) + self.b_in)
-        return torch.bmm(hidden, self.w_out) + self.b_out
-
-    def weight_penalty(self) -> torch.Tensor:
-        """The sum of the squared weights (not biases), which weight decay multiplies."""
-        return (self.w_in**2).sum() + (self.w_out**2).sum()
-
-
-class LinearMaps(nn.Module):
-    """M affine maps evaluated together: (n, d_in) -> (M, n, d_out); case (1)'s conditionals."""
-
-    def __init__(self, weight: np.ndarray, bias: np.ndarray):
-        super().__init__()
-        self.weight = nn.Parameter(torch.as_tensor(weight, dtype=torch.float64))  # (M, d_in, d_out)
-        self.bias = nn.Parameter(torch.as_tensor(bias, dtype=torch.float64))  # (M, 1, d_out)
-
-    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
-        return torch.einsum("ni,mio->mno", inputs, self.weight) + self.bias
-
-
-@dataclass
-class _Standardiser:
-    mean: np.ndarray
-    scale: np.ndarray
-
-    @classmethod
-    def fit(cls, data: np.ndarray) -> _Standardiser:
-        scale = data.std(axis=0)
-        return cls(data.mean(axis=0), np.where(scale > 1e-12, scale, 1.0))
-
-    def forward(self, data: np.ndarray) -> np.ndarray:
-        return (data - self.mean) / self.scale
-
-    def inverse(self, data: np.ndarray) -> np.ndarray:
-        return data * self.scale + self.mean
-
-
-def _as_2d(name: str, array: np.ndarray) -> np.ndarray:
-    array = np.asarray(array, dtype=np.float64)
-    if array.ndim == 1:
-        array = array[:, None]
-    if array.ndim != 2 or array.shape[0] == 0:
-        raise ValueError(f"expected {name} as an (n, d) array with n >= 1, got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"expected finite {name}, got NaN or infinity")
-    return array
 
 
 class SpecializedMappings:
@@ -254,13 +176,11 @@ class SpecializedMappings:
                 sec. 6.1.2).
         """
         self._check_parameters()
-        inputs, outputs = _as_2d("inputs", inputs), _as_2d("outputs", outputs)
+        inputs, outputs = as_2d("inputs", inputs), as_2d("outputs", outputs)
         if len(inputs) != len(outputs):
             raise ValueError(f"expected as many inputs as outputs, got {len(inputs)} and {len(outputs)}")
         if validation is not None:
-            held_inputs, held_outputs = (
-                _as_2d(f"validation {n}", a) for n, a in zip(("inputs", "outputs"), validation)
-            )
+            held_inputs, held_outputs = (as_2d(f"validation {n}", a) for n, a in zip(("inputs", "outputs"), validation))
             if held_inputs.shape[1] != inputs.shape[1] or held_outputs.shape[1] != outputs.shape[1]:
                 raise ValueError(
                     f"expected validation data shaped like the training data ({inputs.shape[1]} inputs, "
@@ -273,8 +193,8 @@ class SpecializedMappings:
         if len(inputs) < 2 * self.n_maps:
             raise ValueError(f"expected at least {2 * self.n_maps} points for {self.n_maps} maps, got {len(inputs)}")
         rng = np.random.default_rng(self.rng)
-        self.input_scaler_ = _Standardiser.fit(inputs)
-        self.output_scaler_ = _Standardiser.fit(outputs)
+        self.input_scaler_ = Standardiser.fit(inputs)
+        self.output_scaler_ = Standardiser.fit(outputs)
         x, y = self.input_scaler_.forward(inputs), self.output_scaler_.forward(outputs)
         self.output_basis_ = None  # (k, d_out) rows spanning the outputs the maps learn
         if self.output_components is not None:
@@ -499,7 +419,7 @@ class SpecializedMappings:
     def hypotheses(self, inputs: np.ndarray) -> np.ndarray:
         """(n, M, d_out) the output of every map for every input, in output units."""
         self._check_fitted()
-        inputs = _as_2d("inputs", inputs)
+        inputs = as_2d("inputs", inputs)
         if inputs.shape[1] != self.n_inputs_:
             raise ValueError(f"expected inputs with {self.n_inputs_} features, got {inputs.shape[1]}")
         return self._from_model(self._model_predictions(inputs))
@@ -522,8 +442,8 @@ class SpecializedMappings:
     def log_likelihood(self, inputs: np.ndarray, outputs: np.ndarray) -> float:
         """Mean log p(y | x) per point, in the maps' (standardised) output space."""
         self._check_fitted()
-        predictions = self._model_predictions(_as_2d("inputs", inputs))
-        y = self._to_model(_as_2d("outputs", outputs))
+        predictions = self._model_predictions(as_2d("inputs", inputs))
+        y = self._to_model(as_2d("outputs", outputs))
         joint = self._log_joint(y, predictions.transpose(1, 0, 2), self.priors_, self.covariances_)
         return _mean_log_likelihood(joint)
 
@@ -548,7 +468,7 @@ class SpecializedMappings:
             raise ValueError(f"method must be 'mo', 'ms', 'weighted' or 'prior', got {method!r}")
         if feedback is None:
             raise ValueError(f"method {method!r} needs a feedback function (LearnedFeedback or RenderedFeedback)")
-        inputs = _as_2d("inputs", inputs)
+        inputs = as_2d("inputs", inputs)
         if method == "ms":
             candidates, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
         else:
@@ -568,7 +488,7 @@ class SpecializedMappings:
             log_weights (n, S), log N(x; zeta(h_s), Sigma_zeta) normalised so that each row's
             weights sum to one. This is what the trackers are seeded with.
         """
-        inputs = _as_2d("inputs", inputs)
+        inputs = as_2d("inputs", inputs)
         samples, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
         log_weights = -0.5 * _feedback_costs(feedback, inputs, samples)
         log_weights -= np.logaddexp.reduce(log_weights, axis=1, keepdims=True)

@@ -20,7 +20,8 @@ import torch
 
 from sma_model.features import ShapeContextHistogram
 from sma_model.feedback import LearnedFeedback
-from sma_model.mappings import BatchedMaps, LinearMaps, SpecializedMappings, _Standardiser
+from sma_model.mappings import SpecializedMappings
+from sma_model.maps import BatchedMaps, LinearMaps, Standardiser
 
 FORMAT, VERSION = "sma-model", 1
 _HYPERPARAMETERS = (
@@ -162,8 +163,8 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     model._maps = maps
     model.priors_ = field("priors", (m,))
     model.covariances_ = field("covariances", (m, k, k))
-    model.input_scaler_ = _Standardiser(field("input_mean", (d_in,)), field("input_scale", (d_in,)))
-    model.output_scaler_ = _Standardiser(field("output_mean", (d_out,)), field("output_scale", (d_out,)))
+    model.input_scaler_ = Standardiser(field("input_mean", (d_in,)), field("input_scale", (d_in,)))
+    model.output_scaler_ = Standardiser(field("output_mean", (d_out,)), field("output_scale", (d_out,)))
     model.n_inputs_, model.n_outputs_ = d_in, d_out
     model.n_iter_ = header.get("n_iter")
     model.best_iteration_ = header.get("best_iteration")
@@ -187,10 +188,10 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         with torch.no_grad():
             for name, shape in shapes.items():
                 getattr(feedback.network_, name).copy_(torch.from_numpy(field(f"feedback/{name}", shape)))
-        feedback.pose_scaler_ = _Standardiser(
+        feedback.pose_scaler_ = Standardiser(
             field("feedback/pose_mean", (d_out,)), field("feedback/pose_scale", (d_out,))
         )
-        feedback.feature_scaler_ = _Standardiser(
+        feedback.feature_scaler_ = Standardiser(
             field("feedback/feature_mean", (n_features,)), field("feedback/feature_scale", (n_features,))
         )
         feedback.noise_covariance_ = field("feedback/noise_covariance", (n_features, n_features))

@@ -348,14 +348,15 @@ def test_too_few_contexts_raise():
 
 def test_one_kmeans_serves_the_codebook_and_the_maps():
     from sma_model import features, mappings
+    from sma_model.kmeans import kmeans
 
-    assert mappings.kmeans is features.kmeans
+    assert mappings.kmeans is kmeans and features.kmeans is kmeans
     rng = np.random.default_rng(0)
     points = np.concatenate([rng.normal(centre, 0.1, size=(50, 2)) for centre in ((0, 0), (3, 0), (0, 3))])
-    centres, labels, n_iter, converged = features.kmeans(points, 3, np.random.default_rng(1))
+    centres, labels, n_iter, converged = kmeans(points, 3, np.random.default_rng(1))
     assert converged and 1 <= n_iter and centres.shape == (3, 2) and labels.shape == (150,)
     nearest = np.argmin(((points[:, None] - centres[None]) ** 2).sum(-1), axis=1)
     np.testing.assert_array_equal(labels, nearest)
     assert sorted(np.bincount(labels).tolist()) == [50, 50, 50]
     with pytest.raises(ValueError, match="the rows have only 1 distinct values; expected at least n_centres=2"):
-        features.kmeans(np.zeros((5, 2)), 2, rng, what="rows")
+        kmeans(np.zeros((5, 2)), 2, rng, what="rows")
