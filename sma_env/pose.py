@@ -92,7 +92,13 @@ class PoseCodec:
         Raises:
             ValueError: wrong shape, a non-finite entry, or a (cos, sin) heading pair of zero length.
         """
-        array = np.asarray(poses, dtype=np.float64)
+        try:
+            array = np.asarray(poses, dtype=np.float64)
+        except (TypeError, ValueError) as error:  # text, None, ragged lists
+            raise ValueError(
+                f"expected the {what} as numbers of shape ({self.dim},) in the layout env.unwrapped.pose_layout, "
+                f"got {type(poses).__name__} {str(poses)[:40]!r} ({error})"
+            ) from None
         batch = array if array.ndim == 2 else array[None]
         if batch.ndim != 2 or batch.shape[1] != self.dim or (single and array.ndim != 1):
             raise ValueError(

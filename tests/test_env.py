@@ -116,8 +116,10 @@ def test_rgb_array_draws_the_ghost(walk_env):
         (np.full(56, np.inf), "expected a finite action"),
         (np.zeros(55), r"expected the action to have shape \(56,\)"),
         (np.zeros((2, 56)), r"shape \(56,\)"),
+        ("walk", r"expected the action as numbers of shape \(56,\).*got str 'walk'"),
+        ([[0.0] * 56, [0.0]], r"expected the action as numbers of shape \(56,\)"),
     ],
-    ids=["nan", "inf", "short", "batched"],
+    ids=["nan", "inf", "short", "batched", "text", "ragged"],
 )
 def test_bad_actions_raise(walk_env, action, match):
     walk_env.reset(seed=0)
