@@ -3,9 +3,10 @@
     python -m sma_model.mfa --out report/mfa            # the full 4 x 4 grid of (maps, hidden units)
     python -m sma_model.mfa --maps 7 --hidden 7         # one cell
 
-Data: 750 training and 750 test points, and 750 held-out points for the stopping rules, drawn
-the same way (sec. 6.1.2); each picks one of three functions at random and an input uniformly in
-[0, 1], with no noise (sec. 6.1.1). f1 is the thesis' own; f2 and f3 are ours,
+Data: 750 training and 750 test points, and 750 held-out points for the stopping rules and the
+choice among restarts, drawn the same way (sec. 6.1.2); each picks one of three functions at
+random and an input uniformly in [0, 1], with no noise (sec. 6.1.1). f1 is the thesis' own; f2
+and f3 are ours,
 of the same form a [cos(w1 x) - cos(w2 x)] + c with other amplitudes and frequencies (the thesis
 does not give them): f2 = 0.30 [cos 16x - cos 6x] - 0.25 and f3 = 0.20 [cos 22x - cos 4x] + 0.10,
 frequencies near f1's so that, as the thesis says, all three are about equally complex; they
@@ -44,8 +45,9 @@ from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 # (amplitude, first frequency, second frequency, offset) of a [cos(w1 x) - cos(w2 x)] + c.
 FUNCTIONS = ((0.2397, 20.0, 5.0, 0.4377), (0.30, 16.0, 6.0, -0.25), (0.20, 22.0, 4.0, 0.10))
 
-# Two ways to start EM; each cell runs n_init restarts of each and keeps the best training
-# log-likelihood. "annealed": responsibilities from k-means on (x, y), annealed from T = 10, 20
+# Two ways to start EM; each cell runs n_init restarts of each and keeps the one whose best of M
+# hypotheses has the lowest RMSE on the held-out points. "annealed": responsibilities from k-means
+# on (x, y), annealed from T = 10, 20
 # L-BFGS iterations per M-step. "steep": no annealing, steeper initial sigmoids spread over the
 # inputs, 5 L-BFGS iterations per M-step. Annealing lets maps split into upper and lower envelopes
 # that switch functions where the functions cross, a strong local optimum; without it, fewer
@@ -107,20 +109,25 @@ def lower_bound_rmse(n_maps: int, grid_size: int = 20001) -> float:
 
 
 def run_cell(
-    n_maps: int, n_hidden: int, data, seed: int, schemes: tuple[str, ...] = tuple(SCHEMES), **settings
+    n_maps: int, n_hidden: int, data, seed: int, schemes: tuple[str, ...] = tuple(SCHEMES), n_init: int = 1, **settings
 ) -> dict:
-    """Fit one (M, W) cell on (train, test[, held-out]) data with each scheme's restarts and score
-    the fit with the best training log-likelihood (so the choice sees training data only)."""
-    (x_train, y_train), (x_test, y_test), *held = data
+    """Fit one (M, W) cell on (train, test, held-out) data: ``n_init`` restarts of each scheme,
+    each stopped on the held-out set, and score the restart whose best of M hypotheses has the
+    lowest held-out RMSE (so the choice never sees the test points)."""
+    (x_train, y_train), (x_test, y_test), (x_held, y_held) = data
     start = time.perf_counter()
+    streams = np.random.SeedSequence([seed, n_maps, n_hidden]).spawn(n_init)  # restart r: one stream, every scheme
     fits = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)  # reported as "converged"
         for scheme in schemes:
-            model = SpecializedMappings(n_maps, n_hidden, rng=seed, **{**settings, **SCHEMES[scheme]})
-            model.fit(x_train, y_train, validation=held[0] if held else None)
-            fits.append((model.log_likelihood(x_train, y_train), scheme, model))
-    train_log_likelihood, scheme, model = max(fits, key=lambda fit: fit[0])
+            for stream in streams:
+                model = SpecializedMappings(
+                    n_maps, n_hidden, n_init=1, rng=np.random.default_rng(stream), **{**settings, **SCHEMES[scheme]}
+                )
+                model.fit(x_train, y_train, validation=(x_held, y_held))
+                fits.append((best_hypothesis_rmse(model, x_held, y_held), scheme, model))
+    held_out_rmse, scheme, model = min(fits, key=lambda fit: fit[0])
     test_errors = best_hypothesis_errors(model, x_test, y_test)
     return {
         "maps": n_maps,
@@ -129,16 +136,25 @@ def run_cell(
         "test_mae": float(np.mean(test_errors)),
         "test_abs_var": float(np.var(test_errors)),
         "train_rmse": best_hypothesis_rmse(model, x_train, y_train),
+        "held_out_rmse": held_out_rmse,
         "lower_bound_rmse": lower_bound_rmse(n_maps),
         "thesis_rmse": THESIS_RMSE.get(n_maps, {}).get(n_hidden),
         "scheme": scheme,
-        "schemes": {
-            name: {"train_log_likelihood": ll, "test_rmse": best_hypothesis_rmse(fit, x_test, y_test)}
-            for ll, name, fit in fits
+        "schemes": {  # each scheme's best restart by the held-out RMSE
+            name: min(
+                (
+                    {"held_out_rmse": rmse, "test_rmse": best_hypothesis_rmse(fit, x_test, y_test)}
+                    for rmse, fit_scheme, fit in fits
+                    if fit_scheme == name
+                ),
+                key=lambda figures: figures["held_out_rmse"],
+            )
+            for name in schemes
         },
+        "restarts": n_init,
         "iterations": model.n_iter_,
         "converged": model.converged_,
-        "train_log_likelihood": train_log_likelihood,
+        "train_log_likelihood": model.log_likelihood(x_train, y_train),
         "seconds": time.perf_counter() - start,
         "model": model,
     }
@@ -190,7 +206,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     data = (make_data(750, rng), make_data(750, rng), make_data(750, rng))  # train, test, held out
-    settings = dict(n_init=args.n_init, max_iter=args.max_iter, batch_size=750, init="joint", selection="training")
+    settings = dict(n_init=args.n_init, max_iter=args.max_iter, batch_size=750, init="joint")
     schemes = tuple(args.schemes)
     results = [run_cell(m, w, data, args.seed, schemes, **settings) for m in args.maps for w in args.hidden]
     out = Path(args.out)

@@ -116,6 +116,9 @@ def test_the_mfa_command_runs_a_cell(tmp_path, capsys):
     assert last["cells_compared"] == 1 and last["cells"][0]["thesis_rmse"] == 0.10420
     cell = last["cells"][0]
     assert set(cell["schemes"]) == {"annealed", "steep"} and cell["scheme"] in cell["schemes"]
+    # The restart kept is the one with the best held-out score, never chosen by the test points.
+    assert cell["held_out_rmse"] == min(scheme["held_out_rmse"] for scheme in cell["schemes"].values())
+    assert cell["test_rmse"] == cell["schemes"][cell["scheme"]]["test_rmse"]
     # Two maps for three functions: no fit beats the bound (on 750 test points, up to sampling).
     assert cell["test_rmse"] > 0.9 * cell["lower_bound_rmse"] > 0.1
     assert figures["best_test_rmse"] == last["best_test_rmse"] > 0
