@@ -6,11 +6,10 @@
 Data: 750 training and 750 test points, and 750 held-out points for the stopping rules and the
 choice among restarts, drawn the same way (sec. 6.1.2); each picks one of three functions at
 random and an input uniformly in [0, 1], with no noise (sec. 6.1.1). f1 is the thesis' own; f2
-and f3 are ours,
-of the same form a [cos(w1 x) - cos(w2 x)] + c with other amplitudes and frequencies (the thesis
-does not give them): f2 = 0.30 [cos 16x - cos 6x] - 0.25 and f3 = 0.20 [cos 22x - cos 4x] + 0.10,
-frequencies near f1's so that, as the thesis says, all three are about equally complex; they
-cross f1 and each other several times on [0, 1].
+and f3 are ours, of the same form a [cos(w1 x) - cos(w2 x)] + c with other amplitudes and
+frequencies (the thesis does not give them): f2 = 0.30 [cos 16x - cos 6x] - 0.25 and
+f3 = 0.20 [cos 22x - cos 4x] + 0.10, frequencies near f1's so that, as the thesis says, all
+three are about equally complex; they cross f1 and each other several times on [0, 1].
 
 Score: the test RMSE of the best of the M hypotheses at each test point, i.e. what an ideal
 feedback function would pick. Table 6.1 does not say which prediction its RMSE is of; there is no
@@ -204,6 +203,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--max-iter", type=int, default=200, help="EM iterations at most")
     parser.add_argument("--out", default="report/mfa", help="folder for the plots")
     args = parser.parse_args(argv)
+    if args.n_init < 1:
+        parser.error(f"expected --n-init of at least 1, got {args.n_init}")
     rng = np.random.default_rng(args.seed)
     data = (make_data(750, rng), make_data(750, rng), make_data(750, rng))  # train, test, held out
     settings = dict(n_init=args.n_init, max_iter=args.max_iter, batch_size=750, init="joint")

@@ -125,6 +125,14 @@ def test_the_mfa_command_runs_a_cell(tmp_path, capsys):
     assert (tmp_path / "mfa_maps.png").exists() and (tmp_path / "mfa_log_likelihood.png").exists()
 
 
+def test_the_mfa_command_needs_a_restart(capsys):
+    from sma_model import mfa
+
+    with pytest.raises(SystemExit):
+        mfa.main(["--maps", "2", "--hidden", "3", "--n-init", "0"])
+    assert "expected --n-init of at least 1, got 0" in capsys.readouterr().err
+
+
 def test_mfa_lower_bound():
     from sma_model.mfa import function_values, lower_bound_rmse
 
