@@ -116,7 +116,7 @@ def run_cell(
     (x_train, y_train), (x_test, y_test), (x_held, y_held) = data
     start = time.perf_counter()
     streams = np.random.SeedSequence([seed, n_maps, n_hidden]).spawn(n_init)  # restart r: one stream, every scheme
-    fits = []
+    best = {}  # scheme -> (held-out RMSE, model) of its best restart so far
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)  # reported as "converged"
         for scheme in schemes:
@@ -125,8 +125,11 @@ def run_cell(
                     n_maps, n_hidden, n_init=1, rng=np.random.default_rng(stream), **{**settings, **SCHEMES[scheme]}
                 )
                 model.fit(x_train, y_train, validation=(x_held, y_held))
-                fits.append((best_hypothesis_rmse(model, x_held, y_held), scheme, model))
-    held_out_rmse, scheme, model = min(fits, key=lambda fit: fit[0])
+                rmse = best_hypothesis_rmse(model, x_held, y_held)
+                if scheme not in best or rmse < best[scheme][0]:
+                    best[scheme] = (rmse, model)
+    scheme = min(best, key=lambda name: best[name][0])
+    held_out_rmse, model = best[scheme]
     test_errors = best_hypothesis_errors(model, x_test, y_test)
     return {
         "maps": n_maps,
@@ -140,15 +143,8 @@ def run_cell(
         "thesis_rmse": THESIS_RMSE.get(n_maps, {}).get(n_hidden),
         "scheme": scheme,
         "schemes": {  # each scheme's best restart by the held-out RMSE
-            name: min(
-                (
-                    {"held_out_rmse": rmse, "test_rmse": best_hypothesis_rmse(fit, x_test, y_test)}
-                    for rmse, fit_scheme, fit in fits
-                    if fit_scheme == name
-                ),
-                key=lambda figures: figures["held_out_rmse"],
-            )
-            for name in schemes
+            name: {"held_out_rmse": rmse, "test_rmse": best_hypothesis_rmse(fit, x_test, y_test)}
+            for name, (rmse, fit) in best.items()
         },
         "restarts": n_init,
         "iterations": model.n_iter_,
