@@ -12,7 +12,8 @@ How the pieces connect (thesis ch. 3; ../shared/DESIGN.md, section 2):
   and ``sample`` (the weighted set of eq. 3.48). Its initial responsibilities and the
   shape-context codebook come from one ``kmeans``.
 - ``feedback`` is zeta, pose back to features: learned (``LearnedFeedback``) or rendered through
-  the env (``RenderedFeedback``), each with its noise covariance.
+  the env (``RenderedFeedback``), each with its noise covariance; ``feedback_costs`` scores
+  candidate poses against observed features, for inference here and for the trackers.
 - ``persistence`` saves and loads a fitted model with its codebook, feedback and pose layout in
   one ``.npz`` that loading never executes.
 - ``train``, ``mfa``, ``benchmark`` and ``speed`` are the command lines.

@@ -43,6 +43,31 @@ def residual_covariance(residuals: np.ndarray, min_variance: float = 1e-8) -> np
     return covariance + floor * np.eye(len(covariance))
 
 
+def noise_whitener(feedback: Feedback) -> np.ndarray:
+    """(F, F) W = L^-1 for Sigma_zeta = L L^T, so that a residual r costs |W r|^2."""
+    covariance = np.asarray(feedback.noise_covariance_, dtype=np.float64)
+    return np.linalg.inv(np.linalg.cholesky(covariance))
+
+
+def feedback_costs(
+    feedback: Feedback, inputs: np.ndarray, candidates: np.ndarray, whitener: np.ndarray | None = None
+) -> np.ndarray:
+    """(n, C) costs (x - zeta(h))^T Sigma_zeta^-1 (x - zeta(h)) of (n, C, D) candidates for (n, F) inputs.
+
+    ``whitener`` is ``noise_whitener(feedback)``, for callers that score many frames and keep it.
+    """
+    n, count, dim = candidates.shape
+    predicted = np.asarray(feedback.transform(candidates.reshape(n * count, dim)), dtype=np.float64)
+    if predicted.shape[-1] != inputs.shape[1]:
+        raise ValueError(
+            f"the feedback function gives {predicted.shape[-1]} features, the inputs have {inputs.shape[1]}"
+        )
+    if whitener is None:
+        whitener = noise_whitener(feedback)
+    residuals = np.repeat(inputs, count, axis=0) - predicted  # (n * C, F), candidates of one input together
+    return np.sum((residuals @ whitener.T) ** 2, axis=1).reshape(n, count)
+
+
 class LearnedFeedback:
     """A learned zeta: a one-hidden-layer sigmoid perceptron from pose to features.
 

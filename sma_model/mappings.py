@@ -22,6 +22,7 @@ import warnings
 import numpy as np
 import torch
 
+from sma_model.feedback import feedback_costs
 from sma_model.kmeans import kmeans
 from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d
 
@@ -473,7 +474,7 @@ class SpecializedMappings:
             candidates, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
         else:
             candidates = self.hypotheses(inputs)
-        costs = _feedback_costs(feedback, inputs, candidates)
+        costs = feedback_costs(feedback, inputs, candidates)
         if method == "weighted":
             log_weights = np.log(self.priors_)[None] - 0.5 * costs
             weights = _softmax(log_weights)  # (n, M)
@@ -490,7 +491,7 @@ class SpecializedMappings:
         """
         inputs = as_2d("inputs", inputs)
         samples, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
-        log_weights = -0.5 * _feedback_costs(feedback, inputs, samples)
+        log_weights = -0.5 * feedback_costs(feedback, inputs, samples)
         log_weights -= np.logaddexp.reduce(log_weights, axis=1, keepdims=True)
         return samples, log_weights
 
@@ -567,17 +568,3 @@ def _softmax(logits: np.ndarray) -> np.ndarray:
     shifted = logits - logits.max(axis=1, keepdims=True)
     weights = np.exp(shifted)
     return weights / weights.sum(axis=1, keepdims=True)
-
-
-def _feedback_costs(feedback, inputs: np.ndarray, candidates: np.ndarray) -> np.ndarray:
-    """(n, C) Mahalanobis costs (x - zeta(h))^T Sigma_zeta^-1 (x - zeta(h)) of (n, C, D) candidates."""
-    n, count, dim = candidates.shape
-    predicted = np.asarray(feedback.transform(candidates.reshape(n * count, dim))).reshape(n, count, -1)
-    if predicted.shape[-1] != inputs.shape[1]:
-        raise ValueError(
-            f"the feedback function gives {predicted.shape[-1]} features, the inputs have {inputs.shape[1]}"
-        )
-    residuals = inputs[:, None, :] - predicted
-    cholesky = np.linalg.cholesky(np.asarray(feedback.noise_covariance_, dtype=np.float64))
-    whitened = np.linalg.solve(cholesky, residuals.reshape(-1, inputs.shape[1]).T).T
-    return np.sum(whitened**2, axis=1).reshape(n, count)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from sma_model.feedback import LearnedFeedback, RenderedFeedback, residual_covariance
-from sma_model.mappings import SpecializedMappings, _feedback_costs
+from sma_model.feedback import LearnedFeedback, RenderedFeedback, feedback_costs, residual_covariance
+from sma_model.mappings import SpecializedMappings
 
 
 class CubeFeedback:
@@ -32,7 +32,7 @@ def test_mean_output_picks_the_hypothesis_feedback_explains(two_branch_model):
     feedback = CubeFeedback()
     chosen = model.predict(x, feedback, method="mo")[:, 0]
     hypotheses = model.hypotheses(x)[..., 0]
-    costs = _feedback_costs(feedback, x[:, None], hypotheses[..., None])
+    costs = feedback_costs(feedback, x[:, None], hypotheses[..., None])
     np.testing.assert_array_equal(chosen, hypotheses[np.arange(9), np.argmin(costs, axis=1)])
     # The true branch whose cube is x is y = cbrt(x): feedback picks it every time.
     np.testing.assert_allclose(chosen, np.cbrt(x), atol=0.05)
@@ -47,7 +47,7 @@ def test_weighted_output_is_the_feedback_posterior_mean(two_branch_model):
     hypotheses = model.hypotheses(x)  # (9, 2, 1)
     for variance in (1e-3, 1e3):
         feedback = CubeFeedback(variance)
-        costs = _feedback_costs(feedback, x[:, None], hypotheses)
+        costs = feedback_costs(feedback, x[:, None], hypotheses)
         log_weights = np.log(model.priors_) - 0.5 * costs
         weights = np.exp(log_weights - log_weights.max(axis=1, keepdims=True))
         expected = np.einsum("nm,nmd->nd", weights / weights.sum(axis=1, keepdims=True), hypotheses)

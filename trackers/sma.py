@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sma_model.feedback import feedback_costs, noise_whitener
 from trackers.states import pose_to_state, wrap_angle
 
 MIN_FOREGROUND_PIXELS = 50  # smaller silhouettes are treated as dropped frames (a body covers ~1,500 pixels)
@@ -78,8 +79,7 @@ class SMAFrontEnd:
         self.codebook = codebook
         self._last: tuple[bytes, np.ndarray | None] | None = None
         self._last_posterior: tuple[bytes, GaussianMixture] | None = None
-        covariance = np.asarray(feedback.noise_covariance_, dtype=np.float64)
-        self._feedback_whitener = np.linalg.inv(np.linalg.cholesky(covariance))
+        self._feedback_whitener = noise_whitener(feedback)
 
     @classmethod
     def from_saved(cls, saved) -> SMAFrontEnd:
@@ -119,8 +119,7 @@ class SMAFrontEnd:
 
     def feedback_costs(self, features: np.ndarray, poses: np.ndarray) -> np.ndarray:
         """(n,) (z - zeta(h))^T Sigma_zeta^-1 (z - zeta(h)) for (n, D) poses."""
-        residuals = features[None, :] - np.asarray(self.feedback.transform(poses), dtype=np.float64)
-        return np.sum((residuals @ self._feedback_whitener.T) ** 2, axis=1)
+        return feedback_costs(self.feedback, features[None], poses[None], self._feedback_whitener)[0]
 
     def mean_output(self, features: np.ndarray) -> tuple[np.ndarray, int]:
         """The mean-output estimate (eq. 4.3): the (D,) hypothesis whose feedback best explains z, and its map."""
@@ -178,8 +177,7 @@ class SMAFrontEnd:
         self.state_log_dets_ = np.sum(np.log(np.diagonal(self.state_cholesky_, axis1=1, axis2=2)), axis=1)
 
         # tau: the temperature under which the true states are most probable
-        predicted = np.asarray(self.feedback.transform(hypotheses.reshape(n * n_maps, -1))).reshape(n, n_maps, -1)
-        costs = np.sum(((features[:, None, :] - predicted) @ self._feedback_whitener.T) ** 2, axis=2)  # (n, M)
+        costs = feedback_costs(self.feedback, features, hypotheses, self._feedback_whitener)  # (n, M)
         means = pose_to_state(hypotheses.reshape(n * n_maps, -1)).reshape(n, n_maps, -1)
         whitened = np.einsum("kij,nkj->nki", self.state_whiteners_, wrap_angle(truth[:, None, :] - means))
         component = -0.5 * np.sum(whitened**2, axis=2) - self.state_log_dets_ - 0.5 * dim * np.log(2 * np.pi)
