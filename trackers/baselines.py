@@ -92,7 +92,7 @@ class TemporalCulling(TrackerBase):
         if features is None:
             return _estimate(self.last.state, observed=False)
         hypotheses = self.front_end.hypotheses(features)
-        winner = int(np.argmin(self.front_end.feedback_costs(features, hypotheses)))
+        _, winner = self.front_end.mean_output(features, hypotheses)
         if winner == self.current:
             self.streak = 0
         else:

@@ -47,8 +47,8 @@ def measure_clip(kit, clip, views: int) -> dict:
             features = front_end.features(silhouette)
             if features is None or not likelihood.observe(silhouette, features):
                 continue
-            mean_output, _ = front_end.mean_output(features)
             hypotheses = front_end.hypotheses(features)
+            mean_output, _ = front_end.mean_output(features, hypotheses)
             candidates = np.vstack([mean_output, truth["poses"][t], hypotheses])
             candidates = np.vstack([candidates, codec.depth_mirror(candidates, viewpoint.elevation)])
             overlap = likelihood.overlap(env.render_poses(candidates, view) > 0)

@@ -121,9 +121,13 @@ class SMAFrontEnd:
         """(n,) (z - zeta(h))^T Sigma_zeta^-1 (z - zeta(h)) for (n, D) poses."""
         return feedback_costs(self.feedback, features[None], poses[None], self._feedback_whitener)[0]
 
-    def mean_output(self, features: np.ndarray) -> tuple[np.ndarray, int]:
-        """The mean-output estimate (eq. 4.3): the (D,) hypothesis whose feedback best explains z, and its map."""
-        hypotheses = self.hypotheses(features)
+    def mean_output(self, features: np.ndarray, hypotheses: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+        """The mean-output estimate (eq. 4.3): the (D,) hypothesis whose feedback best explains z, and its map.
+
+        ``hypotheses``: the (M, D) ``hypotheses(features)``, if the caller has them already.
+        """
+        if hypotheses is None:
+            hypotheses = self.hypotheses(features)
         best = int(np.argmin(self.feedback_costs(features, hypotheses)))
         return hypotheses[best], best
 
