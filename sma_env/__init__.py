@@ -5,7 +5,7 @@ How the pieces connect:
 - ``skeleton`` and ``clip`` hold motion as values: a ``Skeleton`` (joint tree, rest offsets,
   Euler orders, vectorised forward kinematics) and an immutable ``Clip`` of per-frame root
   positions and joint rotations. ``bvh.load_bvh`` reads files into clips; ``builtin`` makes
-  seeded procedural clips (walk, run, jump, ...) on an 18-joint default humanoid.
+  seeded procedural clips (walk, run, jump, ...) on the 18-joint default humanoid of ``humanoid``.
 - ``body`` builds a MuJoCo model of any skeleton with ``mujoco.MjSpec`` (capsules on the bones,
   a free root, ball joints), scaled to a stature; ``camera`` places a pinhole camera around it;
   ``render`` draws silhouettes by segmentation rendering and shaded views with a ghost;

@@ -1,17 +1,16 @@
-"""Built-in motions: a default 18-joint humanoid and procedural, seeded clips played on it.
+"""Built-in motions: procedural, seeded clips played on the default 18-joint humanoid.
 
-``default_skeleton()`` is a 1.70 m person standing with arms hanging, palms in, in the BVH
-conventions of ``sma_env.skeleton``. ``make_clip(kind, ...)`` (or ``builtin_clip``) builds one of
-``BUILTIN_NAMES`` as a ``Clip``: each motion is a function of its cycle phase written in
-anatomical terms (hip flexion, knee flexion, shoulder abduction), mapped onto Euler angles by
-one sign table worked out with forward kinematics and clipped into ``JOINT_LIMITS``. The root is
+The humanoid (``default_skeleton()``, ``JOINT_LIMITS``, the anatomical sign table) lives in
+``sma_env.humanoid``; both names are importable from here too. ``make_clip(kind, ...)`` (or
+``builtin_clip``) builds one of ``BUILTIN_NAMES`` as a ``Clip``: each motion is a function of its
+cycle phase written in anatomical terms (hip flexion, knee flexion, shoulder abduction), mapped
+onto Euler angles by the humanoid's sign table and clipped into ``JOINT_LIMITS``. The root is
 then placed so the lowest foot point touches the floor and the supporting foot does not slide;
 flight phases (run, jump) follow a ballistic arc. ``builtin_clips()`` gives one clip of each.
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -21,113 +20,22 @@ from scipy.spatial.transform import Rotation
 from scipy.special import ndtr
 
 from sma_env.clip import Clip
+from sma_env.humanoid import (
+    ANATOMICAL_AXES,
+    ARM_JOINTS,
+    END_SITES,
+    EULER_ORDER,
+    JOINT_LIMITS,
+    SIDES,
+    SLOT_X,
+    clip_to_limits,
+    default_skeleton,
+)
 from sma_env.skeleton import Skeleton
 
-_ORDER = "ZXY"
-_Z, _X, _Y = 0, 1, 2  # slot of each axis in a "ZXY" Euler triple
+__all__ = ["BUILTIN_NAMES", "JOINT_LIMITS", "builtin_clip", "builtin_clips", "default_skeleton", "make_clip"]
+
 _GRAVITY = 9.81  # m/s^2
-
-# name, parent, rest offset from the parent in metres. Sole to pelvis 0.97 m (ankle 0.07, shin
-# 0.41, thigh 0.42, hip 0.07 below the pelvis), pelvis to head top 0.73 m: 1.70 m in all.
-_BONES: tuple[tuple[str, str | None, tuple[float, float, float]], ...] = (
-    ("pelvis", None, (0.0, 0.0, 0.0)),
-    ("chest", "pelvis", (0.0, 0.26, 0.0)),
-    ("neck", "chest", (0.0, 0.20, 0.0)),  # base of the neck
-    ("head", "neck", (0.0, 0.10, 0.0)),  # top of the neck
-    ("left_collar", "chest", (0.03, 0.20, 0.0)),
-    ("left_shoulder", "left_collar", (0.14, -0.03, 0.0)),
-    ("left_elbow", "left_shoulder", (0.0, -0.29, 0.0)),
-    ("left_wrist", "left_elbow", (0.0, -0.26, 0.0)),
-    ("right_collar", "chest", (-0.03, 0.20, 0.0)),
-    ("right_shoulder", "right_collar", (-0.14, -0.03, 0.0)),
-    ("right_elbow", "right_shoulder", (0.0, -0.29, 0.0)),
-    ("right_wrist", "right_elbow", (0.0, -0.26, 0.0)),
-    ("left_hip", "pelvis", (0.09, -0.07, 0.0)),
-    ("left_knee", "left_hip", (0.0, -0.42, 0.0)),
-    ("left_ankle", "left_knee", (0.0, -0.41, 0.0)),
-    ("right_hip", "pelvis", (-0.09, -0.07, 0.0)),
-    ("right_knee", "right_hip", (0.0, -0.42, 0.0)),
-    ("right_ankle", "right_knee", (0.0, -0.41, 0.0)),
-)
-# End sites: head top, hand tips, toes (forward and down to the sole).
-_END_SITES = (
-    ("head", (0.0, 0.17, 0.0)),
-    ("left_wrist", (0.0, -0.18, 0.0)),
-    ("right_wrist", (0.0, -0.18, 0.0)),
-    ("left_ankle", (0.0, -0.07, 0.15)),
-    ("right_ankle", (0.0, -0.07, 0.15)),
-)
-
-# Per-joint (Z, X, Y) Euler ranges in degrees, in each joint's "ZXY" slot order. Signs, checked
-# with forward kinematics (Y up, body facing +Z, left towards +X):
-#   X: +X pitches the joint's frame "top forward": it swings a hanging bone backwards and tips an
-#      upright one forwards. So hip, shoulder and elbow flexion are -X, knee flexion and ankle
-#      plantarflexion (toes down) are +X, and trunk, neck and head bend forward with +X.
-#   Z: +Z swings a hanging bone towards +X: abduction of the left hip and shoulder and elevation
-#      of the left collar; the right side mirrors (-Z). The trunk leans to its right with +Z.
-#      With the palms in, wrist flexion (fingers towards the palm) is -Z on the left.
-#   Y: +Y turns the joint's forward axis towards +X: the trunk turns to its left; left limbs
-#      rotate outwards (external rotation); the right side mirrors.
-JOINT_LIMITS: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = {
-    "pelvis": ((-180.0, 180.0), (-90.0, 90.0), (-180.0, 180.0)),  # global orientation
-    "chest": ((-35.0, 35.0), (-30.0, 80.0), (-45.0, 45.0)),
-    "neck": ((-35.0, 35.0), (-45.0, 60.0), (-70.0, 70.0)),
-    "head": ((-25.0, 25.0), (-30.0, 35.0), (-30.0, 30.0)),
-    "left_collar": ((-10.0, 30.0), (-15.0, 15.0), (-25.0, 15.0)),
-    "left_shoulder": ((-30.0, 180.0), (-180.0, 60.0), (-90.0, 90.0)),
-    "left_elbow": ((0.0, 0.0), (-150.0, 0.0), (-90.0, 90.0)),  # a hinge; Y is forearm roll
-    "left_wrist": ((-80.0, 70.0), (-20.0, 35.0), (0.0, 0.0)),
-    "right_collar": ((-30.0, 10.0), (-15.0, 15.0), (-15.0, 25.0)),
-    "right_shoulder": ((-180.0, 30.0), (-180.0, 60.0), (-90.0, 90.0)),
-    "right_elbow": ((0.0, 0.0), (-150.0, 0.0), (-90.0, 90.0)),
-    "right_wrist": ((-70.0, 80.0), (-20.0, 35.0), (0.0, 0.0)),
-    "left_hip": ((-25.0, 45.0), (-120.0, 30.0), (-35.0, 45.0)),
-    "left_knee": ((0.0, 0.0), (0.0, 150.0), (0.0, 0.0)),  # a hinge that only flexes
-    "left_ankle": ((-20.0, 20.0), (-30.0, 50.0), (-15.0, 15.0)),
-    "right_hip": ((-45.0, 25.0), (-120.0, 30.0), (-45.0, 35.0)),
-    "right_knee": ((0.0, 0.0), (0.0, 150.0), (0.0, 0.0)),
-    "right_ankle": ((-20.0, 20.0), (-30.0, 50.0), (-15.0, 15.0)),
-}
-
-# Anatomical channel -> (Euler slot, sign on the left side and trunk); the right side flips Z and
-# Y. Motions are written in these words: "left_knee.flex" is knee flexion in degrees.
-_AXES: dict[tuple[str, str], tuple[int, int]] = {
-    **{(trunk, "bend"): (_X, 1) for trunk in ("pelvis", "chest", "neck", "head")},  # forward
-    **{(trunk, "lean"): (_Z, -1) for trunk in ("pelvis", "chest", "neck", "head")},  # to its left
-    **{(trunk, "twist"): (_Y, 1) for trunk in ("pelvis", "chest", "neck", "head")},  # to its left
-    ("collar", "elevate"): (_Z, 1),
-    ("shoulder", "flex"): (_X, -1),
-    ("shoulder", "abduct"): (_Z, 1),
-    ("shoulder", "twist"): (_Y, 1),  # external rotation
-    ("elbow", "flex"): (_X, -1),
-    ("wrist", "flex"): (_Z, -1),  # towards the palm
-    ("hip", "flex"): (_X, -1),
-    ("hip", "abduct"): (_Z, 1),
-    ("hip", "twist"): (_Y, 1),  # external rotation
-    ("knee", "flex"): (_X, 1),
-    ("ankle", "flex"): (_X, -1),  # dorsiflexion, toes up
-}
-_ARM_JOINTS = ("collar", "shoulder", "elbow", "wrist")
-_SIDES = ("left", "right")
-
-
-@functools.cache
-def default_skeleton() -> Skeleton:
-    """The built-in 18-joint humanoid, 1.70 m tall, arms hanging, every joint in "ZXY" order.
-
-    Returns:
-        A ``Skeleton`` in metres with 5 end sites: head top, both hand tips, both toes.
-    """
-    names = tuple(name for name, _, _ in _BONES)
-    parents = [-1 if parent is None else names.index(parent) for _, parent, _ in _BONES]
-    return Skeleton(
-        names=names,
-        parents=np.array(parents),
-        offsets=np.array([offset for _, _, offset in _BONES]),
-        rotation_orders=(_ORDER,) * len(names),
-        end_offsets=np.array([offset for _, offset in _END_SITES]),
-        end_parents=np.array([names.index(joint) for joint, _ in _END_SITES]),
-    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -165,8 +73,8 @@ class _Keyframes:
                 continue
             curve = PchipInterpolator(knots, np.tile(np.asarray(values, dtype=float), 3))(phase % 1.0)
             joint = channel.split(".")[0]
-            sided = joint.startswith(_SIDES) or joint in ("pelvis", "chest", "neck", "head")
-            for name in [channel] if sided else [f"{side}_{channel}" for side in _SIDES]:
+            sided = joint.startswith(SIDES) or joint in ("pelvis", "chest", "neck", "head")
+            for name in [channel] if sided else [f"{side}_{channel}" for side in SIDES]:
                 channels[name] = curve
         return channels
 
@@ -330,8 +238,8 @@ def _wave(phase: np.ndarray, _turn: float) -> dict[str, np.ndarray]:
         "left_elbow.flex": 10.0 * full,
         "chest.lean": 4.0 * full,  # away from the raised arm
         "head.twist": -10.0 * full,
-        **{f"{side}_hip.flex": 3.0 * full for side in _SIDES},
-        **{f"{side}_knee.flex": 3.0 * full for side in _SIDES},
+        **{f"{side}_hip.flex": 3.0 * full for side in SIDES},
+        **{f"{side}_knee.flex": 3.0 * full for side in SIDES},
     }
 
 
@@ -408,7 +316,7 @@ def _euler_angles(
     for key in channels:  # the legs' swing, before the feet are kept flat from it
         if key.split(".")[0].removeprefix("left_").removeprefix("right_") in ("hip", "knee") and key.endswith(".flex"):
             channels[key] = stride * channels[key]
-    for side in _SIDES:  # flat feet: the foot's pitch is the sum of the pitches above it
+    for side in SIDES:  # flat feet: the foot's pitch is the sum of the pitches above it
         if f"{side}_ankle.flex" not in channels:
             zero = np.zeros_like(gain)
             channels[f"{side}_ankle.flex"] = (
@@ -422,18 +330,13 @@ def _euler_angles(
     for key, values in channels.items():
         joint, motion = key.split(".")
         base = joint.removeprefix("left_").removeprefix("right_")
-        slot, sign = _AXES[base, motion]
-        if joint.startswith("right_") and slot != _X:
+        slot, sign = ANATOMICAL_AXES[base, motion]
+        if joint.startswith("right_") and slot != SLOT_X:
             sign = -sign
-        if base in _ARM_JOINTS:
+        if base in ARM_JOINTS:
             values = arm_swing * values
         angles[:, skeleton.index(joint), slot] += sign * values
     return angles
-
-
-def _clip_to_limits(skeleton: Skeleton, angles: np.ndarray) -> np.ndarray:
-    limits = np.array([JOINT_LIMITS[name] for name in skeleton.names])  # (J, 3, 2)
-    return np.clip(angles, limits[:, :, 0], limits[:, :, 1])
 
 
 def _heading(times: np.ndarray, turn_rate: float, spiral: float) -> np.ndarray:
@@ -464,7 +367,7 @@ def _grounded_root(skeleton: Skeleton, rotations: np.ndarray, lift: np.ndarray, 
     n = rotations.shape[0]
     points, _ = skeleton.forward_kinematics(np.zeros((n, 3)), rotations, with_end_sites=True)
     n_joints = skeleton.n_joints
-    toes = [n_joints + i for i, (joint, _) in enumerate(_END_SITES) if joint.endswith("ankle")]
+    toes = [n_joints + i for i, (joint, _) in enumerate(END_SITES) if joint.endswith("ankle")]
     feet = np.array([skeleton.index("left_ankle"), skeleton.index("right_ankle"), *toes])
     heights = points[:, feet, 1]
     root = np.zeros((n, 3))
@@ -562,9 +465,9 @@ def make_clip(
     angles = _euler_angles(skeleton, style.pose(phase, turn_rate / cycle_hz), gain, arm_swing, stride)
     heading = _heading(times, turn_rate, style.spiral)
     # The root turns by the heading about the vertical, above its own bend, lean and twist.
-    body = Rotation.from_euler(_ORDER, angles[:, 0], degrees=True)
-    angles[:, 0] = (Rotation.from_euler("Y", heading[:, None], degrees=True) * body).as_euler(_ORDER, degrees=True)
-    angles = _clip_to_limits(skeleton, angles)
+    body = Rotation.from_euler(EULER_ORDER, angles[:, 0], degrees=True)
+    angles[:, 0] = (Rotation.from_euler("Y", heading[:, None], degrees=True) * body).as_euler(EULER_ORDER, degrees=True)
+    angles = clip_to_limits(skeleton, angles)
     lift = gain * _flight_lift(phase, style.flight, cycle_hz)
     root = _grounded_root(skeleton, angles, lift, heading)
     return Clip(kind, skeleton, root, angles, frame_rate, source=f"builtin:{kind}")
