@@ -349,6 +349,19 @@ def test_compare_can_train_on_the_first_part_of_the_test_clips(tmp_path, capsys)
     assert first.name == other.name and kit_key([first], SMALL) != kit_key([other], SMALL)
 
 
+def test_the_kit_key_follows_the_training_code(tmp_path, monkeypatch):
+    """Editing a module that trains the kit gives a new key, so no stale kit is read back."""
+    import trackers.training as training
+
+    (tmp_path / "kit_step.py").write_text("SCALE = 1.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(training, "TRAINING_MODULES", (*training.TRAINING_MODULES, "kit_step"))
+    before = training.kit_key(["walk"], SMALL)
+    assert training.kit_key(["walk"], SMALL) == before  # stable while nothing changes
+    (tmp_path / "kit_step.py").write_text("SCALE = 2.0\n")
+    assert training.kit_key(["walk"], SMALL) != before
+
+
 def test_mirrored_hypotheses_hold_both_sides(kit, env):
     """sma_condensation_mirrors chooses among the SMA's outputs and their depth mirrors."""
     tracker = _tracker("sma_condensation_mirrors", kit, env)

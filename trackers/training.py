@@ -7,12 +7,14 @@ AR(2) dynamics on the clips' poses at the env's frame rate, the mean
 output's error covariance (the Kalman filter's R), a ridge regressor from features to pose (the
 paper's linear regressor, the centre of the discriminative likelihood) and the regressive
 tracker's eq. 8. ``load_or_train_kit`` keeps the result in the cache folder under a name that
-hashes every input (the clips' contents included), so a second run only reads it.
+hashes every input (the clips' contents, the settings, and the code that trains the kit), so a
+second run only reads it.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import os
 import time
@@ -36,7 +38,25 @@ from trackers.regression import RidgePoseRegressor
 from trackers.sma import SMAFrontEnd
 from trackers.states import pose_to_state, wrap_angle
 
-KIT_FORMAT = 1  # bump when what a kit holds, or how it is trained, changes
+KIT_FORMAT = 1  # bump when what a kit file holds changes (load_kit refuses other formats)
+# The modules whose code decides what a kit learns. Their source goes into the cache key, so that
+# a change to how a kit is trained cannot leave an old kit in the cache under the new code's name
+# (KIT_FORMAT alone relied on remembering to bump it, and once it was not).
+TRAINING_MODULES = (
+    "sma_model.features",
+    "sma_model.kmeans",
+    "sma_model.maps",
+    "sma_model.mappings",
+    "sma_model.feedback",
+    "sma_model.persistence",
+    "sma_model.train",
+    "trackers.training",
+    "trackers.sma",
+    "trackers.dynamics",
+    "trackers.regression",
+    "trackers.baselines",
+    "trackers.states",
+)
 
 
 @dataclass
@@ -139,8 +159,10 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 
 def kit_key(clips, settings: KitSettings) -> str:
     """A hash of the training clips (file contents for BVH files, the arrays of Clip objects), the
-    settings and the format."""
+    settings, the format and the source of ``TRAINING_MODULES``."""
     digest = hashlib.sha256(json.dumps({"format": KIT_FORMAT, "settings": settings.__dict__}, sort_keys=True).encode())
+    for name in TRAINING_MODULES:
+        digest.update(Path(importlib.import_module(name).__file__).read_bytes())
     specs = clips if isinstance(clips, (list, tuple)) else [clips]
     for spec in specs:
         if isinstance(spec, Clip):  # by content: two slices of one file differ
