@@ -2,12 +2,14 @@
 
 As in the thesis: every chosen frame of every clip is rendered from every viewpoint (1,000
 frames x 32 views = 32,000 pairs). A built set is cached on disk as a plain ``.npz`` (read
-without pickle) under a name that hashes every input, so asking again costs a file read.
+without pickle) under a name that hashes every input (the clips' contents, the settings and the
+source of ``RENDERING_MODULES``), so asking again costs a file read.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import os
 from dataclasses import dataclass
@@ -20,7 +22,20 @@ from tqdm.auto import tqdm
 from sma_env.clip import Clip
 from sma_env.env import ClipSpec, SilhouettePoseEnv
 
-_FORMAT = 2  # bump when what is stored, or how it is computed, changes
+_FORMAT = 2  # bump when what is stored changes
+# The modules whose code decides the pairs a set holds (clips enter the key by their contents).
+# Their source goes into the key, so that changed rendering code renders a new set.
+RENDERING_MODULES = (
+    "sma_env.dataset",
+    "sma_env.env",
+    "sma_env.body",
+    "sma_env.render",
+    "sma_env.fast_render",
+    "sma_env.camera",
+    "sma_env.pose",
+    "sma_env.skeleton",
+    "sma_env.corruption",
+)
 
 
 def default_cache_dir() -> Path:
@@ -170,9 +185,17 @@ def update_digest_with_clip(digest, clip: Clip) -> None:
         digest.update(np.ascontiguousarray(array).tobytes())
 
 
+def update_digest_with_sources(digest, modules: tuple[str, ...]) -> None:
+    """Feed the source files of the named modules into a ``hashlib`` digest (for cache keys that
+    must change when the code that computes the cached values does)."""
+    for name in modules:
+        digest.update(Path(importlib.import_module(name).__file__).read_bytes())
+
+
 def _cache_key(env: SilhouettePoseEnv, selections: list[np.ndarray], rng: int | None, env_kwargs: dict) -> str:
     digest = hashlib.sha256()
     digest.update(f"format={_FORMAT}".encode())
+    update_digest_with_sources(digest, RENDERING_MODULES)
     for clip, frames in zip(env.clips, selections):
         update_digest_with_clip(digest, clip)
         digest.update(np.ascontiguousarray(frames).tobytes())

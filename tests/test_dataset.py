@@ -34,6 +34,23 @@ def test_cache_is_keyed_by_inputs(tmp_path):
     assert len(list(tmp_path.glob("dataset-*.npz"))) == 3
 
 
+def test_cache_key_follows_the_rendering_code(tmp_path, monkeypatch):
+    """Editing a module that makes the pairs gives a new name, so no stale set is read back."""
+    import sma_env.dataset as dataset
+
+    code = tmp_path / "code"
+    code.mkdir()
+    (code / "render_step.py").write_text("WIDTH = 1\n")
+    monkeypatch.syspath_prepend(str(code))
+    monkeypatch.setattr(dataset, "RENDERING_MODULES", (*dataset.RENDERING_MODULES, "render_step"))
+    build_dataset(["walk"], 1, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    build_dataset(["walk"], 1, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    assert len(list(tmp_path.glob("dataset-*.npz"))) == 1
+    (code / "render_step.py").write_text("WIDTH = 2\n")
+    build_dataset(["walk"], 1, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    assert len(list(tmp_path.glob("dataset-*.npz"))) == 2
+
+
 def test_corrupted_cache_file_is_a_clear_error(tmp_path):
     path = tmp_path / "broken.npz"
     path.write_bytes(b"not a zip file")

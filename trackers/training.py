@@ -14,7 +14,6 @@ second run only reads it.
 from __future__ import annotations
 
 import hashlib
-import importlib
 import json
 import os
 import time
@@ -25,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_env.clip import Clip
-from sma_env.dataset import build_dataset, default_cache_dir, update_digest_with_clip
+from sma_env.dataset import build_dataset, default_cache_dir, update_digest_with_clip, update_digest_with_sources
 from sma_env.env import resolve_clips
 from sma_env.pose import PoseCodec
 from sma_model.feedback import LearnedFeedback
@@ -161,8 +160,7 @@ def kit_key(clips, settings: KitSettings) -> str:
     """A hash of the training clips (file contents for BVH files, the arrays of Clip objects), the
     settings, the format and the source of ``TRAINING_MODULES``."""
     digest = hashlib.sha256(json.dumps({"format": KIT_FORMAT, "settings": settings.__dict__}, sort_keys=True).encode())
-    for name in TRAINING_MODULES:
-        digest.update(Path(importlib.import_module(name).__file__).read_bytes())
+    update_digest_with_sources(digest, TRAINING_MODULES)
     specs = clips if isinstance(clips, (list, tuple)) else [clips]
     for spec in specs:
         if isinstance(spec, Clip):  # by content: two slices of one file differ
