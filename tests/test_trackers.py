@@ -360,6 +360,12 @@ def test_the_kit_key_follows_the_training_code(tmp_path, monkeypatch):
     assert training.kit_key(["walk"], SMALL) == before  # stable while nothing changes
     (tmp_path / "kit_step.py").write_text("SCALE = 2.0\n")
     assert training.kit_key(["walk"], SMALL) != before
+    # and the code that renders its training pairs
+    (tmp_path / "pair_step.py").write_text("WIDTH = 1\n")
+    monkeypatch.setattr(training, "RENDERING_MODULES", (*training.RENDERING_MODULES, "pair_step"))
+    before = training.kit_key(["walk"], SMALL)
+    (tmp_path / "pair_step.py").write_text("WIDTH = 2\n")
+    assert training.kit_key(["walk"], SMALL) != before
 
 
 def test_mirrored_hypotheses_hold_both_sides(kit, env):

@@ -7,8 +7,8 @@ AR(2) dynamics on the clips' poses at the env's frame rate, the mean
 output's error covariance (the Kalman filter's R), a ridge regressor from features to pose (the
 paper's linear regressor, the centre of the discriminative likelihood) and the regressive
 tracker's eq. 8. ``load_or_train_kit`` keeps the result in the cache folder under a name that
-hashes every input (the clips' contents, the settings, and the code that trains the kit), so a
-second run only reads it.
+hashes every input (the clips' contents, the settings, and the code that renders the pairs and
+trains the kit), so a second run only reads it.
 """
 
 from __future__ import annotations
@@ -24,7 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from sma_env.clip import Clip
-from sma_env.dataset import build_dataset, default_cache_dir, update_digest_with_clip, update_digest_with_sources
+from sma_env.dataset import (
+    RENDERING_MODULES,
+    build_dataset,
+    default_cache_dir,
+    update_digest_with_clip,
+    update_digest_with_sources,
+)
 from sma_env.env import resolve_clips
 from sma_env.pose import PoseCodec
 from sma_model.feedback import LearnedFeedback
@@ -38,8 +44,9 @@ from trackers.sma import SMAFrontEnd
 from trackers.states import pose_to_state, wrap_angle
 
 KIT_FORMAT = 1  # bump when what a kit file holds changes (load_kit refuses other formats)
-# The modules whose code decides what a kit learns. Their source goes into the cache key, so that
-# a change to how a kit is trained cannot leave an old kit in the cache under the new code's name
+# The modules whose code decides what a kit learns from its training pairs. Their source, and that
+# of sma_env.dataset.RENDERING_MODULES (which make the pairs), goes into the cache key, so that a
+# change to how a kit is trained cannot leave an old kit in the cache under the new code's name
 # (KIT_FORMAT alone relied on remembering to bump it, and once it was not).
 TRAINING_MODULES = (
     "sma_model.features",
@@ -158,9 +165,9 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 
 def kit_key(clips, settings: KitSettings) -> str:
     """A hash of the training clips (file contents for BVH files, the arrays of Clip objects), the
-    settings, the format and the source of ``TRAINING_MODULES``."""
+    settings, the format and the source of ``RENDERING_MODULES`` and ``TRAINING_MODULES``."""
     digest = hashlib.sha256(json.dumps({"format": KIT_FORMAT, "settings": settings.__dict__}, sort_keys=True).encode())
-    update_digest_with_sources(digest, TRAINING_MODULES)
+    update_digest_with_sources(digest, (*RENDERING_MODULES, *TRAINING_MODULES))
     specs = clips if isinstance(clips, (list, tuple)) else [clips]
     for spec in specs:
         if isinstance(spec, Clip):  # by content: two slices of one file differ
