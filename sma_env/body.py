@@ -54,6 +54,7 @@ _MIN_BONE = 1e-6
 
 BODY_GROUP, GHOST_GROUP, FLOOR_GROUP = 2, 3, 0
 BODY_RGBA = (0.62, 0.66, 0.74, 1.0)
+SHADED_SCALE = 3  # the shaded (rgb_array) view is this many times the silhouette's size
 GHOST_RGBA = (0.95, 0.45, 0.15, 0.55)
 
 
@@ -155,8 +156,9 @@ def build_body(
     # Nothing is simulated, but MuJoCo wants every moving body to have some mass and inertia.
     spec.compiler.boundmass = 1e-6
     spec.compiler.boundinertia = 1e-9
-    spec.visual.global_.offheight = max(480, int(image_size[0]))
-    spec.visual.global_.offwidth = max(640, int(image_size[1]))
+    # The offscreen framebuffer holds the largest view drawn: the shaded one (render.BodyRenderer).
+    spec.visual.global_.offheight = max(480, SHADED_SCALE * int(image_size[0]))
+    spec.visual.global_.offwidth = max(640, SHADED_SCALE * int(image_size[1]))
     world = spec.worldbody
     _add_floor(spec, world)
     spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]

@@ -63,9 +63,12 @@ class _Tokens:
     def number(self, expected: str) -> float:
         token = self.next(expected)
         try:
-            return float(token)
+            value = float(token)
         except ValueError:
             raise self.error(expected, token) from None
+        if not np.isfinite(value):
+            raise self.error(f"a finite number for {expected}", token)
+        return value
 
 
 class _Hierarchy:
@@ -193,6 +196,8 @@ def _parse_joint(tokens: _Tokens, hierarchy: _Hierarchy, parent: int) -> None:
                     "supported on the root only)",
                     channel,
                 )
+            if any(j == joint and kind == "pos" and a == _POSITIONS[channel] for j, kind, a in hierarchy.channels):
+                raise tokens.error(f"each position channel once on joint '{name}'", channel)
             hierarchy.channels.append((joint, "pos", _POSITIONS[channel]))
         else:
             raise tokens.error(
@@ -235,13 +240,13 @@ def _parse_motion(
     where: str, lines: list[str], motion_line: int, hierarchy: _Hierarchy
 ) -> tuple[np.ndarray, np.ndarray, float]:
     n_frames = _header_value(where, lines, motion_line + 1, "Frames:")
-    if n_frames != int(n_frames) or n_frames < 1:
+    if not np.isfinite(n_frames) or n_frames != int(n_frames) or n_frames < 1:
         raise ValueError(
             f"{where}, line {motion_line + 2}: expected a positive whole number of frames, got {n_frames:g}"
         )
     n_frames = int(n_frames)
     frame_time = _header_value(where, lines, motion_line + 2, "Frame Time:")
-    if not (np.isfinite(frame_time) and frame_time > 0):
+    if not (np.isfinite(frame_time) and frame_time > 0 and np.isfinite(1.0 / frame_time)):
         raise ValueError(f"{where}, line {motion_line + 3}: expected a positive Frame Time, got {frame_time:g}")
     first = motion_line + 3
     rows = [line for line in lines[first:]]

@@ -21,6 +21,17 @@ class Viewpoint:
     azimuth: float
     elevation: float = 0.0
 
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.azimuth):
+            raise ValueError(f"expected a finite viewpoint azimuth in degrees, got {self.azimuth!r}")
+        if not -90.0 <= self.elevation <= 90.0:
+            raise ValueError(f"expected a viewpoint elevation in [-90, 90] degrees, got {self.elevation!r}")
+
+    def right(self) -> np.ndarray:
+        """(3,) the horizontal direction the image's right points along from this viewpoint."""
+        az = np.radians(self.azimuth)
+        return np.array([np.cos(az), np.sin(az), 0.0])
+
     def direction(self) -> np.ndarray:
         """(3,) unit vector from the target towards the camera, world frame (Z up)."""
         az, el = np.radians(self.azimuth), np.radians(self.elevation)
@@ -71,10 +82,14 @@ class CameraConfig:
     follow: bool = True
 
     def __post_init__(self) -> None:
-        if not self.distance > 0:
+        if not (np.isfinite(self.distance) and self.distance > 0):
             raise ValueError(f"camera distance must be positive metres, got {self.distance}")
         if not 0 < self.fovy < 180:
             raise ValueError(f"camera fovy must be in (0, 180) degrees, got {self.fovy}")
+        if not np.isfinite(self.target_height):
+            raise ValueError(f"camera target_height must be a finite fraction of the stature, got {self.target_height}")
+        if not isinstance(self.follow, (bool, np.bool_)):
+            raise ValueError(f"camera follow must be True or False, got {self.follow!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,12 +132,22 @@ class CameraPose:
         return float(np.arctan2(d[0], -d[1]))
 
 
-def look_at(position: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """(3, 3) camera rotation (columns right, up, backward) looking from position to target."""
+def look_at(position: np.ndarray, target: np.ndarray, right_hint: np.ndarray | None = None) -> np.ndarray:
+    """(3, 3) camera rotation (columns right, up, backward) looking from position to target.
+
+    The image's right is horizontal, forward x Z. Looking (nearly) straight up or down that is
+    undefined; there ``right_hint`` (a viewpoint's ``right()``) keeps the image turned as it is at
+    lower elevations of the same azimuth, and without a hint the right is taken from forward x Y.
+    """
     forward = np.asarray(target, dtype=np.float64) - np.asarray(position, dtype=np.float64)
     forward /= np.linalg.norm(forward)
-    up_hint = np.array([0.0, 0.0, 1.0]) if abs(forward[2]) < 0.999 else np.array([0.0, 1.0, 0.0])
-    right = np.cross(forward, up_hint)
+    if abs(forward[2]) < 0.999:
+        right = np.cross(forward, np.array([0.0, 0.0, 1.0]))
+    elif right_hint is not None:
+        right = np.asarray(right_hint, dtype=np.float64)
+        right = right - (right @ forward) * forward
+    else:
+        right = np.cross(forward, np.array([0.0, 1.0, 0.0]))
     right /= np.linalg.norm(right)
     up = np.cross(right, forward)
     return np.stack([right, up, -forward], axis=1)

@@ -4,7 +4,9 @@ Each episode plays one clip from one viewpoint. ``reset`` returns the silhouette
 ``step(action)`` scores ``action`` as an estimate of the frame last returned, then returns the
 next frame. The episode terminates when the clip's last frame is returned. ``info`` always holds
 the truth of the frame just returned, and a step's ``info`` the scores of its action, so an agent
-that returns the previous ``info["pose"]`` scores exactly zero.
+that returns the previous ``info["pose"]`` scores exactly zero. ``info["pose"]`` is float64, the
+precision it is scored in; ``step`` takes float64 as well as the ``action_space``'s float32 (cast to
+float32, the truth scores within about 1e-6 degrees of zero).
 """
 
 from __future__ import annotations
@@ -123,8 +125,14 @@ def resolve_viewpoints(viewpoints: Any) -> tuple[Viewpoint, ...]:
         if viewpoints == "elevations":
             return ring_and_elevation_viewpoints()
         raise ValueError(f"expected viewpoints 'sphere', 'elevations', a count or a list, got {viewpoints!r}")
-    if isinstance(viewpoints, (int, np.integer)):
+    if isinstance(viewpoints, (int, np.integer)) and not isinstance(viewpoints, bool):
         return ring_viewpoints(int(viewpoints))
+    if isinstance(viewpoints, (bool, float, np.floating)) or (
+        isinstance(viewpoints, np.ndarray) and viewpoints.ndim == 0
+    ):
+        raise ValueError(
+            f"expected viewpoints as a whole number (a ring), 'sphere', 'elevations' or a list, got {viewpoints!r}"
+        )
     resolved = []
     for view in viewpoints:
         if isinstance(view, Viewpoint):
@@ -203,6 +211,12 @@ class SilhouettePoseEnv(gym.Env):
                     f"{clip.name!r} has {clip.skeleton.n_joints} joints, {self.clips[0].name!r} has "
                     f"{skeleton.n_joints} (or their offsets or orders differ); make one env per skeleton"
                 )
+        short = [clip.name for clip in self.clips if clip.n_frames < 2]
+        if short:
+            raise ValueError(
+                f"expected clips of at least 2 frames at {frame_rate} frames per second (a step scores one "
+                f"frame and shows the next), got {short} with 1"
+            )
         self.skeleton = skeleton
         self.viewpoints = resolve_viewpoints(viewpoints)
         self.camera_config = camera if isinstance(camera, CameraConfig) else CameraConfig(**(camera or {}))
@@ -258,7 +272,7 @@ class SilhouettePoseEnv(gym.Env):
         """The camera of ``view`` looking at each of the (T, 3) targets."""
         # Target and camera move together (or not at all), so the camera's orientation is fixed.
         offset = self.camera_config.distance * view.direction()
-        rotation = look_at(offset, np.zeros(3))
+        rotation = look_at(offset, np.zeros(3), view.right())
         return [CameraPose(t + offset, rotation, self.camera_config.fovy, *self.image_size) for t in targets]
 
     def _start_episode(self, clip_index: int, view_index: int) -> None:
@@ -299,11 +313,11 @@ class SilhouettePoseEnv(gym.Env):
             raise ValueError(f"expected reset options 'clip', 'view' and 'frame' only, got {sorted(unknown)}")
         clip_index = self._choose("clip", options.get("clip"), [c.name for c in self.clips])
         view_index = self._choose("view", options.get("view"), None)
-        self._start_episode(clip_index, view_index)
         start = options.get("frame", 0)
-        last = len(self._episode["poses"]) - 1
-        if not isinstance(start, (int, np.integer)) or not 0 <= start <= last:
+        last = self.clips[clip_index].n_frames - 1  # (from the last frame, step says the episode has ended)
+        if isinstance(start, bool) or not isinstance(start, (int, np.integer)) or not 0 <= start <= last:
             raise ValueError(f"expected options['frame'] to be a frame index in [0, {last}], got {start!r}")
+        self._start_episode(clip_index, view_index)  # only once the options are known to be good
         self._episode["frame"] = int(start)
         self._ghost_pose = None
         return self._observe(), self._truth_info()
@@ -352,7 +366,12 @@ class SilhouettePoseEnv(gym.Env):
         episode = self._episode
         if episode is None:
             raise RuntimeError("call reset() before score()")
-        t = episode["frame"] if frame is None else frame
+        n_frames = len(episode["poses"])
+        if frame is not None and (
+            isinstance(frame, bool) or not isinstance(frame, (int, np.integer)) or not 0 <= frame < n_frames
+        ):
+            raise ValueError(f"expected frame to be a frame index in [0, {n_frames - 1}], got {frame!r}")
+        t = episode["frame"] if frame is None else int(frame)
         estimate = self.codec.validate(action, "action", single=True)
         truth = episode["poses"][t : t + 1]
         # Estimate and truth go through one computation, as the two rows of one batch, so that
@@ -398,12 +417,21 @@ class SilhouettePoseEnv(gym.Env):
         view_index = self._choose("view", view, None)
         if not self.corruption.is_identity and rng is None:
             raise ValueError("this env corrupts its silhouettes: pass rng=np.random.Generator to render_frames")
+        n_frames = self.clips[clip_index].n_frames
+        if frames is None:
+            frames = np.arange(n_frames)
+        else:
+            frames = np.asarray(frames)
+            if frames.dtype == bool or not np.issubdtype(frames.dtype, np.integer):
+                raise ValueError(
+                    f"expected integer frame indices, got dtype {frames.dtype} (for a boolean mask m, "
+                    "pass np.flatnonzero(m))"
+                )
+            if frames.ndim != 1 or np.any(frames < 0) or np.any(frames >= n_frames):
+                raise ValueError(f"expected a list of frame indices in [0, {n_frames}), got {frames}")
+            frames = frames.astype(np.int64)
         self._start_episode(clip_index, view_index)
         episode = self._episode
-        n_frames = len(episode["poses"])
-        frames = np.arange(n_frames) if frames is None else np.asarray(frames, dtype=np.int64)
-        if frames.ndim != 1 or np.any(frames < 0) or np.any(frames >= n_frames):
-            raise ValueError(f"expected frame indices in [0, {n_frames}), got {frames}")
         if self._fast_renderer is None:
             silhouettes = np.empty((len(frames), *self.image_size), dtype=np.uint8)
             for i, t in enumerate(frames):

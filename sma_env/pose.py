@@ -93,8 +93,10 @@ class PoseCodec:
             ValueError: wrong shape, a non-finite entry, or a (cos, sin) heading pair of zero length.
         """
         try:
+            if np.iscomplexobj(np.asarray(poses)):
+                raise ValueError("complex numbers have no place in a pose")
             array = np.asarray(poses, dtype=np.float64)
-        except (TypeError, ValueError) as error:  # text, None, ragged lists
+        except (TypeError, ValueError) as error:  # text, None, ragged lists, complex numbers
             raise ValueError(
                 f"expected the {what} as numbers of shape ({self.dim},) in the layout env.unwrapped.pose_layout, "
                 f"got {type(poses).__name__} {str(poses)[:40]!r} ({error})"

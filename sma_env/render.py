@@ -13,7 +13,7 @@ import os
 import mujoco
 import numpy as np
 
-from sma_env.body import BODY_GROUP, FLOOR_GROUP, GHOST_GROUP, Body, matrix_to_quat
+from sma_env.body import BODY_GROUP, FLOOR_GROUP, GHOST_GROUP, SHADED_SCALE, Body, matrix_to_quat
 from sma_env.camera import CameraPose
 
 # Slices around each capsule. At 128 x 64 pixels 16 draws the same silhouette as MuJoCo's default
@@ -45,7 +45,7 @@ class BodyRenderer:
         shaded_scale: the shaded view is this many times the silhouette's size.
     """
 
-    def __init__(self, body: Body, height: int, width: int, shaded_scale: int = 3) -> None:
+    def __init__(self, body: Body, height: int, width: int, shaded_scale: int = SHADED_SCALE) -> None:
         self.body = body
         self.height, self.width = int(height), int(width)
         self.shaded_scale = int(shaded_scale)

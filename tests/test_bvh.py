@@ -162,6 +162,13 @@ def test_a_small_file_reads(tmp_path):
         ),
         ("", r"bad.bvh, line 1: expected 'HIERARCHY', found an empty file"),
         (GOOD.replace("0 80 1 0 5 0 15 20 30", "0 80 1 0 5 0 15 20 nan"), r"line 20: expected finite numbers"),
+        (GOOD.replace("Frames: 2", "Frames: inf"), r"line 17: expected a positive whole number of frames"),
+        (GOOD.replace("Frame Time: 0.033333", "Frame Time: 1e-320"), r"line 18: expected a positive Frame Time"),
+        (GOOD.replace("OFFSET 0 -40 0\n    CHANNELS", "OFFSET 0 nan 0\n    CHANNELS"), r"line 8: expected a finite"),
+        (
+            GOOD.replace("Xposition Yposition Zposition", "Xposition Xposition Zposition"),
+            r"line 5: expected each position",
+        ),
     ],
     ids=[
         "truncated",
@@ -177,6 +184,10 @@ def test_a_small_file_reads(tmp_path):
         "position-on-child",
         "empty",
         "nan",
+        "infinite-frames",
+        "tiny-frame-time",
+        "nan-offset",
+        "repeated-position",
     ],
 )
 def test_malformed_files_name_file_line_and_expectation(tmp_path, broken, match):

@@ -8,7 +8,7 @@ from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap
 from gymnasium.utils.env_checker import check_env
 
 import sma_env
-from sma_env import BUILTIN_NAMES, SilhouettePoseEnv
+from sma_env import BUILTIN_NAMES, SilhouettePoseEnv, builtin_clip
 from sma_env.body import skeleton_qpos
 from sma_env.render import BodyRenderer
 
@@ -194,6 +194,38 @@ def test_bad_configuration_raises():
         SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"view": 7})
     with pytest.raises(ValueError, match="clip name among"):
         SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"clip": "run"})
+    with pytest.raises(ValueError, match="at least 2 frames"):
+        SilhouettePoseEnv(clips=[builtin_clip("walk").slice(0, 1)], viewpoints=1)
+    with pytest.raises(ValueError, match="finite viewpoint azimuth"):
+        SilhouettePoseEnv(clips=["walk"], viewpoints=[float("nan")])
+    with pytest.raises(ValueError, match=r"elevation in \[-90, 90\]"):
+        SilhouettePoseEnv(clips=["walk"], viewpoints=[(0.0, 200.0)])
+    with pytest.raises(ValueError, match="target_height must be a finite"):
+        SilhouettePoseEnv(clips=["walk"], camera={"target_height": float("nan")})
+    with pytest.raises(ValueError, match="expected viewpoints as a whole number"):
+        SilhouettePoseEnv(clips=["walk"], viewpoints=4.0)
+
+
+def test_a_failed_reset_leaves_the_episode_as_it_was(walk_env):
+    _, info = walk_env.reset(seed=0, options={"clip": "walk", "view": 1})
+    _, _, _, _, info = walk_env.step(info["pose"])
+    last = walk_env.unwrapped.clips[0].n_frames - 1
+    with pytest.raises(ValueError, match=rf"frame index in \[0, {last}\]"):
+        walk_env.reset(options={"clip": "walk", "view": 2, "frame": last + 1})
+    _, _, _, _, after = walk_env.step(info["pose"])  # the old episode goes on, from view 1
+    assert after["frame"] == info["frame"] + 1 and after["camera"]["view"] == 1 and after["angle_error_deg"] == 0.0
+    with pytest.raises(ValueError, match="frame index"):
+        walk_env.unwrapped.score(info["pose"], walk_env.unwrapped.clips[0].n_frames)
+    with pytest.raises(ValueError, match="integer frame indices"):
+        walk_env.unwrapped.render_frames(0, 0, np.arange(10) > 5)
+
+
+def test_the_image_does_not_turn_over_the_pole():
+    """Near straight down the camera's right comes from the azimuth, as it does lower down."""
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=[(135.0, 80.0), (135.0, 89.0), (135.0, 90.0)])
+    rights = [env.unwrapped._cameras(view, np.zeros((1, 3)))[0].rotation[:, 0] for view in env.unwrapped.viewpoints]
+    for right in rights[1:]:
+        np.testing.assert_allclose(right, rights[0], atol=1e-9)
 
 
 @needs_mocap
