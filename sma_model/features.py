@@ -38,6 +38,12 @@ ALT_MOMENT_ORDERS = ((1, 1), (0, 3), (1, 2), (2, 1), (3, 0), (0, 4), (1, 3), (2,
 """(p, q) of the Alt moments mu_pq in output order: p is the power of the row, q of the column."""
 
 
+class UndescribableSilhouette(ValueError):
+    """A valid silhouette that a feature cannot describe: too few foreground pixels, foreground in
+    one row or column, or an edge with no length (isolated pixels). Callers that stream frames (the
+    trackers) treat such a frame as dropped; everything else is an ordinary ``ValueError``."""
+
+
 # -- validation -------------------------------------------------------------------------------------
 
 
@@ -70,7 +76,7 @@ def _check_foreground(batch: np.ndarray) -> None:
     small = np.flatnonzero(counts < MIN_FOREGROUND_PIXELS)
     if small.size:
         index = small[0]
-        raise ValueError(
+        raise UndescribableSilhouette(
             f"silhouette {index} of the batch has {counts[index]} foreground pixel(s); expected a silhouette "
             f"with at least {MIN_FOREGROUND_PIXELS} foreground pixels (value 255)"
         )
@@ -104,7 +110,9 @@ def hu_moments(silhouettes: np.ndarray) -> np.ndarray:
     ``cv2.HuMoments``). Each is returned as f_i = -s_i * log10(max(|h_i|, HU_LOG_FLOOR)) with
     s_i = +1 where h_i >= 0 and -1 where h_i < 0; so h_i == 0 gives 30, never inf or NaN.
     Invariant to translation, scale and rotation up to pixel discretisation; h_7 changes sign
-    under mirroring.
+    under mirroring. The log scale magnifies rounding near h_i = 0: an invariant that is zero by
+    symmetry (h_5..h_7 of an ellipse) comes out as floating-point noise of either sign, so its
+    f_i lands anywhere in about +-(15 to 30) and does not keep these invariances.
 
     Args:
         silhouettes: (H, W) or (N, H, W) uint8, values 0 or 255; one silhouette counts as N = 1.
@@ -169,7 +177,7 @@ def alt_moments(silhouettes: np.ndarray) -> np.ndarray:
             centred = coordinates - coordinates.mean()
             std = np.sqrt(np.mean(centred**2))
             if std == 0:
-                raise ValueError(
+                raise UndescribableSilhouette(
                     f"silhouette {index} of the batch has all its foreground in one {axis} "
                     f"({int(coordinates[0])}); expected foreground spanning at least 2 rows and 2 columns"
                 )
@@ -216,7 +224,7 @@ def _sample_edge_points(silhouette: np.ndarray, n_points: int, index: int) -> np
     contours, _ = cv2.findContours(silhouette, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     n_contour_points = sum(len(contour) for contour in contours)
     if n_contour_points < MIN_EDGE_POINTS:
-        raise ValueError(
+        raise UndescribableSilhouette(
             f"silhouette {index} of the batch has an edge of {n_contour_points} contour point(s); expected an edge "
             f"of at least {MIN_EDGE_POINTS} points (a blob of at least 2 x 2 pixels)"
         )
@@ -225,6 +233,11 @@ def _sample_edge_points(silhouette: np.ndarray, n_points: int, index: int) -> np
     ends = np.concatenate([np.roll(polyline, -1, axis=0) for polyline in polylines])
     lengths = np.hypot(*(ends - starts).T)
     cumulative = np.cumsum(lengths)
+    if cumulative[-1] == 0:
+        raise UndescribableSilhouette(
+            f"silhouette {index} of the batch is {len(contours)} isolated pixel(s), an edge of no length; "
+            "expected a blob of at least 2 x 2 pixels"
+        )
     targets = (np.arange(n_points) + 0.5) * (cumulative[-1] / n_points)
     # first segment whose end lies beyond the target: it has positive length
     segment = np.minimum(np.searchsorted(cumulative, targets, side="right"), len(lengths) - 1)
@@ -243,7 +256,7 @@ def _contexts_of_points(
     squared = dx * dx + dy * dy
     scale = np.sqrt(squared).sum(dtype=np.float64) / (n * (n - 1))  # mean distance over pairs i != j
     if scale == 0:
-        raise ValueError(
+        raise UndescribableSilhouette(
             f"silhouette {index} of the batch gave {n} coinciding edge points; expected distinct points: "
             "use a larger n_points or a silhouette at least 2 pixels wide"
         )

@@ -38,6 +38,8 @@ class Feedback(Protocol):
 def residual_covariance(residuals: np.ndarray, min_variance: float = 1e-8) -> np.ndarray:
     """(F, F) covariance of (n, F) residuals, with a floor on the diagonal so it inverts."""
     residuals = np.asarray(residuals, dtype=np.float64)
+    if residuals.ndim != 2 or len(residuals) < 2:
+        raise ValueError(f"expected at least 2 residual rows to estimate a covariance, got shape {residuals.shape}")
     covariance = np.cov(residuals, rowvar=False).reshape(residuals.shape[1], residuals.shape[1])
     floor = max(min_variance, 1e-6 * float(np.mean(np.diag(covariance))))
     return covariance + floor * np.eye(len(covariance))
@@ -62,6 +64,8 @@ def feedback_costs(
         raise ValueError(
             f"the feedback function gives {predicted.shape[-1]} features, the inputs have {inputs.shape[1]}"
         )
+    if not np.all(np.isfinite(predicted)):
+        raise ValueError("the feedback function gave NaN or infinite features for some candidate poses")
     if whitener is None:
         whitener = noise_whitener(feedback)
     residuals = np.repeat(inputs, count, axis=0) - predicted  # (n * C, F), candidates of one input together

@@ -158,6 +158,13 @@ class SpecializedMappings:
             raise ValueError(f"weight_decay must be zero or positive, got {self.weight_decay!r}")
         if not self.init_scale > 0:
             raise ValueError(f"init_scale must be positive, got {self.init_scale!r}")
+        if not (np.isfinite(self.min_covar) and self.min_covar >= 0):
+            raise ValueError(f"min_covar must be finite and zero or positive, got {self.min_covar!r}")
+        if not (np.isfinite(self.tol) and self.tol >= 0):
+            raise ValueError(f"tol must be finite and zero or positive, got {self.tol!r}")
+        kept = np.asarray(self.keep_outputs).reshape(-1)
+        if len(np.unique(kept)) != len(kept):
+            raise ValueError(f"keep_outputs must name each output once, got {self.keep_outputs}")
 
     def fit(
         self,
@@ -209,9 +216,13 @@ class SpecializedMappings:
                     f"output_components={self.output_components} plus {len(kept)} kept outputs exceeds "
                     f"the {outputs.shape[1]} outputs"
                 )
-            rest = y - y.mean(axis=0)
-            rest[:, kept] = 0.0  # the components span the other outputs only
-            _, singular, basis = np.linalg.svd(rest, full_matrices=False)
+            singular, basis = _output_directions(y, kept)
+            rank = int(np.sum(singular > RANK_TOLERANCE * max(singular[0], 1e-300)))
+            if self.output_components > rank:
+                raise ValueError(
+                    f"output_components={self.output_components} exceeds the {rank} independent directions "
+                    f"of the {len(y)} training outputs (other than the kept ones); ask for at most {rank}"
+                )
             self.output_basis_ = np.vstack([np.eye(outputs.shape[1])[kept], basis[: self.output_components]])
             self.explained_variance_ratio_ = (singular**2 / np.sum(singular**2))[: self.output_components]
             y = y @ self.output_basis_.T
@@ -359,17 +370,30 @@ class SpecializedMappings:
         bias = means[:, d_in:] - np.einsum("moi,mi->mo", gain, means[:, :d_in])
         maps = LinearMaps(gain.transpose(0, 2, 1), bias[:, None])
         conditional = s_yy - gain @ s_yx.transpose(0, 2, 1) + self.min_covar * np.eye(y.shape[1])
+        validation = self._held_out_scores(maps, priors, conditional, x_held, y_held)
         return {
             "maps": maps,
             "priors": priors,
             "covariances": conditional,
             "history": history,
-            "validation": [],
+            "validation": validation,
             "converged": converged,
-            "score": history[-1],
+            "score": validation[-1] if validation else history[-1],
             "training_score": history[-1],
             "best_iteration": len(history) - 1,
         }
+
+    def _held_out_scores(self, maps, priors, covariances, x_held, y_held) -> list[float]:
+        """[mean held-out log p(y | x)] of fitted parameters, or [] without held-out points.
+
+        The fits that stop on their training likelihood alone (case (1), the first system) use it
+        to choose among their ``n_init`` restarts.
+        """
+        if not len(x_held):
+            return []
+        with torch.no_grad():
+            predictions = maps(torch.from_numpy(x_held)).numpy()
+        return [_mean_log_likelihood(self._log_joint(y_held, predictions, priors, covariances))]
 
     def _should_stop(self, history: list[float], validation: list[float]) -> bool:
         k = self.patience
@@ -443,8 +467,16 @@ class SpecializedMappings:
     def log_likelihood(self, inputs: np.ndarray, outputs: np.ndarray) -> float:
         """Mean log p(y | x) per point, in the maps' (standardised) output space."""
         self._check_fitted()
-        predictions = self._model_predictions(as_2d("inputs", inputs))
-        y = self._to_model(as_2d("outputs", outputs))
+        inputs, outputs = as_2d("inputs", inputs), as_2d("outputs", outputs)
+        if inputs.shape[1] != self.n_inputs_ or outputs.shape[1] != self.n_outputs_:
+            raise ValueError(
+                f"expected ({self.n_inputs_} inputs, {self.n_outputs_} outputs) per point as in training, "
+                f"got ({inputs.shape[1]}, {outputs.shape[1]})"
+            )
+        if len(inputs) != len(outputs):
+            raise ValueError(f"expected as many inputs as outputs, got {len(inputs)} and {len(outputs)}")
+        predictions = self._model_predictions(inputs)
+        y = self._to_model(outputs)
         joint = self._log_joint(y, predictions.transpose(1, 0, 2), self.priors_, self.covariances_)
         return _mean_log_likelihood(joint)
 
@@ -460,7 +492,7 @@ class SpecializedMappings:
                 ``"ms"`` (multiple sampling: the best of ``n_samples`` draws from the mixture),
                 ``"weighted"`` (the M map outputs averaged with weights
                 lambda_k N(x; zeta(h_k), Sigma_zeta), their posterior given the feedback) or
-                ``"prior"`` (eq. 3.46, the input-independent choice; no feedback, for illustration).
+                ``"prior"`` (eqs. 3.45-3.46, the input-independent choice; no feedback, for illustration).
             n_samples, rng: for ``"ms"``.
         """
         if method == "prior":
@@ -508,10 +540,16 @@ class SpecializedMappings:
         return self._from_model(drawn), maps
 
     def input_independent_choice(self) -> int:
-        """The map eq. 3.46 picks without feedback: argmin_k log|Sigma_k| / lambda_k."""
+        """The map chosen without feedback (eq. 3.45): argmax_k log lambda_k - log|Sigma_k| / 2.
+
+        That is the map whose term lambda_k N(h; phi_k(x), Sigma_k) peaks highest: the sharpest
+        and most probable. The thesis rewrites it as argmin_k log|Sigma_k| / lambda_k (eq. 3.46),
+        which agrees only while every log|Sigma_k| is positive; in standardised units they are
+        negative and the ratio would prefer the least probable map.
+        """
         self._check_fitted()
         _, log_det = np.linalg.slogdet(self.covariances_)
-        return int(np.argmin(log_det / self.priors_))
+        return int(np.argmax(np.log(self.priors_) - 0.5 * log_det))
 
 
 class FirstSystem(SpecializedMappings):
@@ -546,17 +584,38 @@ class FirstSystem(SpecializedMappings):
             predictions = maps(xt).numpy()
         priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
         history = [_mean_log_likelihood(self._log_joint(y, predictions, priors, covariances))]
+        validation = self._held_out_scores(maps, priors, covariances, x_held, y_held)
         return {
             "maps": maps,
             "priors": priors,
             "covariances": covariances,
             "history": history,
-            "validation": [],
+            "validation": validation,
             "converged": True,
-            "score": history[-1],
+            "score": validation[-1] if validation else history[-1],
             "training_score": history[-1],
             "best_iteration": 0,
         }
+
+
+RANK_TOLERANCE = 1e-10  # singular values below this fraction of the largest span no direction
+
+
+def _output_directions(standardised: np.ndarray, kept: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Singular values and right singular vectors of the centred outputs other than the kept ones."""
+    rest = standardised - standardised.mean(axis=0)
+    rest[:, kept] = 0.0  # the components span the other outputs only
+    _, singular, basis = np.linalg.svd(rest, full_matrices=False)
+    return singular, basis
+
+
+def output_rank(outputs: np.ndarray, keep_outputs: tuple[int, ...] = ()) -> int:
+    """How many output components (``output_components``) ``outputs`` can give besides the kept ones."""
+    outputs = as_2d("outputs", outputs)
+    singular, _ = _output_directions(
+        Standardiser.fit(outputs).forward(outputs), np.asarray(keep_outputs, dtype=np.int64)
+    )
+    return int(np.sum(singular > RANK_TOLERANCE * max(singular[0], 1e-300)))
 
 
 def _mean_log_likelihood(log_joint: np.ndarray) -> float:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -95,8 +94,23 @@ def save_model(
             "feedback/feature_scale": feedback.feature_scaler_.scale,
             "feedback/noise_covariance": feedback.noise_covariance_,
         }  # fmt: skip
-    with open(path, "wb") as file:
-        np.savez(file, header=np.array(json.dumps(header)), **arrays)
+    text = json.dumps(header, default=_plain)  # before the file is touched: a failure leaves it as it was
+    temporary = Path(f"{path}.partial")
+    try:
+        with open(temporary, "wb") as file:
+            np.savez(file, header=np.array(text), **arrays)
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def _plain(value):
+    """JSON for the NumPy scalars and arrays a hyperparameter may hold (``n_maps=np.int64(15)``)."""
+    if isinstance(value, (np.integer, np.floating, np.bool_)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"a {type(value).__name__} cannot be saved in the model file's header")
 
 
 def load_model(path: str | os.PathLike) -> SavedModel:
@@ -110,9 +124,12 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     if not path.exists():
         raise FileNotFoundError(f"no model file at {path}")
     try:
-        with np.load(path, allow_pickle=False) as stored:
+        stored = np.load(path, allow_pickle=False)
+        if not isinstance(stored, np.lib.npyio.NpzFile):
+            raise ValueError(f"a single {type(stored).__name__}, not an archive of named fields")
+        with stored:
             contents = {key: stored[key] for key in stored.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
+    except Exception as error:  # a damaged archive fails in many ways (zipfile, the .npy header parser, ...)
         raise ValueError(f"{path}: not a readable SMA model file (a NumPy .npz archive): {error}") from error
     if "header" not in contents:
         raise ValueError(f"{path}: no 'header' field; not a file written by sma_model.save_model")
@@ -120,6 +137,8 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         header = json.loads(str(contents["header"]))
     except json.JSONDecodeError as error:
         raise ValueError(f"{path}: the 'header' field is not JSON ({error})") from error
+    if not isinstance(header, dict):
+        raise ValueError(f"{path}: the 'header' field is JSON but not an object: {type(header).__name__}")
     if header.get("format") != FORMAT or header.get("version") != VERSION:
         raise ValueError(
             f"{path}: expected format {FORMAT!r} version {VERSION}, got {header.get('format')!r} "
@@ -129,7 +148,10 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     def field(name: str, shape: tuple[int | None, ...]) -> np.ndarray:
         if name not in contents:
             raise ValueError(f"{path}: the field {name!r} is missing")
-        array = np.asarray(contents[name], dtype=np.float64)
+        try:
+            array = np.asarray(contents[name], dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{path}: the field {name!r} does not hold numbers ({error})") from None
         if array.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, array.shape)):
             raise ValueError(f"{path}: the field {name!r} has shape {array.shape}, expected {shape}")
         if not np.all(np.isfinite(array)):
@@ -140,14 +162,17 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         params = header["hyperparameters"]
         m, hidden = int(params["n_maps"]), int(params["n_hidden"])
         d_in, d_out = int(header["n_inputs"]), int(header["n_outputs"])
-    except (KeyError, TypeError, ValueError) as error:
+        model = SpecializedMappings(**{name: params[name] for name in _HYPERPARAMETERS if name in params})
+        model._check_parameters()
+        k = (
+            int(params["output_components"]) + len(params.get("keep_outputs", ()))
+            if params.get("output_components")
+            else d_out
+        )
+        layout = header.get("pose_layout")
+        layout = None if layout is None else tuple(str(name) for name in layout)
+    except (AttributeError, KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{path}: the header lacks or garbles {error}") from error
-    model = SpecializedMappings(**{name: params[name] for name in _HYPERPARAMETERS if name in params})
-    k = (
-        int(params["output_components"]) + len(params.get("keep_outputs", ()))
-        if params.get("output_components")
-        else d_out
-    )
     model.output_basis_ = field("output_basis", (k, d_out)) if params.get("output_components") else None
     kind = header.get("map_kind")
     if kind == "linear":
@@ -162,7 +187,11 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         raise ValueError(f"{path}: the header's map_kind is {kind!r}, expected 'mlp' or 'linear'")
     model._maps = maps
     model.priors_ = field("priors", (m,))
+    if np.any(model.priors_ < 0) or abs(model.priors_.sum() - 1) > 1e-6:
+        raise ValueError(f"{path}: the priors are not a distribution (they sum to {model.priors_.sum():.6g})")
     model.covariances_ = field("covariances", (m, k, k))
+    if not np.all(np.linalg.eigvalsh(0.5 * (model.covariances_ + model.covariances_.transpose(0, 2, 1))) > 0):
+        raise ValueError(f"{path}: the field 'covariances' holds a matrix that is not positive definite")
     model.input_scaler_ = Standardiser(field("input_mean", (d_in,)), field("input_scale", (d_in,)))
     model.output_scaler_ = Standardiser(field("output_mean", (d_out,)), field("output_scale", (d_out,)))
     model.n_inputs_, model.n_outputs_ = d_in, d_out
@@ -196,9 +225,6 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         )
         feedback.noise_covariance_ = field("feedback/noise_covariance", (n_features, n_features))
         feedback.n_poses_, feedback.n_features_ = d_out, n_features
-    layout = header.get("pose_layout")
     if layout is not None and len(layout) != d_out:
         raise ValueError(f"{path}: the pose layout names {len(layout)} entries, the model outputs {d_out}")
-    return SavedModel(
-        model, features, feedback, tuple(layout) if layout is not None else None, header.get("settings", {})
-    )
+    return SavedModel(model, features, feedback, layout, header.get("settings", {}))

@@ -25,7 +25,7 @@ from sma_env import SilhouettePoseEnv, metrics
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
 from sma_model.feedback import LearnedFeedback
-from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings, output_rank
 from sma_model.persistence import save_model
 
 FEATURE_KINDS = ("shape_context", "moments")
@@ -40,6 +40,28 @@ def fit_features(kind: str, silhouettes: np.ndarray, rng: np.random.Generator, f
         codebook = ShapeContextHistogram(rng=rng).fit(silhouettes[np.sort(chosen)])
         return codebook.transform, codebook
     raise ValueError(f"expected features in {FEATURE_KINDS}, got {kind!r}")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {value}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number of at least 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of at least 0, got {text}")
+    return value
 
 
 def score(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset, rows: np.ndarray) -> dict[str, float]:
@@ -59,20 +81,24 @@ def score(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset, rows
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_model.train", description=__doc__.split("\n")[0])
     parser.add_argument("clips", nargs="*", help="training clips: built-in names, .bvh files or folders")
-    parser.add_argument("--views", type=int, default=32, help="training viewpoints, a ring (default 32)")
-    parser.add_argument("--frames-per-clip", type=int, default=None, help="at most this many frames per clip")
+    parser.add_argument("--views", type=positive_int, default=32, help="training viewpoints, a ring (default 32)")
+    parser.add_argument("--frames-per-clip", type=positive_int, default=None, help="at most this many frames per clip")
     parser.add_argument("--test-clips", nargs="*", default=None, help="held-out clips (default: a tenth of frames)")
-    parser.add_argument("--test-views", type=int, default=8, help="viewpoints for the test clips (default 8)")
+    parser.add_argument("--test-views", type=positive_int, default=8, help="viewpoints for the test clips (default 8)")
     parser.add_argument("--features", choices=FEATURE_KINDS, default="shape_context")
-    parser.add_argument("--maps", type=int, default=15, help="specialized maps M (default 15, the thesis' body)")
-    parser.add_argument("--hidden", type=int, default=15, help="hidden units per map (default 15)")
-    parser.add_argument("--components", type=int, default=20, help="PCA components of the pose (default 20)")
-    parser.add_argument("--max-iter", type=int, default=200, help="EM iterations at most (default 200)")
-    parser.add_argument("--m-step-iters", type=int, default=10, help="L-BFGS iterations per M-step (default 10)")
-    parser.add_argument("--batch-size", type=int, default=4096, help="points per M-step (default 4096)")
+    parser.add_argument(
+        "--maps", type=positive_int, default=15, help="specialized maps M (default 15, the thesis' body)"
+    )
+    parser.add_argument("--hidden", type=positive_int, default=15, help="hidden units per map (default 15)")
+    parser.add_argument("--components", type=positive_int, default=20, help="PCA components of the pose (default 20)")
+    parser.add_argument("--max-iter", type=positive_int, default=200, help="EM iterations at most (default 200)")
+    parser.add_argument(
+        "--m-step-iters", type=positive_int, default=10, help="L-BFGS iterations per M-step (default 10)"
+    )
+    parser.add_argument("--batch-size", type=positive_int, default=4096, help="points per M-step (default 4096)")
     parser.add_argument(
         "--weight-decay",
-        type=float,
+        type=non_negative_float,
         default=3e-3,
         help="L2 penalty on the maps' weights (default 3e-3, as the benchmark)",
     )
@@ -80,16 +106,21 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--cache-dir", default=None, help="dataset cache folder (default: sma_env's)")
     parser.add_argument("--out", default="sma.npz", help="model file to write (default sma.npz)")
     args = parser.parse_args(argv)
+    if not Path(args.out).resolve().parent.is_dir():
+        parser.error(f"--out: the folder {Path(args.out).resolve().parent} does not exist")
     rng = np.random.default_rng(args.seed)
     start = time.perf_counter()
 
-    train = build_dataset(
-        args.clips or None, args.views, max_frames_per_clip=args.frames_per_clip, cache_dir=args.cache_dir
-    )
+    try:
+        train = build_dataset(
+            args.clips or None, args.views, max_frames_per_clip=args.frames_per_clip, cache_dir=args.cache_dir
+        )
+        test = build_dataset(args.test_clips, args.test_views, cache_dir=args.cache_dir) if args.test_clips else None
+    except (ValueError, FileNotFoundError) as error:  # clips that cannot be found or read
+        parser.error(str(error))
     extract, codebook = fit_features(args.features, train.silhouettes, rng)
     train_features = extract(train.silhouettes)
-    if args.test_clips:
-        test = build_dataset(args.test_clips, args.test_views, cache_dir=args.cache_dir)
+    if test is not None:
         test_features, train_rows = extract(test.silhouettes), np.arange(len(train))
         test_rows = np.arange(len(test))
     else:
@@ -102,14 +133,20 @@ def main(argv: list[str] | None = None) -> dict:
     features_seconds = time.perf_counter() - start
 
     fit_start = time.perf_counter()
+    components = min(args.components, output_rank(train.poses[train_rows], keep_outputs=(0, 1)))
+    if components < args.components:
+        print(f"--components {args.components}: the training poses span {components} directions; using {components}")
     model = SpecializedMappings(
         args.maps, args.hidden, max_iter=args.max_iter, m_step_iters=args.m_step_iters, batch_size=args.batch_size,
-        output_components=min(args.components, train.poses.shape[1] - 2), keep_outputs=(0, 1),
+        output_components=components, keep_outputs=(0, 1),
         weight_decay=args.weight_decay, rng=rng,
     )  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        model.fit(train_features[train_rows], train.poses[train_rows])
+        try:
+            model.fit(train_features[train_rows], train.poses[train_rows])
+        except ValueError as error:  # settings the data cannot support, such as more components than pairs
+            parser.error(f"cannot fit the SMA to {len(train_rows)} training pairs: {error}")
     feedback = LearnedFeedback(rng=rng).fit(train.poses[train_rows], train_features[train_rows])
     fit_seconds = time.perf_counter() - fit_start
 

@@ -9,6 +9,7 @@ from sma_model.features import (
     ALT_MOMENT_ORDERS,
     HU_LOG_FLOOR,
     ShapeContextHistogram,
+    UndescribableSilhouette,
     alt_moments,
     hu_moments,
     sample_edge_points,
@@ -189,6 +190,15 @@ def test_a_two_pixel_edge_raises():
     pair[40, 30:32] = 255
     with pytest.raises(ValueError, match="silhouette 1 of the batch has an edge of 2 contour point.*at least 4 points"):
         shape_contexts(np.stack([stick_person(), pair]))
+
+
+def test_isolated_pixels_have_no_edge_to_sample():
+    """Speckle: every contour is one pixel, so the edge has no length (was 0 / 0, then NaN points)."""
+    speckle = np.zeros((128, 64), np.uint8)
+    speckle[10:120:6, 5:60:6] = 255
+    with pytest.raises(UndescribableSilhouette, match="silhouette 0 of the batch is .* isolated pixel"):
+        shape_contexts(speckle)
+    assert issubclass(UndescribableSilhouette, ValueError)
 
 
 @pytest.mark.parametrize(

@@ -41,6 +41,37 @@ def test_mean_output_picks_the_hypothesis_feedback_explains(two_branch_model):
     assert 0 <= model.input_independent_choice() < 2
 
 
+def test_without_feedback_the_sharpest_most_probable_map_is_chosen(two_branch_model):
+    """Eq. 3.45: argmax log lambda_k - log|Sigma_k| / 2, whatever the sign of log|Sigma_k|."""
+    model, _, _ = two_branch_model
+    saved = model.priors_, model.covariances_
+    try:
+        for scale in (0.1, 10.0):  # log|Sigma| negative, then positive
+            model.covariances_ = np.full((2, 1, 1), scale)
+            model.priors_ = np.array([0.2, 0.8])
+            assert model.input_independent_choice() == 1  # the more probable of two alike
+            model.priors_ = np.array([0.5, 0.5])
+            model.covariances_ = np.array([[[scale]], [[scale / 4]]])
+            assert model.input_independent_choice() == 1  # the sharper of two as probable
+    finally:
+        model.priors_, model.covariances_ = saved
+
+
+def test_a_feedback_that_gives_nan_is_an_error_not_a_choice(two_branch_model):
+    model, x, _ = two_branch_model
+
+    class Broken(CubeFeedback):
+        def transform(self, poses):
+            out = super().transform(poses)
+            out[1] = np.nan
+            return out
+
+    with pytest.raises(ValueError, match="NaN or infinite features"):
+        model.predict(x[:3], Broken(), method="mo")
+    with pytest.raises(ValueError, match="at least 2 residual rows"):
+        residual_covariance(np.zeros((1, 3)))
+
+
 def test_weighted_output_is_the_feedback_posterior_mean(two_branch_model):
     model, _, _ = two_branch_model
     x = np.linspace(0.15, 0.95, 9)

@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 
-from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.mappings import ConvergenceWarning, FirstSystem, SpecializedMappings, output_rank
 
 
 def _two_lines(n, rng):
@@ -71,6 +71,35 @@ def test_bad_hyperparameters():
         SpecializedMappings(2, init_scale=0).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="weight_decay must be zero or positive"):
         SpecializedMappings(2, weight_decay=-1).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="min_covar must be finite"):
+        SpecializedMappings(2, min_covar=float("nan")).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="tol must be finite"):
+        SpecializedMappings(2, tol=float("nan")).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="keep_outputs must name each output once"):
+        SpecializedMappings(2, output_components=1, keep_outputs=(0, 0)).fit(np.zeros((10, 1)), np.zeros((10, 3)))
+
+
+def test_output_components_the_outputs_cannot_give_raise():
+    """Outputs that span 2 directions (besides the kept one) give at most 2 components, not noise."""
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(40, 2))
+    y = np.column_stack([x[:, 0], x, x @ [[1.0, 2.0], [3.0, -1.0]]])  # output 0 kept; the rest span 2
+    assert output_rank(y, keep_outputs=(0,)) == 2
+    with pytest.raises(ValueError, match="output_components=3 exceeds the 2 independent directions"):
+        SpecializedMappings(2, 3, output_components=3, keep_outputs=(0,), rng=0).fit(x, y)
+    with pytest.raises(ValueError, match="output_components=3 exceeds the 2 independent directions"):
+        SpecializedMappings(1, 3, output_components=3, rng=0).fit(x[:3], y[:3] + rng.normal(size=(3, 5)))
+
+
+def test_the_first_system_chooses_its_restart_on_held_out_points():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (200, 1))
+    y = np.where(rng.integers(2, size=(200, 1)) == 0, x, -x)
+    model = FirstSystem(2, 3, max_iter=20, n_init=2, rng=0).fit(x[:150], y[:150], validation=(x[150:], y[150:]))
+    assert len(model.validation_history_) == 1  # the held-out points score the restart kept
+    assert model.validation_history_[0] == pytest.approx(model.log_likelihood(x[150:], y[150:]))
+    linear = SpecializedMappings(2, case=1, n_init=2, rng=0).fit(x[:150], y[:150], validation=(x[150:], y[150:]))
+    assert linear.validation_history_[0] == pytest.approx(linear.log_likelihood(x[150:], y[150:]))
 
 
 def test_constant_outputs_cannot_seed_the_maps():
@@ -223,6 +252,20 @@ def test_train_command_end_to_end(tmp_path, capsys):
     saved = load_model(out)
     assert saved.pose_layout[0] == "heading.cos" and saved.settings == {"features": "moments"}
     assert saved.feedback is not None and saved.features is None  # moments need no codebook
+
+
+def test_train_command_usage_errors(tmp_path, capsys):
+    from sma_model import train
+
+    for argv, message in [
+        (["walk", "--views", "0"], "argument --views: expected a whole number of at least 1, got 0"),
+        ([str(tmp_path / "absent.bvh")], "No such file"),
+        (["walk", "--out", str(tmp_path / "no" / "sma.npz")], "--out: the folder"),
+        (["walk", "--weight-decay", "nan"], "argument --weight-decay: expected a finite number"),
+    ]:
+        with pytest.raises(SystemExit) as exit_info:
+            train.main([*argv, "--cache-dir", str(tmp_path)])
+        assert exit_info.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_benchmark_scores_the_truth_as_zero(tmp_path):

@@ -73,6 +73,48 @@ def test_bad_files(saved, tmp_path):
         load_model(tmp_path / "absent.npz")
 
 
+def test_files_that_are_not_models(saved, tmp_path):
+    path = saved[0]
+    single = tmp_path / "single.npy"
+    np.save(single, np.zeros(3))
+    with pytest.raises(ValueError, match="single.npy: not a readable SMA model file.*not an archive"):
+        load_model(single)
+    with pytest.raises(ValueError, match="JSON but not an object"):
+        load_model(_rewrite(path, tmp_path / "list.npz", header=[1, 2]))
+    with np.load(path, allow_pickle=False) as stored:
+        header = json.loads(str(stored["header"]))
+    header["hyperparameters"]["keep_outputs"] = 1
+    with pytest.raises(ValueError, match="keep.npz: the header lacks or garbles"):
+        load_model(_rewrite(path, tmp_path / "keep.npz", header=header))
+    with pytest.raises(ValueError, match="the priors are not a distribution"):
+        load_model(_rewrite(path, tmp_path / "priors.npz", change={"priors": np.array([0.9, 0.9])}))
+    with pytest.raises(ValueError, match="'priors' does not hold numbers"):
+        load_model(_rewrite(path, tmp_path / "text.npz", change={"priors": np.array(["a", "b"])}))
+    bad = np.array([[[1.0]], [[-1.0]]])
+    with pytest.raises(ValueError, match="not positive definite"):
+        load_model(_rewrite(path, tmp_path / "covariances.npz", change={"covariances": bad}))
+
+
+def test_a_failed_save_leaves_the_old_file(saved, tmp_path):
+    path, model, *_ = saved
+    target = tmp_path / "kept.npz"
+    target.write_bytes(path.read_bytes())
+    keep = model.keep_outputs
+    try:
+        model.keep_outputs = {0}  # a set: no JSON for it
+        with pytest.raises(TypeError, match="cannot be saved"):
+            save_model(target, model)
+    finally:
+        model.keep_outputs = keep
+    assert target.read_bytes() == path.read_bytes() and not (tmp_path / "kept.npz.partial").exists()
+    model.n_maps = np.int64(model.n_maps)  # NumPy integers are saved as plain ones
+    try:
+        save_model(target, model)
+    finally:
+        model.n_maps = int(model.n_maps)
+    assert load_model(target).model.n_maps == 2
+
+
 def test_loading_never_unpickles(saved, tmp_path):
     """An object array (which would need pickle, and could run code) is refused."""
     path = _rewrite(saved[0], tmp_path / "pickled.npz", change={"priors": np.array([object()], dtype=object)})
