@@ -72,6 +72,27 @@ def test_bad_observation_raises(kit, env):
         tracker.reset(np.zeros((2, 128, 64), np.uint8))
     with pytest.raises(ValueError, match="finite silhouette"):
         tracker.reset(np.full((128, 64), np.nan))
+    tracker.reset(np.zeros((128, 64), np.uint8))
+    with pytest.raises(ValueError, match=r"expected a silhouette of shape \(128, 64\), the size of this episode"):
+        tracker.step(np.zeros((64, 128), np.uint8))
+    renderer = _tracker("sma_condensation_silhouette", kit, env)
+    with pytest.raises(ValueError, match="the observed silhouette is 100 x 64 pixels and the renderer draws 128 x 64"):
+        renderer.reset(np.full((100, 64), 255, np.uint8))
+
+
+def test_speckle_and_a_0_1_mask_are_frames_like_any_other(kit, env):
+    """Isolated pixels have no edge to describe: the frame counts as dropped. A float 0/1 mask is
+    a silhouette like the env's 0/255 one."""
+    observations, _ = _episode(env, frames=3)
+    speckle = np.zeros((128, 64), np.uint8)
+    speckle[10:120:6, 5:60:6] = 255
+    for name in ("sma_condensation", "sma_icondensation", "kalman_ar2", "sma_mo"):
+        tracker = _tracker(name, kit, env)
+        first = tracker.reset(observations[0], seed=0)
+        estimate = tracker.step(speckle)
+        assert np.all(np.isfinite(estimate.pose)) and not estimate.observed, name
+        again = _tracker(name, kit, env)
+        np.testing.assert_array_equal(again.reset(observations[0] / 255.0, seed=0).pose, first.pose)
 
 
 def test_bad_tracker_arguments_raise(kit):
@@ -321,6 +342,21 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
         assert len(handle.readlines()) == 1 + len(names)
 
 
+def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys):
+    from trackers.compare import main
+
+    for argv, message in [
+        (["--clips", str(tmp_path / "absent.bvh")], "No such file"),
+        (["--train-clips", "walk", "moonwalk"], "built-in clip name"),
+        (["--corruption", "bogus"], "unknown corruption level"),
+        (["--max-frames", "1"], "--max-frames of at least 2"),
+    ]:
+        with pytest.raises(SystemExit):
+            main([*argv, "--cache-dir", str(tmp_path), "--out", str(tmp_path / "report")])
+        assert message in capsys.readouterr().err
+    assert not list(tmp_path.glob("trackers-*"))  # no kit was trained
+
+
 def test_compare_can_train_on_the_first_part_of_the_test_clips(tmp_path, capsys):
     """--seen-fraction: the kit is trained with the test clip's first half, episodes play the rest."""
     from sma_env import builtin_clip
@@ -403,3 +439,18 @@ def test_bench_times_every_filter(kit):
     for name in FILTERS:
         assert figures[name]["frames_per_second"] > 0
     assert figures["silhouette_likelihood_walk"]["ms"] > 0
+
+
+def test_the_kit_key_follows_the_motion_of_a_built_in_clip(monkeypatch):
+    """A built-in clip enters the key by its motion, so a change to the procedural motions (or to
+    the BVH reader, or to resampling) is a new key, not the old kit under the same name."""
+    import sma_env.env as env_module
+    import trackers.training as training
+    from sma_env.clip import Clip
+
+    before = training.kit_key(["walk"], SMALL)
+    library = dict(env_module._builtin_library(30.0))
+    walk = library["walk"]
+    library["walk"] = Clip(walk.name, walk.skeleton, walk.root_positions, walk.rotations * 1.01, walk.frame_rate)
+    monkeypatch.setattr(env_module, "_builtin_library", lambda frame_rate: library)
+    assert training.kit_key(["walk"], SMALL) != before

@@ -33,7 +33,8 @@ class Estimate:
         particles: (N, d) particle states and ``weights`` (N,) summing to one, for particle filters.
         best_pose: (D,) the pose of the highest-weighted particle (or best hypothesis).
         effective_sample_size: 1 / sum(w^2) before resampling, for particle filters.
-        log_likelihood: log-likelihood of the observation (the log mean of the unnormalised weights).
+        log_likelihood: how well the particles explain the frame: log (1/N) sum_i p(z | x_i), each
+            particle counted once (not weighted by its previous weight), where the tracker has it.
         observed: False when the silhouette was empty (a dropped frame) and the tracker only predicted.
         reseeded: True when a particle filter re-drew its particles from the SMA this frame.
     """
@@ -73,24 +74,33 @@ class TrackerBase:
     name = "tracker"
 
     def __init__(self, rng=None) -> None:
-        self._seed = rng
         self.rng = np.random.default_rng(rng)
         self.last: Estimate | None = None
+        self._shape: tuple[int, int] | None = None  # the episode's image size, from its first frame
 
     def reset(self, observation: np.ndarray, info: dict | None = None, *, seed: int | None = None) -> Estimate:
         """Start a track on its first silhouette. ``seed`` re-seeds the tracker's generator
-        (the same seed gives the same estimates); ``info`` is the env's first ``info``, which only
-        trackers that say so use (none looks at the truth unless documented)."""
+        (the same seed gives the same estimates; without one the generator runs on, as an env's
+        does); ``info`` is the env's first ``info``, which only trackers that say so use (none looks
+        at the truth unless documented)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self.last = self._reset(_check_observation(observation), info)
+        observation = _check_observation(observation)
+        self._shape = observation.shape
+        self.last = self._reset(observation, info)
         return self.last
 
     def step(self, observation: np.ndarray) -> Estimate:
         """The estimate for the next silhouette."""
         if self.last is None:
             raise RuntimeError(f"{type(self).__name__}.step called before reset: call reset(first_observation) first")
-        self.last = self._step(_check_observation(observation))
+        observation = _check_observation(observation)
+        if observation.shape != self._shape:
+            raise ValueError(
+                f"expected a silhouette of shape {self._shape}, the size of this episode's first frame, "
+                f"got {observation.shape}"
+            )
+        self.last = self._step(observation)
         return self.last
 
     def act(self, observation: np.ndarray) -> np.ndarray:
@@ -111,11 +121,13 @@ def _check_observation(observation: np.ndarray) -> np.ndarray:
         raise ValueError(f"expected a silhouette of shape (H, W), got an array of shape {observation.shape}")
     if not np.issubdtype(observation.dtype, np.number) and observation.dtype != bool:
         raise ValueError(f"expected a numeric silhouette (uint8 0/255 or bool), got dtype {observation.dtype}")
-    if observation.dtype != np.uint8:
-        if not np.all(np.isfinite(observation)):
-            raise ValueError("expected a finite silhouette, got NaN or infinite pixels")
-        observation = np.where(observation > 0, 255, 0).astype(np.uint8)
-    return observation
+    if observation.dtype.kind == "f" and not np.all(np.isfinite(observation)):
+        raise ValueError("expected a finite silhouette, got NaN or infinite pixels")
+    if observation.dtype.kind == "c":
+        raise ValueError(f"expected a real-valued silhouette, got dtype {observation.dtype}")
+    if observation.dtype == np.uint8:
+        return observation  # the env's 0/255 (the features say so if the values are others)
+    return np.where(observation > 0, 255, 0).astype(np.uint8)  # a bool or float mask
 
 
 def is_empty(observation: np.ndarray) -> bool:

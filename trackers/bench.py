@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from sma_env.env import SilhouettePoseEnv
+from sma_env.env import SilhouettePoseEnv, resolve_clips
 from trackers.compare import DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
 from trackers.registry import make_tracker
@@ -56,6 +56,10 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.threads < 1 or args.particles < 2 or args.frames < 2:
         parser.error("expected --threads of at least 1, and --particles and --frames of at least 2")
+    try:
+        resolve_clips([args.clip], 30.0)
+    except (ValueError, OSError) as error:
+        parser.error(f"--clip: {error}")
     kit, _ = load_or_train_kit(DEFAULT_TRAIN, KitSettings(), cache_dir=args.cache_dir)
     torch_threads = torch.get_num_threads()
     torch.set_num_threads(args.threads)

@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
 from sma_env.clip import Clip
-from sma_env.env import SilhouettePoseEnv, split_clips
+from sma_env.env import SilhouettePoseEnv, resolve_clips, split_clips
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
@@ -352,6 +352,8 @@ def main(argv: list[str] | None = None) -> dict:
     if args.particles < 2 or args.components < 1:
         parser.error(f"expected --particles of at least 2 and --components of at least 1, got {args.particles} "
                      f"and {args.components}")  # fmt: skip
+    if args.max_frames is not None and args.max_frames < 2:
+        parser.error(f"expected --max-frames of at least 2 (the first frame starts a track), got {args.max_frames}")
     train_clips, test_clips = list(args.train_clips), list(args.clips)
     if args.seen_fraction:
         try:
@@ -366,13 +368,17 @@ def main(argv: list[str] | None = None) -> dict:
         except ValueError:
             pass
     start = time.perf_counter()
+    env_options = {"clips": test_clips, "viewpoints": args.views, "corruption": corruption}
+    try:  # before the kit's training: a mistyped clip or corruption should not cost minutes first
+        resolve_clips(train_clips, 30.0)
+        env = SilhouettePoseEnv(**env_options)
+    except (ValueError, OSError) as error:
+        parser.error(str(error))
     settings = KitSettings(
         views=args.train_views, maps=args.maps, hidden=args.hidden, components=args.components, max_iter=args.max_iter
     )
     kit, kit_folder = load_or_train_kit(train_clips, settings, cache_dir=args.cache_dir)
     print(f"trackers' training: {kit.summary} (cached in {kit_folder})")
-    env_options = {"clips": test_clips, "viewpoints": args.views, "corruption": corruption}
-    env = SilhouettePoseEnv(**env_options)
     if tuple(env.pose_layout) != tuple(kit.pose_layout):
         raise SystemExit("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
     jobs = [(c, v, s) for c in range(len(env.clips)) for v in range(args.views) for s in range(args.seeds)]

@@ -75,6 +75,7 @@ class SilhouetteLikelihood:
             self._mask = None
             return False
         self._mask = np.packbits(mask, axis=1)  # (H, W / 8) bytes
+        self._shape = mask.shape
         self._row = float(np.mean(np.nonzero(mask)[0]))
         self._area = int(np.count_nonzero(mask))
         return True
@@ -86,6 +87,11 @@ class SilhouetteLikelihood:
     def overlap(self, renders: np.ndarray) -> np.ndarray:
         """(n,) IoU of (n, H, W) boolean renderings with the observed mask, each shifted vertically
         by a whole number of rows so that its centroid row meets the observation's."""
+        if renders.shape[1:] != self._shape:
+            raise ValueError(
+                f"the observed silhouette is {self._shape[0]} x {self._shape[1]} pixels and the renderer draws "
+                f"{renders.shape[1]} x {renders.shape[2]}: observe frames of the size the tracker renders"
+            )
         n, height, _ = renders.shape
         packed = np.packbits(renders, axis=2)  # (n, H, W / 8): popcounts on bytes are 8 times cheaper
         row_mass = np.bitwise_count(packed).sum(axis=2, dtype=np.int64)  # (n, H)

@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from sma_env import metrics
-from sma_env.env import SilhouettePoseEnv
+from sma_env.env import SilhouettePoseEnv, resolve_clips
 from trackers.compare import DEFAULT_TEST, DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
 from trackers.training import KitSettings, load_or_train_kit
@@ -82,6 +82,10 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.views < 1 or args.train_views < 1:
         parser.error(f"expected positive --views and --train-views, got {args.views} and {args.train_views}")
+    try:  # before the kit's training
+        resolve_clips([*args.train_clips, *args.clips], 30.0)
+    except (ValueError, OSError) as error:
+        parser.error(str(error))
     start = time.perf_counter()
     kit, _ = load_or_train_kit(args.train_clips, KitSettings(views=args.train_views), cache_dir=args.cache_dir)
     rows = [measure_clip(kit, clip, args.views) for clip in args.clips]

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sma_model.features import UndescribableSilhouette
 from sma_model.feedback import feedback_costs, noise_whitener
 from trackers.states import pose_to_state, wrap_angle
 
@@ -99,13 +100,17 @@ class SMAFrontEnd:
     # -- per frame -------------------------------------------------------------------------------
 
     def features(self, observation: np.ndarray) -> np.ndarray | None:
-        """(F,) features of a silhouette, or None when it is too small to describe."""
+        """(F,) features of a (H, W) 0/255 silhouette, or None when it is too small to describe
+        (fewer than ``MIN_FOREGROUND_PIXELS``, or no edge to sample: isolated pixels only)."""
         key = observation.tobytes() + bytes(str(observation.shape), "ascii")
         if self._last is not None and self._last[0] == key:
             return self._last[1]
         features = None
         if np.count_nonzero(observation) >= MIN_FOREGROUND_PIXELS:
-            features = np.asarray(self.extract(observation[None]), dtype=np.float64)[0]
+            try:
+                features = np.asarray(self.extract(observation[None]), dtype=np.float64)[0]
+            except UndescribableSilhouette:  # speckle: a frame with nothing to measure, as a dropped one
+                features = None
         self._last = (key, features)
         return features
 

@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from sma_env.clip import Clip
 from sma_env.dataset import (
     RENDERING_MODULES,
     build_dataset,
@@ -164,23 +163,13 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 
 
 def kit_key(clips, settings: KitSettings) -> str:
-    """A hash of the training clips (file contents for BVH files, the arrays of Clip objects), the
+    """A hash of the training clips' contents (as the kit trains on them, at 30 frames per second:
+    so a change to a built-in motion, to the BVH reader or to resampling gives a new key), the
     settings, the format and the source of ``RENDERING_MODULES`` and ``TRAINING_MODULES``."""
     digest = hashlib.sha256(json.dumps({"format": KIT_FORMAT, "settings": settings.__dict__}, sort_keys=True).encode())
     update_digest_with_sources(digest, (*RENDERING_MODULES, *TRAINING_MODULES))
-    specs = clips if isinstance(clips, (list, tuple)) else [clips]
-    for spec in specs:
-        if isinstance(spec, Clip):  # by content: two slices of one file differ
-            update_digest_with_clip(digest, spec)
-            continue
-        path = Path(str(spec))
-        if path.is_file():
-            digest.update(path.read_bytes())
-        elif path.is_dir():
-            for file in sorted(path.glob("*.bvh")):
-                digest.update(file.read_bytes())
-        else:
-            digest.update(str(spec).encode())
+    for clip in resolve_clips(clips, 30.0):
+        update_digest_with_clip(digest, clip)
     return digest.hexdigest()[:20]
 
 
