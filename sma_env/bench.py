@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import tracemalloc
 from pathlib import Path
 
 import mujoco
@@ -37,6 +38,7 @@ from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv, resolve_clips
 
 MOCAP = Path(__file__).resolve().parents[2] / "shared" / "mocap"
+PEAK_BATCH = 5000  # poses in the batch whose peak memory the renderers benchmark reports
 RENDERER_TARGETS = {"fast_per_s": 10_000, "ratio": 30.0, "mean_iou": 0.98, "min_iou": 0.95, "likelihood_fps": 20.0}
 
 
@@ -150,6 +152,12 @@ def time_renderers(clip: str, batch_sizes: list[int], rounds: int, min_seconds: 
                 best[name][n] = min(best[name][n], seconds)
         likelihood_seconds = min(likelihood_seconds, _mean_seconds(lambda: likelihood(largest), min_seconds))
     envs["mujoco"].close()
+    # The fast renderer draws in chunks, so its working memory should not grow with the batch:
+    # the peak of a batch of 5,000 is the (5000, H, W) output and one chunk's arrays.
+    tracemalloc.start()
+    envs["fast"].render_poses(pool[np.arange(PEAK_BATCH) % len(pool)], view=0)
+    peak_mib = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
     per_s = {name: {str(n): round(n / best[name][n], 1) for n in batch_sizes} for name in envs}
     return {
         "clip": envs["fast"].clips[0].name,
@@ -159,6 +167,7 @@ def time_renderers(clip: str, batch_sizes: list[int], rounds: int, min_seconds: 
         "fast_per_s": per_s["fast"],
         "ratio": {str(n): round(best["mujoco"][n] / best["fast"][n], 2) for n in batch_sizes},
         "likelihood": {"particles": max(batch_sizes), "fps": round(1 / likelihood_seconds, 1)},
+        "fast_peak_mib": {"batch": PEAK_BATCH, "peak": round(peak_mib, 1)},
     }
 
 
@@ -220,7 +229,8 @@ def main_renderers(args: argparse.Namespace) -> dict:
             f"batch {n}: mujoco.Renderer {speed['mujoco_per_s'][str(n)]} silhouettes/s, "
             f"fast {speed['fast_per_s'][str(n)]} silhouettes/s ({speed['ratio'][str(n)]} x)"
         )
-    likelihood = speed["likelihood"]
+    likelihood, peak = speed["likelihood"], speed["fast_peak_mib"]
+    print(f"fast renderer, a batch of {peak['batch']}: memory peaks at {peak['peak']} MiB (tracemalloc)")
     print(f"silhouette-overlap likelihood of {likelihood['particles']} particles: {likelihood['fps']} frames/s")
     clips = args.clips
     if clips is None:
