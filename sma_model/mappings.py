@@ -521,6 +521,10 @@ class SpecializedMappings:
             log_weights (n, S), log N(x; zeta(h_s), Sigma_zeta) normalised so that each row's
             weights sum to one. This is what the trackers are seeded with.
         """
+        if feedback is None:
+            raise ValueError(
+                "sample needs a feedback function (LearnedFeedback or RenderedFeedback) to weigh its draws"
+            )
         inputs = as_2d("inputs", inputs)
         samples, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
         log_weights = -0.5 * feedback_costs(feedback, inputs, samples)
@@ -528,7 +532,7 @@ class SpecializedMappings:
         return samples, log_weights
 
     def _draw(self, inputs: np.ndarray, n_samples: int, rng: np.random.Generator):
-        if not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
             raise ValueError(f"n_samples must be a positive whole number, got {n_samples!r}")
         self.hypotheses(inputs[:1])  # checks the model and the inputs
         means = self._model_predictions(inputs)  # (n, M, k) in the maps' own space

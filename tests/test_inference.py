@@ -70,6 +70,10 @@ def test_a_feedback_that_gives_nan_is_an_error_not_a_choice(two_branch_model):
         model.predict(x[:3], Broken(), method="mo")
     with pytest.raises(ValueError, match="at least 2 residual rows"):
         residual_covariance(np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="sample needs a feedback function"):
+        model.sample(x[:3], None, 5)
+    with pytest.raises(ValueError, match="n_samples must be a positive whole number, got True"):
+        model.predict(x[:3], CubeFeedback(), method="ms", n_samples=True)
 
 
 def test_weighted_output_is_the_feedback_posterior_mean(two_branch_model):
