@@ -454,3 +454,20 @@ def test_the_kit_key_follows_the_motion_of_a_built_in_clip(monkeypatch):
     library["walk"] = Clip(walk.name, walk.skeleton, walk.root_positions, walk.rotations * 1.01, walk.frame_rate)
     monkeypatch.setattr(env_module, "_builtin_library", lambda frame_rate: library)
     assert training.kit_key(["walk"], SMALL) != before
+
+
+def test_lost_stretches_still_open_at_the_end_are_counted_apart():
+    from trackers.compare import METRICS, lost_runs, summarise
+
+    angle = np.array([0.0, 40.0, 0.0, 40.0, 40.0])
+    lost, ended, open_at_end = lost_runs(angle, np.zeros(5))
+    assert lost.tolist() == [False, True, False, True, True] and ended == [1] and open_at_end == 2
+
+    def episode(seed, angles):
+        angles = np.asarray(angles, dtype=float)
+        run = {metric: angles if metric == "angle_error_deg" else np.zeros_like(angles) for metric in METRICS}
+        return {"clip": "walk", "seed": seed, "trackers": {"t": {**run, "ms": np.ones(len(angles)), "reseeded": 0}}}
+
+    rows = summarise([episode(0, angle), episode(1, [40.0] * 5)], ["t"])
+    assert rows[0]["frames_to_recover"] == 1.0  # the one stretch that ended
+    assert rows[0]["episodes_ending_lost"] == 2 and rows[0]["lost_pct"] == 80.0

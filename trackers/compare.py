@@ -124,9 +124,10 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
 # -- summaries -----------------------------------------------------------------------------------
 
 
-def lost_runs(angle: np.ndarray, mpjpe: np.ndarray) -> tuple[np.ndarray, list[int]]:
-    """Frames lost (error above 30 degrees or 150 mm) and the lengths of the lost stretches that end
-    (the frames it took to recover)."""
+def lost_runs(angle: np.ndarray, mpjpe: np.ndarray) -> tuple[np.ndarray, list[int], int]:
+    """Frames lost (error above 30 degrees or 150 mm), the lengths of the lost stretches that end
+    before the episode does (the frames it took to recover), and the length of the stretch still
+    lost at the last frame (0 when the episode ends tracking)."""
     lost = (angle > LOST_ANGLE_DEG) | (mpjpe > LOST_MPJPE_MM)
     runs, length = [], 0
     for flag in lost:
@@ -135,7 +136,7 @@ def lost_runs(angle: np.ndarray, mpjpe: np.ndarray) -> tuple[np.ndarray, list[in
         elif length:
             runs.append(length)
             length = 0
-    return lost, runs
+    return lost, runs, length
 
 
 def summarise(episodes: list[dict], names: list[str]) -> list[dict]:
@@ -148,16 +149,17 @@ def summarise(episodes: list[dict], names: list[str]) -> list[dict]:
         for name in names:
             row = {"tracker": name, "clip": clip, "episodes": len(mine), "frames": 0}
             per_seed = {m: [] for m in METRICS}
-            lost_total, recover, ms, reseeded = 0, [], [], 0
+            lost_total, recover, ends_lost, ms, reseeded = 0, [], 0, [], 0
             for seed in seeds:
                 runs = [e["trackers"][name] for e in mine if e["seed"] == seed]
                 for metric in METRICS:
                     per_seed[metric].append(np.mean(np.concatenate([r[metric] for r in runs])))
                 for r in runs:
-                    lost, stretches = lost_runs(r["angle_error_deg"], r["mpjpe_mm"])
+                    lost, stretches, still_lost = lost_runs(r["angle_error_deg"], r["mpjpe_mm"])
                     lost_total += int(lost.sum())
                     row["frames"] += len(lost)
                     recover.extend(stretches)
+                    ends_lost += still_lost > 0
                     ms.append(r["ms"][1:])
                     reseeded += r["reseeded"]
             for metric in METRICS:
@@ -165,6 +167,7 @@ def summarise(episodes: list[dict], names: list[str]) -> list[dict]:
                 row[f"{metric}_std"] = float(np.std(per_seed[metric]))
             row["lost_pct"] = 100.0 * lost_total / row["frames"]
             row["frames_to_recover"] = float(np.mean(recover)) if recover else None
+            row["episodes_ending_lost"] = ends_lost  # stretches the recovery figure cannot count
             row["ms_per_frame"] = float(np.mean(np.concatenate(ms)))
             row["reseeded_frames"] = reseeded
             rows.append(row)
@@ -190,7 +193,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"- features (shared by all trackers that use them): {meta['features_ms']:.1f} ms per frame, "
         "not in ms/frame below",
         f"- lost: angle error above {LOST_ANGLE_DEG:.0f} degrees or MPJPE above {LOST_MPJPE_MM:.0f} mm; "
-        "recover: mean length of a lost stretch",
+        "recover: mean length of the lost stretches that end before the episode does; "
+        "ends lost: the episodes still lost at their last frame, whose last stretch that mean leaves out",
         "- MPJPE up to the mirror: against the nearer of the truth and its depth mirror (front for back, "
         "left for right), which a silhouette can hardly tell apart (`python -m sma_env.ambiguity`)",
         "",
@@ -209,8 +213,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
             f"## {clip}",
             "",
             "| tracker | angle (deg) | RMS (deg) | MPJPE (mm) | MPJPE up to the mirror (mm) | marker (% height) | "
-            "lost (%) | recover (frames) | ms/frame | re-seeds |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "lost (%) | recover (frames) | ends lost | ms/frame | re-seeds |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in mine:
             recover = "-" if r["frames_to_recover"] is None else f"{r['frames_to_recover']:.1f}"
@@ -219,7 +223,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
                 f"| {marked} | {_cell(r, 'angle_error_deg', 2)} | {_cell(r, 'angle_rms_deg', 2)} | "
                 f"{_cell(r, 'mpjpe_mm', 0)} | {_cell(r, 'mpjpe_mirror_mm', 0)} | "
                 f"{_cell(r, 'marker_error_pct_height', 2)} | {r['lost_pct']:.1f} | "
-                f"{recover} | {r['ms_per_frame']:.1f} | {r['reseeded_frames']} |"
+                f"{recover} | {r['episodes_ending_lost']} / {r['episodes']} | {r['ms_per_frame']:.1f} | "
+                f"{r['reseeded_frames']} |"
             )
         lines.append("")
     lines += ["## Winner", "", *[f"- {w}" for w in winners], "", "## The trackers", ""]
