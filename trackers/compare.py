@@ -195,6 +195,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"- lost: angle error above {LOST_ANGLE_DEG:.0f} degrees or MPJPE above {LOST_MPJPE_MM:.0f} mm; "
         "recover: mean length of the lost stretches that end before the episode does; "
         "ends lost: the episodes still lost at their last frame, whose last stretch that mean leaves out",
+        "- RMS: each frame's root mean square over the scored angles, averaged over frames; ± is the "
+        "standard deviation over seeds (of the per-seed means, ddof 0)",
         "- MPJPE up to the mirror: against the nearer of the truth and its depth mirror (front for back, "
         "left for right), which a silhouette can hardly tell apart (`python -m sma_env.ambiguity`)",
         "",
