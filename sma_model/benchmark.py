@@ -20,7 +20,8 @@ nearest training pose in joint angles, and the training mean pose, both given th
 ``--seen-fraction F`` moves the first F of each test clip into the training set and tests on the
 rest, so that training has seen other cycles of the test motions, as in the papers, whose
 training motions resemble their test ones.
-``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them.
+``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them (the
+population std, ddof 0).
 The last line is a JSON object with every figure.
 """
 
