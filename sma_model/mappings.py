@@ -216,8 +216,7 @@ class SpecializedMappings:
                     f"output_components={self.output_components} plus {len(kept)} kept outputs exceeds "
                     f"the {outputs.shape[1]} outputs"
                 )
-            singular, basis = _output_directions(y, kept)
-            rank = int(np.sum(singular > RANK_TOLERANCE * max(singular[0], 1e-300)))
+            singular, basis, rank = _output_directions(y, kept)
             if self.output_components > rank:
                 raise ValueError(
                     f"output_components={self.output_components} exceeds the {rank} independent directions "
@@ -605,21 +604,20 @@ class FirstSystem(SpecializedMappings):
 RANK_TOLERANCE = 1e-10  # singular values below this fraction of the largest span no direction
 
 
-def _output_directions(standardised: np.ndarray, kept: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Singular values and right singular vectors of the centred outputs other than the kept ones."""
+def _output_directions(standardised: np.ndarray, kept: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Singular values and right singular vectors of the centred outputs other than the kept ones,
+    and how many of the vectors are directions the outputs span (the rank)."""
     rest = standardised - standardised.mean(axis=0)
     rest[:, kept] = 0.0  # the components span the other outputs only
     _, singular, basis = np.linalg.svd(rest, full_matrices=False)
-    return singular, basis
+    return singular, basis, int(np.sum(singular > RANK_TOLERANCE * max(singular[0], 1e-300)))
 
 
 def output_rank(outputs: np.ndarray, keep_outputs: tuple[int, ...] = ()) -> int:
     """How many output components (``output_components``) ``outputs`` can give besides the kept ones."""
     outputs = as_2d("outputs", outputs)
-    singular, _ = _output_directions(
-        Standardiser.fit(outputs).forward(outputs), np.asarray(keep_outputs, dtype=np.int64)
-    )
-    return int(np.sum(singular > RANK_TOLERANCE * max(singular[0], 1e-300)))
+    kept = np.asarray(keep_outputs, dtype=np.int64)
+    return _output_directions(Standardiser.fit(outputs).forward(outputs), kept)[2]
 
 
 def _mean_log_likelihood(log_joint: np.ndarray) -> float:
