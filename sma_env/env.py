@@ -113,6 +113,11 @@ def _builtin_library(frame_rate: float) -> dict[str, Clip]:
     return {clip.name: clip for clip in builtin_clips(frame_rate=frame_rate)}
 
 
+def _is_index(value: Any, count: int) -> bool:
+    """Whether ``value`` is a whole number (not a bool) in [0, count)."""
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and 0 <= value < count
+
+
 def resolve_viewpoints(viewpoints: Any) -> tuple[Viewpoint, ...]:
     """Viewpoints from None (the thesis' 32 azimuths), a count (a ring of that many), ``"sphere"``
     (64 directions over the view sphere), ``"elevations"`` (rings of 32 at 0, 15 and 30 degrees),
@@ -315,7 +320,7 @@ class SilhouettePoseEnv(gym.Env):
         view_index = self._choose("view", options.get("view"), None)
         start = options.get("frame", 0)
         last = self.clips[clip_index].n_frames - 1  # (from the last frame, step says the episode has ended)
-        if isinstance(start, bool) or not isinstance(start, (int, np.integer)) or not 0 <= start <= last:
+        if not _is_index(start, last + 1):
             raise ValueError(f"expected options['frame'] to be a frame index in [0, {last}], got {start!r}")
         self._start_episode(clip_index, view_index)  # only once the options are known to be good
         self._episode["frame"] = int(start)
@@ -367,9 +372,7 @@ class SilhouettePoseEnv(gym.Env):
         if episode is None:
             raise RuntimeError("call reset() before score()")
         n_frames = len(episode["poses"])
-        if frame is not None and (
-            isinstance(frame, bool) or not isinstance(frame, (int, np.integer)) or not 0 <= frame < n_frames
-        ):
+        if frame is not None and not _is_index(frame, n_frames):
             raise ValueError(f"expected frame to be a frame index in [0, {n_frames - 1}], got {frame!r}")
         t = episode["frame"] if frame is None else int(frame)
         estimate = self.codec.validate(action, "action", single=True)
