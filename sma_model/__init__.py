@@ -7,7 +7,7 @@ How the pieces connect (thesis ch. 3; ../shared/DESIGN.md, section 2):
 - ``mappings.SpecializedMappings`` holds M one-hidden-layer perceptrons as one batched torch
   module (``maps.BatchedMaps``), learned by annealed EM (log-space E-step, closed-form priors and covariances, a partial
   M-step), with restarts, optional output PCA, case (1) as a joint Gaussian mixture, and the
-  thesis' first system as a baseline (``FirstSystem``). Inference: ``hypotheses``, ``predict``
+  thesis' first system as a baseline (``first_system.FirstSystem``). Inference: ``hypotheses``, ``predict``
   (mean output, multiple sampling, the feedback-weighted output, the input-independent choice)
   and ``sample`` (the weighted set of eq. 3.48). Its initial responsibilities and the
   shape-context codebook come from one ``kmeans``.

@@ -42,7 +42,8 @@ from sma_env.camera import CameraPose, Viewpoint, look_at
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.env import split_clips
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
-from sma_model.mappings import ConvergenceWarning, FirstSystem, SpecializedMappings
+from sma_model.first_system import FirstSystem
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.train import FEATURE_KINDS, fit_features
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"

@@ -299,14 +299,14 @@ class SpecializedMappings:
             priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
             # E-step (eq. 3.7), in log space, then annealed (eq. 3.17).
             log_joint = self._log_joint(y, predictions, priors, covariances)
-            history.append(_mean_log_likelihood(log_joint))
+            history.append(mean_log_likelihood(log_joint))
             temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
             responsibilities = _softmax(log_joint / temperature)
             if len(x_held):
                 with torch.no_grad():
                     held = maps(torch.from_numpy(x_held)).numpy()
                 held_joint = self._log_joint(y_held, held, priors, covariances)
-                validation.append(_mean_log_likelihood(held_joint))
+                validation.append(mean_log_likelihood(held_joint))
             if temperature == 1.0:
                 annealed_at = iteration if annealed_at is None else annealed_at
                 # Keep the parameters with the best held-out likelihood seen since annealing ended.
@@ -357,7 +357,7 @@ class SpecializedMappings:
             # The same closed form as case (2), with each component's mean as its "prediction".
             priors, covariances = self._closed_form_m_step(responsibilities, z, centres)
             log_joint = self._log_joint(z, centres, priors, covariances)
-            history.append(_mean_log_likelihood(log_joint))
+            history.append(mean_log_likelihood(log_joint))
             temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
             responsibilities = _softmax(log_joint / temperature)
             if temperature == 1.0 and self._should_stop(history, []):
@@ -392,7 +392,7 @@ class SpecializedMappings:
             return []
         with torch.no_grad():
             predictions = maps(torch.from_numpy(x_held)).numpy()
-        return [_mean_log_likelihood(self._log_joint(y_held, predictions, priors, covariances))]
+        return [mean_log_likelihood(self._log_joint(y_held, predictions, priors, covariances))]
 
     def _should_stop(self, history: list[float], validation: list[float]) -> bool:
         k = self.patience
@@ -477,7 +477,7 @@ class SpecializedMappings:
         predictions = self._model_predictions(inputs)
         y = self._to_model(outputs)
         joint = self._log_joint(y, predictions.transpose(1, 0, 2), self.priors_, self.covariances_)
-        return _mean_log_likelihood(joint)
+        return mean_log_likelihood(joint)
 
     # -- inference with feedback ----------------------------------------------------------------
 
@@ -555,52 +555,6 @@ class SpecializedMappings:
         return int(np.argmax(np.log(self.priors_) - 0.5 * log_det))
 
 
-class FirstSystem(SpecializedMappings):
-    """The thesis' first system (sec. 4.2): cluster the outputs, then train one map per cluster.
-
-    One E-step (the clustering, hard) and one winner-take-all M-step: each map is fit by L-BFGS,
-    for up to ``max_iter`` iterations, to the points of its own cluster only; priors and
-    covariances follow from the same hard assignment; ``weight_decay`` adds its penalty to that
-    fit as it does to EM's M-steps. A baseline, and what EM starts from with
-    ``init="outputs"``; further EM iterations can only raise its likelihood (sec. 4.2.7).
-    Takes ``SpecializedMappings``' arguments; ``init`` is always ``"outputs"``.
-    """
-
-    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
-        _, labels, _, _ = kmeans(y, self.n_maps, rng, what="outputs")
-        responsibilities = np.eye(self.n_maps)[labels]
-        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
-        maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)
-        optimiser = torch.optim.LBFGS(maps.parameters(), lr=1.0, max_iter=self.max_iter, line_search_fn="strong_wolfe")
-        xt, yt, weights = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(responsibilities)
-
-        def closure():
-            optimiser.zero_grad()
-            loss = (weights.T * ((yt[None] - maps(xt)) ** 2).sum(-1)).sum() / len(x)
-            if self.weight_decay:
-                loss = loss + self.weight_decay * maps.weight_penalty()
-            loss.backward()
-            return loss
-
-        optimiser.step(closure)
-        with torch.no_grad():
-            predictions = maps(xt).numpy()
-        priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
-        history = [_mean_log_likelihood(self._log_joint(y, predictions, priors, covariances))]
-        validation = self._held_out_scores(maps, priors, covariances, x_held, y_held)
-        return {
-            "maps": maps,
-            "priors": priors,
-            "covariances": covariances,
-            "history": history,
-            "validation": validation,
-            "converged": True,
-            "score": validation[-1] if validation else history[-1],
-            "training_score": history[-1],
-            "best_iteration": 0,
-        }
-
-
 RANK_TOLERANCE = 1e-10  # singular values below this fraction of the largest span no direction
 
 
@@ -620,7 +574,7 @@ def output_rank(outputs: np.ndarray, keep_outputs: tuple[int, ...] = ()) -> int:
     return _output_directions(Standardiser.fit(outputs).forward(outputs), kept)[2]
 
 
-def _mean_log_likelihood(log_joint: np.ndarray) -> float:
+def mean_log_likelihood(log_joint: np.ndarray) -> float:
     """Mean over points of log sum_k of an (n, M) table of log lambda_k + log N(...)."""
     return float(np.logaddexp.reduce(log_joint, axis=1).mean())
 

@@ -5,7 +5,8 @@ import warnings
 import numpy as np
 import pytest
 
-from sma_model.mappings import ConvergenceWarning, FirstSystem, SpecializedMappings, output_rank
+from sma_model.first_system import FirstSystem
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings, output_rank
 
 
 def _two_lines(n, rng):
@@ -226,7 +227,7 @@ def test_outputs_reduced_by_pca():
 
 
 def test_first_system_is_a_baseline_em_improves_on():
-    from sma_model.mappings import FirstSystem
+    from sma_model.first_system import FirstSystem
 
     x, y = _two_lines(400, np.random.default_rng(6))
     first = FirstSystem(2, 4, max_iter=200, rng=0).fit(x, y)

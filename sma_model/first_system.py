@@ -1,0 +1,60 @@
+"""The thesis' first system (sec. 4.2): cluster the outputs, then fit one map to each cluster.
+
+A baseline for the SMA's EM and the state it starts from with ``init="outputs"``; it shares
+``SpecializedMappings``' hyperparameters, inference and saved form, and replaces only the fit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from sma_model.kmeans import kmeans
+from sma_model.mappings import SpecializedMappings, mean_log_likelihood
+from sma_model.maps import BatchedMaps
+
+
+class FirstSystem(SpecializedMappings):
+    """The thesis' first system (sec. 4.2): cluster the outputs, then train one map per cluster.
+
+    One E-step (the clustering, hard) and one winner-take-all M-step: each map is fit by L-BFGS,
+    for up to ``max_iter`` iterations, to the points of its own cluster only; priors and
+    covariances follow from the same hard assignment; ``weight_decay`` adds its penalty to that
+    fit as it does to EM's M-steps. A baseline, and what EM starts from with
+    ``init="outputs"``; further EM iterations can only raise its likelihood (sec. 4.2.7).
+    Takes ``SpecializedMappings``' arguments; ``init`` is always ``"outputs"``.
+    """
+
+    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
+        _, labels, _, _ = kmeans(y, self.n_maps, rng, what="outputs")
+        responsibilities = np.eye(self.n_maps)[labels]
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)
+        optimiser = torch.optim.LBFGS(maps.parameters(), lr=1.0, max_iter=self.max_iter, line_search_fn="strong_wolfe")
+        xt, yt, weights = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(responsibilities)
+
+        def closure():
+            optimiser.zero_grad()
+            loss = (weights.T * ((yt[None] - maps(xt)) ** 2).sum(-1)).sum() / len(x)
+            if self.weight_decay:
+                loss = loss + self.weight_decay * maps.weight_penalty()
+            loss.backward()
+            return loss
+
+        optimiser.step(closure)
+        with torch.no_grad():
+            predictions = maps(xt).numpy()
+        priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
+        history = [mean_log_likelihood(self._log_joint(y, predictions, priors, covariances))]
+        validation = self._held_out_scores(maps, priors, covariances, x_held, y_held)
+        return {
+            "maps": maps,
+            "priors": priors,
+            "covariances": covariances,
+            "history": history,
+            "validation": validation,
+            "converged": True,
+            "score": validation[-1] if validation else history[-1],
+            "training_score": history[-1],
+            "best_iteration": 0,
+        }
