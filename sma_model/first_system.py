@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from sma_model.kmeans import kmeans
-from sma_model.mappings import SpecializedMappings, mean_log_likelihood
+from sma_model.mappings import SpecializedMappings, _Run, mean_log_likelihood
 from sma_model.maps import BatchedMaps
 
 
@@ -25,7 +25,7 @@ class FirstSystem(SpecializedMappings):
     Takes ``SpecializedMappings``' arguments; ``init`` is always ``"outputs"``.
     """
 
-    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
+    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> _Run:
         _, labels, _, _ = kmeans(y, self.n_maps, rng, what="outputs")
         responsibilities = np.eye(self.n_maps)[labels]
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
@@ -47,14 +47,4 @@ class FirstSystem(SpecializedMappings):
         priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
         history = [mean_log_likelihood(self._log_joint(y, predictions, priors, covariances))]
         validation = self._held_out_scores(maps, priors, covariances, x_held, y_held)
-        return {
-            "maps": maps,
-            "priors": priors,
-            "covariances": covariances,
-            "history": history,
-            "validation": validation,
-            "converged": True,
-            "score": validation[-1] if validation else history[-1],
-            "training_score": history[-1],
-            "best_iteration": 0,
-        }
+        return _Run.last(maps, priors, covariances, history, validation, converged=True)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -29,6 +30,27 @@ from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d
 
 class ConvergenceWarning(UserWarning):
     """EM stopped at ``max_iter`` before its stopping rules were met."""
+
+
+@dataclass
+class _Run:
+    """One restart's outcome: the parameters it keeps, its histories and the scores that rank it."""
+
+    maps: torch.nn.Module
+    priors: np.ndarray
+    covariances: np.ndarray
+    history: list[float]  # training mean log-likelihood per iteration
+    validation: list[float]  # held-out mean log-likelihood per iteration (empty without a held-out set)
+    converged: bool
+    score: float  # the held-out log-likelihood of the kept parameters (the training one without a held-out set)
+    training_score: float
+    best_iteration: int
+
+    @classmethod
+    def last(cls, maps, priors, covariances, history, validation, converged: bool) -> _Run:
+        """A run that keeps its last parameters."""
+        score = validation[-1] if validation else history[-1]
+        return cls(maps, priors, covariances, history, validation, converged, score, history[-1], len(history) - 1)
 
 
 class SpecializedMappings:
@@ -236,17 +258,17 @@ class SpecializedMappings:
         fit_once = self._fit_joint if self.case == 1 else self._fit_once
         for _ in range(self.n_init):
             run = fit_once(x, y, x_held, y_held, rng)
-            score = run["training_score"] if self.selection == "training" else run["score"]
+            score = run.training_score if self.selection == "training" else run.score
             if best is None or score > best_score:
                 best, best_score = run, score  # the first run is kept even if its score is NaN
-        self._maps = best["maps"]
-        self.priors_ = best["priors"]
-        self.covariances_ = best["covariances"]
-        self.log_likelihood_history_ = best["history"]
-        self.validation_history_ = best["validation"]
-        self.n_iter_ = len(best["history"])
-        self.best_iteration_ = best["best_iteration"]
-        self.converged_ = best["converged"]
+        self._maps = best.maps
+        self.priors_ = best.priors
+        self.covariances_ = best.covariances
+        self.log_likelihood_history_ = best.history
+        self.validation_history_ = best.validation
+        self.n_iter_ = len(best.history)
+        self.best_iteration_ = best.best_iteration
+        self.converged_ = best.converged
         self.n_inputs_, self.n_outputs_ = inputs.shape[1], outputs.shape[1]
         if not self.converged_:
             warnings.warn(
@@ -257,7 +279,7 @@ class SpecializedMappings:
             )
         return self
 
-    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
+    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> _Run:
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
         maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)
         optimiser = (
@@ -324,28 +346,21 @@ class SpecializedMappings:
                     converged = True
                     break
         if best is None:  # annealing never ended: keep the last parameters
-            best = {
-                "score": validation[-1] if validation else history[-1],
-                "training_score": history[-1],
-                "state": maps.state_dict(),
-                "priors": priors,
-                "covariances": covariances,
-                "iteration": len(history) - 1,
-            }
+            return _Run.last(maps, priors, covariances, history, validation, converged)
         maps.load_state_dict(best["state"])
-        return {
-            "maps": maps,
-            "priors": best["priors"],
-            "covariances": best["covariances"],
-            "history": history,
-            "validation": validation,
-            "converged": converged,
-            "score": best["score"],
-            "training_score": best["training_score"],
-            "best_iteration": best["iteration"],
-        }
+        return _Run(
+            maps,
+            best["priors"],
+            best["covariances"],
+            history,
+            validation,
+            converged,
+            best["score"],
+            best["training_score"],
+            best["iteration"],
+        )
 
-    def _fit_joint(self, x, y, x_held, y_held, rng: np.random.Generator) -> dict:
+    def _fit_joint(self, x, y, x_held, y_held, rng: np.random.Generator) -> _Run:
         """Case (1): exact EM for a Gaussian mixture over z = (x, y), then its linear conditionals."""
         z, d_in = np.hstack([x, y]), x.shape[1]
         responsibilities = self._initial_responsibilities(x, y, rng)
@@ -370,17 +385,7 @@ class SpecializedMappings:
         maps = LinearMaps(gain.transpose(0, 2, 1), bias[:, None])
         conditional = s_yy - gain @ s_yx.transpose(0, 2, 1) + self.min_covar * np.eye(y.shape[1])
         validation = self._held_out_scores(maps, priors, conditional, x_held, y_held)
-        return {
-            "maps": maps,
-            "priors": priors,
-            "covariances": conditional,
-            "history": history,
-            "validation": validation,
-            "converged": converged,
-            "score": validation[-1] if validation else history[-1],
-            "training_score": history[-1],
-            "best_iteration": len(history) - 1,
-        }
+        return _Run.last(maps, priors, conditional, history, validation, converged)
 
     def _held_out_scores(self, maps, priors, covariances, x_held, y_held) -> list[float]:
         """[mean held-out log p(y | x)] of fitted parameters, or [] without held-out points.
