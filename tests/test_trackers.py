@@ -314,6 +314,27 @@ def test_switching_kalman_filter_with_one_hypothesis_is_the_kalman_filter():
     np.testing.assert_allclose(np.array(means), np.array(expected), atol=1e-9)
 
 
+def _strict_json(text):
+    """Parse JSON as other tools will: NaN and Infinity are not JSON."""
+
+    def refuse(token):
+        raise ValueError(f"{token} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_the_kit_summary_writes_constant_velocity_dynamics_as_strict_json():
+    from trackers.dynamics import SecondOrderDynamics
+    from trackers.training import dynamics_summary
+
+    t = np.linspace(0, 4, 60)[:, None]
+    sequence = np.hstack([np.sin(t), np.cos(2 * t), 0.1 * t])
+    dynamics = SecondOrderDynamics(alphas=(np.inf,)).fit([sequence])
+    summary = dynamics_summary(dynamics)
+    assert summary["dynamics_alpha"] is None
+    assert _strict_json(json.dumps(summary)) == summary
+
+
 def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, capsys):
     """The main job end to end, on the session's small kit (found in its cache, not retrained)."""
     from trackers.compare import main
@@ -328,7 +349,8 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     )
     printed = capsys.readouterr().out.strip().splitlines()
     assert f"cached in {folder}" in printed[0]  # the kit was loaded, not trained again
-    assert json.loads(printed[-1]) == summary
+    assert _strict_json(printed[-1]) == summary
+    _strict_json((tmp_path / "report" / "results.json").read_text())
     assert [row["tracker"] for row in summary["rows"]] == names
     for row in summary["rows"]:
         assert row["mpjpe_mirror_mm"] <= row["mpjpe_mm"] and 0 <= row["lost_pct"] <= 100

@@ -88,6 +88,16 @@ class TrackerKit:
     summary: dict
 
 
+def dynamics_summary(dynamics: SecondOrderDynamics) -> dict:
+    """The fitted dynamics' regulariser and spectral radius, as strict JSON: JSON has no infinity,
+    so the constant-velocity fallback (``alpha_ = inf``) is written as null."""
+    alpha = float(dynamics.alpha_)
+    return {
+        "dynamics_alpha": alpha if np.isfinite(alpha) else None,
+        "dynamics_spectral_radius": float(dynamics.spectral_radius_),
+    }
+
+
 def _clip_sequences(clips, frame_rate: float) -> list[np.ndarray]:
     """(T, D) pose sequences of each clip, heading relative to a fixed camera bearing."""
     resolved = resolve_clips(clips, frame_rate)
@@ -144,8 +154,7 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
         "render_and_feature_seconds": round(render_seconds, 1),
         "train_seconds": round(time.perf_counter() - start - render_seconds, 1),
         "em_iterations": int(model.n_iter_),
-        "dynamics_alpha": float(dynamics.alpha_),
-        "dynamics_spectral_radius": float(dynamics.spectral_radius_),
+        **dynamics_summary(dynamics),
         "posterior_temperature": front_end.temperature_,
     }
     return TrackerKit(
