@@ -510,7 +510,7 @@ class SilhouettePoseEnv(gym.Env):
             if requested not in names:
                 raise ValueError(f"expected a clip name among {names}, got {requested!r}")
             return names.index(requested)
-        if isinstance(requested, (int, np.integer)) and 0 <= requested < count:
+        if _is_index(requested, count):
             return int(requested)
         raise ValueError(f"expected options[{what!r}] to be an index in [0, {count}) or a name, got {requested!r}")
 
