@@ -67,24 +67,26 @@ def time_env(env: SilhouettePoseEnv, steps: int, seed: int) -> tuple[dict[str, f
     try:
         _, info = env.reset(seed=seed)
         done, total, count = False, 0.0, 0
+        in_steps = {"kinematics": 0.0, "render": 0.0}  # the timers' seconds inside env.step only
         while count < steps:
             if done:
-                _, info = env.reset()
+                _, info = env.reset()  # its frame is not in the step total, so not in the split
             action = info["pose"].astype(np.float32)
+            before = kinematics.seconds, render.seconds
             start = time.perf_counter()
             _, _, done, _, info = env.step(action)
             total += time.perf_counter() - start
+            in_steps["kinematics"] += kinematics.seconds - before[0]
+            in_steps["render"] += render.seconds - before[1]
             count += 1
     finally:
         del renderer.set_pose, renderer.silhouette
     per_step = 1000 * total / count
-    # Frames rendered by reset are not in the step total: leave them out of the split too.
-    per_frame = count / len(kinematics.calls)
     return {
         "step_ms": per_step,
-        "kinematics_ms": 1000 * kinematics.seconds * per_frame / count,
-        "render_ms": 1000 * render.seconds * per_frame / count,
-        "rest_ms": per_step - 1000 * (kinematics.seconds + render.seconds) * per_frame / count,
+        "kinematics_ms": 1000 * in_steps["kinematics"] / count,
+        "render_ms": 1000 * in_steps["render"] / count,
+        "rest_ms": per_step - 1000 * (in_steps["kinematics"] + in_steps["render"]) / count,
     }, kinematics.calls
 
 
