@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
@@ -223,7 +224,8 @@ def _parse_joint(tokens: _Tokens, hierarchy: _Hierarchy, parent: int) -> None:
             raise tokens.error(f"'JOINT', 'End Site' or '}}' inside joint '{name}'", token)
 
 
-def _header_value(where: str, lines: list[str], index: int, label: str) -> float:
+def _header_value(where: str, lines: list[str], index: int, label: str) -> tuple[float, str]:
+    """The number after ``label`` on line ``index``, and its text as written."""
     if index >= len(lines):
         raise ValueError(f"{where}, line {index + 1}: expected '{label}', found the end of the file")
     line = lines[index].strip()
@@ -231,21 +233,42 @@ def _header_value(where: str, lines: list[str], index: int, label: str) -> float
         raise ValueError(f"{where}, line {index + 1}: expected '{label} <number>', found {line!r}")
     value = line[len(label) :].strip()
     try:
-        return float(value)
+        return float(value), value
     except ValueError:
         raise ValueError(f"{where}, line {index + 1}: expected a number after '{label}', found {value!r}") from None
+
+
+def frame_rate_from_frame_time(text: str) -> float:
+    """Frames per second from a BVH ``Frame Time`` as written.
+
+    Files round the frame time: CMU's 120 fps is written 0.00833333, which read literally is
+    120.0000048 fps, and resampling that to 30 fps blends every frame with the next and loses the
+    last one. Where the written value carries five or more significant digits and a whole number
+    of frames per second has a frame time that rounds to it, that whole rate is the file's;
+    otherwise the rate is 1 / frame time.
+
+    Example:
+        >>> frame_rate_from_frame_time("0.00833333"), round(frame_rate_from_frame_time("0.0333667"), 4)
+        (120.0, 29.97)
+    """
+    frame_time = float(text)
+    half_unit = 0.5 * 10.0 ** Decimal(text.strip()).as_tuple().exponent  # half the last written digit
+    rate = round(1.0 / frame_time)
+    if rate >= 1 and half_unit <= 1e-4 * frame_time and abs(1.0 / rate - frame_time) <= half_unit * (1 + 1e-9):
+        return float(rate)
+    return 1.0 / frame_time
 
 
 def _parse_motion(
     where: str, lines: list[str], motion_line: int, hierarchy: _Hierarchy
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    n_frames = _header_value(where, lines, motion_line + 1, "Frames:")
+    n_frames, _ = _header_value(where, lines, motion_line + 1, "Frames:")
     if not np.isfinite(n_frames) or n_frames != int(n_frames) or n_frames < 1:
         raise ValueError(
             f"{where}, line {motion_line + 2}: expected a positive whole number of frames, got {n_frames:g}"
         )
     n_frames = int(n_frames)
-    frame_time = _header_value(where, lines, motion_line + 2, "Frame Time:")
+    frame_time, frame_time_text = _header_value(where, lines, motion_line + 2, "Frame Time:")
     if not (np.isfinite(frame_time) and frame_time > 0 and np.isfinite(1.0 / frame_time)):
         raise ValueError(f"{where}, line {motion_line + 3}: expected a positive Frame Time, got {frame_time:g}")
     first = motion_line + 3
@@ -289,7 +312,7 @@ def _parse_motion(
             # Store angles in the joint's order: slot = position of this axis in the order.
             slot = hierarchy.orders[joint].index("XYZ"[axis])
             rotations[:, joint, slot] = values[:, column]
-    return root, rotations, 1.0 / frame_time
+    return root, rotations, frame_rate_from_frame_time(frame_time_text)
 
 
 def _blend_in_frames(rotations: np.ndarray, frame_rate: float) -> int:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap
 
-from sma_env.bvh import load_bvh, save_bvh
+from sma_env.bvh import frame_rate_from_frame_time, load_bvh, save_bvh
 from sma_env.clip import Clip
 from sma_env.skeleton import Skeleton
 
@@ -13,7 +13,7 @@ pytestmark = needs_mocap
 def test_every_cmu_file_loads(path):
     clip = load_bvh(path)
     assert clip.skeleton.n_joints in (31, 43)
-    assert clip.frame_rate == pytest.approx(120, rel=1e-3)
+    assert clip.frame_rate == 120.0  # written 0.00833333 (or .0083333): 120 fps, not 120.0000048
     assert clip.rotations.shape == (clip.n_frames, clip.skeleton.n_joints, 3)
     assert set(clip.skeleton.landmarks()) == {
         "pelvis",
@@ -62,17 +62,27 @@ def test_reference_frame_and_blend_in_are_dropped():
     np.testing.assert_array_equal(daz_trimmed.rotations[0], daz.rotations[4])
 
 
-def test_resampling_to_30_fps():
+def test_resampling_to_30_fps_takes_every_fourth_frame():
     clip = load_bvh(DAZ_WALK)
     resampled = load_bvh(DAZ_WALK, frame_rate=30)
     assert resampled.frame_rate == 30
-    assert resampled.n_frames == int(np.floor(clip.duration * 30 + 1e-9)) + 1
-    # Resampled frame k lies at source time 4k (to 1e-5 frames): joints land where the source puts them.
-    positions, _ = clip.skeleton.forward_kinematics(clip.root_positions[::4][:10], clip.rotations[::4][:10])
-    resampled_positions, _ = resampled.skeleton.forward_kinematics(
-        resampled.root_positions[:10], resampled.rotations[:10]
-    )
-    assert np.abs(positions - resampled_positions).max() < 0.05  # units of about a centimetre
+    # 120 fps to 30: frame k is source frame 4k exactly, up to and including the last source frame
+    # when it falls on the grid (it did not while 0.00833333 was read as 120.0000048 fps).
+    assert resampled.n_frames == (clip.n_frames - 1) // 4 + 1
+    np.testing.assert_array_equal(resampled.rotations, clip.rotations[::4])
+    np.testing.assert_array_equal(resampled.root_positions, clip.root_positions[::4])
+
+
+def test_a_rounded_frame_time_reads_as_the_whole_rate_it_rounds():
+    assert frame_rate_from_frame_time("0.00833333") == 120.0
+    assert frame_rate_from_frame_time("8.33333e-03") == 120.0
+    assert frame_rate_from_frame_time("0.033333") == 30.0
+    assert frame_rate_from_frame_time("0.04") == 25.0
+    # Not a rounding of a whole rate's frame time: read as written.
+    assert frame_rate_from_frame_time("0.0333667") == pytest.approx(29.97, abs=1e-4)
+    assert frame_rate_from_frame_time("0.0083333300") == pytest.approx(120.0000048)  # more digits than 1/120 has
+    # Too few digits to tell a rounding from an exact value: 0.03 is 33.3 fps, not 33.
+    assert frame_rate_from_frame_time("0.03") == pytest.approx(100 / 3)
 
 
 def test_save_and_load_round_trip(tmp_path):
