@@ -6,6 +6,8 @@ import os
 # 10-100 times slower here (set before numpy is first imported by a test module).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # the same for torch's small CPU models
+# What sma_env defaults, for the test modules that import mujoco before sma_env (run alone).
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 from pathlib import Path  # noqa: E402
 

@@ -208,3 +208,19 @@ def test_malformed_files_name_file_line_and_expectation(tmp_path, broken, match)
 def test_missing_file():
     with pytest.raises(FileNotFoundError):
         load_bvh("no/such/file.bvh")
+
+
+def test_resampling_takes_the_short_way_round():
+    """-89 to -91 degrees about Z: scipy gives the two quaternions opposite signs; halfway is -90."""
+    skeleton = Skeleton(
+        names=("root", "knee"),
+        parents=[-1, 0],
+        offsets=[[0, 0, 0], [0, -1, 0]],
+        rotation_orders=("ZXY", "ZXY"),
+        end_offsets=[[0, -1, 0]],
+        end_parents=[1],
+    )
+    rotations = np.zeros((2, 2, 3))
+    rotations[:, 1, 0] = [-89.0, -91.0]
+    middle = Clip("turn", skeleton, np.zeros((2, 3)), rotations, 10).resampled(20).rotations[1]
+    np.testing.assert_allclose(middle[1], [-90.0, 0.0, 0.0], atol=1e-9)

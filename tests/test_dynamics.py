@@ -362,3 +362,14 @@ def test_bad_fits_raise(case, walk_states):
     dynamics, sequences, message = case
     with pytest.raises(ValueError, match=message):
         dynamics.fit(sequences(state_to_pose(walk_states)))
+
+
+def test_infinite_alpha_is_exactly_constant_velocity():
+    """alpha = inf, where the CMU clips' dynamics end up, shrinks the intercept away too."""
+    walk = sma_env.builtin_clip("walk")
+    poses = sma_env.PoseCodec(walk.skeleton).encode(walk.rotations, np.zeros(walk.n_frames))
+    dynamics = SecondOrderDynamics(alphas=[np.inf]).fit([poses])
+    states = pose_to_state(poses)
+    np.testing.assert_allclose(dynamics.intercept_, 0.0, atol=1e-15)
+    expected = wrap_angle(2 * states[1:9] - states[:8])
+    np.testing.assert_allclose(dynamics.predict(states[1:9], states[:8]), expected, atol=1e-12)

@@ -370,3 +370,26 @@ def test_one_kmeans_serves_the_codebook_and_the_maps():
     assert sorted(np.bincount(labels).tolist()) == [50, 50, 50]
     with pytest.raises(ValueError, match="the rows have only 1 distinct values; expected at least n_centres=2"):
         kmeans(np.zeros((5, 2)), 2, rng, what="rows")
+
+
+def test_shape_context_bins_against_a_brute_force_count():
+    """Log-polar bins counted one pair at a time: 5 radial bins from r_inner s to r_outer s, spaced
+    evenly in log r (s the mean pairwise distance), 12 sectors of the angle, 1 / (n - 1) a point."""
+    from sma_model.features import _contexts_of_points
+
+    rng = np.random.default_rng(0)
+    points = rng.uniform(0, 40, (30, 2))
+    contexts = _contexts_of_points(points, 12, 5, 0.05, 0.75, 0)
+    offsets = points[None] - points[:, None]
+    distances = np.hypot(offsets[..., 0], offsets[..., 1])
+    scale = distances.sum() / (30 * 29)
+    upper_edges = 0.05 * scale * (0.75 / 0.05) ** (np.arange(1, 6) / 5)
+    expected = np.zeros((30, 60))
+    for i in range(30):
+        for j in range(30):
+            if i == j or distances[i, j] >= upper_edges[-1]:
+                continue
+            ring = int(np.searchsorted(upper_edges, distances[i, j], side="right"))
+            sector = int((np.arctan2(offsets[i, j, 1], offsets[i, j, 0]) + np.pi) // (2 * np.pi / 12)) % 12
+            expected[i, ring * 12 + sector] += 1 / 29
+    np.testing.assert_allclose(contexts, expected, atol=1e-6)

@@ -173,3 +173,19 @@ def test_rendered_feedback_through_the_env():
     residual = observed - feedback.transform(data["poses"])
     assert np.all(np.abs(residual[:, :2]).max(axis=0) < 0.2 * observed[:, :2].std(axis=0) + 0.05)
     env.close()
+
+
+def test_feedback_costs_pair_each_input_with_its_own_candidates():
+    """Against a loop of explicit Mahalanobis distances: candidates[i] are scored against inputs[i] only."""
+
+    class Identity:
+        noise_covariance_ = np.diag([1.0, 4.0])
+
+        def transform(self, poses):
+            return np.asarray(poses)
+
+    rng = np.random.default_rng(0)
+    inputs, candidates = rng.normal(size=(3, 2)), rng.normal(size=(3, 4, 2))
+    covariance = Identity.noise_covariance_
+    expected = [[(x - c) @ np.linalg.solve(covariance, x - c) for c in row] for x, row in zip(inputs, candidates)]
+    np.testing.assert_allclose(feedback_costs(Identity(), inputs, candidates), expected)

@@ -322,3 +322,10 @@ def test_kept_outputs_stay_whole_beside_the_components():
     assert model.output_basis_.shape == (2, 4) and model.output_basis_[0, 0] == 1.0
     estimate = model.hypotheses(np.array([[0.5], [-0.5]]))  # (2, M, 4)
     assert np.abs(estimate[:, :, 0] - np.array([[0.01], [-0.01]])).min(axis=1).max() < 0.005
+
+
+def test_the_m_step_priors_are_the_mean_responsibilities():
+    responsibilities = np.array([[1.0, 0.0], [1.0, 0.0], [0.8, 0.2], [0.0, 1.0]])  # eq. 3.15
+    outputs = np.arange(4.0)[:, None]
+    priors, _ = SpecializedMappings(2)._closed_form_m_step(responsibilities, outputs, np.zeros((2, 4, 1)))
+    np.testing.assert_allclose(priors, [0.7, 0.3], atol=1e-9)

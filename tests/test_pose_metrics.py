@@ -105,6 +105,19 @@ def test_position_errors():
 
 
 @needs_mocap
+def test_mpjpe_is_the_mean_of_the_joints_distances():
+    truth = np.zeros((3, 3))
+    estimate = truth.copy()
+    estimate[0] = [0.03, 0.04, 0.0]  # one joint 50 mm off, two exact: the mean, not the RMS (28.9)
+    assert metrics.mpjpe_mm(estimate, truth) == pytest.approx(50.0 / 3)
+
+
+def test_the_angle_rms_leaves_out_the_masked_angles():
+    estimate, truth = np.radians([[179.0, 10.0, -90.0]]), np.radians([[-179.0, 0.0, 90.0]])
+    # Wrapped errors 2 and 10 degrees; the third (180) is masked out.
+    np.testing.assert_allclose(metrics.angle_rms_deg(estimate, truth, mask=[True, True, False]), [np.sqrt(52.0)])
+
+
 def test_bodies_are_scaled_to_the_stature():
     for path in (DAZ_WALK, MB_JUMPS):
         skeleton = load_bvh(path).skeleton

@@ -493,3 +493,21 @@ def test_lost_stretches_still_open_at_the_end_are_counted_apart():
     rows = summarise([episode(0, angle), episode(1, [40.0] * 5)], ["t"])
     assert rows[0]["frames_to_recover"] == 1.0  # the one stretch that ended
     assert rows[0]["episodes_ending_lost"] == 2 and rows[0]["lost_pct"] == 80.0
+
+
+def test_the_summary_thresholds_its_std_and_the_episodes_ending_lost():
+    """30 degrees and 150 mm are not lost, 30.5 and 151 are; ± is the ddof-0 std of per-seed means."""
+    from trackers.compare import METRICS, summarise
+
+    def episode(seed, angles, mpjpe):
+        angles, mpjpe = np.asarray(angles, dtype=float), np.asarray(mpjpe, dtype=float)
+        run = {metric: np.zeros_like(angles) for metric in METRICS}
+        run["angle_error_deg"], run["mpjpe_mm"] = angles, mpjpe
+        return {"clip": "walk", "seed": seed, "trackers": {"t": {**run, "ms": np.ones(len(angles)), "reseeded": 0}}}
+
+    first = episode(0, [30.0, 30.5, 0.0, 0.0, 0.0], [150.0, 0.0, 0.0, 151.0, 0.0])  # lost at frames 1 and 3
+    second = episode(1, [0.0, 0.0, 0.0, 4.0], [0.0, 0.0, 0.0, 0.0])  # never lost
+    row = summarise([first, second], ["t"])[0]
+    assert row["lost_pct"] == pytest.approx(100.0 * 2 / 9)
+    assert row["episodes_ending_lost"] == 0 and row["frames_to_recover"] == 1.0
+    assert row["angle_error_deg_std"] == pytest.approx((12.1 - 1.0) / 2)  # per-seed means 12.1 and 1.0
