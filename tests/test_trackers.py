@@ -1,5 +1,6 @@
 """The trackers on real renders of the built-in clips, with a small kit trained once per session."""
 
+import copy
 import json
 
 import numpy as np
@@ -511,3 +512,67 @@ def test_the_summary_thresholds_its_std_and_the_episodes_ending_lost():
     assert row["lost_pct"] == pytest.approx(100.0 * 2 / 9)
     assert row["episodes_ending_lost"] == 0 and row["frames_to_recover"] == 1.0
     assert row["angle_error_deg_std"] == pytest.approx((12.1 - 1.0) / 2)  # per-seed means 12.1 and 1.0
+
+
+def test_switching_kalman_filter_weighs_its_hypotheses_as_the_exact_mixture():
+    """Two hypotheses on the first step, one on the second: the exact posterior is a mixture of two
+    Kalman filters (filterpy's), weighted by pi_k N(mu_k; H m, H P H^T + S) and then by how well each
+    predicts the next measurement. The particles' choice fractions and mean must match it."""
+    from scipy.stats import norm
+
+    from trackers.dynamics import LinearTransition
+    from trackers.rbpf import SwitchingKalmanFilter
+    from trackers.sma import GaussianMixture
+
+    F = np.array([[1.5, -0.5], [1.0, 0.0]])  # x_t = 1.5 x_{t-1} - 0.5 x_{t-2}
+    Q, S = np.diag([1e-2, 0.0]), 4e-3
+    # Frame t's hypotheses (means, weights): one to start; two equidistant from the prediction
+    # (0.1), so that only their weights 0.9 and 0.1 tell them apart; one near the second's path.
+    table = [([0.1], [1.0]), ([-0.05, 0.25], [0.9, 0.1]), ([0.35], [1.0])]
+
+    class Dynamics:
+        def to_linear(self):
+            return LinearTransition(F=F, offset=np.zeros(2), Q=Q)
+
+    class FrontEnd:
+        state_cholesky_ = np.sqrt(S) * np.ones((1, 1, 1))
+        mean_features_ = np.zeros(1)
+
+        def features(self, observation):
+            return np.array([float(observation[0, 0])])
+
+        def posterior(self, features):
+            means, weights = table[int(features[0])]
+            k = len(means)
+            chol = np.repeat(self.state_cholesky_, k, axis=0)
+            return GaussianMixture(np.array(means)[:, None], np.log(weights), chol, 1 / chol, np.zeros(k))
+
+    frames = [np.full((2, 2), t, np.uint8) for t in range(3)]
+    tracker = SwitchingKalmanFilter(FrontEnd(), Dynamics(), n_particles=20_000, rng=0)
+    tracker.reset(frames[0])
+    first, second = tracker.step(frames[1]), tracker.step(frames[2])
+
+    start = KalmanFilter(dim_x=2, dim_z=1)
+    start.F, start.Q, start.R, start.H = F, Q, np.array([[S]]), np.array([[1.0, 0.0]])
+    start.x, start.P = np.array([0.1, 0.1]), np.full((2, 2), S) + 1e-9 * np.eye(2)
+    start.predict()
+    predicted_sd = np.sqrt(start.P[0, 0] + S)
+    weights, filters = [], []
+    for mean, prior in zip(*table[1]):
+        kf = copy.deepcopy(start)
+        kf.update(np.array([mean]))
+        weights.append(prior * norm.pdf(mean, start.x[0], predicted_sd))
+        filters.append(kf)
+    weights = np.array(weights) / np.sum(weights)
+    upper = first.particles[:, 0] > 0.1  # the particles that chose the second hypothesis
+    assert np.sum(first.weights[upper]) == pytest.approx(weights[1], abs=0.01)  # 0.1; 4.5 Monte-Carlo sd
+    for k, kf in enumerate(filters):
+        kf.predict()
+        kf.update(np.array(table[2][0]))
+        weights[k] *= np.exp(kf.log_likelihood)
+    weights /= weights.sum()
+    exact_mean = sum(w * kf.x[0] for w, kf in zip(weights, filters))
+    upper = second.particles[:, 0] > np.mean([kf.x[0] for kf in filters])
+    assert weights[1] > 0.3  # the second measurement moved most of the weight: its update matters
+    assert np.sum(second.weights[upper]) == pytest.approx(weights[1], abs=0.02)
+    assert np.sum(second.weights * second.particles[:, 0]) == pytest.approx(exact_mean, abs=2e-3)
