@@ -28,7 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from gymnasium.envs.registration import register  # noqa: E402
 
 from sma_env.builtin import BUILTIN_NAMES, builtin_clip, builtin_clips, default_skeleton  # noqa: E402
-from sma_env.bvh import load_bvh  # noqa: E402
+from sma_env.bvh import load_bvh, save_bvh  # noqa: E402
 from sma_env.camera import CameraConfig, Viewpoint, ring_viewpoints, sphere_viewpoints  # noqa: E402
 from sma_env.clip import Clip  # noqa: E402
 from sma_env.corruption import Corruption  # noqa: E402
@@ -55,6 +55,7 @@ __all__ = [
     "builtin_clips",
     "default_skeleton",
     "load_bvh",
+    "save_bvh",
     "ring_viewpoints",
     "sphere_viewpoints",
 ]

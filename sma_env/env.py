@@ -39,7 +39,7 @@ from sma_env.corruption import Corruption
 from sma_env.fast_render import FastSilhouetteRenderer
 from sma_env.pose import PoseCodec
 from sma_env.render import BodyRenderer
-from sma_env.skeleton import LANDMARKS, mirror_partners
+from sma_env.skeleton import LANDMARKS, Skeleton, mirror_partners
 
 ClipSpec = Clip | str | os.PathLike
 RENDERERS = ("mujoco", "fast")
@@ -116,6 +116,26 @@ def _builtin_library(frame_rate: float) -> dict[str, Clip]:
 def _is_index(value: Any, count: int) -> bool:
     """Whether ``value`` is a whole number (not a bool) in [0, count)."""
     return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and 0 <= value < count
+
+
+def shared_skeleton(clips: Sequence[Clip], what: str = "clips in one env") -> Skeleton:
+    """The one skeleton of resolved ``clips``; a ValueError if they do not share one."""
+    skeleton = clips[0].skeleton
+    for clip in clips[1:]:
+        if not clip.skeleton.same_as(skeleton):
+            raise ValueError(
+                f"{what} must share a skeleton (so the pose layout is fixed): "
+                f"{clip.name!r} has {clip.skeleton.n_joints} joints, {clips[0].name!r} has "
+                f"{skeleton.n_joints} (or their offsets or orders differ); use clips of one skeleton"
+            )
+    return skeleton
+
+
+def clips_pose_layout(clips: ClipSpec | Sequence[ClipSpec] | None, what: str = "clips") -> tuple[str, ...]:
+    """The pose layout (``PoseCodec.names``) that ``clips`` (as the env takes them) are scored in,
+    checking that they resolve and share one skeleton; for commands to check clips before they
+    spend minutes training on them."""
+    return PoseCodec(shared_skeleton(resolve_clips(clips, 30.0), what)).names
 
 
 def resolve_viewpoints(viewpoints: Any) -> tuple[Viewpoint, ...]:
@@ -208,14 +228,7 @@ class SilhouettePoseEnv(gym.Env):
         self.renderer = renderer
         self.metadata = {**self.metadata, "render_fps": frame_rate}
         self.clips = resolve_clips(clips, frame_rate, drop_reference_frame)
-        skeleton = self.clips[0].skeleton
-        for clip in self.clips[1:]:
-            if not clip.skeleton.same_as(skeleton):
-                raise ValueError(
-                    f"clips in one env must share a skeleton (so the pose layout is fixed): "
-                    f"{clip.name!r} has {clip.skeleton.n_joints} joints, {self.clips[0].name!r} has "
-                    f"{skeleton.n_joints} (or their offsets or orders differ); make one env per skeleton"
-                )
+        skeleton = shared_skeleton(self.clips)
         short = [clip.name for clip in self.clips if clip.n_frames < 2]
         if short:
             raise ValueError(

@@ -23,6 +23,7 @@ import numpy as np
 
 from sma_env import SilhouettePoseEnv, metrics
 from sma_env.dataset import PoseDataset, build_dataset
+from sma_env.env import clips_pose_layout
 from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings, output_rank
@@ -108,6 +109,14 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if not Path(args.out).resolve().parent.is_dir():
         parser.error(f"--out: the folder {Path(args.out).resolve().parent} does not exist")
+    if Path(args.out).is_dir():
+        parser.error(f"--out: {args.out} is a folder; expected a model file name such as {Path(args.out) / 'sma.npz'}")
+    try:  # before rendering: clips that cannot be read, or test clips of another skeleton
+        train_layout = clips_pose_layout(args.clips or None, "the training clips")
+        if args.test_clips and clips_pose_layout(args.test_clips, "the test clips") != train_layout:
+            parser.error("--test-clips: their skeleton differs from the training clips'; use clips of one skeleton")
+    except (ValueError, OSError) as error:
+        parser.error(str(error))
     rng = np.random.default_rng(args.seed)
     start = time.perf_counter()
 
@@ -133,6 +142,9 @@ def main(argv: list[str] | None = None) -> dict:
     features_seconds = time.perf_counter() - start
 
     fit_start = time.perf_counter()
+    if not len(train_rows):
+        parser.error(f"no training pairs are left once the held-out frames (a tenth, at least one) are set aside "
+                     f"from the {len(train)} pairs; give more frames per clip or --test-clips")  # fmt: skip
     components = min(args.components, output_rank(train.poses[train_rows], keep_outputs=(0, 1)))
     if components < args.components:
         print(f"--components {args.components}: the training poses span {components} directions; using {components}")

@@ -4,6 +4,7 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import DAZ_WALK
 
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings, output_rank
@@ -263,6 +264,10 @@ def test_train_command_usage_errors(tmp_path, capsys):
         ([str(tmp_path / "absent.bvh")], "No such file"),
         (["walk", "--out", str(tmp_path / "no" / "sma.npz")], "--out: the folder"),
         (["walk", "--weight-decay", "nan"], "argument --weight-decay: expected a finite number"),
+        (["walk", "--out", str(tmp_path)], "is a folder; expected a model file name"),
+        (["walk", "--test-clips", str(DAZ_WALK)], "--test-clips: their skeleton differs"),
+        (["walk", str(DAZ_WALK)], "must share a skeleton"),
+        (["walk", "--views", "1", "--frames-per-clip", "1"], "no training pairs are left"),
     ]:
         with pytest.raises(SystemExit) as exit_info:
             train.main([*argv, "--cache-dir", str(tmp_path)])

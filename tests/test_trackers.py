@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import DAZ_WALK
 from filterpy.kalman import KalmanFilter
 
 from sma_env import SilhouettePoseEnv
@@ -373,10 +374,18 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys):
         (["--train-clips", "walk", "moonwalk"], "built-in clip name"),
         (["--corruption", "bogus"], "unknown corruption level"),
         (["--max-frames", "1"], "--max-frames of at least 2"),
+        (["--clips", str(DAZ_WALK)], "the test clips' skeleton (131 pose entries) differs"),
+        (["--train-clips", "walk", str(DAZ_WALK)], "the training clips must share a skeleton"),
+        (["--clips", "walk", "walk"], "test clips ['walk'] share a name"),
+        (["--trackers", "sma_mo", "kalman_ar2", "sma_mo"], "--trackers names ['sma_mo'] more than once"),
     ]:
         with pytest.raises(SystemExit):
             main([*argv, "--cache-dir", str(tmp_path), "--out", str(tmp_path / "report")])
         assert message in capsys.readouterr().err
+    (tmp_path / "a file").write_text("")
+    with pytest.raises(SystemExit):  # an --out that cannot be a folder fails before the episodes, not after
+        main(["--cache-dir", str(tmp_path), "--out", str(tmp_path / "a file")])
+    assert "File exists" in capsys.readouterr().err
     assert not list(tmp_path.glob("trackers-*"))  # no kit was trained
 
 
@@ -576,3 +585,49 @@ def test_switching_kalman_filter_weighs_its_hypotheses_as_the_exact_mixture():
     assert weights[1] > 0.3  # the second measurement moved most of the weight: its update matters
     assert np.sum(second.weights[upper]) == pytest.approx(weights[1], abs=0.02)
     assert np.sum(second.weights * second.particles[:, 0]) == pytest.approx(exact_mean, abs=2e-3)
+
+
+def test_mirror_and_bench_refuse_clips_of_another_skeleton_before_the_kit(tmp_path, capsys):
+    from trackers import bench, mirror
+
+    with pytest.raises(SystemExit):
+        mirror.main(["--clips", str(DAZ_WALK), "--cache-dir", str(tmp_path)])
+    assert "differs from the training clips'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        bench.main(["--clip", str(DAZ_WALK), "--cache-dir", str(tmp_path)])
+    assert "trained on the built-in clips" in capsys.readouterr().err
+    assert not list(tmp_path.glob("trackers-*"))
+
+
+def test_the_kit_key_follows_torch_threads():
+    import torch
+
+    from trackers.training import kit_key
+
+    threads = torch.get_num_threads()
+    try:
+        keys = set()
+        for count in (1, 2):
+            torch.set_num_threads(count)
+            keys.add(kit_key(["walk"], SMALL))
+    finally:
+        torch.set_num_threads(threads)
+    assert len(keys) == 2
+
+
+def test_a_damaged_cached_kit_is_trained_again_and_components_fit_the_poses(tmp_path, capsys):
+    """One view of one clip spans fewer pose directions than the 20 components asked: the kit uses
+    what there is. A truncated kit.npz in the cache is trained again, not an error on every run."""
+    settings = KitSettings(views=1, maps=2, hidden=3, components=20, max_iter=3)
+    kit, folder = load_or_train_kit(["walk"], settings, cache_dir=tmp_path, progress=False)
+    assert kit.summary["pose_components"] < 20
+    assert kit.front_end.model.output_components == kit.summary["pose_components"]
+    assert "the training poses span" in capsys.readouterr().out
+    whole = (folder / "kit.npz").read_bytes()
+    (folder / "kit.npz").write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(ValueError, match="not a readable tracker kit"):
+        load_kit(folder)
+    again, _ = load_or_train_kit(["walk"], settings, cache_dir=tmp_path, progress=False)
+    assert "cannot be read" in capsys.readouterr().out
+    np.testing.assert_array_equal(again.mean_output_covariance, kit.mean_output_covariance)
+    assert not (folder / "kit.partial.npz").exists()

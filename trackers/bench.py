@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from sma_env.env import SilhouettePoseEnv, resolve_clips
+from sma_env.env import SilhouettePoseEnv, clips_pose_layout
 from trackers.compare import DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
 from trackers.registry import make_tracker
@@ -51,16 +51,18 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m trackers.bench", description=__doc__.split("\n")[0])
     parser.add_argument("--particles", type=int, default=500)
     parser.add_argument("--frames", type=int, default=90, help="frames tracked per filter (default 90)")
-    parser.add_argument("--clip", default="walk", help="test clip (default the built-in walk)")
+    parser.add_argument("--clip", default="walk", help="test clip of the built-in skeleton (default the walk)")
     parser.add_argument("--cache-dir", default=None)
     parser.add_argument("--threads", type=int, default=1, help="BLAS, OpenMP and torch threads (default 1)")
     args = parser.parse_args(argv)
     if args.threads < 1 or args.particles < 2 or args.frames < 2:
         parser.error("expected --threads of at least 1, and --particles and --frames of at least 2")
     try:
-        resolve_clips([args.clip], 30.0)
+        layout = clips_pose_layout([args.clip])
     except (ValueError, OSError) as error:
         parser.error(f"--clip: {error}")
+    if layout != clips_pose_layout(DEFAULT_TRAIN):
+        parser.error("--clip: the benchmark's kit is trained on the built-in clips; give a clip of their skeleton")
     kit, _ = load_or_train_kit(DEFAULT_TRAIN, KitSettings(), cache_dir=args.cache_dir)
     torch_threads = torch.get_num_threads()
     torch.set_num_threads(args.threads)

@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
 from sma_env.clip import Clip
-from sma_env.env import SilhouettePoseEnv, resolve_clips, split_clips
+from sma_env.env import SilhouettePoseEnv, clips_pose_layout, split_clips
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
@@ -354,6 +354,9 @@ def main(argv: list[str] | None = None) -> dict:
     unknown = sorted(set(args.trackers) - set(known))
     if unknown:
         parser.error(f"unknown trackers {unknown}; expected names among {list(known)}")
+    twice = sorted({name for name in args.trackers if args.trackers.count(name) > 1})
+    if twice:
+        parser.error(f"--trackers names {twice} more than once")
     if min(args.views, args.train_views, args.seeds, args.workers, args.maps, args.hidden, args.max_iter) < 1:
         parser.error("--views, --train-views, --seeds, --workers, --maps, --hidden and --max-iter must be at least 1")
     if args.particles < 2 or args.components < 1:
@@ -376,18 +379,27 @@ def main(argv: list[str] | None = None) -> dict:
             pass
     start = time.perf_counter()
     env_options = {"clips": test_clips, "viewpoints": args.views, "corruption": corruption}
-    try:  # before the kit's training: a mistyped clip or corruption should not cost minutes first
-        resolve_clips(train_clips, 30.0)
+    out = Path(args.out)
+    try:  # before the kit's training: a mistyped clip, corruption or folder should not cost minutes first
+        train_layout = clips_pose_layout(train_clips, "the training clips")
         env = SilhouettePoseEnv(**env_options)
+        out.mkdir(parents=True, exist_ok=True)
     except (ValueError, OSError) as error:
         parser.error(str(error))
+    if tuple(env.pose_layout) != train_layout:
+        parser.error(
+            f"the test clips' skeleton ({len(env.pose_layout)} pose entries) differs from the training clips' "
+            f"({len(train_layout)}); use clips of one skeleton"
+        )
+    clip_names = [clip.name for clip in env.clips]
+    shared = sorted({name for name in clip_names if clip_names.count(name) > 1})
+    if shared:  # the report is by clip name: two clips of one name would be averaged together
+        parser.error(f"test clips {shared} share a name; rename one of the files")
     settings = KitSettings(
         views=args.train_views, maps=args.maps, hidden=args.hidden, components=args.components, max_iter=args.max_iter
     )
     kit, kit_folder = load_or_train_kit(train_clips, settings, cache_dir=args.cache_dir)
     print(f"trackers' training: {kit.summary} (cached in {kit_folder})")
-    if tuple(env.pose_layout) != tuple(kit.pose_layout):
-        raise SystemExit("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
     jobs = [(c, v, s) for c in range(len(env.clips)) for v in range(args.views) for s in range(args.seeds)]
     env.close()
     names = list(args.trackers)
@@ -405,8 +417,6 @@ def main(argv: list[str] | None = None) -> dict:
         futures = [pool.submit(run_episode, job, args.max_frames) for job in jobs]
         episodes = [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
     rows = summarise(episodes, names)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     meta = {
         "train_clips": [_clip_label(c) for c in train_clips],
         "train_views": args.train_views,

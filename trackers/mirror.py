@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from sma_env import metrics
-from sma_env.env import SilhouettePoseEnv, resolve_clips
+from sma_env.env import SilhouettePoseEnv, clips_pose_layout
 from trackers.compare import DEFAULT_TEST, DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
 from trackers.training import KitSettings, load_or_train_kit
@@ -83,9 +83,12 @@ def main(argv: list[str] | None = None) -> dict:
     if args.views < 1 or args.train_views < 1:
         parser.error(f"expected positive --views and --train-views, got {args.views} and {args.train_views}")
     try:  # before the kit's training
-        resolve_clips([*args.train_clips, *args.clips], 30.0)
+        train_layout = clips_pose_layout(args.train_clips, "the training clips")
+        test_layouts = {clips_pose_layout(clip, "test clips") for clip in args.clips}
     except (ValueError, OSError) as error:
         parser.error(str(error))
+    if test_layouts != {train_layout}:
+        parser.error("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
     start = time.perf_counter()
     kit, _ = load_or_train_kit(args.train_clips, KitSettings(views=args.train_views), cache_dir=args.cache_dir)
     rows = [measure_clip(kit, clip, args.views) for clip in args.clips]

@@ -18,10 +18,12 @@ import json
 import os
 import time
 import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from sma_env.dataset import (
     RENDERING_MODULES,
@@ -33,7 +35,7 @@ from sma_env.dataset import (
 from sma_env.env import resolve_clips
 from sma_env.pose import PoseCodec
 from sma_model.feedback import LearnedFeedback
-from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings, output_rank
 from sma_model.persistence import load_model, save_model
 from sma_model.train import fit_features
 from trackers.baselines import train_regressive
@@ -116,11 +118,14 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     features = extract(data.silhouettes)
     render_seconds = time.perf_counter() - start
 
+    components = min(settings.components, output_rank(data.poses, keep_outputs=(0, 1)))
+    if components < settings.components:
+        print(f"components={settings.components}: the training poses span {components} directions; using {components}")
     model = SpecializedMappings(
         settings.maps,
         settings.hidden,
         max_iter=settings.max_iter,
-        output_components=settings.components,
+        output_components=components,
         keep_outputs=(0, 1),
         rng=rng,
     )
@@ -154,6 +159,7 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
         "render_and_feature_seconds": round(render_seconds, 1),
         "train_seconds": round(time.perf_counter() - start - render_seconds, 1),
         "em_iterations": int(model.n_iter_),
+        "pose_components": components,
         **dynamics_summary(dynamics),
         "posterior_temperature": front_end.temperature_,
     }
@@ -174,8 +180,12 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 def kit_key(clips, settings: KitSettings) -> str:
     """A hash of the training clips' contents (as the kit trains on them, at 30 frames per second:
     so a change to a built-in motion, to the BVH reader or to resampling gives a new key), the
-    settings, the format and the source of ``RENDERING_MODULES`` and ``TRAINING_MODULES``."""
-    digest = hashlib.sha256(json.dumps({"format": KIT_FORMAT, "settings": settings.__dict__}, sort_keys=True).encode())
+    settings, the format, torch's thread count and the source of ``RENDERING_MODULES`` and
+    ``TRAINING_MODULES``."""
+    # torch's reductions split their sums by thread, so the kit's last bits depend on the count.
+    threads = torch.get_num_threads()
+    keyed = {"format": KIT_FORMAT, "settings": settings.__dict__, "torch_threads": threads}
+    digest = hashlib.sha256(json.dumps(keyed, sort_keys=True).encode())
     update_digest_with_sources(digest, (*RENDERING_MODULES, *TRAINING_MODULES))
     for clip in resolve_clips(clips, 30.0):
         update_digest_with_clip(digest, clip)
@@ -210,7 +220,11 @@ def save_kit(kit: TrackerKit, folder: Path) -> None:
         "summary": kit.summary,
         "hyperparameters": {name: _hyperparameters(getattr(kit, name)) for name in _ESTIMATORS},
     }
-    np.savez(folder / "kit.npz", header=np.array(json.dumps(header)), **arrays)
+    # Written last, and whole or not at all: a kit.npz in the folder means the kit is complete.
+    partial = folder / "kit.partial.npz"
+    with open(partial, "wb") as handle:
+        np.savez(handle, header=np.array(json.dumps(header)), **arrays)
+    os.replace(partial, folder / "kit.npz")
 
 
 def _hyperparameters(obj) -> dict:
@@ -225,7 +239,7 @@ def load_kit(folder: Path) -> TrackerKit:
         with np.load(path, allow_pickle=False) as stored:
             header = json.loads(str(stored["header"]))
             arrays = {k: stored[k] for k in stored.files if k != "header"}
-    except (OSError, KeyError, ValueError) as error:
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as error:
         raise ValueError(f"{path}: not a readable tracker kit ({error})") from error
     if header.get("format") != KIT_FORMAT:
         raise ValueError(f"{path}: kit format {header.get('format')}, expected {KIT_FORMAT}")
@@ -258,7 +272,10 @@ def load_or_train_kit(clips, settings: KitSettings, cache_dir=None, progress: bo
     root = Path(cache_dir) if cache_dir else default_cache_dir()
     folder = root / f"trackers-{kit_key(clips, settings)}"
     if (folder / "kit.npz").exists():
-        return load_kit(folder), folder
+        try:
+            return load_kit(folder), folder
+        except ValueError as error:  # a damaged cache entry: train it again rather than fail every run
+            print(f"the cached kit cannot be read ({error}); training it again")
     kit = train_kit(clips, settings, cache_dir=os.fspath(root), progress=progress)
     save_kit(kit, folder)
     return load_kit(folder), folder
