@@ -120,7 +120,8 @@ def build_dataset(
         max_frames_per_clip: then keep at most this many, evenly spaced.
         cache_dir: where to cache (default ``default_cache_dir()``); ``False``-y ``""`` disables.
         progress: show a progress bar.
-        rng: seed for the corruption, if ``env_kwargs`` asks for one.
+        rng: a whole-number seed for the corruption, if ``env_kwargs`` asks for one; part of the
+            cache key. ``None`` draws fresh entropy, so a corrupted set is then never cached.
         renderer: ``"mujoco"`` (the reference) or ``"fast"`` (``FastSilhouetteRenderer``, each
             clip and viewpoint drawn in one batch); part of the cache key.
         **env_kwargs: passed to ``SilhouettePoseEnv`` (image_size, frame_rate, camera,
@@ -135,9 +136,15 @@ def build_dataset(
         raise ValueError(f"frame_step must be a positive whole number, got {frame_step}")
     if max_frames_per_clip is not None and max_frames_per_clip < 1:
         raise ValueError(f"max_frames_per_clip must be positive or None, got {max_frames_per_clip}")
+    if rng is not None and (isinstance(rng, bool) or not isinstance(rng, (int, np.integer)) or rng < 0):
+        # A Generator's state is not in its repr, so it could not key the cache.
+        raise TypeError(f"rng must be a non-negative whole-number seed or None, got {rng!r}")
+    rng = None if rng is None else int(rng)  # np.int64(3) and 3 are one seed, with one key
     env = SilhouettePoseEnv(clips=clips, viewpoints=viewpoints, renderer=renderer, **env_kwargs)
     selections = [_select_frames(clip.n_frames, frame_step, max_frames_per_clip) for clip in env.clips]
     cache = default_cache_dir() if cache_dir is None else (Path(cache_dir) if cache_dir else None)
+    if rng is None and not env.corruption.is_identity:
+        cache = None  # unseeded corruption: each call draws anew, and the cache must not freeze one draw
     path = None
     if cache is not None:
         path = cache / f"dataset-{_cache_key(env, selections, rng, env_kwargs)}.npz"

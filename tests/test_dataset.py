@@ -63,6 +63,19 @@ def test_bad_selection_raises():
         build_dataset(["walk"], 2, frame_step=0, cache_dir="", progress=False)
     with pytest.raises(ValueError, match="max_frames_per_clip must be positive"):
         build_dataset(["walk"], 2, max_frames_per_clip=0, cache_dir="", progress=False)
+    with pytest.raises(TypeError, match="whole-number seed or None"):
+        build_dataset(["walk"], 2, rng=np.random.default_rng(1), cache_dir="", progress=False)
+
+
+def test_unseeded_corruption_is_never_cached(tmp_path):
+    options = {"max_frames_per_clip": 3, "cache_dir": tmp_path, "progress": False, "corruption": "moderate"}
+    first = build_dataset(["walk"], 1, rng=None, **options)
+    second = build_dataset(["walk"], 1, rng=None, **options)
+    assert not list(tmp_path.glob("dataset-*.npz"))
+    assert not np.array_equal(first.silhouettes, second.silhouettes)
+    seeded = build_dataset(["walk"], 1, rng=np.int64(4), **options)
+    np.testing.assert_array_equal(build_dataset(["walk"], 1, rng=4, **options).silhouettes, seeded.silhouettes)
+    assert len(list(tmp_path.glob("dataset-*.npz"))) == 1  # np.int64(4) and 4: one seed, one file
 
 
 @needs_mocap
