@@ -34,6 +34,7 @@ import numpy as np
 from sma_env import metrics
 from sma_env.body import matrix_to_quat
 from sma_env.builtin import BUILTIN_NAMES
+from sma_env.cli import positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv, resolve_clips
 
@@ -262,14 +263,18 @@ def main_renderers(args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_env.bench", description=__doc__.split("\n")[0])
     parser.add_argument("--clip", default="walk", help="a built-in clip name or a .bvh file (default walk)")
-    parser.add_argument("--steps", type=int, default=300, help="steps per round (default 300)")
-    parser.add_argument("--rounds", type=int, default=None, help="interleaved rounds; the best is reported (5; 3)")
+    parser.add_argument("--steps", type=positive_int, default=300, help="steps per round (default 300)")
+    parser.add_argument(
+        "--rounds", type=positive_int, default=None, help="interleaved rounds; the best is reported (5; 3)"
+    )
     parser.add_argument("--renderers", action="store_true", help="the fast renderer against mujoco.Renderer")
-    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 500], help="--renderers: batches")
+    parser.add_argument(
+        "--batch-sizes", type=positive_int, nargs="+", default=[1, 64, 500], help="--renderers: batches"
+    )
     parser.add_argument("--seconds", type=float, default=0.3, help="--renderers: least seconds per timing")
     parser.add_argument("--clips", nargs="+", default=None, help="--renderers: agreement clips (default all)")
-    parser.add_argument("--views", type=int, default=8, help="--renderers: agreement viewpoints (default 8)")
-    parser.add_argument("--frame-step", type=int, default=1, help="--renderers: every n-th frame (default 1)")
+    parser.add_argument("--views", type=positive_int, default=8, help="--renderers: agreement viewpoints (default 8)")
+    parser.add_argument("--frame-step", type=positive_int, default=1, help="--renderers: every n-th frame (default 1)")
     parser.add_argument("--frame-rate", type=float, default=30.0, help="--renderers: clips' frame rate (30)")
     args = parser.parse_args(argv)
     if args.renderers:

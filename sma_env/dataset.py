@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from sma_env.cli import corruption_spec, positive_int
 from sma_env.clip import Clip
 from sma_env.env import ClipSpec, SilhouettePoseEnv
 
@@ -225,10 +226,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "clips", nargs="*", help="built-in names, .bvh files or folders (default: the built-in library)"
     )
-    parser.add_argument("--views", type=int, default=32, help="viewpoints, a ring of this many azimuths (default 32)")
-    parser.add_argument("--frames-per-clip", type=int, default=None, help="at most this many frames of each clip")
-    parser.add_argument("--frame-step", type=int, default=1, help="keep every n-th frame")
-    parser.add_argument("--corruption", default=None, help="a corruption preset: mild, moderate, severe")
+    parser.add_argument(
+        "--views", type=positive_int, default=32, help="viewpoints, a ring of this many azimuths (default 32)"
+    )
+    parser.add_argument(
+        "--frames-per-clip", type=positive_int, default=None, help="at most this many frames of each clip"
+    )
+    parser.add_argument("--frame-step", type=positive_int, default=1, help="keep every n-th frame")
+    parser.add_argument(
+        "--corruption", type=corruption_spec, default=None, help="mild, moderate, severe or a level in [0, 1]"
+    )
     parser.add_argument("--cache-dir", default=None, help=f"cache folder (default {default_cache_dir()})")
     parser.add_argument(
         "--renderer", choices=("mujoco", "fast"), default="mujoco", help="what draws the silhouettes (default mujoco)"

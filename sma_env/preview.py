@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from sma_env.camera import ring_viewpoints
+from sma_env.cli import corruption_spec, positive_int
 from sma_env.env import SilhouettePoseEnv
 
 _BORDER = 2
@@ -56,21 +57,29 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_env.preview", description=__doc__.split("\n")[0])
     parser.add_argument("clip", nargs="?", default="walk", help="a built-in clip name or a .bvh file (default walk)")
     parser.add_argument("--out", default="sheet.png", help="PNG file to write (default sheet.png)")
-    parser.add_argument("--views", type=int, default=8, help="viewpoints (a ring of this many azimuths)")
-    parser.add_argument("--frames", type=int, default=8, help="frames per row, evenly spaced")
-    parser.add_argument("--corruption", default=None, help="a corruption preset: mild, moderate, severe")
-    args = parser.parse_args(argv)
-    if args.views < 1 or args.frames < 1:
-        parser.error("--views and --frames must be at least 1")
-    env = SilhouettePoseEnv(
-        clips=[args.clip], viewpoints=ring_viewpoints(args.views), corruption=args.corruption, render_mode="rgb_array"
+    parser.add_argument("--views", type=positive_int, default=8, help="viewpoints (a ring of this many azimuths)")
+    parser.add_argument("--frames", type=positive_int, default=8, help="frames per row, evenly spaced")
+    parser.add_argument(
+        "--corruption", type=corruption_spec, default=None, help="mild, moderate, severe or a level in [0, 1]"
     )
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        parser.error(f"--out: expected a .png or .jpg file name, got {args.out!r}")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        env = SilhouettePoseEnv(
+            clips=[args.clip],
+            viewpoints=ring_viewpoints(args.views),
+            corruption=args.corruption,
+            render_mode="rgb_array",
+        )
+    except (ValueError, OSError) as error:
+        parser.error(str(error))
     clip = env.clips[0]
     frames = np.unique(np.round(np.linspace(0, clip.n_frames - 1, args.frames)).astype(int))
     sheet = contact_sheet(env, 0, frames)
     env.close()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), sheet):
         raise SystemExit(f"could not write {out}")
     summary = {

@@ -39,6 +39,7 @@ from scipy.spatial import cKDTree
 from sma_env import SilhouettePoseEnv, metrics
 from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
+from sma_env.cli import non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.env import split_clips
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
@@ -218,14 +219,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_model.benchmark", description=__doc__.split("\n")[0])
     parser.add_argument("--protocol", choices=("cmu", "builtin"), default="cmu")
     parser.add_argument("--features", nargs="+", choices=FEATURE_KINDS, default=list(FEATURE_KINDS))
-    parser.add_argument("--frames-per-clip", type=int, default=None, help="at most this many training frames per clip")
-    parser.add_argument("--maps", type=int, default=15)
-    parser.add_argument("--hidden", type=int, default=15)
-    parser.add_argument("--components", type=int, default=20)
-    parser.add_argument("--samples", type=int, default=100, help="multiple-sampling draws per input")
+    parser.add_argument(
+        "--frames-per-clip", type=positive_int, default=None, help="at most this many training frames per clip"
+    )
+    parser.add_argument("--maps", type=positive_int, default=15)
+    parser.add_argument("--hidden", type=positive_int, default=15)
+    parser.add_argument("--components", type=positive_int, default=20)
+    parser.add_argument("--samples", type=positive_int, default=100, help="multiple-sampling draws per input")
     parser.add_argument(
         "--weight-decay",
-        type=float,
+        type=non_negative_float,
         default=3e-3,
         help="L2 penalty on the weights of every MLP fit: the SMA's, the first system's, the single MLP's",
     )
@@ -241,8 +244,10 @@ def main(argv: list[str] | None = None) -> dict:
         default=0.0,
         help="train also on this first fraction of each test clip and test on the rest (0: off)",
     )
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--seeds", type=int, default=1, help="repeat with seeds seed, seed + 1, ...: mean ± std")
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument(
+        "--seeds", type=positive_int, default=1, help="repeat with seeds seed, seed + 1, ...: mean ± std"
+    )
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"expected --seeds of at least 1, got {args.seeds}")

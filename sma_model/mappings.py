@@ -176,8 +176,8 @@ class SpecializedMappings:
             raise ValueError(f"init must be 'outputs', 'joint' or 'random', got {self.init!r}")
         if self.selection not in ("validation", "training"):
             raise ValueError(f"selection must be 'validation' or 'training', got {self.selection!r}")
-        if not self.weight_decay >= 0:
-            raise ValueError(f"weight_decay must be zero or positive, got {self.weight_decay!r}")
+        if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
         if not self.init_scale > 0:
             raise ValueError(f"init_scale must be positive, got {self.init_scale!r}")
         if not (np.isfinite(self.min_covar) and self.min_covar >= 0):

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sma_env.cli import non_negative_int, positive_int
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 
 # (amplitude, first frequency, second frequency, offset) of a [cos(w1 x) - cos(w2 x)] + c.
@@ -191,23 +192,25 @@ def _plots(results: list[dict], data, out: Path) -> list[str]:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_model.mfa", description=__doc__.split("\n")[0])
-    parser.add_argument("--maps", type=int, nargs="+", default=[2, 3, 5, 7], help="numbers of maps M")
-    parser.add_argument("--hidden", type=int, nargs="+", default=[3, 5, 7, 9], help="hidden units W")
-    parser.add_argument("--seed", type=int, default=0, help="seed for the data and the models")
-    parser.add_argument("--n-init", type=int, default=10, help="EM restarts per cell and scheme")
+    parser.add_argument("--maps", type=positive_int, nargs="+", default=[2, 3, 5, 7], help="numbers of maps M")
+    parser.add_argument("--hidden", type=positive_int, nargs="+", default=[3, 5, 7, 9], help="hidden units W")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seed for the data and the models")
+    parser.add_argument("--n-init", type=positive_int, default=10, help="EM restarts per cell and scheme")
     parser.add_argument("--schemes", nargs="+", choices=tuple(SCHEMES), default=list(SCHEMES), help="EM schemes")
-    parser.add_argument("--max-iter", type=int, default=200, help="EM iterations at most")
+    parser.add_argument("--max-iter", type=positive_int, default=200, help="EM iterations at most")
     parser.add_argument("--out", default="report/mfa", help="folder for the plots")
     args = parser.parse_args(argv)
-    if args.n_init < 1:
-        parser.error(f"expected --n-init of at least 1, got {args.n_init}")
+    args.maps, args.hidden = list(dict.fromkeys(args.maps)), list(dict.fromkeys(args.hidden))  # each cell once
+    out = Path(args.out)
+    try:  # before the fits, not after them
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        parser.error(f"--out: {error}")
     rng = np.random.default_rng(args.seed)
     data = (make_data(750, rng), make_data(750, rng), make_data(750, rng))  # train, test, held out
     settings = dict(n_init=args.n_init, max_iter=args.max_iter, batch_size=750, init="joint")
     schemes = tuple(args.schemes)
     results = [run_cell(m, w, data, args.seed, schemes, **settings) for m in args.maps for w in args.hidden]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     plots = _plots(results, data, out)
     print("test RMSE, ours (thesis):")
     print("M \\ W " + "".join(f"{w:>20}" for w in args.hidden))

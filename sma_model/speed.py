@@ -18,6 +18,7 @@ import warnings
 
 import numpy as np
 
+from sma_env.cli import non_negative_int, positive_int
 from sma_env.dataset import build_dataset
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
@@ -26,8 +27,10 @@ from sma_model.train import fit_features
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_model.speed", description=__doc__.split("\n")[0])
-    parser.add_argument("--frames-per-clip", type=int, default=112, help="frames per built-in clip (default 112)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--frames-per-clip", type=positive_int, default=112, help="frames per built-in clip (default 112)"
+    )
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     data = build_dataset(None, 32, max_frames_per_clip=args.frames_per_clip)

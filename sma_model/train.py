@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_env import SilhouettePoseEnv, metrics
+from sma_env.cli import non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.env import clips_pose_layout
 from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
@@ -41,28 +42,6 @@ def fit_features(kind: str, silhouettes: np.ndarray, rng: np.random.Generator, f
         codebook = ShapeContextHistogram(rng=rng).fit(silhouettes[np.sort(chosen)])
         return codebook.transform, codebook
     raise ValueError(f"expected features in {FEATURE_KINDS}, got {kind!r}")
-
-
-def positive_int(text: str) -> int:
-    """argparse type: a whole number of at least 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {value}")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    """argparse type: a finite number of at least 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (np.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number of at least 0, got {text}")
-    return value
 
 
 def score(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset, rows: np.ndarray) -> dict[str, float]:
@@ -103,7 +82,7 @@ def main(argv: list[str] | None = None) -> dict:
         default=3e-3,
         help="L2 penalty on the maps' weights (default 3e-3, as the benchmark)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--cache-dir", default=None, help="dataset cache folder (default: sma_env's)")
     parser.add_argument("--out", default="sma.npz", help="model file to write (default sma.npz)")
     args = parser.parse_args(argv)

@@ -71,8 +71,9 @@ def test_bad_hyperparameters():
         SpecializedMappings(2, selection="test").fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="init_scale must be positive"):
         SpecializedMappings(2, init_scale=0).fit(np.zeros((10, 1)), np.zeros((10, 1)))
-    with pytest.raises(ValueError, match="weight_decay must be zero or positive"):
-        SpecializedMappings(2, weight_decay=-1).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    for decay in (-1, np.inf):
+        with pytest.raises(ValueError, match="weight_decay must be a finite number, zero or positive"):
+            SpecializedMappings(2, weight_decay=decay).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="min_covar must be finite"):
         SpecializedMappings(2, min_covar=float("nan")).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="tol must be finite"):
@@ -156,12 +157,35 @@ def test_the_mfa_command_runs_a_cell(tmp_path, capsys):
     assert (tmp_path / "mfa_maps.png").exists() and (tmp_path / "mfa_log_likelihood.png").exists()
 
 
-def test_the_mfa_command_needs_a_restart(capsys):
+def test_the_mfa_command_checks_its_numbers_and_folder_before_fitting(tmp_path, capsys):
     from sma_model import mfa
 
-    with pytest.raises(SystemExit):
-        mfa.main(["--maps", "2", "--hidden", "3", "--n-init", "0"])
-    assert "expected --n-init of at least 1, got 0" in capsys.readouterr().err
+    (tmp_path / "a file").write_text("")
+    for argv, message in [
+        (["--n-init", "0"], "argument --n-init: expected a whole number of at least 1, got 0"),
+        (["--maps", "0"], "argument --maps: expected a whole number of at least 1, got 0"),
+        (["--seed", "-1"], "argument --seed: expected a whole number of at least 0, got -1"),
+        (["--out", str(tmp_path / "a file")], "--out:"),
+    ]:
+        with pytest.raises(SystemExit):
+            mfa.main(["--maps", "2", "--hidden", "3", *argv])
+        assert message in capsys.readouterr().err
+
+
+def test_the_commands_numbers_are_usage_errors(capsys):
+    from sma_env import bench
+    from sma_model import benchmark
+
+    for main, argv, message in [
+        (benchmark.main, ["--maps", "0"], "argument --maps: expected a whole number of at least 1"),
+        (benchmark.main, ["--seed", "-1"], "argument --seed: expected a whole number of at least 0"),
+        (benchmark.main, ["--weight-decay", "inf"], "argument --weight-decay: expected a finite number"),
+        (bench.main, ["--steps", "0"], "argument --steps: expected a whole number of at least 1"),
+        (bench.main, ["--renderers", "--batch-sizes", "0"], "argument --batch-sizes: expected a whole number"),
+    ]:
+        with pytest.raises(SystemExit):
+            main(argv)
+        assert message in capsys.readouterr().err
 
 
 def test_mfa_lower_bound():

@@ -3,6 +3,7 @@
 import json
 
 import cv2
+import pytest
 from conftest import DAZ_WALK, needs_mocap
 
 from sma_env import bench, preview
@@ -30,3 +31,16 @@ def test_bench_ends_with_its_json_figures(capsys):
     assert last == figures
     for key in ("env_steps_per_s", "kinematics_ms", "render_ms", "rest_ms", "bare_renderer_ms", "env_over_bare"):
         assert last[key] > 0
+
+
+def test_preview_usage_errors_and_a_numeric_corruption(tmp_path, capsys):
+    for argv, message in [
+        (["--out", str(tmp_path / "sheet")], "expected a .png or .jpg file name"),
+        (["moonwalk", "--out", str(tmp_path / "sheet.png")], "built-in clip name"),
+        (["--corruption", "bogus", "--out", str(tmp_path / "sheet.png")], "unknown corruption level"),
+    ]:
+        with pytest.raises(SystemExit):
+            preview.main(argv)
+        assert message in capsys.readouterr().err
+    summary = preview.main(["--corruption", "0.5", "--views", "1", "--frames", "2", "--out", str(tmp_path / "c.png")])
+    assert (tmp_path / "c.png").stat().st_size > 0 and summary["clip"] == "walk"
