@@ -224,6 +224,10 @@ class SilhouettePoseEnv(gym.Env):
             raise ValueError(f"expected render_mode None or 'rgb_array', got {render_mode!r}")
         if len(image_size) != 2 or min(image_size) < 8:
             raise ValueError(f"expected image_size (height, width) of at least 8 pixels each, got {image_size}")
+        if isinstance(stature, bool) or not isinstance(stature, (int, float, np.integer, np.floating)):
+            raise TypeError(f"expected stature as a number of metres, got {stature!r}")
+        if not (np.isfinite(stature) and stature > 0):
+            raise ValueError(f"expected a finite, positive stature in metres, got {stature}")
         self.render_mode = render_mode
         self.renderer = renderer
         self.metadata = {**self.metadata, "render_fps": frame_rate}
@@ -497,6 +501,8 @@ class SilhouettePoseEnv(gym.Env):
         ``renderer="fast"`` the whole batch is drawn in one call."""
         poses = self.codec.validate(poses)
         view_index = self._choose("view", view, None)
+        if not len(poses):
+            return np.empty((0, *self.image_size), dtype=np.uint8)
         target = np.array([[0.0, 0.0, self.camera_config.target_height * self.body.stature]])
         camera = self._cameras(self.viewpoints[view_index], target)[0]
         rest = self.skeleton.rest_points()

@@ -27,10 +27,15 @@ def wrapped_difference_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarra
 def _masked(difference: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     if mask is None:
         return difference
-    mask = np.asarray(mask, dtype=bool)
-    if mask.shape != difference.shape[-1:]:
-        raise ValueError(f"expected a mask of shape {difference.shape[-1:]}, got {mask.shape}")
-    return difference[..., mask]
+    given = np.asarray(mask)
+    if given.dtype != bool and not (given.dtype.kind in "iuf" and np.isin(given, (0, 1)).all()):
+        # An index array such as [0, 1, 2] would read as [False, True, True].
+        raise TypeError(f"expected a boolean mask (or one of 0s and 1s), got values {given.ravel()[:6].tolist()}")
+    if given.shape != difference.shape[-1:]:
+        raise ValueError(f"expected a mask of shape {difference.shape[-1:]}, got {given.shape}")
+    if not given.any():
+        raise ValueError("the mask selects no angles: there is nothing to average")
+    return difference[..., given.astype(bool)]
 
 
 def angle_error_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -65,8 +70,10 @@ def mpjpe_mm(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
         (...,) float64.
     """
     estimate, truth = np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64)
-    if estimate.shape != truth.shape or estimate.shape[-1:] != (3,):
-        raise ValueError(f"expected two (..., K, 3) arrays of one shape, got {estimate.shape} and {truth.shape}")
+    if estimate.shape != truth.shape or estimate.ndim < 2 or estimate.shape[-1:] != (3,) or not estimate.shape[-2]:
+        raise ValueError(
+            f"expected two (..., K, 3) arrays of one shape, K >= 1, got {estimate.shape} and {truth.shape}"
+        )
     return 1000.0 * np.mean(np.linalg.norm(estimate - truth, axis=-1), axis=-1)
 
 

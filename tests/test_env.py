@@ -201,6 +201,11 @@ def test_bad_configuration_raises():
         SilhouettePoseEnv(clips=["walk"], viewpoints=[float("nan")])
     with pytest.raises(ValueError, match=r"elevation in \[-90, 90\]"):
         SilhouettePoseEnv(clips=["walk"], viewpoints=[(0.0, 200.0)])
+    for stature in (float("inf"), 0.0, -1.7):
+        with pytest.raises(ValueError, match="finite, positive stature"):
+            SilhouettePoseEnv(clips=["walk"], stature=stature)
+    with pytest.raises(TypeError, match="stature as a number of metres"):
+        SilhouettePoseEnv(clips=["walk"], stature="1.7")
     with pytest.raises(ValueError, match="target_height must be a finite"):
         SilhouettePoseEnv(clips=["walk"], camera={"target_height": float("nan")})
     with pytest.raises(ValueError, match="expected viewpoints as a whole number"):
@@ -298,6 +303,7 @@ def test_render_poses_draws_a_pose_where_the_env_would(walk_env):
     assert reward == 0.0
     with pytest.raises(ValueError, match="to have shape"):
         walk_env.render_poses(np.zeros((2, 5)))
+    assert walk_env.render_poses(np.zeros((0, len(info["pose"]))), view=3).shape == (0, 128, 64)
 
 
 def test_pose_joints_are_the_info_joints(walk_env):

@@ -138,6 +138,7 @@ def test_a_batch_is_its_poses_one_by_one(fast_env):
     batch = fast_env.render_poses(poses, view=5)
     one_by_one = np.stack([fast_env.render_poses(pose[None], view=5)[0] for pose in poses])
     np.testing.assert_array_equal(batch, one_by_one)
+    assert fast_env.render_poses(poses[:0], view=5).shape == (0, 128, 64)
     # Stepping draws each frame alone; render_frames draws them all in one batch.
     batched = fast_env.render_frames("kick", 3, np.arange(5))["silhouettes"]
     observation, info = fast_env.reset(options={"clip": "kick", "view": 3})

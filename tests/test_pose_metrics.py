@@ -90,6 +90,13 @@ def test_angle_error_is_eq6_with_wrap_around():
     np.testing.assert_allclose(metrics.angle_error_deg(estimate, truth, mask=[True, True, False]), [6.0])
     with pytest.raises(ValueError, match=r"mask of shape \(3,\)"):
         metrics.angle_error_deg(estimate, truth, mask=[True])
+    with pytest.raises(TypeError, match="expected a boolean mask"):
+        metrics.angle_error_deg(estimate, truth, mask=[0, 1, 2])  # indices, not a mask
+    with pytest.raises(ValueError, match="selects no angles"):
+        metrics.angle_rms_deg(estimate, truth, mask=[False, False, False])
+    np.testing.assert_allclose(metrics.angle_error_deg(estimate, truth, mask=[1, 1, 0]), [6.0])
+    with pytest.raises(ValueError, match="K >= 1"):
+        metrics.mpjpe_mm(np.zeros((0, 3)), np.zeros((0, 3)))
 
 
 def test_position_errors():
