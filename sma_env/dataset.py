@@ -241,6 +241,8 @@ def main(argv: list[str] | None = None) -> dict:
         "--renderer", choices=("mujoco", "fast"), default="mujoco", help="what draws the silhouettes (default mujoco)"
     )
     args = parser.parse_args(argv)
+    if args.cache_dir and Path(args.cache_dir).exists() and not Path(args.cache_dir).is_dir():
+        parser.error(f"--cache-dir: {args.cache_dir} is a file, not a folder")
     start = time.perf_counter()
     data = build_dataset(
         args.clips or None,

@@ -101,3 +101,14 @@ def test_the_command_line_takes_a_renderer(tmp_path, capsys):
     with pytest.raises(SystemExit):
         dataset_main(["walk", "--renderer", "opengl"])
     assert "invalid choice: 'opengl'" in capsys.readouterr().err
+    (tmp_path / "a file").write_text("")
+    for argv, message in [
+        (["--cache-dir", str(tmp_path / "a file")], "is a file, not a folder"),
+        (["--views", "0"], "argument --views: expected a whole number of at least 1"),
+    ]:
+        with pytest.raises(SystemExit):
+            dataset_main(["walk", *argv])
+        assert message in capsys.readouterr().err
+    moderate = dataset_main(["walk", "--views", "1", "--frames-per-clip", "2", "--corruption", "0.5"]
+                            + ["--cache-dir", str(tmp_path)])  # fmt: skip
+    assert moderate["pairs"] == 2
