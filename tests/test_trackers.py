@@ -631,3 +631,26 @@ def test_a_damaged_cached_kit_is_trained_again_and_components_fit_the_poses(tmp_
     assert "cannot be read" in capsys.readouterr().out
     np.testing.assert_array_equal(again.mean_output_covariance, kit.mean_output_covariance)
     assert not (folder / "kit.partial.npz").exists()
+
+
+def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_seed(kit_and_folder):
+    """run_episode (what every report row is made of): frame t's estimate is scored against frame
+    t's truth (recomputed here from the poses it returns), and a seed gives one corruption."""
+    from sma_env import metrics
+    from trackers import compare
+
+    _, folder = kit_and_folder
+    options = {"clips": ["walk"], "viewpoints": 2, "corruption": "moderate"}
+    compare._start_worker(str(folder), options, ["sma_mo", "kalman_ar2"], 20)
+    try:
+        first, again, other = (compare.run_episode((0, 1, seed), 6) for seed in (3, 3, 4))
+        codec = compare._worker["env"].codec
+    finally:
+        compare._worker.clear()
+    for name in ("sma_mo", "kalman_ar2"):
+        run = first["trackers"][name]
+        angles = codec.angles(np.concatenate([run["poses"], first["truth"]]))
+        expected = metrics.angle_error_deg(angles[:6], angles[6:], codec.scored_angles)
+        np.testing.assert_allclose(run["angle_error_deg"], expected, atol=1e-9)
+        np.testing.assert_array_equal(run["angle_error_deg"], again["trackers"][name]["angle_error_deg"])
+    assert not np.array_equal(first["trackers"]["sma_mo"]["poses"], other["trackers"]["sma_mo"]["poses"])
