@@ -654,3 +654,36 @@ def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_s
         np.testing.assert_allclose(run["angle_error_deg"], expected, atol=1e-9)
         np.testing.assert_array_equal(run["angle_error_deg"], again["trackers"][name]["angle_error_deg"])
     assert not np.array_equal(first["trackers"]["sma_mo"]["poses"], other["trackers"]["sma_mo"]["poses"])
+
+
+def test_the_ridge_regressor_cross_validates_its_alpha():
+    """A noiseless linear map wants the least shrinkage, and pure noise the most; the fit then
+    returns the map itself."""
+    from trackers.regression import RidgePoseRegressor
+
+    rng = np.random.default_rng(0)
+    inputs = rng.normal(size=(200, 5))
+    angles = inputs @ rng.normal(0, 0.2, (5, 3)) + 0.1
+    poses = np.hstack([np.ones((200, 1)), np.zeros((200, 1)), angles])  # heading 0, then three angles
+    alphas = (1e-6, 1e-2, 1e2, 1e6)
+    fitted = RidgePoseRegressor(alphas=alphas).fit(inputs, poses)
+    assert fitted.alpha_ == 1e-6 and np.argmin(fitted.cv_errors_) == 0
+    np.testing.assert_allclose(fitted.predict(inputs[:5]), poses[:5], atol=1e-5)
+    noise = np.hstack([np.ones((200, 1)), np.zeros((200, 1)), rng.normal(0, 0.1, (200, 3))])
+    assert RidgePoseRegressor(alphas=alphas).fit(inputs, noise).alpha_ == 1e6
+
+
+def test_the_posterior_mixture_density_is_scipys():
+    from scipy.stats import multivariate_normal
+
+    from trackers.sma import GaussianMixture
+
+    rng = np.random.default_rng(1)
+    means = rng.normal(0, 0.3, (3, 2))
+    factors = np.tril(rng.normal(0, 0.1, (3, 2, 2))) + 0.2 * np.eye(2)
+    weights = np.array([0.5, 0.3, 0.2])
+    log_dets = np.log(np.abs(np.diagonal(factors, axis1=1, axis2=2))).sum(axis=1)
+    mixture = GaussianMixture(means, np.log(weights), factors, np.linalg.inv(factors), log_dets)
+    states = rng.normal(0, 0.3, (10, 2))  # near the means: wrapping does not enter
+    expected = np.log(sum(w * multivariate_normal(m, f @ f.T).pdf(states) for w, m, f in zip(weights, means, factors)))
+    np.testing.assert_allclose(mixture.log_density(states), expected, rtol=1e-10)
