@@ -687,3 +687,28 @@ def test_the_posterior_mixture_density_is_scipys():
     states = rng.normal(0, 0.3, (10, 2))  # near the means: wrapping does not enter
     expected = np.log(sum(w * multivariate_normal(m, f @ f.T).pdf(states) for w, m, f in zip(weights, means, factors)))
     np.testing.assert_allclose(mixture.log_density(states), expected, rtol=1e-10)
+
+
+def test_temporal_culling_switches_map_on_the_windowth_win_in_a_row():
+    from trackers.baselines import TemporalCulling
+
+    winners = [0, 1, 0, 1, 1, 2, 2, 2]  # the mean output's map, frame by frame
+
+    class FrontEnd:
+        mean_features_ = np.zeros(1)
+
+        def features(self, observation):
+            return np.array([float(observation[0, 0])])
+
+        def hypotheses(self, features):
+            return np.array([[1.0, 0.0, 0.1 * k] for k in range(3)])  # heading 0, one angle 0.1 k
+
+        def mean_output(self, features, hypotheses=None):
+            k = winners[int(features[0])]
+            return self.hypotheses(features)[k], k
+
+    tracker = TemporalCulling(FrontEnd(), window=2)
+    frames = [np.full((2, 2), t, np.uint8) for t in range(len(winners))]
+    states = [tracker.reset(frames[0]).state] + [tracker.step(frame).state for frame in frames[1:]]
+    # Map 1 wins on frames 1, 3 and 4, but twice in a row only at 4; map 2 at 5 and 6.
+    np.testing.assert_allclose([s[1] for s in states], [0.0, 0.0, 0.0, 0.0, 0.1, 0.1, 0.2, 0.2], atol=1e-12)
