@@ -249,8 +249,6 @@ def main(argv: list[str] | None = None) -> dict:
         "--seeds", type=positive_int, default=1, help="repeat with seeds seed, seed + 1, ...: mean ± std"
     )
     args = parser.parse_args(argv)
-    if args.seeds < 1:
-        parser.error(f"expected --seeds of at least 1, got {args.seeds}")
     train_clips, test_clips = protocol_clips(args.protocol)
     if args.seen_fraction:
         try:

@@ -175,6 +175,8 @@ def test_the_mfa_command_checks_its_numbers_and_folder_before_fitting(tmp_path, 
 def test_the_commands_numbers_are_usage_errors(capsys):
     from sma_env import bench
     from sma_model import benchmark
+    from trackers import bench as tracker_bench
+    from trackers import compare, mirror
 
     for main, argv, message in [
         (benchmark.main, ["--maps", "0"], "argument --maps: expected a whole number of at least 1"),
@@ -182,6 +184,10 @@ def test_the_commands_numbers_are_usage_errors(capsys):
         (benchmark.main, ["--weight-decay", "inf"], "argument --weight-decay: expected a finite number"),
         (bench.main, ["--steps", "0"], "argument --steps: expected a whole number of at least 1"),
         (bench.main, ["--renderers", "--batch-sizes", "0"], "argument --batch-sizes: expected a whole number"),
+        (compare.main, ["--views", "0"], "argument --views: expected a whole number of at least 1"),
+        (compare.main, ["--components", "0"], "argument --components: expected a whole number of at least 1"),
+        (mirror.main, ["--train-views", "0"], "argument --train-views: expected a whole number of at least 1"),
+        (tracker_bench.main, ["--threads", "0"], "argument --threads: expected a whole number of at least 1"),
     ]:
         with pytest.raises(SystemExit):
             main(argv)

@@ -31,6 +31,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
+from sma_env.cli import positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv, clips_pose_layout, split_clips
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
@@ -317,12 +318,17 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
 # -- the command ---------------------------------------------------------------------------------
 
 
+def _repeated(names: list[str]) -> list[str]:
+    """The names that occur more than once, sorted."""
+    return sorted({name for name in names if names.count(name) > 1})
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m trackers.compare", description=__doc__.split("\n")[0])
     parser.add_argument("--train-clips", nargs="+", default=DEFAULT_TRAIN, help="built-in names, .bvh files, folders")
     parser.add_argument("--clips", nargs="+", default=DEFAULT_TEST, help="test clips (default: the built-in walk)")
-    parser.add_argument("--views", type=int, default=4, help="test viewpoints, a ring (default 4)")
-    parser.add_argument("--train-views", type=int, default=16, help="training viewpoints, a ring (default 16)")
+    parser.add_argument("--views", type=positive_int, default=4, help="test viewpoints, a ring (default 4)")
+    parser.add_argument("--train-views", type=positive_int, default=16, help="training viewpoints, a ring (default 16)")
     parser.add_argument(
         "--trackers",
         nargs="+",
@@ -330,13 +336,20 @@ def main(argv: list[str] | None = None) -> dict:
         help=f"which (default: all but the optional {', '.join(OPTIONAL_TRACKER_NAMES)})",
     )
     defaults = KitSettings()
-    parser.add_argument("--maps", type=int, default=defaults.maps, help=f"SMA maps (default {defaults.maps})")
-    parser.add_argument("--hidden", type=int, default=defaults.hidden, help=f"hidden units ({defaults.hidden})")
+    parser.add_argument("--maps", type=positive_int, default=defaults.maps, help=f"SMA maps (default {defaults.maps})")
     parser.add_argument(
-        "--components", type=int, default=defaults.components, help=f"pose PCA components ({defaults.components})"
+        "--hidden", type=positive_int, default=defaults.hidden, help=f"hidden units ({defaults.hidden})"
     )
-    parser.add_argument("--max-iter", type=int, default=defaults.max_iter, help=f"EM iterations ({defaults.max_iter})")
-    parser.add_argument("--seeds", type=int, default=2, help="seeds per episode (default 2)")
+    parser.add_argument(
+        "--components",
+        type=positive_int,
+        default=defaults.components,
+        help=f"pose PCA components ({defaults.components})",
+    )
+    parser.add_argument(
+        "--max-iter", type=positive_int, default=defaults.max_iter, help=f"EM iterations ({defaults.max_iter})"
+    )
+    parser.add_argument("--seeds", type=positive_int, default=2, help="seeds per episode (default 2)")
     parser.add_argument(
         "--seen-fraction",
         type=float,
@@ -346,7 +359,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--corruption", default=None, help="mild, moderate, severe or a level in [0, 1]")
     parser.add_argument("--particles", type=int, default=500, help="particles per filter (default 500)")
     parser.add_argument("--max-frames", type=int, default=None, help="at most this many frames per episode")
-    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
+    parser.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="worker processes")
     parser.add_argument("--cache-dir", default=None, help="cache folder (default: sma_env's)")
     parser.add_argument("--out", default="report", help="report folder (default report/)")
     args = parser.parse_args(argv)
@@ -354,14 +367,10 @@ def main(argv: list[str] | None = None) -> dict:
     unknown = sorted(set(args.trackers) - set(known))
     if unknown:
         parser.error(f"unknown trackers {unknown}; expected names among {list(known)}")
-    twice = sorted({name for name in args.trackers if args.trackers.count(name) > 1})
-    if twice:
-        parser.error(f"--trackers names {twice} more than once")
-    if min(args.views, args.train_views, args.seeds, args.workers, args.maps, args.hidden, args.max_iter) < 1:
-        parser.error("--views, --train-views, --seeds, --workers, --maps, --hidden and --max-iter must be at least 1")
-    if args.particles < 2 or args.components < 1:
-        parser.error(f"expected --particles of at least 2 and --components of at least 1, got {args.particles} "
-                     f"and {args.components}")  # fmt: skip
+    if _repeated(args.trackers):
+        parser.error(f"--trackers names {_repeated(args.trackers)} more than once")
+    if args.particles < 2:
+        parser.error(f"expected --particles of at least 2, got {args.particles}")
     if args.max_frames is not None and args.max_frames < 2:
         parser.error(f"expected --max-frames of at least 2 (the first frame starts a track), got {args.max_frames}")
     train_clips, test_clips = list(args.train_clips), list(args.clips)
@@ -391,8 +400,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"the test clips' skeleton ({len(env.pose_layout)} pose entries) differs from the training clips' "
             f"({len(train_layout)}); use clips of one skeleton"
         )
-    clip_names = [clip.name for clip in env.clips]
-    shared = sorted({name for name in clip_names if clip_names.count(name) > 1})
+    shared = _repeated([clip.name for clip in env.clips])
     if shared:  # the report is by clip name: two clips of one name would be averaged together
         parser.error(f"test clips {shared} share a name; rename one of the files")
     settings = KitSettings(

@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from sma_env import metrics
+from sma_env.cli import positive_int
 from sma_env.env import SilhouettePoseEnv, clips_pose_layout
 from trackers.compare import DEFAULT_TEST, DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
@@ -75,13 +76,13 @@ def measure_clip(kit, clip, views: int) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m trackers.mirror", description=__doc__.split("\n")[0])
     parser.add_argument("--train-clips", nargs="+", default=DEFAULT_TRAIN, help="the kit's training clips")
-    parser.add_argument("--train-views", type=int, default=16, help="the kit's training viewpoints (default 16)")
+    parser.add_argument(
+        "--train-views", type=positive_int, default=16, help="the kit's training viewpoints (default 16)"
+    )
     parser.add_argument("--clips", nargs="+", default=DEFAULT_TEST, help="test clips (default: the built-in walk)")
-    parser.add_argument("--views", type=int, default=8, help="test viewpoints, a ring (default 8)")
+    parser.add_argument("--views", type=positive_int, default=8, help="test viewpoints, a ring (default 8)")
     parser.add_argument("--cache-dir", default=None, help="cache folder (default: sma_env's)")
     args = parser.parse_args(argv)
-    if args.views < 1 or args.train_views < 1:
-        parser.error(f"expected positive --views and --train-views, got {args.views} and {args.train_views}")
     try:  # before the kit's training
         train_layout = clips_pose_layout(args.train_clips, "the training clips")
         test_layouts = {clips_pose_layout(clip, "test clips") for clip in args.clips}
