@@ -19,3 +19,19 @@ DAZ_WALK = MOCAP / "cmu_07_01_walk.bvh"
 MB_JUMPS = MOCAP / "cmu_01_01_forward_jumps_turn_around.bvh"
 
 needs_mocap = pytest.mark.skipif(not MOCAP_FILES, reason=f"no CMU clips at {MOCAP}")
+
+
+def two_joint_skeleton(**change):
+    """A root and a knee one unit below it, ZXY orders: the smallest skeleton, with fields to change."""
+    from sma_env import Skeleton
+
+    fields = dict(
+        names=("root", "knee"),
+        parents=[-1, 0],
+        offsets=[[0, 0, 0], [0, -1, 0]],
+        rotation_orders=("ZXY", "ZXY"),
+        end_offsets=[[0, -1, 0]],
+        end_parents=[1],
+    )
+    fields.update(change)
+    return Skeleton(**fields)

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap
+from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap, two_joint_skeleton
 
 from sma_env.bvh import frame_rate_from_frame_time, load_bvh, save_bvh
 from sma_env.clip import Clip
@@ -212,14 +212,7 @@ def test_missing_file():
 
 def test_resampling_takes_the_short_way_round():
     """-89 to -91 degrees about Z: scipy gives the two quaternions opposite signs; halfway is -90."""
-    skeleton = Skeleton(
-        names=("root", "knee"),
-        parents=[-1, 0],
-        offsets=[[0, 0, 0], [0, -1, 0]],
-        rotation_orders=("ZXY", "ZXY"),
-        end_offsets=[[0, -1, 0]],
-        end_parents=[1],
-    )
+    skeleton = two_joint_skeleton()
     rotations = np.zeros((2, 2, 3))
     rotations[:, 1, 0] = [-89.0, -91.0]
     middle = Clip("turn", skeleton, np.zeros((2, 3)), rotations, 10).resampled(20).rotations[1]

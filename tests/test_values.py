@@ -2,23 +2,11 @@
 
 import numpy as np
 import pytest
+from conftest import two_joint_skeleton
 
-from sma_env import CameraConfig, Clip, SilhouettePoseEnv, Skeleton, builtin_clip, ring_viewpoints
+from sma_env import CameraConfig, Clip, SilhouettePoseEnv, builtin_clip, ring_viewpoints
 from sma_env.camera import CameraPose, Viewpoint, look_at, sphere_viewpoints
 from sma_env.env import resolve_clips, resolve_viewpoints
-
-
-def _skeleton(**change):
-    fields = dict(
-        names=("root", "knee"),
-        parents=[-1, 0],
-        offsets=[[0, 0, 0], [0, -1, 0]],
-        rotation_orders=("ZXY", "ZXY"),
-        end_offsets=[[0, -1, 0]],
-        end_parents=[1],
-    )
-    fields.update(change)
-    return Skeleton(**fields)
 
 
 @pytest.mark.parametrize(
@@ -35,11 +23,11 @@ def _skeleton(**change):
 )
 def test_bad_skeletons(change, match):
     with pytest.raises(ValueError, match=match):
-        _skeleton(**change)
+        two_joint_skeleton(**change)
 
 
 def test_skeleton_lookups():
-    skeleton = _skeleton()
+    skeleton = two_joint_skeleton()
     assert skeleton.index("knee") == 1 and skeleton.children(0) == [1]
     with pytest.raises(ValueError, match="has no joint 'ankle'"):
         skeleton.index("ankle")
@@ -52,7 +40,7 @@ def test_skeleton_lookups():
 def test_euler_matrices_follow_the_intrinsic_convention():
     from scipy.spatial.transform import Rotation
 
-    skeleton = _skeleton(rotation_orders=("ZXY", "YXZ"))
+    skeleton = two_joint_skeleton(rotation_orders=("ZXY", "YXZ"))
     angles = np.random.default_rng(0).uniform(-180, 180, (50, 2, 3))
     mats = skeleton.local_matrices(angles)
     np.testing.assert_allclose(
@@ -65,7 +53,7 @@ def test_euler_matrices_follow_the_intrinsic_convention():
 
 
 def test_bad_clips():
-    skeleton = _skeleton()
+    skeleton = two_joint_skeleton()
     with pytest.raises(ValueError, match=r"root_positions must be \(T, 3\)"):
         Clip("c", skeleton, np.zeros((0, 3)), np.zeros((0, 2, 3)), 30)
     with pytest.raises(ValueError, match=r"rotations must be \(T, J, 3\) = \(2, 2, 3\)"):
@@ -84,7 +72,7 @@ def test_bad_clips():
 
 
 def test_a_split_clip_is_its_two_parts_renamed():
-    skeleton = _skeleton()
+    skeleton = two_joint_skeleton()
     rotations = np.arange(5 * 2 * 3, dtype=float).reshape(5, 2, 3)
     clip = Clip("c", skeleton, np.arange(15.0).reshape(5, 3), rotations, 30, source="x.bvh")
     head, tail = clip.split(3)
@@ -94,7 +82,7 @@ def test_a_split_clip_is_its_two_parts_renamed():
 
 
 def test_resampling_interpolates_rotations():
-    skeleton = _skeleton()
+    skeleton = two_joint_skeleton()
     rotations = np.zeros((3, 2, 3))
     rotations[:, 1, 1] = [0.0, 40.0, 80.0]  # the knee's X angle
     clip = Clip("c", skeleton, np.zeros((3, 3)), rotations, 10).resampled(20)
