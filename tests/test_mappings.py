@@ -186,6 +186,7 @@ def test_the_commands_numbers_are_usage_errors(capsys):
         (bench.main, ["--renderers", "--batch-sizes", "0"], "argument --batch-sizes: expected a whole number"),
         (compare.main, ["--views", "0"], "argument --views: expected a whole number of at least 1"),
         (compare.main, ["--components", "0"], "argument --components: expected a whole number of at least 1"),
+        (compare.main, ["--kit-seed", "-1"], "argument --kit-seed: expected a whole number of at least 0"),
         (mirror.main, ["--train-views", "0"], "argument --train-views: expected a whole number of at least 1"),
         (tracker_bench.main, ["--threads", "0"], "argument --threads: expected a whole number of at least 1"),
     ]:

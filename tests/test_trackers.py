@@ -398,14 +398,16 @@ def test_compare_can_train_on_the_first_part_of_the_test_clips(tmp_path, capsys)
     small = ["--train-views", "2", "--maps", "2", "--hidden", "4", "--components", "6", "--max-iter", "5"]
     summary = main(
         ["--train-clips", "run", *small, "--clips", "walk", "--seen-fraction", "0.5", "--views", "1"]
-        + ["--seeds", "1", "--trackers", "sma_mo", "--max-frames", "4", "--workers", "1"]
+        + ["--seeds", "1", "--trackers", "sma_mo", "--max-frames", "4", "--workers", "1", "--kit-seed", "3"]
         + ["--cache-dir", str(tmp_path), "--out", str(tmp_path / "report")]
     )
     half = round(0.5 * builtin_clip("walk").n_frames)
     assert [row["clip"] for row in summary["rows"]] == [f"walk[{half}:]"]
     meta = json.loads((tmp_path / "report" / "results.json").read_text())["meta"]
     assert meta["train_clips"] == ["run", f"walk[:{half}]"] and meta["seen_fraction"] == 0.5
-    assert f"walk[{half}:]" in (tmp_path / "report" / "results.md").read_text()
+    assert meta["settings"]["seed"] == 3
+    report = (tmp_path / "report" / "results.md").read_text()
+    assert f"walk[{half}:]" in report and "kit seed 3" in report
     for fraction in ("0.01", "1.0"):  # too short a first part; not a fraction below 1
         with pytest.raises(SystemExit):
             main(["--clips", "walk", "--seen-fraction", fraction, "--cache-dir", str(tmp_path)])

@@ -31,7 +31,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
-from sma_env.cli import positive_int
+from sma_env.cli import non_negative_int, positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv, clips_pose_layout, split_clips
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
@@ -188,7 +188,7 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
     lines = ["# Tracker comparison", ""]
     lines += [
         f"- training clips: {', '.join(meta['train_clips'])} "
-        f"({meta['kit']['pairs']} pairs at {meta['train_views']} views)",
+        f"({meta['kit']['pairs']} pairs at {meta['train_views']} views; kit seed {meta['settings']['seed']})",
         f"- test clips: {', '.join(meta['clips'])}; {meta['views']} viewpoints x {meta['seeds']} seeds; "
         f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles",
         f"- features (shared by all trackers that use them): {meta['features_ms']:.1f} ms per frame, "
@@ -351,6 +351,12 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--seeds", type=positive_int, default=2, help="seeds per episode (default 2)")
     parser.add_argument(
+        "--kit-seed",
+        type=non_negative_int,
+        default=defaults.seed,
+        help=f"seed of the kit's training: another seed trains another kit on the same pairs (default {defaults.seed})",
+    )
+    parser.add_argument(
         "--seen-fraction",
         type=float,
         default=0.0,
@@ -404,7 +410,12 @@ def main(argv: list[str] | None = None) -> dict:
     if shared:  # the report is by clip name: two clips of one name would be averaged together
         parser.error(f"test clips {shared} share a name; rename one of the files")
     settings = KitSettings(
-        views=args.train_views, maps=args.maps, hidden=args.hidden, components=args.components, max_iter=args.max_iter
+        views=args.train_views,
+        maps=args.maps,
+        hidden=args.hidden,
+        components=args.components,
+        max_iter=args.max_iter,
+        seed=args.kit_seed,
     )
     kit, kit_folder = load_or_train_kit(train_clips, settings, cache_dir=args.cache_dir)
     print(f"trackers' training: {kit.summary} (cached in {kit_folder})")
