@@ -322,8 +322,7 @@ class SpecializedMappings:
             # E-step (eq. 3.7), in log space, then annealed (eq. 3.17).
             log_joint = self._log_joint(y, predictions, priors, covariances)
             history.append(mean_log_likelihood(log_joint))
-            temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
-            responsibilities = _softmax(log_joint / temperature)
+            responsibilities, temperature = self._anneal(log_joint, iteration)
             if len(x_held):
                 with torch.no_grad():
                     held = maps(torch.from_numpy(x_held)).numpy()
@@ -373,8 +372,7 @@ class SpecializedMappings:
             priors, covariances = self._closed_form_m_step(responsibilities, z, centres)
             log_joint = self._log_joint(z, centres, priors, covariances)
             history.append(mean_log_likelihood(log_joint))
-            temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
-            responsibilities = _softmax(log_joint / temperature)
+            responsibilities, temperature = self._anneal(log_joint, iteration)
             if temperature == 1.0 and self._should_stop(history, []):
                 converged = True
                 break
@@ -408,6 +406,12 @@ class SpecializedMappings:
             return True
         # Held-out likelihood falling: the last k iterations average below the k before them.
         return len(validation) >= 2 * k and np.mean(validation[-k:]) < np.mean(validation[-2 * k : -k])
+
+    def _anneal(self, log_joint: np.ndarray, iteration: int) -> tuple[np.ndarray, float]:
+        """The E-step's responsibilities from (n, M) log p(y, k | x) at ``iteration``'s temperature
+        (eq. 3.17): the posterior r raised to 1/T and renormalised, T = max(1, T_0 decay^iteration)."""
+        temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
+        return _softmax(log_joint / temperature), temperature
 
     def _initial_responsibilities(self, x: np.ndarray, y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         if self.init == "random":

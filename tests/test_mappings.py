@@ -365,3 +365,16 @@ def test_the_m_step_priors_are_the_mean_responsibilities():
     outputs = np.arange(4.0)[:, None]
     priors, _ = SpecializedMappings(2)._closed_form_m_step(responsibilities, outputs, np.zeros((2, 4, 1)))
     np.testing.assert_allclose(priors, [0.7, 0.3], atol=1e-9)
+
+
+def test_annealing_raises_the_posterior_to_one_over_the_decaying_temperature():
+    """Eq. 3.17: r_ik^(1/T) renormalised over k, with T = max(1, T_0 decay^t)."""
+    rng = np.random.default_rng(0)
+    log_joint = rng.normal(0, 3, (6, 4))
+    posterior = np.exp(log_joint) / np.exp(log_joint).sum(axis=1, keepdims=True)
+    model = SpecializedMappings(4, temperature=8.0, temperature_decay=0.5)
+    for iteration, temperature in [(0, 8.0), (1, 4.0), (2, 2.0), (3, 1.0), (7, 1.0)]:
+        annealed = posterior ** (1 / temperature)
+        responsibilities, used = model._anneal(log_joint, iteration)
+        assert used == temperature
+        np.testing.assert_allclose(responsibilities, annealed / annealed.sum(axis=1, keepdims=True), rtol=1e-12)
