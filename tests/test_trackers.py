@@ -171,80 +171,202 @@ def test_silhouette_overlap_is_one_for_the_observed_pose_and_shift_invariant(env
     assert not likelihood.observe(np.zeros_like(observation), None)
 
 
-def test_particle_filter_matches_a_kalman_filter_on_a_linear_gaussian_model():
-    """A bootstrap filter with linear-Gaussian dynamics and a Gaussian likelihood estimates the
-    same posterior mean as the Kalman filter, within a few Monte-Carlo standard errors."""
+class _LinearDynamics:
+    """x_t = a x_{t-1} + N(0, q), one dimension."""
 
-    class LinearDynamics:
-        def __init__(self, a, q):
-            self.a, self.q = a, q
+    def __init__(self, a, q):
+        self.a, self.q = a, q
+        self.noise_covariance_ = np.array([[q]])
 
-        def sample(self, prev, prev2, rng):
-            return self.a * prev + np.sqrt(self.q) * rng.standard_normal(prev.shape)
+    def predict(self, prev, prev2):
+        return self.a * prev
 
-        def log_density(self, states, prev, prev2):
-            return -0.5 * np.sum((states - self.a * prev) ** 2, axis=1) / self.q
+    def sample(self, prev, prev2, rng):
+        return self.a * prev + np.sqrt(self.q) * rng.standard_normal(prev.shape)
 
-    class GaussianLikelihood:
-        def __init__(self, r):
-            self.r, self.z = r, None
+    def log_density(self, states, prev, prev2):
+        return -0.5 * np.sum((states - self.a * prev) ** 2, axis=1) / self.q - 0.5 * np.log(2 * np.pi * self.q)
 
-        def observe(self, observation, features):
-            self.z = observation[0, 0] / 25.0 - 5.0
-            return True
 
-        def log_likelihood(self, states):
-            return -0.5 * (states[:, 0] - self.z) ** 2 / self.r
+class _GaussianLikelihood:
+    """N(z; x, r), z read off the frame's first pixel (``_linear_gaussian_run``'s encoding)."""
 
-    class Start:
-        mean_features_ = None
+    def __init__(self, r):
+        self.r, self.z = r, None
 
-        def features(self, observation):
-            return np.zeros(1)
+    def observe(self, observation, features):
+        self.z = observation[0, 0] / 25.0 - 5.0
+        return True
 
-        def posterior(self, features):
-            class Prior:
-                means = np.zeros((1, 1))
+    def log_likelihood(self, states):
+        return -0.5 * (states[:, 0] - self.z) ** 2 / self.r
 
-                @staticmethod
-                def sample(n, rng):
-                    return rng.standard_normal((n, 1))
 
-            return Prior()
+def _gaussian(means, sds, weights=None):
+    """A one-dimensional ``GaussianMixture``."""
+    from trackers.sma import GaussianMixture
 
-    a, q, r = 0.9, 0.2, 0.5
-    rng = np.random.default_rng(3)
+    means, sds = np.asarray(means, float), np.asarray(sds, float)
+    weights = np.full(len(means), 1 / len(means)) if weights is None else np.asarray(weights, float)
+    cholesky = sds[:, None, None]
+    return GaussianMixture(means[:, None], np.log(weights), cholesky, 1 / cholesky, np.log(sds))
+
+
+def _linear_gaussian_run(a, q, r, frames=15, seed=3):
+    """A simulated 1-D track: its frames (z encoded in the pixels), the Kalman filter's posterior
+    means from x_0 ~ N(0, 1) (filterpy), and its last posterior variance."""
+    rng = np.random.default_rng(seed)
     x, zs = rng.standard_normal(), []
-    for _ in range(15):
+    for _ in range(frames):
         x = a * x + np.sqrt(q) * rng.standard_normal()
         zs.append(x + np.sqrt(r) * rng.standard_normal())
     observations = [np.full((2, 2), np.uint8(np.clip(round((z + 5.0) * 25.0), 0, 255))) for z in zs]
     measured = [o[0, 0] / 25.0 - 5.0 for o in observations]  # the quantised measurements
-
     kf = KalmanFilter(dim_x=1, dim_z=1)
-    kf.x, kf.P, kf.F, kf.H, kf.Q, kf.R = (
-        np.zeros(1),
-        np.eye(1),
-        np.array([[a]]),
-        np.eye(1),
-        np.array([[q]]),
-        np.array([[r]]),
-    )
+    kf.x, kf.P, kf.F, kf.H = np.zeros(1), np.eye(1), np.array([[a]]), np.eye(1)
+    kf.Q, kf.R = np.array([[q]]), np.array([[r]])
     kf.update(np.array([measured[0]]))
     kalman = [kf.x[0]]
     for z in measured[1:]:
         kf.predict()
         kf.update(np.array([z]))
         kalman.append(kf.x[0])
+    return observations, measured, np.array(kalman), kf.P[0, 0]
 
+
+class _FrontEnd:
+    """Starts from ``start`` (the prior N(0, 1)); after that its posterior is ``posterior(z)`` of the frame's z."""
+
+    mean_features_ = None
+
+    def __init__(self, posterior=None, start=(0.0, 1.0)):
+        self.started, self.posterior_of, self.start = False, posterior, _gaussian([start[0]], [start[1]])
+
+    def features(self, observation):
+        return np.array([observation[0, 0] / 25.0 - 5.0])
+
+    def posterior(self, features):
+        if not self.started:
+            self.started = True
+            return self.start
+        return self.posterior_of(features[0])
+
+
+def test_particle_filter_matches_a_kalman_filter_on_a_linear_gaussian_model():
+    """A bootstrap filter with linear-Gaussian dynamics and a Gaussian likelihood estimates the
+    same posterior mean as the Kalman filter, within a few Monte-Carlo standard errors."""
+    a, q, r = 0.9, 0.2, 0.5
+    observations, _, kalman, variance = _linear_gaussian_run(a, q, r)
     n = 4000
     pf = ParticleFilter(
-        Start(), LinearDynamics(a, q), GaussianLikelihood(r), n_particles=n, alpha=0.0, reseed_margin=None, rng=0
+        _FrontEnd(), _LinearDynamics(a, q), _GaussianLikelihood(r), n_particles=n, alpha=0.0, reseed_margin=None, rng=0
     )
     means = [pf.reset(observations[0]).state[0]] + [pf.step(o).state[0] for o in observations[1:]]
     # the circular mean equals the ordinary mean to O(var^2) at these small angles
-    standard_error = np.sqrt(kf.P[0, 0] / n) * 3
-    assert np.max(np.abs(np.array(means) - np.array(kalman))) < 5 * standard_error + 0.01, (means, kalman)
+    standard_error = np.sqrt(variance / n) * 3
+    assert np.max(np.abs(np.array(means) - kalman)) < 5 * standard_error + 0.01, (means, kalman)
+
+
+def test_the_importance_correction_undoes_a_biased_sma_proposal():
+    """ICondensation with a third of the particles drawn from an SMA posterior that points 0.6 away
+    from each measurement: weighed by p(x | x_{t-1}) / q_mix(x) they still estimate the Kalman
+    filter's posterior mean. Without the correction, or with alpha and 1 - alpha swapped, they do not."""
+    a, q, r = 0.9, 0.2, 0.5
+    observations, _, kalman, variance = _linear_gaussian_run(a, q, r)
+    n = 8000
+    front_end = _FrontEnd(lambda z: _gaussian([z + 0.6], [0.4]))
+    pf = ParticleFilter(
+        front_end, _LinearDynamics(a, q), _GaussianLikelihood(r), n_particles=n, alpha=0.3, reseed_margin=None, rng=0
+    )
+    means = [pf.reset(observations[0]).state[0]] + [pf.step(o).state[0] for o in observations[1:]]
+    standard_error = np.sqrt(variance / n) * 3  # three times the ideal: the proposal wastes particles
+    assert np.max(np.abs(np.array(means) - kalman)) < 5 * standard_error + 0.01, (means, kalman)
+
+
+def test_the_fused_proposal_draws_from_the_exact_product_of_dynamics_and_sma():
+    """From one state, the fused proposal's particles follow N(x; m, Q) sum_k pi_k N(x; mu_k, S_k)
+    normalised: component k with probability ∝ pi_k N(mu_k; m, Q + S_k), then the Kalman update of
+    m towards mu_k. The components' covariances differ, so their determinants matter."""
+    from scipy.stats import norm
+
+    a, q = 0.9, 0.04
+    mus, sds, pis = np.array([0.1, 0.4]), np.array([0.05, 0.3]), np.array([0.5, 0.5])
+    front_end = _FrontEnd(lambda z: _gaussian(mus, sds, pis), start=(0.2, 1e-6))  # starts at 0.2
+    pf = ParticleFilter(
+        front_end, _LinearDynamics(a, q), None, n_particles=20_000, proposal="fused", reseed_margin=None, rng=0
+    )
+    frame = np.zeros((2, 2), np.uint8)
+    pf.reset(frame)
+    estimate = pf.step(frame)
+    m = a * 0.2
+    weights = pis * norm.pdf(mus, m, np.sqrt(q + sds**2))
+    weights /= weights.sum()
+    gains = q / (q + sds**2)
+    component_means = m + gains * (mus - m)
+    exact_mean = weights @ component_means
+    exact_sd = np.sqrt(weights @ (gains * sds**2 + component_means**2) - exact_mean**2)  # (1 - K) Q = K S
+    particles = estimate.particles[:, 0]
+    np.testing.assert_allclose(estimate.weights, 1 / len(particles), rtol=1e-4)  # all from one state
+    assert np.mean(particles) == pytest.approx(exact_mean, abs=4 * exact_sd / np.sqrt(len(particles)))
+    assert np.std(particles) == pytest.approx(exact_sd, rel=0.03)
+
+
+def test_the_filter_resamples_when_its_effective_sample_size_falls_below_half_the_particles():
+    pf = ParticleFilter(_FrontEnd(), _LinearDynamics(0.9, 0.2), _GaussianLikelihood(0.5), n_particles=4, rng=0)
+    for weights, resampled in [
+        ([0.5, 0.45, 0.05, 0.0], False),  # effective sample size 2.20 of 4
+        ([0.51, 0.49, 0.0, 0.0], True),  # 1.9992
+    ]:
+        pf.states = pf.previous = np.arange(4.0)[:, None] / 10
+        with np.errstate(divide="ignore"):
+            pf.log_weights = np.log(weights)
+        estimate = pf._finish(None, observed=True, reseeded=False)
+        np.testing.assert_allclose(estimate.weights, weights, atol=1e-12)
+        if resampled:
+            np.testing.assert_allclose(np.exp(pf.log_weights), 0.25)
+            assert set(pf.states[:, 0]) <= {0.0, 0.1}
+        else:
+            np.testing.assert_allclose(np.exp(pf.log_weights), weights, atol=1e-12)
+            np.testing.assert_allclose(pf.states[:, 0], [0.0, 0.1, 0.2, 0.3])
+
+
+def test_the_kalman_tracker_follows_its_measurements_across_the_wrap():
+    """Headings rising through pi: the tracker's estimates are a Kalman filter's on the unwrapped
+    headings, wrapped. Without the wrapped innovation it would swing back through zero."""
+    from trackers.baselines import KalmanTracker
+    from trackers.dynamics import LinearTransition
+
+    headings = 2.9 + 0.1 * np.arange(8)  # 2.9 ... 3.6, past pi at the fourth frame
+    F, Q, R = np.array([[2.0, -1.0], [1.0, 0.0]]), np.diag([1e-3, 0.0]), np.array([[4e-3]])
+
+    class Dynamics:
+        def to_linear(self):
+            return LinearTransition(F=F, offset=np.zeros(2), Q=Q)
+
+    class FrontEnd:
+        mean_features_ = None
+
+        def features(self, observation):
+            return np.array([float(observation[0, 0])])
+
+        def mean_output(self, features):
+            h = headings[int(features[0])]
+            return np.array([np.cos(h), np.sin(h)]), 0
+
+    tracker = KalmanTracker(FrontEnd(), Dynamics(), R)
+    frames = [np.full((2, 2), t, np.uint8) for t in range(len(headings))]
+    estimates = [tracker.reset(frames[0])] + [tracker.step(frame) for frame in frames[1:]]
+
+    kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+    kf.F, kf.B, kf.Q, kf.H, kf.R = F, np.zeros((2, 1)), Q, np.array([[1.0, 0.0]]), R
+    kf.x, kf.P = np.full(2, headings[0]), np.full((2, 2), R[0, 0]) + 1e-6 * np.eye(2)
+    expected = [headings[0]]
+    for h in headings[1:]:
+        kf.predict(u=np.ones(1))
+        kf.update(np.array([h]))
+        expected.append(kf.x[0])
+    np.testing.assert_allclose([e.state[0] for e in estimates], wrap_angle(np.array(expected)), atol=1e-9)
+    assert estimates[-1].state[0] < 0  # it went round, past pi
 
 
 def test_circular_mean_across_the_wrap():
