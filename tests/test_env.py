@@ -310,3 +310,22 @@ def test_pose_joints_are_the_info_joints(walk_env):
     _, info = walk_env.reset(seed=0, options={"clip": "run", "view": 5})
     joints = walk_env.pose_joints(info["pose"][None], info["camera"]["bearing_deg"])[0]
     np.testing.assert_allclose(joints, info["joints_3d"], atol=1e-9)
+
+
+@pytest.mark.parametrize("clip", ["walk", "run", pytest.param(DAZ_WALK, marks=needs_mocap, id="cmu_07_01")])
+def test_the_marker_errors_body_height_is_the_silhouettes(clip):
+    """The marker error divides by ``body_height_px`` (stature at the root's depth): on every frame
+    it is the rendered silhouette's height in rows to within 10 %, and on average to within 5 %."""
+    env = SilhouettePoseEnv(clips=[clip], viewpoints=2)
+    ratios = []
+    for view in range(2):
+        observation, info = env.reset(seed=0, options={"clip": 0, "view": view, "frame": 0})
+        while True:
+            rows = np.flatnonzero(observation.any(axis=1))
+            ratios.append((rows[-1] - rows[0] + 1) / info["body_height_px"])
+            observation, _, terminated, truncated, info = env.step(info["pose"])
+            if terminated or truncated:
+                break
+    env.close()
+    assert 0.9 < min(ratios) and max(ratios) < 1.1, (min(ratios), max(ratios))
+    assert np.mean(ratios) == pytest.approx(1.0, abs=0.05)
