@@ -836,3 +836,76 @@ def test_temporal_culling_switches_map_on_the_windowth_win_in_a_row():
     states = [tracker.reset(frames[0]).state] + [tracker.step(frame).state for frame in frames[1:]]
     # Map 1 wins on frames 1, 3 and 4, but twice in a row only at 4; map 2 at 5 and 6.
     np.testing.assert_allclose([s[1] for s in states], [0.0, 0.0, 0.0, 0.0, 0.1, 0.1, 0.2, 0.2], atol=1e-12)
+
+
+def _report(folder, seed, errors, **meta_change):
+    """A trackers.compare results.json with the given angle errors per tracker, on one clip."""
+    meta = {
+        "train_clips": ["run"],
+        "train_views": 4,
+        "clips": ["walk"],
+        "seen_fraction": 0.0,
+        "views": 2,
+        "seeds": 1,
+        "corruption": None,
+        "particles": 20,
+        "trackers": list(errors),
+        "settings": {"views": 4, "maps": 4, "seed": seed},
+    }
+    meta.update(meta_change)
+    rows = [
+        {"tracker": name, "clip": "walk", "angle_error_deg": e, "mpjpe_mm": 10 * e, "mpjpe_mirror_mm": 9 * e}
+        | {"lost_pct": 0.0}
+        for name, e in errors.items()
+    ]
+    folder.mkdir()
+    (folder / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}))
+    return folder
+
+
+def test_across_kits_pools_reports_and_names_who_was_first_on_each_kit(tmp_path, capsys):
+    from trackers.across_kits import main
+
+    a = _report(tmp_path / "k0", 0, {"sma_condensation": 5.0, "kalman_ar2": 6.0, "dynamics_only": 1.0})
+    b = _report(tmp_path / "k1", 1, {"sma_condensation": 6.5, "kalman_ar2": 6.0, "dynamics_only": 1.0})
+    pooled = main([str(a), str(b / "results.json"), "--out", str(tmp_path / "pooled.md")])
+    rows = {r["tracker"]: r for r in pooled["rows"]}
+    assert rows["sma_condensation"]["angle_error_deg"] == 5.75
+    assert rows["sma_condensation"]["angle_error_deg_std_over_kits"] == 0.75  # ddof 0 over the two kits
+    assert rows["sma_condensation"]["mpjpe_mm"] == 57.5
+    assert rows["sma_condensation"]["ranks"] == [1, 2] and rows["kalman_ar2"]["ranks"] == [2, 1]
+    assert rows["dynamics_only"]["ranks"] == [None, None]  # it sees the truth: not ranked
+    assert pooled["winners"]["walk"] == {
+        "best_mean": "sma_condensation",
+        "first_on_every_kit": None,
+        "first_per_kit": ["sma_condensation", "kalman_ar2"],
+    }
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert "no tracker is first on every kit" in printed[0] and _strict_json(printed[-1]) == pooled
+    table = (tmp_path / "pooled.md").read_text()
+    assert "| `sma_condensation` | 5.75 ± 0.75 | 5.00 - 6.50 |" in table and "kit seeds 0, 1" in table
+    c = _report(tmp_path / "k2", 2, {"sma_condensation": 5.5, "kalman_ar2": 6.0, "dynamics_only": 1.0})
+    assert main([str(a), str(c)])["winners"]["walk"]["first_on_every_kit"] == "sma_condensation"
+
+
+def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, capsys):
+    from trackers.across_kits import main
+
+    errors = {"sma_condensation": 5.0, "kalman_ar2": 6.0}
+    a = _report(tmp_path / "a", 0, errors)
+    for argv, message in [
+        ([a], "expected at least two reports"),
+        ([a, _report(tmp_path / "same", 0, errors)], "kit seeds [0, 0] repeat"),
+        ([a, _report(tmp_path / "views", 1, errors, views=4)], "the reports differ in 'views'"),
+        ([a, _report(tmp_path / "maps", 1, errors, settings={"views": 4, "maps": 8, "seed": 1})], "more than the seed"),
+        ([a, _report(tmp_path / "other", 1, {"sma_condensation": 5.0})], "the reports ran other trackers"),
+        ([a, tmp_path / "absent"], "cannot read the report"),
+        ([a, a, "--out", tmp_path / "table.txt"], "expected --out to name a .md file"),
+    ]:
+        with pytest.raises(SystemExit):
+            main([str(x) for x in argv])
+        assert message in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(SystemExit):
+        main([str(a), str(tmp_path / "bad.json")])
+    assert "is not a report's JSON" in capsys.readouterr().err

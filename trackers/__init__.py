@@ -18,8 +18,9 @@ How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
 - ``base``: the ``Estimate`` and the tracker interface (``reset``, ``step``, ``act``);
   ``check.check_tracker`` checks any tracker against it. ``registry`` builds trackers by name from a
   ``training.TrackerKit`` (everything learned from training clips, cached); ``compare`` is the
-  command that runs them all on the same episodes and writes the report; ``mirror`` measures whether
-  a silhouette's overlap tells the SMA's estimates from their depth mirrors.
+  command that runs them all on the same episodes and writes the report; ``across_kits`` pools
+  such reports whose kits differ only in their training seed; ``mirror`` measures whether a
+  silhouette's overlap tells the SMA's estimates from their depth mirrors.
 """
 
 from trackers.base import Estimate, Tracker, TrackerBase

@@ -1,0 +1,181 @@
+"""Pool tracker comparisons that differ only in the kit's training seed.
+
+    python -m trackers.compare ... --out report/k0
+    python -m trackers.compare ... --kit-seed 1 --out report/k1
+    python -m trackers.across_kits report/k0 report/k1 --out report/across_kits.md
+
+One kit is one draw of everything the trackers learn (the codebook, EM's start, the feedback's
+weights...). Retraining it on the same pairs with another seed moves each tracker's error by a few
+tenths of a degree, as much as the top trackers differ, so a ranking from one kit can be an
+accident of that kit. This command reads the ``results.json`` of several ``trackers.compare``
+runs that played the same episodes with kits of different seeds, and writes, per test clip, each
+tracker's mean over kits, the standard deviation over kits (ddof 0, of the per-kit means), its
+range, and the tracker's rank on each kit; then which tracker was first on every kit, if one was.
+The last line printed is the JSON summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from trackers.compare import SEES_TRUTH
+
+POOLED = ("angle_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
+# What must agree between the reports for them to be the same episodes and kits but for the seed.
+SAME_EPISODES = ("train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "corruption", "particles")
+
+
+def read_report(folder) -> dict:
+    """A ``trackers.compare`` report's ``results.json``, given its folder (or the file itself)."""
+    path = Path(folder)
+    if path.is_dir():
+        path = path / "results.json"
+    try:
+        report = json.loads(path.read_text())
+    except OSError as error:
+        raise ValueError(f"cannot read the report {path}: {error.strerror or error}") from error
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not a report's JSON ({error})") from error
+    if not isinstance(report, dict) or not {"meta", "rows"} <= set(report):
+        raise ValueError(f"{path} is not a trackers.compare results.json (expected its 'meta' and 'rows')")
+    return report
+
+
+def pool(reports: list[dict]) -> dict:
+    """Per (tracker, clip), the ``POOLED`` figures over the reports' kits, and the winners.
+
+    Raises:
+        ValueError: fewer than two reports, reports of other episodes or kit settings, two of one
+            kit seed, or different trackers.
+    """
+    if len(reports) < 2:
+        raise ValueError(f"expected at least two reports to pool, got {len(reports)}")
+    first = reports[0]["meta"]
+    for report in reports[1:]:
+        meta = report["meta"]
+        for key in SAME_EPISODES:
+            if meta.get(key) != first.get(key):
+                raise ValueError(f"the reports differ in {key!r}: {first.get(key)!r} against {meta.get(key)!r}")
+        other = {k: v for k, v in meta["settings"].items() if k != "seed"}
+        if other != {k: v for k, v in first["settings"].items() if k != "seed"}:
+            raise ValueError(f"the reports' kits differ in more than the seed: {first['settings']} against {other}")
+        if meta["trackers"] != first["trackers"]:
+            raise ValueError(f"the reports ran other trackers: {first['trackers']} against {meta['trackers']}")
+    seeds = [report["meta"]["settings"]["seed"] for report in reports]
+    if len(set(seeds)) < len(seeds):
+        raise ValueError(f"kit seeds {seeds} repeat: a kit counted twice would understate the spread")
+    trackers, clips = first["trackers"], sorted({row["clip"] for row in reports[0]["rows"]})
+    table = {(r["tracker"], r["clip"]): [] for r in reports[0]["rows"]}
+    for report in reports:
+        by_key = {(r["tracker"], r["clip"]): r for r in report["rows"]}
+        if set(by_key) != set(table):
+            raise ValueError("the reports hold different (tracker, clip) rows")
+        for key in table:
+            table[key].append(by_key[key])
+    rows, winners = [], {}
+    for clip in clips:
+        contestants = [name for name in trackers if name not in SEES_TRUTH]
+        ranks = {name: [] for name in trackers}
+        firsts = []
+        for k in range(len(reports)):
+            order = sorted(contestants, key=lambda name: table[name, clip][k]["angle_error_deg"])
+            firsts.append(order[0])
+            for name in trackers:
+                ranks[name].append(order.index(name) + 1 if name in order else None)
+        for name in trackers:
+            row = {"tracker": name, "clip": clip}
+            for metric in POOLED:
+                values = np.array([r[metric] for r in table[name, clip]])
+                row[metric] = float(values.mean())
+                row[f"{metric}_std_over_kits"] = float(values.std())
+                if metric == "angle_error_deg":
+                    row["angle_error_deg_min"], row["angle_error_deg_max"] = float(values.min()), float(values.max())
+            row["ranks"] = ranks[name]
+            row["firsts"] = firsts.count(name)
+            rows.append(row)
+        mine = [r for r in rows if r["clip"] == clip and r["tracker"] in contestants]
+        best_mean = min(mine, key=lambda r: r["angle_error_deg"])["tracker"]
+        always = firsts[0] if len(set(firsts)) == 1 else None
+        winners[clip] = {"best_mean": best_mean, "first_on_every_kit": always, "first_per_kit": firsts}
+    return {"kit_seeds": seeds, "rows": rows, "winners": winners}
+
+
+def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> None:
+    seeds = pooled["kit_seeds"]
+    lines = ["# Tracker comparison across kits", ""]
+    lines += [
+        f"- reports: {', '.join(sources)}; kit seeds {', '.join(map(str, seeds))}",
+        f"- test clips: {', '.join(meta['clips'])}; {meta['views']} viewpoints x {meta['seeds']} seeds per kit; "
+        f"corruption: {meta['corruption'] or 'none'}",
+        "- each figure: the mean over kits of each kit's mean; ± is the standard deviation over kits (ddof 0); "
+        "ranks: the tracker's place by angle error on each kit, in the order of the seeds",
+        "",
+    ]
+    for clip, won in pooled["winners"].items():
+        mine = sorted((r for r in pooled["rows"] if r["clip"] == clip), key=lambda r: r["angle_error_deg"])
+        lines += [
+            f"## {clip}",
+            "",
+            "| tracker | angle (deg) | range over kits | MPJPE (mm) | up to the mirror (mm) | lost (%) | ranks "
+            "| first |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in mine:
+            marked = f"`{r['tracker']}`" + (" (sees the truth)" if r["tracker"] in SEES_TRUTH else "")
+            ranks = ", ".join("-" if rank is None else str(rank) for rank in r["ranks"])
+            lines.append(
+                f"| {marked} | {r['angle_error_deg']:.2f} ± {r['angle_error_deg_std_over_kits']:.2f} | "
+                f"{r['angle_error_deg_min']:.2f} - {r['angle_error_deg_max']:.2f} | "
+                f"{r['mpjpe_mm']:.0f} ± {r['mpjpe_mm_std_over_kits']:.0f} | "
+                f"{r['mpjpe_mirror_mm']:.0f} ± {r['mpjpe_mirror_mm_std_over_kits']:.0f} | "
+                f"{r['lost_pct']:.1f} ± {r['lost_pct_std_over_kits']:.1f} | {ranks} | {r['firsts']} of {len(seeds)} |"
+            )
+        lines += ["", verdict(clip, won, len(seeds)), ""]
+    path.write_text("\n".join(lines))
+
+
+def verdict(clip: str, won: dict, n_kits: int) -> str:
+    if won["first_on_every_kit"]:
+        return f"**{clip}**: `{won['first_on_every_kit']}` is first on every one of the {n_kits} kits."
+    counts = {name: won["first_per_kit"].count(name) for name in dict.fromkeys(won["first_per_kit"])}
+    firsts = ", ".join(f"`{name}` on {count}" for name, count in counts.items())
+    return (
+        f"**{clip}**: no tracker is first on every kit ({firsts} of {n_kits}); "
+        f"`{won['best_mean']}` has the lowest mean over kits."
+    )
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m trackers.across_kits", description=__doc__.split("\n\n")[0])
+    parser.add_argument("reports", nargs="+", help="report folders (or their results.json), one per kit seed")
+    parser.add_argument("--out", default=None, help="write the table to this .md file as well")
+    args = parser.parse_args(argv)
+    if args.out and Path(args.out).suffix != ".md":
+        parser.error(f"expected --out to name a .md file, got {args.out!r}")
+    try:
+        reports = [read_report(folder) for folder in args.reports]
+        pooled = pool(reports)
+    except ValueError as error:
+        parser.error(str(error))
+    meta = reports[0]["meta"]
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_markdown(out, pooled, meta, args.reports)
+    for clip, won in pooled["winners"].items():
+        print(verdict(clip, won, len(reports)))
+        for r in sorted((r for r in pooled["rows"] if r["clip"] == clip), key=lambda r: r["angle_error_deg"]):
+            print(
+                f"  {r['tracker']:<30} {r['angle_error_deg']:6.2f} ± {r['angle_error_deg_std_over_kits']:.2f} deg  "
+                f"{r['mpjpe_mm']:4.0f} mm  ranks {r['ranks']}"
+            )
+    print(json.dumps(pooled))
+    return pooled
+
+
+if __name__ == "__main__":
+    main()
