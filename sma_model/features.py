@@ -47,8 +47,12 @@ class UndescribableSilhouette(ValueError):
 # -- validation -------------------------------------------------------------------------------------
 
 
-def _as_silhouette_batch(silhouettes: Any) -> np.ndarray:
-    """Validate silhouettes and return them as a C-contiguous (N, H, W) uint8 batch."""
+def as_silhouette_batch(silhouettes: Any) -> np.ndarray:
+    """Validate silhouettes and return them as a C-contiguous (N, H, W) uint8 batch.
+
+    Raises:
+        ValueError: not uint8, not (H, W) or (N, H, W), empty, or a pixel other than 0 or 255.
+    """
     array = np.asarray(silhouettes)
     if array.dtype != np.uint8:
         raise ValueError(
@@ -133,7 +137,7 @@ def hu_moments(silhouettes: np.ndarray) -> np.ndarray:
         >>> bool(np.isfinite(features).all())
         True
     """
-    batch = _as_silhouette_batch(silhouettes)
+    batch = as_silhouette_batch(silhouettes)
     _check_foreground(batch)
     hu = np.array([cv2.HuMoments(cv2.moments(s, binaryImage=True)).ravel() for s in batch], dtype=np.float64)
     sign = np.where(hu < 0, -1.0, 1.0)
@@ -166,7 +170,7 @@ def alt_moments(silhouettes: np.ndarray) -> np.ndarray:
         >>> np.round(alt_moments(silhouette)[0, [0, 5]], 2)  # mu11 = 0; mu04 of a uniform bar is 1.8
         array([0. , 1.8])
     """
-    batch = _as_silhouette_batch(silhouettes)
+    batch = as_silhouette_batch(silhouettes)
     _check_foreground(batch)
     features = np.empty((len(batch), len(ALT_MOMENT_ORDERS)), dtype=np.float64)
     for index, silhouette in enumerate(batch):
@@ -213,7 +217,7 @@ def sample_edge_points(silhouette: np.ndarray, n_points: int = 400) -> np.ndarra
             contour points.
     """
     n_points = _check_int("n_points", n_points, 2)
-    batch = _as_silhouette_batch(silhouette)
+    batch = as_silhouette_batch(silhouette)
     if len(batch) != 1:
         raise ValueError(f"expected one silhouette (H, W), got a batch of shape {np.shape(silhouette)}")
     _check_foreground(batch)
@@ -316,7 +320,7 @@ def shape_contexts(
     n_angular = _check_int("n_angular", n_angular, 1)
     n_radial = _check_int("n_radial", n_radial, 1)
     r_inner, r_outer = _check_radii(r_inner, r_outer)
-    batch = _as_silhouette_batch(silhouettes)
+    batch = as_silhouette_batch(silhouettes)
     _check_foreground(batch)
     contexts = np.empty((len(batch), n_points, n_radial * n_angular), dtype=np.float32)
     for index, silhouette in enumerate(batch):

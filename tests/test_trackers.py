@@ -80,6 +80,12 @@ def test_bad_observation_raises(kit, env):
     renderer = _tracker("sma_condensation_silhouette", kit, env)
     with pytest.raises(ValueError, match="the observed silhouette is 100 x 64 pixels and the renderer draws 128 x 64"):
         renderer.reset(np.full((100, 64), 255, np.uint8))
+    ones = np.zeros((128, 64), np.uint8)
+    for count in (3, 3000):  # a uint8 0/1 mask is refused, not taken for a dropped frame when it is small
+        ones.flat[:count] = 1
+        for name in ("sma_mo", "kalman_ar2", "sma_condensation"):
+            with pytest.raises(ValueError, match=r"expected pixel values 0 \(background\) or 255"):
+                _tracker(name, kit, env).reset(ones)
 
 
 def test_speckle_and_a_0_1_mask_are_frames_like_any_other(kit, env):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sma_model.features import UndescribableSilhouette
+from sma_model.features import UndescribableSilhouette, as_silhouette_batch
 from sma_model.feedback import feedback_costs, noise_whitener
 from trackers.states import pose_to_state, wrap_angle
 
@@ -101,10 +101,15 @@ class SMAFrontEnd:
 
     def features(self, observation: np.ndarray) -> np.ndarray | None:
         """(F,) features of a (H, W) 0/255 silhouette, or None when it is too small to describe
-        (fewer than ``MIN_FOREGROUND_PIXELS``, or no edge to sample: isolated pixels only)."""
+        (fewer than ``MIN_FOREGROUND_PIXELS``, or no edge to sample: isolated pixels only).
+
+        Raises:
+            ValueError: a pixel other than 0 or 255 (a uint8 0/1 mask, say), however few there are.
+        """
         key = observation.tobytes() + bytes(str(observation.shape), "ascii")
         if self._last is not None and self._last[0] == key:
             return self._last[1]
+        as_silhouette_batch(observation)  # before the count: a small frame of 1s is not a dropped one
         features = None
         if np.count_nonzero(observation) >= MIN_FOREGROUND_PIXELS:
             try:
