@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trackers.compare import SEES_TRUTH
+from trackers.compare import SEES_TRUTH, tracker_label
 
 POOLED = ("angle_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
 # What must agree between the reports for them to be the same episodes and kits but for the seed.
@@ -77,8 +77,8 @@ def pool(reports: list[dict]) -> dict:
         for key in table:
             table[key].append(by_key[key])
     rows, winners = [], {}
+    contestants = [name for name in trackers if name not in SEES_TRUTH]
     for clip in clips:
-        contestants = [name for name in trackers if name not in SEES_TRUTH]
         ranks = {name: [] for name in trackers}
         firsts = []
         for k in range(len(reports)):
@@ -125,10 +125,10 @@ def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> 
             "|---|---|---|---|---|---|---|---|",
         ]
         for r in mine:
-            marked = f"`{r['tracker']}`" + (" (sees the truth)" if r["tracker"] in SEES_TRUTH else "")
             ranks = ", ".join("-" if rank is None else str(rank) for rank in r["ranks"])
             lines.append(
-                f"| {marked} | {r['angle_error_deg']:.2f} ± {r['angle_error_deg_std_over_kits']:.2f} | "
+                f"| {tracker_label(r['tracker'])} | "
+                f"{r['angle_error_deg']:.2f} ± {r['angle_error_deg_std_over_kits']:.2f} | "
                 f"{r['angle_error_deg_min']:.2f} - {r['angle_error_deg_max']:.2f} | "
                 f"{r['mpjpe_mm']:.0f} ± {r['mpjpe_mm_std_over_kits']:.0f} | "
                 f"{r['mpjpe_mirror_mm']:.0f} ± {r['mpjpe_mirror_mm_std_over_kits']:.0f} | "

@@ -184,6 +184,11 @@ def _clip_label(spec) -> str:
     return spec.name if isinstance(spec, Clip) else str(spec)
 
 
+def tracker_label(name: str) -> str:
+    """A tracker's name as the report tables write it, marked when it does not compete."""
+    return f"`{name}`" + (" (sees the truth)" if name in SEES_TRUTH else "")
+
+
 def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
     lines = ["# Tracker comparison", ""]
     lines += [
@@ -221,9 +226,9 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         ]
         for r in mine:
             recover = "-" if r["frames_to_recover"] is None else f"{r['frames_to_recover']:.1f}"
-            marked = f"`{r['tracker']}`" + (" (sees the truth)" if r["tracker"] in SEES_TRUTH else "")
             lines.append(
-                f"| {marked} | {_cell(r, 'angle_error_deg', 2)} | {_cell(r, 'angle_rms_deg', 2)} | "
+                f"| {tracker_label(r['tracker'])} | {_cell(r, 'angle_error_deg', 2)} | "
+                f"{_cell(r, 'angle_rms_deg', 2)} | "
                 f"{_cell(r, 'mpjpe_mm', 0)} | {_cell(r, 'mpjpe_mirror_mm', 0)} | "
                 f"{_cell(r, 'marker_error_pct_height', 2)} | {r['lost_pct']:.1f} | "
                 f"{recover} | {r['episodes_ending_lost']} / {r['episodes']} | {r['ms_per_frame']:.1f} | "
@@ -373,8 +378,9 @@ def main(argv: list[str] | None = None) -> dict:
     unknown = sorted(set(args.trackers) - set(known))
     if unknown:
         parser.error(f"unknown trackers {unknown}; expected names among {list(known)}")
-    if _repeated(args.trackers):
-        parser.error(f"--trackers names {_repeated(args.trackers)} more than once")
+    twice = _repeated(args.trackers)
+    if twice:
+        parser.error(f"--trackers names {twice} more than once")
     if args.particles < 2:
         parser.error(f"expected --particles of at least 2, got {args.particles}")
     if args.max_frames is not None and args.max_frames < 2:

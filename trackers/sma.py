@@ -109,11 +109,11 @@ class SMAFrontEnd:
         key = observation.tobytes() + bytes(str(observation.shape), "ascii")
         if self._last is not None and self._last[0] == key:
             return self._last[1]
-        as_silhouette_batch(observation)  # before the count: a small frame of 1s is not a dropped one
+        batch = as_silhouette_batch(observation)  # before the count: a small frame of 1s is not a dropped one
         features = None
-        if np.count_nonzero(observation) >= MIN_FOREGROUND_PIXELS:
+        if np.count_nonzero(batch) >= MIN_FOREGROUND_PIXELS:
             try:
-                features = np.asarray(self.extract(observation[None]), dtype=np.float64)[0]
+                features = np.asarray(self.extract(batch), dtype=np.float64)[0]
             except UndescribableSilhouette:  # speckle: a frame with nothing to measure, as a dropped one
                 features = None
         self._last = (key, features)
