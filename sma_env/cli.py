@@ -35,6 +35,17 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def at_least_one(text: str) -> float:
+    """A finite number of at least 1 (an annealing temperature)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(value) and value >= 1):
+        raise argparse.ArgumentTypeError(f"expected a number of at least 1, got {text}")
+    return value
+
+
 def corruption_spec(text: str) -> str | float:
     """A corruption preset name, or a level in [0, 1] given as a number (checked by the env)."""
     try:

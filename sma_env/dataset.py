@@ -12,7 +12,7 @@ import hashlib
 import importlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +72,16 @@ class PoseDataset:
 
     def __len__(self) -> int:
         return len(self.poses)
+
+    def subset(self, rows: np.ndarray) -> PoseDataset:
+        """The pairs at ``rows`` (indices or a boolean mask), with the same viewpoints and names."""
+        rows = np.asarray(rows)
+        if rows.dtype == bool and rows.shape != (len(self),):
+            raise ValueError(f"expected a boolean mask of {len(self)} entries, got shape {rows.shape}")
+        if rows.dtype != bool and not np.issubdtype(rows.dtype, np.integer):
+            raise ValueError(f"expected row indices (whole numbers) or a boolean mask, got dtype {rows.dtype}")
+        per_pair = {name: getattr(self, name)[rows] for name in _ARRAYS if name != "viewpoints"}
+        return replace(self, **per_pair)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write a ``.npz``; silhouettes are stored as packed bits (one eighth of the bytes)."""

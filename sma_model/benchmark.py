@@ -13,13 +13,19 @@ first system, a single MLP (M = 1), nearest neighbour and ridge regression, and 
 error (eq. 6, degrees), MPJPE (mm), MPJPE up to the depth mirror (against the nearer of the truth
 and its front-for-back mirror, see ``sma_env.ambiguity``) and the 2D marker error (% of body
 height) of each, with training times. The MLPs (SMA, first system, single MLP) share one weight
-decay. Last comes a diagnosis, not a method: "SMA best of M (oracle)", the map output nearest the
-truth at each input, what a perfect choice among the hypotheses would score; and, once per
+decay. Last come diagnoses, not methods: "SMA best of M (oracle)", the map output nearest the
+truth at each input, what a perfect choice among the hypotheses would score; "truth through the
+output components", the true pose projected onto the pose components the maps learn (20 by
+default, plus the heading pair) and back, what a perfect map would score; and, once per
 protocol, what training poses can score at best with no features at all (each test pose's
 nearest training pose in joint angles, and the training mean pose, both given the true heading).
 ``--seen-fraction F`` moves the first F of each test clip into the training set and tests on the
 rest, so that training has seen other cycles of the test motions, as in the papers, whose
 training motions resemble their test ones.
+The last column scores the same estimators on 2,000 training pairs (nearest neighbour leaving
+each pair out of its own search): a method as far off there as on the test clips underfits, one
+much better there does not generalise to the test motions. ``--em-max-iter``, ``--em-tol`` and
+``--temperature`` set the EM of the SMA and the single MLP.
 ``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them (the
 population std, ddof 0).
 The last line is a JSON object with every figure.
@@ -39,7 +45,7 @@ from scipy.spatial import cKDTree
 from sma_env import SilhouettePoseEnv, metrics
 from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
-from sma_env.cli import non_negative_float, non_negative_int, positive_int
+from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.env import split_clips
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
@@ -49,6 +55,13 @@ from sma_model.train import FEATURE_KINDS, fit_features
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 CMU_TEST = ("cmu_07_01_walk.bvh", "cmu_16_36_run_jog.bvh")
+
+
+def _with_spread(figures: dict, table: str, method: str) -> str:
+    """A method's mean angle error from ``table``, with its std over seeds when there is one."""
+    text = f"{figures[table][method]['angle_error_deg']:.2f}"
+    spread = figures.get(table + "_std")
+    return text if spread is None else text + f" ± {spread[method]['angle_error_deg']:.2f}"
 
 
 def protocol_clips(protocol: str, mocap: Path = MOCAP) -> tuple[list, list]:
@@ -104,6 +117,9 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
     }
 
 
+TRAINING_CHECK = 2000  # training pairs each method is also scored on, to tell underfitting from not generalising
+
+
 def run_features(
     kind: str, train: PoseDataset, test: PoseDataset, env: SilhouettePoseEnv, rng, args, test_env=None
 ) -> dict:
@@ -127,10 +143,10 @@ def run_features(
     reduced = dict(  # the heading pair is kept whole beside the pose components
         output_components=components, keep_outputs=(0, 1), weight_decay=args.weight_decay, rng=rng
     )
-    sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced).fit(x_train, y))
+    em = {name: value for name, value in _em_settings(args).items() if value is not None}
+    sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced, **em).fit(x_train, y))
     rows["SMA-MO"] = sma.predict(x_test, feedback, method="mo")
     rows["SMA weighted"] = sma.predict(x_test, feedback, method="weighted")
-    hypotheses = sma.hypotheses(x_test)  # (n, M, d)
     if args.rendered_feedback:
         renderer = test_env() if test_env is not None else env
         rendered = timed("rendered feedback", lambda: _rendered_feedback(renderer, extract, y, x_train, rng))
@@ -143,7 +159,7 @@ def run_features(
     rows["SMA-MS top-10"] = np.einsum("ns,nsd->nd", top_weights / top_weights.sum(1, keepdims=True), top)
     first = timed("first system", lambda: FirstSystem(args.maps, args.hidden, **reduced).fit(x_train, y))
     rows["first system"] = first.predict(x_test, feedback, method="mo")
-    single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, **reduced).fit(x_train, y))
+    single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, **reduced, **em).fit(x_train, y))
     rows["single MLP (M=1)"] = single.hypotheses(x_test)[:, 0]
     tree = timed("nearest neighbour", lambda: cKDTree(x_train))
     rows["nearest neighbour"] = y[tree.query(x_test)[1]]
@@ -152,31 +168,71 @@ def run_features(
                                                    design.T @ y))  # fmt: skip
     rows["ridge"] = np.hstack([x_test, np.ones((len(x_test), 1))]) @ ridge
     results = {name: evaluate(env, estimate, test) for name, estimate in rows.items()}
-    # Diagnosis, not a method: the hypothesis nearest the truth in angle error at each input, i.e.
-    # what a perfect choice among the M maps would score (the feedback's choice is "SMA-MO").
+    # Diagnoses, not methods: the hypothesis nearest the truth at each input, i.e. what a perfect
+    # choice among the M maps would score (the feedback's choice is "SMA-MO"); and the truth
+    # itself through the maps' output components, what a perfect map would score.
+    results[ORACLE] = evaluate(env, nearest_hypotheses(env, sma.hypotheses(x_test), test.poses), test)
+    results[THROUGH_COMPONENTS] = evaluate(env, sma.reconstruct(test.poses), test)
+
+    # The same estimators on training pairs: a method as far off here as on the test clips
+    # underfits; one far better here does not generalise to the test motions.
+    chosen = np.sort(rng.choice(len(train), size=min(TRAINING_CHECK, len(train)), replace=False))
+    seen, x_seen = train.subset(chosen), x_train[chosen]
+    neighbours = tree.query(x_seen, k=2)[1]
+    itself = neighbours[:, 0] == chosen  # leave each pair out of its own search
+    seen_rows = {
+        "SMA-MO": sma.predict(x_seen, feedback, method="mo"),
+        "SMA weighted": sma.predict(x_seen, feedback, method="weighted"),
+        "first system": first.predict(x_seen, feedback, method="mo"),
+        "single MLP (M=1)": single.hypotheses(x_seen)[:, 0],
+        "nearest neighbour": y[np.where(itself, neighbours[:, 1], neighbours[:, 0])],
+        "ridge": np.hstack([x_seen, np.ones((len(x_seen), 1))]) @ ridge,
+        ORACLE: nearest_hypotheses(env, sma.hypotheses(x_seen), seen.poses),
+        THROUGH_COMPONENTS: sma.reconstruct(seen.poses),
+    }
+    training = {name: evaluate(env, estimate, seen) for name, estimate in seen_rows.items()}
+    seconds_total = round(feature_seconds, 1)
+    return {"results": results, "training": training, "fit_seconds": seconds, "feature_seconds": seconds_total}
+
+
+ORACLE = "SMA best of M (oracle)"
+THROUGH_COMPONENTS = "truth through the output components"
+
+
+def nearest_hypotheses(env: SilhouettePoseEnv, hypotheses: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(n, d) the hypothesis of (n, M, d) nearest the (n, d) truth in mean angle error, per input."""
     mask = env.codec.scored_angles
-    per_map = np.stack(
-        [
-            metrics.angle_error_deg(env.codec.angles(h), env.codec.angles(test.poses), mask)
-            for h in hypotheses.swapaxes(0, 1)
-        ],
-        axis=1,
+    true_angles = env.codec.angles(truth)
+    errors = np.stack(
+        [metrics.angle_error_deg(env.codec.angles(h), true_angles, mask) for h in hypotheses.swapaxes(0, 1)], axis=1
     )  # (n, M)
-    results["SMA best of M (oracle)"] = evaluate(env, hypotheses[np.arange(len(x_test)), per_map.argmin(axis=1)], test)
-    return {"results": results, "fit_seconds": seconds, "feature_seconds": round(feature_seconds, 1)}
+    return hypotheses[np.arange(len(hypotheses)), errors.argmin(axis=1)]
+
+
+def _em_settings(args) -> dict:
+    """The EM settings given on the command line (None: SpecializedMappings' default)."""
+    return {"max_iter": args.em_max_iter, "tol": args.em_tol, "temperature": args.temperature}
 
 
 def over_seeds(runs: list[dict]) -> dict:
     """One feature type's figures over seeds: the run itself for one seed; for several, the mean
-    of every figure (``results``), its standard deviation (``results_std``), the mean fit times
-    and every seed's results (``per_seed``)."""
+    of every figure (``results``, and ``training`` on training pairs), its standard deviation
+    (``results_std``, ``training_std``), the mean fit times and every seed's results (``per_seed``)."""
     if len(runs) == 1:
         return runs[0]
-    methods, metric_names = runs[0]["results"], next(iter(runs[0]["results"].values()))
-    values = {m: {k: [run["results"][m][k] for run in runs] for k in metric_names} for m in methods}
+
+    def pooled(table: str, statistic) -> dict:
+        methods, metric_names = runs[0][table], next(iter(runs[0][table].values()))
+        return {
+            m: {k: round(float(statistic([run[table][m][k] for run in runs])), 3) for k in metric_names}
+            for m in methods
+        }
+
     return {
-        "results": {m: {k: round(float(np.mean(v)), 3) for k, v in values[m].items()} for m in methods},
-        "results_std": {m: {k: round(float(np.std(v)), 3) for k, v in values[m].items()} for m in methods},
+        "results": pooled("results", np.mean),
+        "results_std": pooled("results", np.std),
+        "training": pooled("training", np.mean),
+        "training_std": pooled("training", np.std),
         "fit_seconds": {
             k: round(float(np.mean([run["fit_seconds"][k] for run in runs])), 1) for k in runs[0]["fit_seconds"]
         },
@@ -232,6 +288,12 @@ def main(argv: list[str] | None = None) -> dict:
         default=3e-3,
         help="L2 penalty on the weights of every MLP fit: the SMA's, the first system's, the single MLP's",
     )
+    em = parser.add_argument_group("EM (the SMA and the single MLP; unset: SpecializedMappings' defaults)")
+    em.add_argument("--em-max-iter", type=positive_int, default=None, help="at most this many EM iterations (200)")
+    em.add_argument(
+        "--em-tol", type=non_negative_float, default=None, help="relative likelihood change that stops EM (0.005)"
+    )
+    em.add_argument("--temperature", type=at_least_one, default=None, help="initial annealing temperature (10)")
     parser.add_argument(
         "--rendered-feedback",
         action=argparse.BooleanOptionalAction,
@@ -285,14 +347,14 @@ def main(argv: list[str] | None = None) -> dict:
         report["features"][kind] = over_seeds([run[kind] for run in runs])
         seeds = f", {args.seeds} seeds: mean ± std" if args.seeds > 1 else ""
         print(f"\n{label}, {kind} features ({len(train)} training pairs, {len(test)} test pairs{seeds}):")
-        print(f"{'method':<26}{'angle (deg)':>14}{'MPJPE (mm)':>12}{'up to mirror':>14}{'marker (%)':>12}")
-        spread = report["features"][kind].get("results_std")
-        for name, figures in report["features"][kind]["results"].items():
-            angle = f"{figures['angle_error_deg']:.2f}"
-            if spread is not None:
-                angle += f" ± {spread[name]['angle_error_deg']:.2f}"
-            print(f"{name:<26}{angle:>14}{figures['mpjpe_mm']:>12.0f}"
-                  f"{figures['mpjpe_mirror_mm']:>14.0f}{figures['marker_error_pct_height']:>12.2f}")  # fmt: skip
+        print(f"{'method':<37}{'angle (deg)':>14}{'MPJPE (mm)':>12}{'up to mirror':>14}{'marker (%)':>12}"
+              f"{'on training pairs (deg)':>26}")  # fmt: skip
+        figures_of = report["features"][kind]
+        for name, figures in figures_of["results"].items():
+            angle = _with_spread(figures_of, "results", name)
+            trained = _with_spread(figures_of, "training", name) if name in figures_of["training"] else "-"
+            print(f"{name:<37}{angle:>14}{figures['mpjpe_mm']:>12.0f}{figures['mpjpe_mirror_mm']:>14.0f}"
+                  f"{figures['marker_error_pct_height']:>12.2f}{trained:>26}")  # fmt: skip
         print("fit seconds:", report["features"][kind]["fit_seconds"])
     report["floors"] = pose_space_floors(env, train, test)
     print(f"\n{label}, what training poses can score at best (no features):")

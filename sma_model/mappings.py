@@ -457,6 +457,16 @@ class SpecializedMappings:
             raise ValueError(f"expected inputs with {self.n_inputs_} features, got {inputs.shape[1]}")
         return self._from_model(self._model_predictions(inputs))
 
+    def reconstruct(self, outputs: np.ndarray) -> np.ndarray:
+        """(n, d_out) outputs as the maps can represent them: through the kept output components
+        (``output_components`` plus ``keep_outputs``) and back: the nearest point to them, in
+        standardised units, that a map can give. With every component kept, the outputs themselves."""
+        self._check_fitted()
+        outputs = as_2d("outputs", outputs)
+        if outputs.shape[1] != self.n_outputs_:
+            raise ValueError(f"expected outputs with {self.n_outputs_} entries, got {outputs.shape[1]}")
+        return self._from_model(self._to_model(outputs))
+
     def _model_predictions(self, inputs: np.ndarray) -> np.ndarray:
         """(n, M, k) map outputs in the space the maps learn (standardised, maybe PCA-reduced)."""
         with torch.no_grad():

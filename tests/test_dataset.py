@@ -21,6 +21,24 @@ def test_builds_frames_times_views(tmp_path):
     assert np.degrees(np.mod(heading[0] - heading[1], 2 * np.pi)) == pytest.approx(90.0)
 
 
+def test_a_subset_keeps_each_chosen_pair_whole(tmp_path):
+    data = build_dataset(["walk", "squat"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    rows = np.array([5, 0, 9])
+    part = data.subset(rows)
+    assert len(part) == 3 and part.clip_names == data.clip_names and part.pose_layout == data.pose_layout
+    np.testing.assert_array_equal(part.viewpoints, data.viewpoints)
+    for i, row in enumerate(rows):
+        np.testing.assert_array_equal(part.silhouettes[i], data.silhouettes[row])
+        np.testing.assert_array_equal(part.joints_2d[i], data.joints_2d[row])
+        assert (part.views[i], part.clips[i], part.frames[i]) == (data.views[row], data.clips[row], data.frames[row])
+        assert part.body_height_px[i] == data.body_height_px[row]
+    assert len(data.subset(data.clips == 1)) == 6
+    with pytest.raises(ValueError, match="boolean mask of 12 entries"):
+        data.subset(np.ones(5, dtype=bool))
+    with pytest.raises(ValueError, match="row indices"):
+        data.subset(np.array([0.5]))
+
+
 def test_cache_is_keyed_by_inputs(tmp_path):
     first = build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
     files = list(tmp_path.glob("dataset-*.npz"))

@@ -182,6 +182,9 @@ def test_the_commands_numbers_are_usage_errors(capsys):
         (benchmark.main, ["--maps", "0"], "argument --maps: expected a whole number of at least 1"),
         (benchmark.main, ["--seed", "-1"], "argument --seed: expected a whole number of at least 0"),
         (benchmark.main, ["--weight-decay", "inf"], "argument --weight-decay: expected a finite number"),
+        (benchmark.main, ["--em-tol", "-0.1"], "argument --em-tol: expected a finite number of at least 0"),
+        (benchmark.main, ["--em-max-iter", "0"], "argument --em-max-iter: expected a whole number of at least 1"),
+        (benchmark.main, ["--temperature", "0.5"], "argument --temperature: expected a number of at least 1"),
         (bench.main, ["--steps", "0"], "argument --steps: expected a whole number of at least 1"),
         (bench.main, ["--renderers", "--batch-sizes", "0"], "argument --batch-sizes: expected a whole number"),
         (compare.main, ["--views", "0"], "argument --views: expected a whole number of at least 1"),
@@ -337,6 +340,7 @@ def test_benchmark_figures_over_seeds():
     def run(angle, seconds):
         return {
             "results": {"SMA-MO": {"angle_error_deg": angle, "mpjpe_mm": 10 * angle}},
+            "training": {"SMA-MO": {"angle_error_deg": angle - 2}},
             "fit_seconds": {"sma": seconds},
             "feature_seconds": 1.0,
         }
@@ -345,6 +349,8 @@ def test_benchmark_figures_over_seeds():
     summary = over_seeds([run(9.0, 3.0), run(10.0, 5.0)])
     assert summary["results"]["SMA-MO"] == {"angle_error_deg": 9.5, "mpjpe_mm": 95.0}
     assert summary["results_std"]["SMA-MO"]["angle_error_deg"] == 0.5
+    assert summary["training"]["SMA-MO"] == {"angle_error_deg": 7.5}
+    assert summary["training_std"]["SMA-MO"] == {"angle_error_deg": 0.5}
     assert summary["fit_seconds"] == {"sma": 4.0} and len(summary["per_seed"]) == 2
 
 
@@ -378,3 +384,27 @@ def test_annealing_raises_the_posterior_to_one_over_the_decaying_temperature():
         responsibilities, used = model._anneal(log_joint, iteration)
         assert used == temperature
         np.testing.assert_allclose(responsibilities, annealed / annealed.sum(axis=1, keepdims=True), rtol=1e-12)
+
+
+def test_reconstruct_is_the_projection_onto_the_kept_components():
+    """Outputs through the maps' output space and back: the standardised outputs' orthogonal
+    projection onto their leading principal directions (computed here by SVD), and the outputs
+    themselves when every component is kept."""
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(200, 2))
+    outputs = rng.normal(size=(200, 4)) @ np.diag([3.0, 2.0, 0.5, 0.1]) + [1.0, -2.0, 0.0, 5.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # two iterations: the maps do not matter here
+        full = SpecializedMappings(1, 2, max_iter=2, rng=0).fit(x, outputs)
+        reduced = SpecializedMappings(1, 2, max_iter=2, output_components=2, rng=0).fit(x, outputs)
+    np.testing.assert_allclose(full.reconstruct(outputs), outputs, atol=1e-12)
+    mean, std = outputs.mean(0), outputs.std(0)
+    scaled = (outputs - mean) / std
+    directions = np.linalg.svd(scaled - scaled.mean(0), full_matrices=False)[2][:2]
+    expected = (scaled @ directions.T @ directions) * std + mean
+    np.testing.assert_allclose(reduced.reconstruct(outputs), expected, atol=1e-9)
+    assert np.abs(reduced.reconstruct(outputs) - outputs).max() > 0.1  # two components drop something
+    with pytest.raises(ValueError, match="expected outputs with 4 entries, got 3"):
+        reduced.reconstruct(outputs[:, :3])
+    with pytest.raises(RuntimeError, match="not fitted"):
+        SpecializedMappings(1, 2).reconstruct(outputs)
