@@ -118,6 +118,8 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
 
 
 TRAINING_CHECK = 2000  # training pairs each method is also scored on, to tell underfitting from not generalising
+ORACLE = "SMA best of M (oracle)"
+THROUGH_COMPONENTS = "truth through the output components"
 
 
 def run_features(
@@ -191,12 +193,8 @@ def run_features(
         THROUGH_COMPONENTS: sma.reconstruct(seen.poses),
     }
     training = {name: evaluate(env, estimate, seen) for name, estimate in seen_rows.items()}
-    seconds_total = round(feature_seconds, 1)
-    return {"results": results, "training": training, "fit_seconds": seconds, "feature_seconds": seconds_total}
-
-
-ORACLE = "SMA best of M (oracle)"
-THROUGH_COMPONENTS = "truth through the output components"
+    feature_time = round(feature_seconds, 1)
+    return {"results": results, "training": training, "fit_seconds": seconds, "feature_seconds": feature_time}
 
 
 def nearest_hypotheses(env: SilhouettePoseEnv, hypotheses: np.ndarray, truth: np.ndarray) -> np.ndarray:

@@ -334,6 +334,19 @@ def test_pose_space_floors_are_zero_when_the_test_poses_were_trained_on(tmp_path
     assert floors["training mean pose, true heading"]["angle_error_deg"] > 1.0
 
 
+def test_the_oracle_picks_the_hypothesis_nearest_the_truth():
+    from sma_env import SilhouettePoseEnv
+    from sma_model.benchmark import nearest_hypotheses
+
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=1)
+    truth = env.codec.encode(np.zeros((3, env.codec.skeleton.n_joints, 3)), np.zeros(3))
+    hypotheses = np.repeat(truth[:, None], 3, axis=1)
+    hypotheses[:, :, 2:] += np.array([0.3, 0.05, 0.2])[None, :, None]  # map 1 is nearest everywhere
+    hypotheses[2, 0, 2:] = truth[2, 2:]  # but on the third input map 0 is the truth itself
+    chosen = nearest_hypotheses(env, hypotheses, truth)
+    np.testing.assert_array_equal(chosen, hypotheses[[0, 1, 2], [1, 1, 0]])
+
+
 def test_benchmark_figures_over_seeds():
     from sma_model.benchmark import over_seeds
 
