@@ -194,7 +194,14 @@ def run_features(
     }
     training = {name: evaluate(env, estimate, seen) for name, estimate in seen_rows.items()}
     feature_time = round(feature_seconds, 1)
-    return {"results": results, "training": training, "fit_seconds": seconds, "feature_seconds": feature_time}
+    iterations = {"sma": int(sma.n_iter_), "single MLP": int(single.n_iter_)}
+    return {
+        "results": results,
+        "training": training,
+        "fit_seconds": seconds,
+        "em_iterations": iterations,
+        "feature_seconds": feature_time,
+    }
 
 
 def nearest_hypotheses(env: SilhouettePoseEnv, hypotheses: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -215,7 +222,8 @@ def _em_settings(args) -> dict:
 def over_seeds(runs: list[dict]) -> dict:
     """One feature type's figures over seeds: the run itself for one seed; for several, the mean
     of every figure (``results``, and ``training`` on training pairs), its standard deviation
-    (``results_std``, ``training_std``), the mean fit times and every seed's results (``per_seed``)."""
+    (``results_std``, ``training_std``), the mean fit times, each seed's EM iterations and every
+    seed's results (``per_seed``)."""
     if len(runs) == 1:
         return runs[0]
 
@@ -234,6 +242,7 @@ def over_seeds(runs: list[dict]) -> dict:
         "fit_seconds": {
             k: round(float(np.mean([run["fit_seconds"][k] for run in runs])), 1) for k in runs[0]["fit_seconds"]
         },
+        "em_iterations": {k: [run["em_iterations"][k] for run in runs] for k in runs[0]["em_iterations"]},
         "feature_seconds": round(float(np.mean([run["feature_seconds"] for run in runs])), 1),
         "per_seed": [run["results"] for run in runs],
     }
@@ -353,7 +362,7 @@ def main(argv: list[str] | None = None) -> dict:
             trained = _with_spread(figures_of, "training", name) if name in figures_of["training"] else "-"
             print(f"{name:<37}{angle:>14}{figures['mpjpe_mm']:>12.0f}{figures['mpjpe_mirror_mm']:>14.0f}"
                   f"{figures['marker_error_pct_height']:>12.2f}{trained:>26}")  # fmt: skip
-        print("fit seconds:", report["features"][kind]["fit_seconds"])
+        print("fit seconds:", figures_of["fit_seconds"], "EM iterations:", figures_of["em_iterations"])
     report["floors"] = pose_space_floors(env, train, test)
     print(f"\n{label}, what training poses can score at best (no features):")
     for name, figures in report["floors"].items():

@@ -355,6 +355,7 @@ def test_benchmark_figures_over_seeds():
             "results": {"SMA-MO": {"angle_error_deg": angle, "mpjpe_mm": 10 * angle}},
             "training": {"SMA-MO": {"angle_error_deg": angle - 2}},
             "fit_seconds": {"sma": seconds},
+            "em_iterations": {"sma": int(seconds)},
             "feature_seconds": 1.0,
         }
 
@@ -365,6 +366,7 @@ def test_benchmark_figures_over_seeds():
     assert summary["training"]["SMA-MO"] == {"angle_error_deg": 7.5}
     assert summary["training_std"]["SMA-MO"] == {"angle_error_deg": 0.5}
     assert summary["fit_seconds"] == {"sma": 4.0} and len(summary["per_seed"]) == 2
+    assert summary["em_iterations"] == {"sma": [3, 5]}
 
 
 def test_kept_outputs_stay_whole_beside_the_components():
