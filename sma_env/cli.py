@@ -26,23 +26,21 @@ def non_negative_int(text: str) -> int:
 
 def non_negative_float(text: str) -> float:
     """A finite number of at least 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (np.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number of at least 0, got {text}")
-    return value
+    return _finite_at_least(text, 0)
 
 
 def at_least_one(text: str) -> float:
     """A finite number of at least 1 (an annealing temperature)."""
+    return _finite_at_least(text, 1)
+
+
+def _finite_at_least(text: str, minimum: float) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (np.isfinite(value) and value >= 1):
-        raise argparse.ArgumentTypeError(f"expected a number of at least 1, got {text}")
+    if not (np.isfinite(value) and value >= minimum):
+        raise argparse.ArgumentTypeError(f"expected a finite number of at least {minimum:g}, got {text}")
     return value
 
 
