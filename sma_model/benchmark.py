@@ -120,6 +120,19 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
 TRAINING_CHECK = 2000  # training pairs each method is also scored on, to tell underfitting from not generalising
 ORACLE = "SMA best of M (oracle)"
 THROUGH_COMPONENTS = "truth through the output components"
+ROWS = (  # the order of the tables
+    "SMA-MO",
+    "SMA weighted",
+    "SMA-MO rendered feedback",
+    "SMA-MS best",
+    "SMA-MS top-10",
+    "first system",
+    "single MLP (M=1)",
+    "nearest neighbour",
+    "ridge",
+    ORACLE,
+    THROUGH_COMPONENTS,
+)
 
 
 def run_features(
@@ -145,10 +158,9 @@ def run_features(
     reduced = dict(  # the heading pair is kept whole beside the pose components
         output_components=components, keep_outputs=(0, 1), weight_decay=args.weight_decay, rng=rng
     )
-    em = {name: value for name, value in _em_settings(args).items() if value is not None}
+    em = {"max_iter": args.em_max_iter, "tol": args.em_tol, "temperature": args.temperature}
+    em = {name: value for name, value in em.items() if value is not None}  # unset: SpecializedMappings' default
     sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced, **em).fit(x_train, y))
-    rows["SMA-MO"] = sma.predict(x_test, feedback, method="mo")
-    rows["SMA weighted"] = sma.predict(x_test, feedback, method="weighted")
     if args.rendered_feedback:
         renderer = test_env() if test_env is not None else env
         rendered = timed("rendered feedback", lambda: _rendered_feedback(renderer, extract, y, x_train, rng))
@@ -160,47 +172,45 @@ def run_features(
     top_weights = np.exp(np.take_along_axis(log_weights, best[:, :10], axis=1))
     rows["SMA-MS top-10"] = np.einsum("ns,nsd->nd", top_weights / top_weights.sum(1, keepdims=True), top)
     first = timed("first system", lambda: FirstSystem(args.maps, args.hidden, **reduced).fit(x_train, y))
-    rows["first system"] = first.predict(x_test, feedback, method="mo")
     single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, **reduced, **em).fit(x_train, y))
-    rows["single MLP (M=1)"] = single.hypotheses(x_test)[:, 0]
     tree = timed("nearest neighbour", lambda: cKDTree(x_train))
     rows["nearest neighbour"] = y[tree.query(x_test)[1]]
     design = np.hstack([x_train, np.ones((len(x_train), 1))])
     ridge = timed("ridge", lambda: np.linalg.solve(design.T @ design + 1e-3 * len(design) * np.eye(design.shape[1]),
                                                    design.T @ y))  # fmt: skip
-    rows["ridge"] = np.hstack([x_test, np.ones((len(x_test), 1))]) @ ridge
-    results = {name: evaluate(env, estimate, test) for name, estimate in rows.items()}
-    # Diagnoses, not methods: the hypothesis nearest the truth at each input, i.e. what a perfect
-    # choice among the M maps would score (the feedback's choice is "SMA-MO"); and the truth
-    # itself through the maps' output components, what a perfect map would score.
-    results[ORACLE] = evaluate(env, nearest_hypotheses(env, sma.hypotheses(x_test), test.poses), test)
-    results[THROUGH_COMPONENTS] = evaluate(env, sma.reconstruct(test.poses), test)
+
+    def estimates(x: np.ndarray, truth: np.ndarray) -> dict:
+        """The estimates scored on the test clips and on training pairs alike (none draws random
+        numbers), with two diagnoses, not methods: the hypothesis nearest the truth at each input,
+        what a perfect choice among the M maps would score (the feedback's choice is "SMA-MO"),
+        and the truth itself through the maps' output components, what a perfect map would score."""
+        return {
+            "SMA-MO": sma.predict(x, feedback, method="mo"),
+            "SMA weighted": sma.predict(x, feedback, method="weighted"),
+            "first system": first.predict(x, feedback, method="mo"),
+            "single MLP (M=1)": single.hypotheses(x)[:, 0],
+            "ridge": np.hstack([x, np.ones((len(x), 1))]) @ ridge,
+            ORACLE: nearest_hypotheses(env, sma.hypotheses(x), truth),
+            THROUGH_COMPONENTS: sma.reconstruct(truth),
+        }
+
+    rows.update(estimates(x_test, test.poses))
+    results = {name: evaluate(env, rows[name], test) for name in ROWS if name in rows}
 
     # The same estimators on training pairs: a method as far off here as on the test clips
     # underfits; one far better here does not generalise to the test motions.
     chosen = np.sort(rng.choice(len(train), size=min(TRAINING_CHECK, len(train)), replace=False))
     seen, x_seen = train.subset(chosen), x_train[chosen]
+    seen_rows = estimates(x_seen, seen.poses)
     neighbours = tree.query(x_seen, k=2)[1]
     itself = neighbours[:, 0] == chosen  # leave each pair out of its own search
-    seen_rows = {
-        "SMA-MO": sma.predict(x_seen, feedback, method="mo"),
-        "SMA weighted": sma.predict(x_seen, feedback, method="weighted"),
-        "first system": first.predict(x_seen, feedback, method="mo"),
-        "single MLP (M=1)": single.hypotheses(x_seen)[:, 0],
-        "nearest neighbour": y[np.where(itself, neighbours[:, 1], neighbours[:, 0])],
-        "ridge": np.hstack([x_seen, np.ones((len(x_seen), 1))]) @ ridge,
-        ORACLE: nearest_hypotheses(env, sma.hypotheses(x_seen), seen.poses),
-        THROUGH_COMPONENTS: sma.reconstruct(seen.poses),
-    }
-    training = {name: evaluate(env, estimate, seen) for name, estimate in seen_rows.items()}
-    feature_time = round(feature_seconds, 1)
-    iterations = {"sma": int(sma.n_iter_), "single MLP": int(single.n_iter_)}
+    seen_rows["nearest neighbour"] = y[np.where(itself, neighbours[:, 1], neighbours[:, 0])]
     return {
         "results": results,
-        "training": training,
+        "training": {name: evaluate(env, seen_rows[name], seen) for name in ROWS if name in seen_rows},
         "fit_seconds": seconds,
-        "em_iterations": iterations,
-        "feature_seconds": feature_time,
+        "em_iterations": {"sma": int(sma.n_iter_), "single MLP": int(single.n_iter_)},
+        "feature_seconds": round(feature_seconds, 1),
     }
 
 
@@ -212,11 +222,6 @@ def nearest_hypotheses(env: SilhouettePoseEnv, hypotheses: np.ndarray, truth: np
         [metrics.angle_error_deg(env.codec.angles(h), true_angles, mask) for h in hypotheses.swapaxes(0, 1)], axis=1
     )  # (n, M)
     return hypotheses[np.arange(len(hypotheses)), errors.argmin(axis=1)]
-
-
-def _em_settings(args) -> dict:
-    """The EM settings given on the command line (None: SpecializedMappings' default)."""
-    return {"max_iter": args.em_max_iter, "tol": args.em_tol, "temperature": args.temperature}
 
 
 def over_seeds(runs: list[dict]) -> dict:
