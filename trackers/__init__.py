@@ -4,7 +4,8 @@ How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
 
 - ``states``: the trackers' angle state (heading angle, then joint angles). ``dynamics``: the
   paper's AR(2) model x_t = (I + A)(2 x_{t-1} - x_{t-2}) + B x_{t-1} + noise, fitted by cross-validated ridge;
-  a constant-velocity model beside it. ``resampling``: vectorised resamplers on log-weights.
+  a constant-velocity model beside it. ``resampling``: vectorised resamplers of normalised
+  weights, and the log-weight helpers.
 - ``sma``: ``SMAFrontEnd`` turns a silhouette into features, SMA hypotheses and a Gaussian-mixture
   posterior over states that proposals can sample from and evaluate.
 - ``likelihoods``: p(z | x) plug-ins (feature space through the feedback function, silhouette
@@ -20,7 +21,8 @@ How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
   ``training.TrackerKit`` (everything learned from training clips, cached); ``compare`` is the
   command that runs them all on the same episodes and writes the report; ``across_kits`` pools
   such reports whose kits differ only in their training seed; ``mirror`` measures whether a
-  silhouette's overlap tells the SMA's estimates from their depth mirrors.
+  silhouette's overlap tells the SMA's estimates from their depth mirrors; ``bench`` measures the
+  trackers' speed.
 """
 
 from trackers.base import Estimate, Tracker, TrackerBase

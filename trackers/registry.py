@@ -85,10 +85,10 @@ def make_tracker(
         return SwitchingKalmanFilter(front_end, dynamics, None, n_particles=n_particles, name=name, rng=rng)
     if name in ("sma_condensation_silhouette", "sma_condensation_mirrors"):
         if render is None:
-            raise ValueError(f"{name} renders particles: pass render=env.render_poses")
+            raise ValueError(f"{name} renders particles: pass render=env.unwrapped.render_poses")
         if name == "sma_condensation_mirrors" and mirror is None:
             raise ValueError(
-                "sma_condensation_mirrors mirrors the SMA's hypotheses: pass mirror=env.codec.depth_mirror"
+                "sma_condensation_mirrors mirrors the SMA's hypotheses: pass mirror=env.unwrapped.codec.depth_mirror"
             )
         likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
         mirror = mirror if name == "sma_condensation_mirrors" else None
@@ -97,7 +97,7 @@ def make_tracker(
         )
     if name == "sma_condensation_fused":
         if render is None:
-            raise ValueError("sma_condensation_fused renders particles: pass render=env.render_poses")
+            raise ValueError("sma_condensation_fused renders particles: pass render=env.unwrapped.render_poses")
         likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
         return particle_filter(likelihood, proposal="fused", process_noise_scale=PROCESS_NOISE_SCALE)
     if name == "sma_icondensation":
