@@ -18,10 +18,21 @@ from __future__ import annotations
 import numpy as np
 
 
+def _finite_pair(estimate, truth, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """The estimate and the truth as float64 arrays of one shape, every entry finite."""
+    estimate, truth = np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64)
+    if estimate.shape != truth.shape:
+        raise ValueError(f"expected two {what} arrays of one shape, got {estimate.shape} and {truth.shape}")
+    for name, values in (("estimate", estimate), ("truth", truth)):
+        if not np.isfinite(values).all():
+            raise ValueError(f"expected finite {what} values, got NaN or inf in the {name}")
+    return estimate, truth
+
+
 def wrapped_difference_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """Angle differences in degrees, wrapped to [-180, 180): inputs in radians, same shape."""
-    difference = np.degrees(np.asarray(estimate, dtype=np.float64) - np.asarray(truth, dtype=np.float64))
-    return np.mod(difference + 180.0, 360.0) - 180.0
+    """Angle differences in degrees, wrapped to [-180, 180): finite inputs in radians, same shape."""
+    estimate, truth = _finite_pair(estimate, truth, "(..., A) angle")
+    return np.mod(np.degrees(estimate - truth) + 180.0, 360.0) - 180.0
 
 
 def _masked(difference: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
@@ -69,8 +80,8 @@ def mpjpe_mm(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     Returns:
         (...,) float64.
     """
-    estimate, truth = np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64)
-    if estimate.shape != truth.shape or estimate.ndim < 2 or estimate.shape[-1:] != (3,) or not estimate.shape[-2]:
+    estimate, truth = _finite_pair(estimate, truth, "(..., K, 3) joint")
+    if estimate.ndim < 2 or estimate.shape[-1:] != (3,) or not estimate.shape[-2]:
         raise ValueError(
             f"expected two (..., K, 3) arrays of one shape, K >= 1, got {estimate.shape} and {truth.shape}"
         )
@@ -87,12 +98,12 @@ def marker_error_pct_height(estimate: np.ndarray, truth: np.ndarray, height_px: 
     Returns:
         (...,) float64.
     """
-    estimate, truth = np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64)
-    if estimate.shape != truth.shape or estimate.shape[-1:] != (2,):
+    estimate, truth = _finite_pair(estimate, truth, "(..., K, 2) marker")
+    if estimate.shape[-1:] != (2,):
         raise ValueError(f"expected two (..., K, 2) arrays of one shape, got {estimate.shape} and {truth.shape}")
     height = np.asarray(height_px, dtype=np.float64)
-    if np.any(~(height > 0)):
-        raise ValueError(f"expected a positive body height in pixels, got {height_px}")
+    if not np.all(np.isfinite(height) & (height > 0)):
+        raise ValueError(f"expected a finite, positive body height in pixels, got {height_px}")
     return 100.0 * np.mean(np.linalg.norm(estimate - truth, axis=-1), axis=-1) / height
 
 

@@ -58,6 +58,14 @@ def feedback_costs(
 
     ``whitener`` is ``noise_whitener(feedback)``, for callers that score many frames and keep it.
     """
+    inputs = as_2d("inputs", inputs)
+    candidates = np.asarray(candidates, dtype=np.float64)
+    if candidates.ndim != 3 or len(candidates) != len(inputs) or not candidates.shape[1]:
+        raise ValueError(
+            f"expected (n, C, D) candidates, C >= 1, for the {len(inputs)} inputs, got shape {candidates.shape}"
+        )
+    if not np.all(np.isfinite(candidates)):
+        raise ValueError("expected finite candidate poses, got NaN or infinity")
     n, count, dim = candidates.shape
     predicted = np.asarray(feedback.transform(candidates.reshape(n * count, dim)), dtype=np.float64)
     if predicted.shape[-1] != inputs.shape[1]:
@@ -101,8 +109,12 @@ class LearnedFeedback:
 
     def fit(self, poses: np.ndarray, features: np.ndarray) -> LearnedFeedback:
         poses, features = _training_pairs(poses, features)
-        if not isinstance(self.n_hidden, (int, np.integer)) or self.n_hidden < 1:
-            raise ValueError(f"n_hidden must be a positive whole number, got {self.n_hidden!r}")
+        for name in ("n_hidden", "max_iter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+        if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
         rng = np.random.default_rng(self.rng)
         self.pose_scaler_ = Standardiser.fit(poses)
         self.feature_scaler_ = Standardiser.fit(features)

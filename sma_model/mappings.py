@@ -154,8 +154,12 @@ class SpecializedMappings:
     def _check_parameters(self) -> None:
         for name in ("n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "patience", "n_init"):
             value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+        for name in ("temperature", "temperature_decay", "tol", "validation_fraction", "init_scale"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name} must be a number, got {value!r}")
         if not self.temperature >= 1:
             raise ValueError(f"temperature must be at least 1, got {self.temperature}")
         if not 0 < self.temperature_decay <= 1:
@@ -178,13 +182,15 @@ class SpecializedMappings:
             raise ValueError(f"selection must be 'validation' or 'training', got {self.selection!r}")
         if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
-        if not self.init_scale > 0:
-            raise ValueError(f"init_scale must be positive, got {self.init_scale!r}")
+        if not (np.isfinite(self.init_scale) and self.init_scale > 0):
+            raise ValueError(f"init_scale must be finite and positive, got {self.init_scale!r}")
         if not (np.isfinite(self.min_covar) and self.min_covar >= 0):
             raise ValueError(f"min_covar must be finite and zero or positive, got {self.min_covar!r}")
         if not (np.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol must be finite and zero or positive, got {self.tol!r}")
         kept = np.asarray(self.keep_outputs).reshape(-1)
+        if len(kept) and kept.dtype.kind not in "iu":
+            raise ValueError(f"keep_outputs must be output indices (whole numbers), got {self.keep_outputs}")
         if len(np.unique(kept)) != len(kept):
             raise ValueError(f"keep_outputs must name each output once, got {self.keep_outputs}")
 
@@ -210,6 +216,8 @@ class SpecializedMappings:
         if len(inputs) != len(outputs):
             raise ValueError(f"expected as many inputs as outputs, got {len(inputs)} and {len(outputs)}")
         if validation is not None:
+            if not isinstance(validation, (tuple, list)) or len(validation) != 2:
+                raise ValueError("validation must be a pair (inputs, outputs) of held-out arrays")
             held_inputs, held_outputs = (as_2d(f"validation {n}", a) for n, a in zip(("inputs", "outputs"), validation))
             if held_inputs.shape[1] != inputs.shape[1] or held_outputs.shape[1] != outputs.shape[1]:
                 raise ValueError(
@@ -251,6 +259,11 @@ class SpecializedMappings:
             order = rng.permutation(len(x))
             n_held = int(round(self.validation_fraction * len(x)))
             held, train = order[:n_held], order[n_held:]
+            if len(train) < 2 * self.n_maps:
+                raise ValueError(
+                    f"validation_fraction={self.validation_fraction} leaves {len(train)} of the {len(x)} points "
+                    f"to train on; {self.n_maps} maps need at least {2 * self.n_maps}"
+                )
             x, y, x_held, y_held = x[train], y[train], x[held], y[held]
         else:
             x_held, y_held = self.input_scaler_.forward(held_inputs), self._to_model(held_outputs)

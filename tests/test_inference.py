@@ -156,6 +156,14 @@ def test_feedback_errors():
         LearnedFeedback().transform(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="as many poses as feature rows"):
         LearnedFeedback().fit(np.zeros((4, 3)), np.zeros((3, 2)))
+    for settings, match in (
+        ({"max_iter": 0}, "max_iter must be a positive whole number"),
+        ({"max_iter": 2.5}, "max_iter must be a positive whole number"),
+        ({"weight_decay": float("nan")}, "weight_decay must be a finite number"),
+        ({"weight_decay": -1.0}, "weight_decay must be a finite number"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            LearnedFeedback(2, **settings).fit(np.zeros((4, 3)), np.zeros((4, 2)))
     assert residual_covariance(np.zeros((5, 2)))[0, 0] > 0  # a floor keeps it invertible
 
 
@@ -189,3 +197,12 @@ def test_feedback_costs_pair_each_input_with_its_own_candidates():
     covariance = Identity.noise_covariance_
     expected = [[(x - c) @ np.linalg.solve(covariance, x - c) for c in row] for x, row in zip(inputs, candidates)]
     np.testing.assert_allclose(feedback_costs(Identity(), inputs, candidates), expected)
+    for bad_inputs, bad_candidates, match in (
+        (inputs, candidates[:, 0], r"expected \(n, C, D\) candidates"),  # one candidate per input, not (n, 1, D)
+        (inputs[:2], candidates, r"for the 2 inputs"),
+        (inputs, candidates[:, :0], r"C >= 1"),
+        (np.full_like(inputs, np.nan), candidates, "expected finite inputs"),
+        (inputs, np.full_like(candidates, np.inf), "expected finite candidate poses"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            feedback_costs(Identity(), bad_inputs, bad_candidates)

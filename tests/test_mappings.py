@@ -69,8 +69,19 @@ def test_bad_hyperparameters():
         SpecializedMappings(2, init="kmeans").fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="selection must be 'validation' or 'training'"):
         SpecializedMappings(2, selection="test").fit(np.zeros((10, 1)), np.zeros((10, 1)))
-    with pytest.raises(ValueError, match="init_scale must be positive"):
-        SpecializedMappings(2, init_scale=0).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    for scale in (0, np.inf):
+        with pytest.raises(ValueError, match="init_scale must be finite and positive"):
+            SpecializedMappings(2, init_scale=scale).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="n_maps must be a positive whole number"):
+        SpecializedMappings(True).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="temperature must be a number"):
+        SpecializedMappings(2, temperature="10").fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="keep_outputs must be output indices"):
+        SpecializedMappings(2, output_components=1, keep_outputs=(0.5,)).fit(np.zeros((10, 1)), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="validation must be a pair"):
+        SpecializedMappings(2).fit(np.zeros((10, 1)), np.zeros((10, 1)), validation=(np.zeros((4, 1)),))
+    with pytest.raises(ValueError, match=r"validation_fraction=0.9 leaves 1 of the 10 points to train on"):
+        SpecializedMappings(2, validation_fraction=0.9).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     for decay in (-1, np.inf):
         with pytest.raises(ValueError, match="weight_decay must be a finite number, zero or positive"):
             SpecializedMappings(2, weight_decay=decay).fit(np.zeros((10, 1)), np.zeros((10, 1)))

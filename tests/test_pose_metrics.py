@@ -109,6 +109,31 @@ def test_position_errors():
         metrics.mpjpe_mm(estimate[..., :2], truth[..., :2])
     with pytest.raises(ValueError, match="positive body height"):
         metrics.marker_error_pct_height(truth[..., :2], truth[..., :2], 0.0)
+    with pytest.raises(ValueError, match="positive body height"):
+        metrics.marker_error_pct_height(truth[..., :2], truth[..., :2], np.inf)
+
+
+@pytest.mark.parametrize(
+    "score, shape",
+    [
+        (metrics.angle_error_deg, (2, 5)),
+        (metrics.angle_rms_deg, (2, 5)),
+        (metrics.mpjpe_mm, (2, 5, 3)),
+        (lambda e, t: metrics.marker_error_pct_height(e, t, 50.0), (2, 5, 2)),
+    ],
+)
+def test_scores_refuse_non_finite_values_and_unequal_shapes(score, shape):
+    good = np.zeros(shape)
+    assert np.isfinite(score(good, good)).all()
+    for name, position in (("estimate", 0), ("truth", 1)):
+        bad = good.copy()
+        bad[(1,) * len(shape)] = np.nan if position else np.inf
+        pair = [good, good]
+        pair[position] = bad
+        with pytest.raises(ValueError, match=f"NaN or inf in the {name}"):
+            score(*pair)
+    with pytest.raises(ValueError, match="arrays of one shape"):
+        score(good, good[:1])  # would broadcast
 
 
 @needs_mocap

@@ -801,6 +801,18 @@ def test_the_ridge_regressor_cross_validates_its_alpha():
     np.testing.assert_allclose(fitted.predict(inputs[:5]), poses[:5], atol=1e-5)
     noise = np.hstack([np.ones((200, 1)), np.zeros((200, 1)), rng.normal(0, 0.1, (200, 3))])
     assert RidgePoseRegressor(alphas=alphas).fit(inputs, noise).alpha_ == 1e6
+    corrupt = inputs.copy()
+    corrupt[3, 1] = np.nan
+    for settings, data, match in (
+        ({}, (corrupt, poses), "expected finite inputs"),  # not blamed on the poses
+        ({"n_folds": 1}, (inputs, poses), "n_folds must be a whole number of at least 2"),
+        ({"n_folds": 2.5}, (inputs, poses), "n_folds must be a whole number of at least 2"),
+        ({"alphas": ()}, (inputs, poses), "one or more positive finite alphas"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            RidgePoseRegressor(**settings).fit(*data)
+    with pytest.raises(ValueError, match="expected finite inputs"):
+        fitted.predict(corrupt[:5])
 
 
 def test_the_posterior_mixture_density_is_scipys():

@@ -46,10 +46,16 @@ class RidgePoseRegressor:
             raise ValueError(
                 f"expected (n, F) inputs and (n, D) poses with one n, got {inputs.shape} and {poses.shape}"
             )
-        if len(inputs) < 2 * self.n_folds:
-            raise ValueError(f"expected at least {2 * self.n_folds} training pairs, got {len(inputs)}")
-        if not all(np.isfinite(a) and a > 0 for a in self.alphas):
-            raise ValueError(f"expected positive finite alphas, got {self.alphas}")
+        for name, values in (("inputs", inputs), ("poses", poses)):
+            if not np.isfinite(values).all():
+                raise ValueError(f"expected finite {name}, got NaN or infinity")
+        n_folds = self.n_folds
+        if isinstance(n_folds, bool) or not isinstance(n_folds, (int, np.integer)) or n_folds < 2:
+            raise ValueError(f"n_folds must be a whole number of at least 2, got {n_folds!r}")
+        if len(inputs) < 2 * n_folds:
+            raise ValueError(f"expected at least {2 * n_folds} training pairs, got {len(inputs)}")
+        if not len(self.alphas) or not all(np.isfinite(a) and a > 0 for a in self.alphas):
+            raise ValueError(f"expected one or more positive finite alphas, got {self.alphas}")
         self.input_mean_, self.input_scale_ = inputs.mean(axis=0), inputs.std(axis=0) + 1e-12
         x = (inputs - self.input_mean_) / self.input_scale_
         folds = np.array_split(np.arange(len(x)), self.n_folds)
@@ -75,6 +81,8 @@ class RidgePoseRegressor:
         inputs = np.asarray(inputs, dtype=np.float64)
         if inputs.ndim != 2 or inputs.shape[1] != len(self.input_mean_):
             raise ValueError(f"expected inputs of shape (n, {len(self.input_mean_)}), got {inputs.shape}")
+        if not np.isfinite(inputs).all():
+            raise ValueError("expected finite inputs, got NaN or infinity")
         return (inputs - self.input_mean_) / self.input_scale_ @ self.weights_ + self.intercept_
 
     def predict_state(self, inputs: np.ndarray) -> np.ndarray:
