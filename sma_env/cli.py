@@ -4,6 +4,7 @@ bad value is a usage error before any rendering or training, not a traceback aft
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -42,6 +43,14 @@ def _finite_at_least(text: str, minimum: float) -> float:
     if not (np.isfinite(value) and value >= minimum):
         raise argparse.ArgumentTypeError(f"expected a finite number of at least {minimum:g}, got {text}")
     return value
+
+
+def folder(text: str) -> str:
+    """A folder's path: one that exists as a folder, or one not made yet (a cache or report folder)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
+    return text
 
 
 def corruption_spec(text: str) -> str | float:

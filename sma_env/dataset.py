@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from sma_env.cli import corruption_spec, positive_int
+from sma_env.cli import corruption_spec, folder, positive_int
 from sma_env.clip import Clip
 from sma_env.env import ClipSpec, SilhouettePoseEnv
 
@@ -246,13 +246,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--corruption", type=corruption_spec, default=None, help="mild, moderate, severe or a level in [0, 1]"
     )
-    parser.add_argument("--cache-dir", default=None, help=f"cache folder (default {default_cache_dir()})")
+    parser.add_argument("--cache-dir", type=folder, default=None, help=f"cache folder (default {default_cache_dir()})")
     parser.add_argument(
         "--renderer", choices=("mujoco", "fast"), default="mujoco", help="what draws the silhouettes (default mujoco)"
     )
     args = parser.parse_args(argv)
-    if args.cache_dir and Path(args.cache_dir).exists() and not Path(args.cache_dir).is_dir():
-        parser.error(f"--cache-dir: {args.cache_dir} is a file, not a folder")
     start = time.perf_counter()
     data = build_dataset(
         args.clips or None,

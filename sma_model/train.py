@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_env import SilhouettePoseEnv, metrics
-from sma_env.cli import non_negative_float, non_negative_int, positive_int
+from sma_env.cli import folder, non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.env import clips_pose_layout
 from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> dict:
         help="L2 penalty on the maps' weights (default 3e-3, as the benchmark)",
     )
     parser.add_argument("--seed", type=non_negative_int, default=0)
-    parser.add_argument("--cache-dir", default=None, help="dataset cache folder (default: sma_env's)")
+    parser.add_argument("--cache-dir", type=folder, default=None, help="dataset cache folder (default: sma_env's)")
     parser.add_argument("--out", default="sma.npz", help="model file to write (default sma.npz)")
     args = parser.parse_args(argv)
     if not Path(args.out).resolve().parent.is_dir():

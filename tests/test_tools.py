@@ -44,3 +44,14 @@ def test_preview_usage_errors_and_a_numeric_corruption(tmp_path, capsys):
         assert message in capsys.readouterr().err
     summary = preview.main(["--corruption", "0.5", "--views", "1", "--frames", "2", "--out", str(tmp_path / "c.png")])
     assert (tmp_path / "c.png").stat().st_size > 0 and summary["clip"] == "walk"
+
+
+@pytest.mark.parametrize("command", ["sma_model.train", "trackers.compare", "trackers.mirror", "trackers.bench"])
+def test_a_cache_folder_that_is_a_file_is_a_usage_error(command, tmp_path, capsys):
+    import importlib
+
+    (tmp_path / "a file").write_text("")
+    with pytest.raises(SystemExit) as exit_status:
+        importlib.import_module(command).main(["--cache-dir", str(tmp_path / "a file")])
+    assert exit_status.value.code == 2
+    assert "argument --cache-dir: " + str(tmp_path / "a file") + " is a file, not a folder" in capsys.readouterr().err

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from sma_env.cli import positive_int
+from sma_env.cli import folder, positive_int
 from sma_env.env import SilhouettePoseEnv, clips_pose_layout
 from trackers.compare import DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--particles", type=int, default=500)
     parser.add_argument("--frames", type=int, default=90, help="frames tracked per filter (default 90)")
     parser.add_argument("--clip", default="walk", help="test clip of the built-in skeleton (default the walk)")
-    parser.add_argument("--cache-dir", default=None)
+    parser.add_argument("--cache-dir", type=folder, default=None)
     parser.add_argument("--threads", type=positive_int, default=1, help="BLAS, OpenMP and torch threads (default 1)")
     args = parser.parse_args(argv)
     if args.particles < 2 or args.frames < 2:

@@ -31,7 +31,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
-from sma_env.cli import non_negative_int, positive_int
+from sma_env.cli import folder, non_negative_int, positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv, clips_pose_layout, split_clips
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
@@ -371,7 +371,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--particles", type=int, default=500, help="particles per filter (default 500)")
     parser.add_argument("--max-frames", type=int, default=None, help="at most this many frames per episode")
     parser.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="worker processes")
-    parser.add_argument("--cache-dir", default=None, help="cache folder (default: sma_env's)")
+    parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
     parser.add_argument("--out", default="report", help="report folder (default report/)")
     args = parser.parse_args(argv)
     known = TRACKER_NAMES + OPTIONAL_TRACKER_NAMES

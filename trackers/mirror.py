@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from sma_env import metrics
-from sma_env.cli import positive_int
+from sma_env.cli import folder, positive_int
 from sma_env.env import SilhouettePoseEnv, clips_pose_layout
 from trackers.compare import DEFAULT_TEST, DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--clips", nargs="+", default=DEFAULT_TEST, help="test clips (default: the built-in walk)")
     parser.add_argument("--views", type=positive_int, default=8, help="test viewpoints, a ring (default 8)")
-    parser.add_argument("--cache-dir", default=None, help="cache folder (default: sma_env's)")
+    parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
     args = parser.parse_args(argv)
     try:  # before the kit's training
         train_layout = clips_pose_layout(args.train_clips, "the training clips")
