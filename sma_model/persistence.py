@@ -55,6 +55,22 @@ def save_model(
     """Write a fitted model (and its feature codebook, learned feedback, pose layout and
     free-form JSON settings)."""
     model._check_fitted()
+    if feedback is not None:
+        if not hasattr(feedback, "network_"):
+            raise ValueError("the feedback is not fitted: call fit(poses, features) before saving it")
+        if feedback.n_poses_ != model.n_outputs_:
+            raise ValueError(
+                f"the feedback takes poses of {feedback.n_poses_} entries, the model outputs {model.n_outputs_}"
+            )
+    if features is not None:
+        if not hasattr(features, "codebook_"):
+            raise ValueError("the feature codebook is not fitted: call fit(silhouettes) before saving it")
+        if len(features.codebook_) != model.n_inputs_:
+            raise ValueError(
+                f"the feature codebook gives {len(features.codebook_)} features, the model takes {model.n_inputs_}"
+            )
+    if pose_layout is not None and len(pose_layout) != model.n_outputs_:
+        raise ValueError(f"the pose layout names {len(pose_layout)} entries, the model outputs {model.n_outputs_}")
     header = {
         "format": FORMAT,
         "version": VERSION,
@@ -158,6 +174,18 @@ def load_model(path: str | os.PathLike) -> SavedModel:
             raise ValueError(f"{path}: the field {name!r} holds NaN or infinity")
         return array
 
+    def scale(name: str, size: int) -> np.ndarray:
+        array = field(name, (size,))
+        if not np.all(array > 0):
+            raise ValueError(f"{path}: the field {name!r} holds a scale that is not positive")
+        return array
+
+    def positive_definite(name: str, shape: tuple[int, ...]) -> np.ndarray:
+        array = field(name, shape)
+        if not np.all(np.linalg.eigvalsh(0.5 * (array + np.swapaxes(array, -1, -2))) > 0):
+            raise ValueError(f"{path}: the field {name!r} holds a matrix that is not positive definite")
+        return array
+
     try:
         params = header["hyperparameters"]
         m, hidden = int(params["n_maps"]), int(params["n_hidden"])
@@ -189,11 +217,9 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     model.priors_ = field("priors", (m,))
     if np.any(model.priors_ < 0) or abs(model.priors_.sum() - 1) > 1e-6:
         raise ValueError(f"{path}: the priors are not a distribution (they sum to {model.priors_.sum():.6g})")
-    model.covariances_ = field("covariances", (m, k, k))
-    if not np.all(np.linalg.eigvalsh(0.5 * (model.covariances_ + model.covariances_.transpose(0, 2, 1))) > 0):
-        raise ValueError(f"{path}: the field 'covariances' holds a matrix that is not positive definite")
-    model.input_scaler_ = Standardiser(field("input_mean", (d_in,)), field("input_scale", (d_in,)))
-    model.output_scaler_ = Standardiser(field("output_mean", (d_out,)), field("output_scale", (d_out,)))
+    model.covariances_ = positive_definite("covariances", (m, k, k))
+    model.input_scaler_ = Standardiser(field("input_mean", (d_in,)), scale("input_scale", d_in))
+    model.output_scaler_ = Standardiser(field("output_mean", (d_out,)), scale("output_scale", d_out))
     model.n_inputs_, model.n_outputs_ = d_in, d_out
     model.n_iter_ = header.get("n_iter")
     model.best_iteration_ = header.get("best_iteration")
@@ -209,7 +235,10 @@ def load_model(path: str | os.PathLike) -> SavedModel:
             raise ValueError(f"{path}: the feature codebook under 'features/' is malformed: {error}") from error
     feedback = None
     if header.get("feedback_hidden") is not None:
-        hidden_f, n_features = int(header["feedback_hidden"]), len(field("feedback/feature_mean", (None,)))
+        hidden_f = header["feedback_hidden"]
+        if isinstance(hidden_f, bool) or not isinstance(hidden_f, int) or hidden_f < 1:
+            raise ValueError(f"{path}: the header's feedback_hidden is {hidden_f!r}, expected a positive whole number")
+        n_features = len(field("feedback/feature_mean", (None,)))
         feedback = LearnedFeedback(n_hidden=hidden_f)
         feedback.network_ = BatchedMaps(1, d_out, hidden_f, n_features, torch.Generator().manual_seed(0))
         shapes = {"w_in": (1, d_out, hidden_f), "b_in": (1, 1, hidden_f), "w_out": (1, hidden_f, n_features),
@@ -217,13 +246,11 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         with torch.no_grad():
             for name, shape in shapes.items():
                 getattr(feedback.network_, name).copy_(torch.from_numpy(field(f"feedback/{name}", shape)))
-        feedback.pose_scaler_ = Standardiser(
-            field("feedback/pose_mean", (d_out,)), field("feedback/pose_scale", (d_out,))
-        )
+        feedback.pose_scaler_ = Standardiser(field("feedback/pose_mean", (d_out,)), scale("feedback/pose_scale", d_out))
         feedback.feature_scaler_ = Standardiser(
-            field("feedback/feature_mean", (n_features,)), field("feedback/feature_scale", (n_features,))
+            field("feedback/feature_mean", (n_features,)), scale("feedback/feature_scale", n_features)
         )
-        feedback.noise_covariance_ = field("feedback/noise_covariance", (n_features, n_features))
+        feedback.noise_covariance_ = positive_definite("feedback/noise_covariance", (n_features, n_features))
         feedback.n_poses_, feedback.n_features_ = d_out, n_features
     if layout is not None and len(layout) != d_out:
         raise ValueError(f"{path}: the pose layout names {len(layout)} entries, the model outputs {d_out}")

@@ -22,7 +22,7 @@ def saved(tmp_path_factory):
         model.fit(x, y)
     env = sma_env.SilhouettePoseEnv(clips=["walk"], viewpoints=4)
     silhouettes = env.render_frames(0, 0, np.arange(0, 120, 10))["silhouettes"]
-    features = ShapeContextHistogram(n_centres=8, rng=0).fit(silhouettes)
+    features = ShapeContextHistogram(n_centres=2, n_neighbours=2, rng=0).fit(silhouettes)  # 2 features, as x
     feedback = LearnedFeedback(n_hidden=4, rng=0).fit(y, x)
     path = tmp_path_factory.mktemp("model") / "sma.npz"
     save_model(path, model, features=features, feedback=feedback, pose_layout=("a", "b"), settings={"views": 4})
@@ -113,6 +113,37 @@ def test_a_failed_save_leaves_the_old_file(saved, tmp_path):
     finally:
         model.n_maps = int(model.n_maps)
     assert load_model(target).model.n_maps == 2
+
+
+def test_parts_that_do_not_fit_the_model_are_not_saved(saved, tmp_path):
+    path, model, features, x, _, feedback = saved
+    wide = LearnedFeedback(n_hidden=2, rng=0).fit(np.hstack([x, x]), x)  # poses of 4 entries, not 2
+    for parts, match in (
+        ({"feedback": wide}, "the feedback takes poses of 4 entries, the model outputs 2"),
+        ({"feedback": LearnedFeedback()}, "the feedback is not fitted"),
+        ({"features": ShapeContextHistogram(n_centres=3, rng=0)}, "the feature codebook is not fitted"),
+        ({"pose_layout": ("a", "b", "c")}, "the pose layout names 3 entries, the model outputs 2"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            save_model(tmp_path / "unfit.npz", model, **parts)
+    assert not (tmp_path / "unfit.npz").exists()
+
+
+def test_scales_and_noise_that_cannot_be_used_are_refused(saved, tmp_path):
+    path, model, *_ = saved
+    for name, value, match in (
+        ("input_scale", np.zeros(model.n_inputs_), "'input_scale' holds a scale that is not positive"),
+        ("feedback/feature_scale", -np.ones(2), "'feedback/feature_scale' holds a scale that is not positive"),
+        ("feedback/noise_covariance", -np.eye(2), "'feedback/noise_covariance' holds a matrix that is not positive"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            load_model(_rewrite(path, tmp_path / "bad.npz", change={name: value}))
+    with np.load(path, allow_pickle=False) as stored:
+        header = json.loads(str(stored["header"]))
+    for hidden in (-1, "x"):
+        header["feedback_hidden"] = hidden
+        with pytest.raises(ValueError, match="bad.npz: the header's feedback_hidden is"):
+            load_model(_rewrite(path, tmp_path / "bad.npz", header=header))
 
 
 def test_loading_never_unpickles(saved, tmp_path):
