@@ -74,6 +74,9 @@ def test_bad_observation_raises(kit, env):
         tracker.reset(np.zeros((2, 128, 64), np.uint8))
     with pytest.raises(ValueError, match="finite silhouette"):
         tracker.reset(np.full((128, 64), np.nan))
+    negative = -np.full((128, 64), 255, np.int64)  # would have read as an empty, dropped frame
+    with pytest.raises(ValueError, match="no negative values"):
+        tracker.reset(negative)
     tracker.reset(np.zeros((128, 64), np.uint8))
     with pytest.raises(ValueError, match=r"expected a silhouette of shape \(128, 64\), the size of this episode"):
         tracker.step(np.zeros((64, 128), np.uint8))

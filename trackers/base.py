@@ -127,7 +127,12 @@ def _check_observation(observation: np.ndarray) -> np.ndarray:
         raise ValueError(f"expected a real-valued silhouette, got dtype {observation.dtype}")
     if observation.dtype == np.uint8:
         return observation  # the env's 0/255 (the features say so if the values are others)
-    return np.where(observation > 0, 255, 0).astype(np.uint8)  # a bool or float mask
+    if observation.dtype != bool and np.any(observation < 0):
+        raise ValueError(
+            f"expected a silhouette mask with no negative values (0 background, above 0 foreground), "
+            f"got a minimum of {observation.min()}"
+        )
+    return np.where(observation > 0, 255, 0).astype(np.uint8)  # a bool, float or other integer mask
 
 
 def is_empty(observation: np.ndarray) -> bool:
