@@ -82,6 +82,10 @@ class CameraConfig:
     follow: bool = True
 
     def __post_init__(self) -> None:
+        for name in ("distance", "fovy", "target_height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"camera {name} must be a number, got {value!r}")
         if not (np.isfinite(self.distance) and self.distance > 0):
             raise ValueError(f"camera distance must be positive metres, got {self.distance}")
         if not 0 < self.fovy < 180:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import functools
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ from sma_env.skeleton import LANDMARKS, Skeleton, mirror_partners
 
 ClipSpec = Clip | str | os.PathLike
 RENDERERS = ("mujoco", "fast")
+MAX_IMAGE_SIDE = 2048  # pixels: the offscreen framebuffer, 3 times larger for the shaded view, must fit GL's limits
 
 
 def resolve_clips(
@@ -57,6 +58,10 @@ def resolve_clips(
         return tuple(builtin_clips(frame_rate=frame_rate))
     if isinstance(clips, (Clip, str, os.PathLike)):
         clips = [clips]
+    if not isinstance(clips, Iterable):
+        raise ValueError(
+            f"expected clips as a Clip, a BVH path, a folder, a built-in name or a list of them, got {clips!r}"
+        )
     resolved: list[Clip] = []
     for spec in clips:
         if isinstance(spec, Clip):
@@ -222,8 +227,16 @@ class SilhouettePoseEnv(gym.Env):
             raise ValueError(f"expected renderer 'mujoco' or 'fast', got {renderer!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"expected render_mode None or 'rgb_array', got {render_mode!r}")
-        if len(image_size) != 2 or min(image_size) < 8:
-            raise ValueError(f"expected image_size (height, width) of at least 8 pixels each, got {image_size}")
+        if (
+            not isinstance(image_size, (tuple, list, np.ndarray))
+            or len(image_size) != 2
+            or not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) for n in image_size)
+            or not all(8 <= n <= MAX_IMAGE_SIDE for n in image_size)
+        ):
+            raise ValueError(
+                f"expected image_size as (height, width), whole numbers of pixels from 8 to {MAX_IMAGE_SIDE}, "
+                f"got {image_size!r}"
+            )
         if isinstance(stature, bool) or not isinstance(stature, (int, float, np.integer, np.floating)):
             raise TypeError(f"expected stature as a number of metres, got {stature!r}")
         if not (np.isfinite(stature) and stature > 0):
@@ -241,6 +254,8 @@ class SilhouettePoseEnv(gym.Env):
             )
         self.skeleton = skeleton
         self.viewpoints = resolve_viewpoints(viewpoints)
+        if camera is not None and not isinstance(camera, (CameraConfig, Mapping)):
+            raise ValueError(f"expected camera as a CameraConfig or a dict of its fields, got {camera!r}")
         self.camera_config = camera if isinstance(camera, CameraConfig) else CameraConfig(**(camera or {}))
         self.corruption = Corruption.from_spec(corruption)
         self.image_size = (int(image_size[0]), int(image_size[1]))

@@ -119,7 +119,13 @@ def test_viewpoints_and_camera():
         (lambda: resolve_viewpoints([]), "at least one viewpoint"),
         (lambda: resolve_clips([], 30), "at least one clip"),
         (lambda: resolve_clips(["no/such/file.bvh"], 30), "No such file|no/such/file.bvh"),
-        (lambda: SilhouettePoseEnv(clips=["walk"], image_size=(4, 4)), "at least 8 pixels"),
+        (lambda: SilhouettePoseEnv(clips=["walk"], image_size=(4, 4)), "whole numbers of pixels from 8 to 2048"),
+        (lambda: SilhouettePoseEnv(clips=["walk"], image_size=64), r"expected image_size as \(height, width\)"),
+        (lambda: SilhouettePoseEnv(clips=["walk"], image_size=(64.7, 32.2)), "whole numbers of pixels"),
+        (lambda: SilhouettePoseEnv(clips=["walk"], image_size=(10**5, 8)), "from 8 to 2048"),
+        (lambda: SilhouettePoseEnv(clips=42), "expected clips as a Clip, a BVH path"),
+        (lambda: SilhouettePoseEnv(clips=["walk"], camera="far"), "expected camera as a CameraConfig or a dict"),
+        (lambda: SilhouettePoseEnv(clips=["walk"], camera={"distance": "4"}), "camera distance must be a number"),
     ],
 )
 def test_bad_configuration(call, match):
