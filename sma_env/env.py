@@ -502,7 +502,13 @@ class SilhouettePoseEnv(gym.Env):
         (``marker_names``) of pose vectors whose camera bearing is ``bearing_deg`` (the
         viewpoint's azimuth when the camera follows the root): what ``joints_3d`` holds."""
         poses = self.codec.validate(poses)
-        bearing = np.radians(np.broadcast_to(np.asarray(bearing_deg, dtype=np.float64), (len(poses),)))
+        bearing = np.asarray(bearing_deg, dtype=np.float64)
+        if bearing.ndim > 1 or (bearing.ndim == 1 and len(bearing) != len(poses)) or not np.isfinite(bearing).all():
+            raise ValueError(
+                f"expected bearing_deg as one finite number or one per pose ({len(poses)}), got shape {bearing.shape}"
+                + ("" if np.isfinite(bearing).all() else " with NaN or infinity")
+            )
+        bearing = np.radians(np.broadcast_to(bearing, (len(poses),)))
         local = self.codec.decode(poses, bearing, checked=True)
         positions, _ = self.skeleton.forward_kinematics(
             np.zeros((len(poses), 3)), local_matrices=local, root_matrix=BVH_TO_WORLD, scale=self.body.scale

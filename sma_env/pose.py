@@ -75,13 +75,22 @@ class PoseCodec:
             (T, D) float64 pose vectors.
         """
         rotations_deg = np.asarray(rotations_deg, dtype=np.float64)
+        bearing = np.asarray(bearing, dtype=np.float64)
+        joints = self.skeleton.n_joints
+        shape_ok = rotations_deg.ndim == 3 and rotations_deg.shape[1:] == (joints, 3)
+        if not shape_ok or bearing.shape != rotations_deg.shape[:1]:
+            raise ValueError(
+                f"expected (T, {joints}, 3) rotations and (T,) bearings, got {rotations_deg.shape} and {bearing.shape}"
+            )
+        if not (np.isfinite(rotations_deg).all() and np.isfinite(bearing).all()):
+            raise ValueError("expected finite rotations and bearings, got NaN or infinity")
         root_order = self.skeleton.rotation_orders[0]
         root = Rotation.from_euler(root_order, rotations_deg[:, 0], degrees=True).as_matrix()
         heading = heading_of(root)
         tilt = rotation_about_y(-heading) @ root
         angles = np.radians(rotations_deg)
         angles[:, 0] = Rotation.from_matrix(tilt).as_euler(root_order)
-        relative = heading - np.asarray(bearing, dtype=np.float64)
+        relative = heading - bearing
         return np.concatenate(
             [np.cos(relative)[:, None], np.sin(relative)[:, None], wrap_angle(angles).reshape(len(angles), -1)], axis=1
         )
@@ -148,6 +157,10 @@ class PoseCodec:
             (T, D) float64 pose vectors.
         """
         poses = self.validate(poses)
+        if isinstance(elevation_deg, bool) or not (
+            isinstance(elevation_deg, (int, float, np.integer, np.floating)) and -90 <= elevation_deg <= 90
+        ):
+            raise ValueError(f"expected elevation_deg as a number of degrees in [-90, 90], got {elevation_deg!r}")
         local = self.decode(poses, np.zeros(len(poses)), checked=True)  # the camera at bearing 0
         elevation = np.radians(elevation_deg)
         axis = np.array([0.0, np.sin(elevation), np.cos(elevation)])  # towards that camera, BVH's frame

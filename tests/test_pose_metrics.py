@@ -83,6 +83,34 @@ def test_bad_poses_are_rejected(pose, match):
         codec.validate(pose)
 
 
+def test_encode_mirror_and_joints_refuse_what_they_cannot_use():
+    from sma_env import SilhouettePoseEnv
+
+    clip = builtin_clip("walk")
+    codec = PoseCodec(clip.skeleton)
+    rotations = clip.rotations[:2]
+    assert codec.encode(rotations, np.zeros(2)).shape == (2, codec.dim)
+    nan = rotations.copy()
+    nan[0, 3, 1] = np.nan
+    for bad_rotations, bearing, match in (
+        (rotations[:, 1:], np.zeros(2), r"expected \(T, 18, 3\) rotations and \(T,\) bearings"),  # a joint short
+        (rotations, np.zeros(3), r"\(T,\) bearings"),
+        (nan, np.zeros(2), "expected finite rotations and bearings"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            codec.encode(bad_rotations, bearing)
+    pose = codec.encode(rotations, np.zeros(2))
+    for elevation in (np.nan, 500.0, "10"):
+        with pytest.raises(ValueError, match=r"elevation_deg as a number of degrees in \[-90, 90\]"):
+            codec.depth_mirror(pose, elevation)
+    env = SilhouettePoseEnv(clips=[clip])
+    assert np.isfinite(env.pose_joints(pose, [0.0, 45.0])).all()
+    for bearing in (np.nan, [0.0, 1.0, 2.0]):
+        with pytest.raises(ValueError, match="expected bearing_deg as one finite number or one per pose"):
+            env.pose_joints(pose, bearing)
+    env.close()
+
+
 def test_angle_error_is_eq6_with_wrap_around():
     estimate, truth = np.radians([[179.0, 10.0, -90.0]]), np.radians([[-179.0, 0.0, 90.0]])
     np.testing.assert_allclose(metrics.angle_error_deg(estimate, truth), [(2 + 10 + 180) / 3])
