@@ -143,10 +143,14 @@ def build_dataset(
         >>> data.silhouettes.shape, data.poses.shape[0]
         ((40, 128, 64), 40)
     """
-    if frame_step < 1:
-        raise ValueError(f"frame_step must be a positive whole number, got {frame_step}")
-    if max_frames_per_clip is not None and max_frames_per_clip < 1:
-        raise ValueError(f"max_frames_per_clip must be positive or None, got {max_frames_per_clip}")
+
+    def whole(value) -> bool:
+        return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
+
+    if not whole(frame_step):
+        raise ValueError(f"frame_step must be a positive whole number, got {frame_step!r}")
+    if max_frames_per_clip is not None and not whole(max_frames_per_clip):
+        raise ValueError(f"max_frames_per_clip must be a positive whole number or None, got {max_frames_per_clip!r}")
     if rng is not None and (isinstance(rng, bool) or not isinstance(rng, (int, np.integer)) or rng < 0):
         # A Generator's state is not in its repr, so it could not key the cache.
         raise TypeError(f"rng must be a non-negative whole-number seed or None, got {rng!r}")

@@ -79,8 +79,13 @@ def test_corrupted_cache_file_is_a_clear_error(tmp_path):
 def test_bad_selection_raises():
     with pytest.raises(ValueError, match="frame_step must be a positive"):
         build_dataset(["walk"], 2, frame_step=0, cache_dir="", progress=False)
-    with pytest.raises(ValueError, match="max_frames_per_clip must be positive"):
+    with pytest.raises(ValueError, match="max_frames_per_clip must be a positive whole number or None"):
         build_dataset(["walk"], 2, max_frames_per_clip=0, cache_dir="", progress=False)
+    for step in (1.5, float("nan")):
+        with pytest.raises(ValueError, match="frame_step must be a positive whole number"):
+            build_dataset(["walk"], 2, frame_step=step, cache_dir="", progress=False)
+    with pytest.raises(ValueError, match="max_frames_per_clip must be a positive whole number"):
+        build_dataset(["walk"], 2, max_frames_per_clip=2.5, cache_dir="", progress=False)
     with pytest.raises(TypeError, match="whole-number seed or None"):
         build_dataset(["walk"], 2, rng=np.random.default_rng(1), cache_dir="", progress=False)
 

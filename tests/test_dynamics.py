@@ -352,6 +352,7 @@ BAD_FITS = {
     "one fold": (SecondOrderDynamics(n_folds=1), lambda walk: [walk], "n_folds"),
     "zero variance floor": (SecondOrderDynamics(min_variance=0.0), lambda walk: [walk], "min_variance"),
     "negative tolerance": (SecondOrderDynamics(stability_tolerance=-1.0), lambda walk: [walk], "stability_tolerance"),
+    "NaN tolerance": (SecondOrderDynamics(stability_tolerance=np.nan), lambda walk: [walk], "finite stability"),
     "negative threshold": (ConstantVelocityDynamics(outlier_threshold=-1.0), lambda walk: [walk], "outlier_threshold"),
     "all flips": (ConstantVelocityDynamics(outlier_threshold=1e-9), lambda walk: [walk[:3]], "usable transition"),
 }

@@ -930,3 +930,12 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
     with pytest.raises(SystemExit):
         main([str(a), str(tmp_path / "bad.json")])
     assert "is not a report's JSON" in capsys.readouterr().err
+
+
+def test_the_discriminative_likelihood_refuses_a_covariance_it_cannot_invert():
+    from trackers.likelihoods import RegressorLikelihood
+
+    with pytest.raises(ValueError, match="expected a finite covariance"):
+        RegressorLikelihood(lambda features: features, np.full((2, 2), np.nan))
+    with pytest.raises(ValueError, match=r"square \(d, d\) covariance"):
+        RegressorLikelihood(lambda features: features, np.eye(2)[:1])

@@ -299,8 +299,8 @@ class SecondOrderDynamics(_LinearDynamics):
         alphas = _checked_alphas(self.alphas)
         if isinstance(self.n_folds, bool) or not isinstance(self.n_folds, int | np.integer) or self.n_folds < 2:
             raise ValueError(f"expected n_folds to be an integer >= 2, got {self.n_folds!r}")
-        if self.stability_tolerance < 0:
-            raise ValueError(f"expected stability_tolerance >= 0, got {self.stability_tolerance!r}")
+        if not (np.isfinite(self.stability_tolerance) and self.stability_tolerance >= 0):
+            raise ValueError(f"expected a finite stability_tolerance >= 0, got {self.stability_tolerance!r}")
         min_variance = _checked_min_variance(self.min_variance)
         transitions = _Transitions.from_sequences(sequences, self.outlier_threshold, self.n_folds)
         filled = np.unique(transitions.folds)

@@ -128,6 +128,8 @@ class RegressorLikelihood:
         covariance = np.asarray(covariance, dtype=np.float64)
         if covariance.ndim != 2 or covariance.shape[0] != covariance.shape[1]:
             raise ValueError(f"expected a square (d, d) covariance, got shape {covariance.shape}")
+        if not np.isfinite(covariance).all():
+            raise ValueError("expected a finite covariance, got NaN or infinity")
         self._whitener = np.linalg.inv(np.linalg.cholesky(covariance))
         self._centre: np.ndarray | None = None
 
