@@ -344,6 +344,8 @@ class SilhouettePoseEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"expected reset options as a dict ('clip', 'view', 'frame') or None, got {options!r}")
         options = dict(options or {})
         unknown = set(options) - {"clip", "view", "frame"}
         if unknown:

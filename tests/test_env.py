@@ -190,6 +190,9 @@ def test_bad_configuration_raises():
         SilhouettePoseEnv(clips=["walk"], render_mode="human")
     with pytest.raises(ValueError, match="expected reset options"):
         SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"speed": 2})
+    for options in ("x", [("view", 1)]):
+        with pytest.raises(ValueError, match="expected reset options as a dict"):
+            SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options=options)
     for view in (7, True, 1.0):  # out of range; a bool or a float is not an index
         with pytest.raises(ValueError, match=r"options\['view'\]"):
             SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"view": view})

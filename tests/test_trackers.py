@@ -14,7 +14,7 @@ from trackers.base import Estimate
 from trackers.condensation import ParticleFilter, circular_mean
 from trackers.likelihoods import FeatureLikelihood, SilhouetteLikelihood
 from trackers.registry import OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
-from trackers.states import state_to_pose, wrap_angle
+from trackers.states import pose_to_state, state_to_pose, wrap_angle
 from trackers.training import KitSettings, load_kit, load_or_train_kit, save_kit
 
 SMALL = KitSettings(views=4, maps=4, hidden=8, components=10, max_iter=15)
@@ -60,6 +60,15 @@ def test_check_tracker_catches_a_tracker_that_ignores_its_seed(kit, env):
     tracker = Unseeded(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=None)
     with pytest.raises(AssertionError, match="same seed gave different estimates"):
         check_tracker(tracker, env, n_steps=3)
+
+
+def test_dynamics_only_checks_the_truth_it_starts_from(kit, env):
+    observation, info = env.reset(seed=0)
+    tracker = _tracker("dynamics_only", kit, env)
+    assert np.allclose(tracker.reset(observation, info).pose, info["pose"])
+    for pose in (np.ones(10), np.full_like(info["pose"], np.nan)):
+        with pytest.raises(ValueError, match=r"expected info\['pose'\] to be a finite pose vector"):
+            tracker.reset(observation, {"pose": pose})
 
 
 def test_step_before_reset_raises(kit, env):
@@ -178,6 +187,15 @@ def test_silhouette_overlap_is_one_for_the_observed_pose_and_shift_invariant(env
     assert likelihood.overlap(shifted)[0] == pytest.approx(1.0)
     assert likelihood.overlap(np.zeros_like(shifted))[0] == 0.0
     assert not likelihood.observe(np.zeros_like(observation), None)
+    states = pose_to_state(info["pose"][None].repeat(2, axis=0))
+    for render, match in (
+        (lambda poses: np.full((len(poses), 128, 64), np.nan), "NaN or infinite pixels"),  # not an empty frame
+        (lambda poses: env.render_poses(poses[:1], 0), r"shape \(1, 128, 64\) for 2 poses"),
+    ):
+        broken = SilhouetteLikelihood(render)
+        broken.observe(rendered[0], None)
+        with pytest.raises(ValueError, match=match):
+            broken.log_likelihood(states)
 
 
 class _LinearDynamics:

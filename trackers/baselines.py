@@ -213,7 +213,14 @@ class DynamicsOnly(TrackerBase):
 
     def _reset(self, observation, info):
         if info is not None and "pose" in info:
-            start = pose_to_state(np.asarray(info["pose"], dtype=np.float64)[None])[0]
+            pose = np.asarray(info["pose"], dtype=np.float64)
+            size = self.front_end.model.n_outputs_
+            if pose.shape != (size,) or not np.isfinite(pose).all() or not np.any(pose[:2]):
+                raise ValueError(
+                    f"expected info['pose'] to be a finite pose vector of {size} entries with a non-zero heading "
+                    f"pair, the env's truth; got shape {pose.shape}"
+                )
+            start = pose_to_state(pose[None])[0]
         else:
             start = _start_state(self.front_end, observation)
         self.current, self.previous = start, start.copy()

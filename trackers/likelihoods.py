@@ -81,8 +81,15 @@ class SilhouetteLikelihood:
         return True
 
     def log_likelihood(self, states: np.ndarray) -> np.ndarray:
-        renders = np.asarray(self.render(state_to_pose(states))) > 0  # (n, H, W)
-        return -(1.0 - self.overlap(renders)) / self.temperature
+        renders = np.asarray(self.render(state_to_pose(states)))
+        if renders.ndim != 3 or len(renders) != len(states):
+            raise ValueError(
+                f"the renderer gave an array of shape {renders.shape} for {len(states)} poses; "
+                "expected (n, H, W) silhouettes, one per pose"
+            )
+        if renders.dtype.kind == "f" and not np.isfinite(renders).all():
+            raise ValueError("the renderer gave NaN or infinite pixels")
+        return -(1.0 - self.overlap(renders > 0)) / self.temperature
 
     def overlap(self, renders: np.ndarray) -> np.ndarray:
         """(n,) IoU of (n, H, W) boolean renderings with the observed mask, each shifted vertically
