@@ -24,6 +24,7 @@ _POSITIONS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
 # Faster than any joint of a real performer (a fast kick reaches about 1000 degrees per second).
 BLEND_SPEED = 1200.0
 _MAX_BLEND_SECONDS = 0.1
+MIN_FILE_RATE, MAX_FILE_RATE = 1.0, 2000.0  # frames per second a file may declare (motion capture: 30 to 480)
 
 
 class _Tokens:
@@ -97,10 +98,11 @@ def load_bvh(
         path: the ``.bvh`` file.
         frame_rate: resample to this many frames per second (slerp on rotations); ``None``
             keeps the file's rate.
-        drop_reference_frame: drop frame 0, which CMU's conversions use for a reference
-            (T-pose) frame, and the frames the converter blends from it into the performance
-            (the Daz-friendly files take four more frames, at 120 fps, to get there): leading
-            frames whose fastest joint turns faster than ``BLEND_SPEED`` degrees per second.
+        drop_reference_frame: drop the leading frames that no performer makes, those whose
+            fastest joint turns faster than ``BLEND_SPEED`` degrees per second on to the next:
+            CMU's conversions start with a reference (T-pose) frame 0 and the frames they blend
+            from it into the performance (three more in the Daz-friendly files at 120 fps). A
+            file whose first frame is already the performance keeps it.
         name: the clip's name; defaults to the file's stem.
 
     Returns:
@@ -120,9 +122,20 @@ def load_bvh(
         (18, 15.0, 61)
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8", errors="replace")
-    lines = text.splitlines()
     where = str(path)
+    if frame_rate is not None and (
+        isinstance(frame_rate, bool) or not isinstance(frame_rate, (int, float, np.integer, np.floating))
+    ):
+        raise ValueError(f"expected frame_rate as a number of frames per second or None, got {frame_rate!r}")
+    if name is not None and not (isinstance(name, str) and name):
+        raise ValueError(f"expected name as a non-empty string or None (the file's stem), got {name!r}")
+    try:
+        text = path.read_bytes().decode("utf-8-sig")  # a byte-order mark, as some Windows editors write, is dropped
+    except UnicodeDecodeError as error:
+        raise ValueError(
+            f"{where}: expected a BVH text file in UTF-8 (or ASCII); byte {error.start} is not UTF-8"
+        ) from None
+    lines = text.splitlines()
     motion_line = next((i for i, line in enumerate(lines) if line.strip().startswith("MOTION")), None)
     if motion_line is None:
         if not any(line.strip() for line in lines):
@@ -147,9 +160,9 @@ def load_bvh(
     if drop_reference_frame:
         if len(root) < 2:
             raise ValueError(f"{where}: cannot drop the reference frame of a one-frame clip")
-        start = 1 + _blend_in_frames(rotations[1:], file_rate)
+        start = _blend_in_frames(rotations, file_rate)
         root, rotations = root[start:], rotations[start:]
-    clip = Clip(name or path.stem, skeleton, root, rotations, file_rate, source=str(path))
+    clip = Clip(path.stem if name is None else name, skeleton, root, rotations, file_rate, source=str(path))
     return clip if frame_rate is None else clip.resampled(frame_rate)
 
 
@@ -271,6 +284,12 @@ def _parse_motion(
     frame_time, frame_time_text = _header_value(where, lines, motion_line + 2, "Frame Time:")
     if not (np.isfinite(frame_time) and frame_time > 0 and np.isfinite(1.0 / frame_time)):
         raise ValueError(f"{where}, line {motion_line + 3}: expected a positive Frame Time, got {frame_time:g}")
+    if not MIN_FILE_RATE <= 1.0 / frame_time <= MAX_FILE_RATE:
+        raise ValueError(
+            f"{where}, line {motion_line + 3}: expected a Frame Time in seconds per frame, from "
+            f"1/{MAX_FILE_RATE:g} to 1/{MIN_FILE_RATE:g} ({MIN_FILE_RATE:g} to {MAX_FILE_RATE:g} frames per second), "
+            f"got {frame_time_text.strip()} ({1.0 / frame_time:.4g} frames per second; milliseconds?)"
+        )
     first = motion_line + 3
     rows = [line for line in lines[first:]]
     while rows and not rows[-1].strip():
@@ -281,13 +300,8 @@ def _parse_motion(
             f"{where}, line {first + len(rows)}: expected {n_frames} frames as the header says, "
             f"the file ends after {len(rows)} (truncated?)"
         )
-    if len(rows) > n_frames:
-        raise ValueError(
-            f"{where}, line {first + n_frames + 1}: expected the end of the file after "
-            f"{n_frames} frames, found more rows"
-        )
     values = np.empty((n_frames, n_channels))
-    for i, row in enumerate(rows):
+    for i, row in enumerate(rows[:n_frames]):  # each row's values first: a blank or wrapped row is named where it is
         fields = row.split()
         if len(fields) != n_channels:
             raise ValueError(
@@ -298,6 +312,11 @@ def _parse_motion(
         except ValueError:
             bad = next(f for f in fields if not _is_number(f))
             raise ValueError(f"{where}, line {first + i + 1}: expected numbers, found {bad!r}") from None
+    if len(rows) > n_frames:
+        raise ValueError(
+            f"{where}, line {first + n_frames + 1}: expected the end of the file after "
+            f"{n_frames} frames, found more rows"
+        )
     if not np.all(np.isfinite(values)):
         i = int(np.argwhere(~np.isfinite(values))[0, 0])
         raise ValueError(f"{where}, line {first + i + 1}: expected finite numbers, found nan or inf")

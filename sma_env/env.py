@@ -67,7 +67,7 @@ def resolve_clips(
         if isinstance(spec, Clip):
             resolved.append(spec.resampled(frame_rate))
         elif isinstance(spec, (str, os.PathLike)) and Path(spec).is_dir():
-            files = sorted(Path(spec).glob("*.bvh"))
+            files = sorted(f for f in Path(spec).iterdir() if f.suffix.lower() == ".bvh" and f.is_file())
             if not files:
                 raise ValueError(f"folder {spec} holds no .bvh files")
             resolved.extend(
@@ -192,7 +192,8 @@ class SilhouettePoseEnv(gym.Env):
             a level in [0, 1], or a dict of its fields.
         stature: body height in metres.
         render_mode: None or ``"rgb_array"`` (a shaded view with the latest estimate as a ghost).
-        drop_reference_frame: drop frame 0 of BVH files (CMU's T-pose reference frame).
+        drop_reference_frame: drop the leading frames of BVH files that no performer makes (CMU's
+            T-pose reference frame and the converter's blend from it; see ``load_bvh``).
         renderer: what draws the silhouettes: ``"mujoco"`` (``mujoco.Renderer``, the reference)
             or ``"fast"`` (``FastSilhouetteRenderer``: the same capsules in NumPy, batched, with
             no GL context). The shaded ``rgb_array`` view is always MuJoCo's.

@@ -179,6 +179,9 @@ def test_a_small_file_reads(tmp_path):
             GOOD.replace("Xposition Yposition Zposition", "Xposition Xposition Zposition"),
             r"line 5: expected each position",
         ),
+        (GOOD.replace("10 20 30\n", "10 20 30\n\n"), r"line 20: expected 9 values \(one per channel\), found 0"),
+        (GOOD.replace("Frame Time: 0.033333", "Frame Time: 33.333"), r"line 18: .*seconds per frame.*milliseconds\?"),
+        (GOOD.replace("Frame Time: 0.033333", "Frame Time: 1e-9"), r"line 18: expected a Frame Time in seconds"),
     ],
     ids=[
         "truncated",
@@ -198,11 +201,53 @@ def test_a_small_file_reads(tmp_path):
         "tiny-frame-time",
         "nan-offset",
         "repeated-position",
+        "blank-row",
+        "milliseconds",
+        "a-billion-fps",
     ],
 )
 def test_malformed_files_name_file_line_and_expectation(tmp_path, broken, match):
     with pytest.raises(ValueError, match=match):
         load_bvh(_write(tmp_path, broken))
+
+
+def test_text_as_editors_write_it(tmp_path):
+    """A byte-order mark is dropped; bytes that are not UTF-8 are an error, not replacement characters."""
+    path = tmp_path / "bom.bvh"
+    path.write_bytes(b"\xef\xbb\xbf" + GOOD.encode())
+    assert load_bvh(path).n_frames == 2
+    path.write_bytes(GOOD.replace("knee", "kn\xe9e").encode("latin-1"))
+    with pytest.raises(ValueError, match=r"bom.bvh: expected a BVH text file in UTF-8 \(or ASCII\); byte \d+"):
+        load_bvh(path)
+
+
+def test_only_frames_no_performer_makes_are_dropped(tmp_path):
+    """A file that starts with its performance keeps frame 0; a first frame the knee leaves at
+    2,250 degrees per second (75 degrees in a 30th of a second) is a reference pose."""
+    assert load_bvh(_write(tmp_path, GOOD), drop_reference_frame=True).n_frames == 2
+    jump = GOOD.replace("0 80 0 0 0 0 10 20 30", "0 80 0 0 0 0 90 20 30")
+    trimmed = load_bvh(_write(tmp_path, jump), drop_reference_frame=True)
+    assert trimmed.n_frames == 1
+    np.testing.assert_allclose(trimmed.rotations[0, 1], [15, 20, 30])
+
+
+def test_bad_arguments(tmp_path):
+    path = _write(tmp_path, GOOD)
+    for rate in ("30", True):
+        with pytest.raises(ValueError, match="expected frame_rate as a number of frames per second or None"):
+            load_bvh(path, frame_rate=rate)
+    for name in ("", 123):
+        with pytest.raises(ValueError, match="expected name as a non-empty string or None"):
+            load_bvh(path, name=name)
+
+
+def test_a_folder_takes_every_bvh_whatever_the_suffix_case(tmp_path):
+    from sma_env.env import resolve_clips
+
+    for stem, suffix in (("a", ".bvh"), ("b", ".BVH"), ("c", ".Bvh")):
+        (tmp_path / f"{stem}{suffix}").write_text(GOOD)
+    (tmp_path / "notes.txt").write_text("not a clip")
+    assert [clip.name for clip in resolve_clips(tmp_path, 30.0)] == ["a", "b", "c"]
 
 
 def test_missing_file():
