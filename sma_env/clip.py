@@ -86,6 +86,8 @@ class Clip:
 
         The last output frame is the last time on the new grid that does not pass the clip's end.
         """
+        if isinstance(frame_rate, bool) or not isinstance(frame_rate, (int, float, np.integer, np.floating)):
+            raise ValueError(f"frame_rate must be a number of frames per second, got {frame_rate!r}")
         if not (np.isfinite(frame_rate) and frame_rate > 0):
             raise ValueError(f"frame_rate must be positive, got {frame_rate}")
         if frame_rate == self.frame_rate:

@@ -104,6 +104,8 @@ class PoseCodec:
         try:
             if np.iscomplexobj(np.asarray(poses)):
                 raise ValueError("complex numbers have no place in a pose")
+            if np.asarray(poses).dtype == bool:
+                raise ValueError("booleans are not angles")
             array = np.asarray(poses, dtype=np.float64)
         except (TypeError, ValueError) as error:  # text, None, ragged lists, complex numbers
             raise ValueError(

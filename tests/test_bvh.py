@@ -236,6 +236,9 @@ def test_bad_arguments(tmp_path):
     for rate in ("30", True):
         with pytest.raises(ValueError, match="expected frame_rate as a number of frames per second or None"):
             load_bvh(path, frame_rate=rate)
+    clip = load_bvh(path)
+    with pytest.raises(ValueError, match="frame_rate must be a number of frames per second"):
+        clip.resampled("30")
     for name in ("", 123):
         with pytest.raises(ValueError, match="expected name as a non-empty string or None"):
             load_bvh(path, name=name)

@@ -118,8 +118,9 @@ def test_rgb_array_draws_the_ghost(walk_env):
         (np.zeros((2, 56)), r"shape \(56,\)"),
         ("walk", r"expected the action as numbers of shape \(56,\).*got str 'walk'"),
         ([[0.0] * 56, [0.0]], r"expected the action as numbers of shape \(56,\)"),
+        (np.ones(56, dtype=bool), r"expected the action as numbers.*booleans are not angles"),
     ],
-    ids=["nan", "inf", "short", "batched", "text", "ragged"],
+    ids=["nan", "inf", "short", "batched", "text", "ragged", "bool"],
 )
 def test_bad_actions_raise(walk_env, action, match):
     walk_env.reset(seed=0)
