@@ -587,6 +587,20 @@ def test_the_kit_key_follows_the_training_code(tmp_path, monkeypatch):
     assert training.kit_key(["walk"], SMALL) != before
 
 
+def test_the_kit_key_follows_the_thread_counts():
+    """NumPy's BLAS and torch split sums by thread, so a kit trained with other counts is another kit."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from trackers.training import kit_key
+
+    before = kit_key(["walk"], SMALL)
+    counts = {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+    other = 2 if counts == {1} else 1  # the tests run BLAS on one thread (conftest)
+    with threadpool_limits(limits=other, user_api="blas"):
+        assert kit_key(["walk"], SMALL) != before
+    assert kit_key(["walk"], SMALL) == before
+
+
 def test_mirrored_hypotheses_hold_both_sides(kit, env):
     """sma_condensation_mirrors chooses among the SMA's outputs and their depth mirrors."""
     tracker = _tracker("sma_condensation_mirrors", kit, env)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_info
 
 from sma_env.dataset import (
     RENDERING_MODULES,
@@ -180,11 +181,17 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 def kit_key(clips, settings: KitSettings) -> str:
     """A hash of the training clips' contents (as the kit trains on them, at 30 frames per second:
     so a change to a built-in motion, to the BVH reader or to resampling gives a new key), the
-    settings, the format, torch's thread count and the source of ``RENDERING_MODULES`` and
-    ``TRAINING_MODULES``."""
-    # torch's reductions split their sums by thread, so the kit's last bits depend on the count.
-    threads = torch.get_num_threads()
-    keyed = {"format": KIT_FORMAT, "settings": settings.__dict__, "torch_threads": threads}
+    settings, the format, torch's and the BLAS libraries' thread counts and the source of
+    ``RENDERING_MODULES`` and ``TRAINING_MODULES``."""
+    # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
+    # (1e-11 here) depend on the counts.
+    blas = sorted((lib["internal_api"], lib["num_threads"]) for lib in threadpool_info() if lib["user_api"] == "blas")
+    keyed = {
+        "format": KIT_FORMAT,
+        "settings": settings.__dict__,
+        "torch_threads": torch.get_num_threads(),
+        "blas_threads": blas,
+    }
     digest = hashlib.sha256(json.dumps(keyed, sort_keys=True).encode())
     update_digest_with_sources(digest, (*RENDERING_MODULES, *TRAINING_MODULES))
     for clip in resolve_clips(clips, 30.0):
