@@ -143,6 +143,8 @@ def load_bvh(
         hierarchy_lines = lines
     else:
         hierarchy_lines = lines[:motion_line]
+        if not any(line.strip() for line in hierarchy_lines):
+            raise ValueError(f"{where}, line {motion_line + 1}: expected 'HIERARCHY' first, found 'MOTION'")
     hierarchy = _parse_hierarchy(_Tokens(where, hierarchy_lines))
     if motion_line is None:
         raise ValueError(

@@ -182,6 +182,7 @@ def test_a_small_file_reads(tmp_path):
         (GOOD.replace("10 20 30\n", "10 20 30\n\n"), r"line 20: expected 9 values \(one per channel\), found 0"),
         (GOOD.replace("Frame Time: 0.033333", "Frame Time: 33.333"), r"line 18: .*seconds per frame.*milliseconds\?"),
         (GOOD.replace("Frame Time: 0.033333", "Frame Time: 1e-9"), r"line 18: expected a Frame Time in seconds"),
+        ("\n" + GOOD[GOOD.index("MOTION") :], r"line 2: expected 'HIERARCHY' first, found 'MOTION'"),
     ],
     ids=[
         "truncated",
@@ -204,6 +205,7 @@ def test_a_small_file_reads(tmp_path):
         "blank-row",
         "milliseconds",
         "a-billion-fps",
+        "no-hierarchy",
     ],
 )
 def test_malformed_files_name_file_line_and_expectation(tmp_path, broken, match):
