@@ -513,6 +513,14 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
         assert (tmp_path / "report" / plot).stat().st_size > 1000
     with open(tmp_path / "report" / "results.csv") as handle:
         assert len(handle.readlines()) == 1 + len(names)
+    # The table again, from the per-frame figures beside it (one seed, two views: 2 episodes)
+    with np.load(tmp_path / "report" / "episodes.npz") as stored:
+        assert sorted(int(stored[f"{i}/view"]) for i in range(2)) == [0, 1] and "2/view" not in stored
+        for row in summary["rows"]:
+            angle = np.concatenate([stored[f"{i}/{row['tracker']}/angle_error_deg"] for i in range(2)])
+            mpjpe = np.concatenate([stored[f"{i}/{row['tracker']}/mpjpe_mm"] for i in range(2)])
+            assert row["angle_error_deg"] == pytest.approx(angle.mean())
+            assert row["lost_pct"] == pytest.approx(100 * np.mean((angle > 30) | (mpjpe > 150)))
 
 
 def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys):

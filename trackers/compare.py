@@ -11,8 +11,9 @@ episode's silhouettes (with the seed's corruption) are rendered once and fed to 
 so all of them see the same frames. ``--seen-fraction F`` adds the first F of each test clip to
 the training clips and plays only the rest, so that training has seen other cycles of the test
 motions (as in the papers). Episodes run in parallel worker processes. Writes
-``results.md`` (the table, and which tracker won), ``results.csv``, ``results.json`` and PNG
-plots to ``--out``; the last line printed is the JSON summary.
+``results.md`` (the table, and which tracker won), ``results.csv``, ``results.json``,
+``episodes.npz`` (every episode's per-frame figures, from which the tables can be recomputed) and
+PNG plots to ``--out``; the last line printed is the JSON summary.
 """
 
 from __future__ import annotations
@@ -175,6 +176,22 @@ def summarise(episodes: list[dict], names: list[str]) -> list[dict]:
     return rows
 
 
+def write_episodes(path: Path, episodes: list[dict], names: list[str]) -> None:
+    """Every episode's per-frame figures, from which the tables can be recomputed: for episode i,
+    ``i/clip``, ``i/view`` and ``i/seed``, and for each tracker ``i/<tracker>/<figure>``: the
+    per-frame ``METRICS``, ``ms`` (the tracker's time per frame), ``ess`` (NaN for trackers
+    without particles) and ``reseeded`` (how many frames after the first re-seeded it)."""
+    arrays = {}
+    for i, episode in enumerate(episodes):
+        arrays |= {f"{i}/clip": np.array(episode["clip"]), f"{i}/view": np.array(episode["view"])}
+        arrays[f"{i}/seed"] = np.array(episode["seed"])
+        for name in names:
+            run = episode["trackers"][name]
+            for figure in (*METRICS, "ms", "ess", "reseeded"):
+                arrays[f"{i}/{name}/{figure}"] = np.asarray(run[figure])
+    np.savez_compressed(path, **arrays)
+
+
 def _cell(row: dict, metric: str, digits: int) -> str:
     return f"{row[metric]:.{digits}f} ± {row[metric + '_std']:.{digits}f}"
 
@@ -201,8 +218,11 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"- lost: angle error above {LOST_ANGLE_DEG:.0f} degrees or MPJPE above {LOST_MPJPE_MM:.0f} mm; "
         "recover: mean length of the lost stretches that end before the episode does; "
         "ends lost: the episodes still lost at their last frame, whose last stretch that mean leaves out",
-        "- RMS: each frame's root mean square over the scored angles, averaged over frames; ± is the "
-        "standard deviation over seeds (of the per-seed means, ddof 0)",
+        "- angle error: each frame's mean over the scored angles (the env's eq. 6); RMS: each frame's "
+        "root mean square over them; every figure is averaged over the frames of a seed's episodes, and ± "
+        "is the standard deviation of those per-seed means over seeds (ddof 0)",
+        "- ms/frame and re-seeds leave out each episode's first frame; re-seeds is the total over all "
+        "episodes; `episodes.npz` beside this file holds every episode's per-frame figures",
         "- MPJPE up to the mirror: against the nearer of the truth and its depth mirror (front for back, "
         "left for right), which a silhouette can hardly tell apart (`python -m sma_env.ambiguity`)",
         "",
@@ -462,6 +482,7 @@ def main(argv: list[str] | None = None) -> dict:
         writer.writeheader()
         writer.writerows(rows)
     (out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    write_episodes(out / "episodes.npz", episodes, names)
     write_plots(out, episodes, names, env_options)
     print(winners)
     print(f"report in {out}/results.md (plots beside it), {time.perf_counter() - start:.0f} s")
