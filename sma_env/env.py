@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -360,7 +361,7 @@ class SilhouettePoseEnv(gym.Env):
         self._start_episode(clip_index, view_index)  # only once the options are known to be good
         self._episode["frame"] = int(start)
         self._ghost_pose = None
-        return self._observe(), self._truth_info()
+        return self._observe(first=True), self._truth_info()
 
     def step(self, action):
         if self._episode is None:
@@ -557,7 +558,9 @@ class SilhouettePoseEnv(gym.Env):
             return int(requested)
         raise ValueError(f"expected options[{what!r}] to be an index in [0, {count}) or a name, got {requested!r}")
 
-    def _observe(self, rng: np.random.Generator | None = None) -> np.ndarray:
+    def _observe(self, rng: np.random.Generator | None = None, first: bool = False) -> np.ndarray:
+        """The silhouette of the episode's current frame, corrupted; ``first`` (at ``reset``) warns
+        when the camera sees none of the body, which only a misplaced camera or body does."""
         episode, t = self._episode, self._episode["frame"]
         if self._fast_renderer is not None:
             frame = slice(t, t + 1)
@@ -571,6 +574,12 @@ class SilhouettePoseEnv(gym.Env):
                 qpos[self._ghost_qpos_index] = episode["qpos"][t]
             self._renderer.set_pose(qpos, episode["cameras"][t])
             silhouette = self._renderer.silhouette()
+        if first and not silhouette.any():
+            warnings.warn(
+                f"the camera sees none of the body on the episode's first frame ({self.clips[episode['clip']].name!r}, "
+                f"view {episode['view']}): check the camera's distance and target_height, and the stature",
+                stacklevel=3,
+            )
         if not self.corruption.is_identity:
             silhouette = self.corruption.apply(silhouette, self.np_random if rng is None else rng)
         return silhouette

@@ -333,3 +333,11 @@ def test_the_marker_errors_body_height_is_the_silhouettes(clip):
     env.close()
     assert 0.9 < min(ratios) and max(ratios) < 1.1, (min(ratios), max(ratios))
     assert np.mean(ratios) == pytest.approx(1.0, abs=0.05)
+
+
+def test_a_camera_that_sees_none_of_the_body_is_warned_of():
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=2, camera={"target_height": 100.0})  # 170 m up
+    with pytest.warns(UserWarning, match="the camera sees none of the body on the episode's first frame"):
+        observation, _ = env.reset(seed=0)
+    assert not observation.any()
+    env.close()
