@@ -16,7 +16,8 @@ How the pieces connect:
 - ``env.SilhouettePoseEnv`` ties them together as ``sma_env/SilhouettePose-v0``;
   ``dataset`` builds (pose, silhouette, viewpoint) training sets with an on-disk cache;
   ``preview``, ``bench`` and ``ambiguity`` (how close the front-for-back mirror of each frame
-  comes to it) are the command-line tools, and ``cli`` holds the argument types they share.
+  comes to it) are the command-line tools, and ``cli`` holds the argument types they share;
+  ``checks`` holds the type predicates every package's argument checks use.
 
 ``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and registers the env.
 """

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sma_env.checks import is_number
 from sma_env.clip import Clip
 from sma_env.skeleton import Skeleton
 
@@ -123,9 +124,7 @@ def load_bvh(
     """
     path = Path(path)
     where = str(path)
-    if frame_rate is not None and (
-        isinstance(frame_rate, bool) or not isinstance(frame_rate, (int, float, np.integer, np.floating))
-    ):
+    if frame_rate is not None and not is_number(frame_rate):
         raise ValueError(f"expected frame_rate as a number of frames per second or None, got {frame_rate!r}")
     if name is not None and not (isinstance(name, str) and name):
         raise ValueError(f"expected name as a non-empty string or None (the file's stem), got {name!r}")

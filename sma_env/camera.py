@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sma_env.checks import is_number
+
 
 @dataclass(frozen=True)
 class Viewpoint:
@@ -84,7 +86,7 @@ class CameraConfig:
     def __post_init__(self) -> None:
         for name in ("distance", "fovy", "target_height"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            if not is_number(value):
                 raise ValueError(f"camera {name} must be a number, got {value!r}")
         if not (np.isfinite(self.distance) and self.distance > 0):
             raise ValueError(f"camera distance must be positive metres, got {self.distance}")

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from sma_env.checks import is_number
 from sma_env.skeleton import Skeleton, _frozen
 
 
@@ -86,7 +87,7 @@ class Clip:
 
         The last output frame is the last time on the new grid that does not pass the clip's end.
         """
-        if isinstance(frame_rate, bool) or not isinstance(frame_rate, (int, float, np.integer, np.floating)):
+        if not is_number(frame_rate):
             raise ValueError(f"frame_rate must be a number of frames per second, got {frame_rate!r}")
         if not (np.isfinite(frame_rate) and frame_rate > 0):
             raise ValueError(f"frame_rate must be positive, got {frame_rate}")

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from sma_env.checks import is_whole
 from sma_env.cli import corruption_spec, folder, positive_int
 from sma_env.clip import Clip
 from sma_env.env import ClipSpec, SilhouettePoseEnv
@@ -143,15 +144,11 @@ def build_dataset(
         >>> data.silhouettes.shape, data.poses.shape[0]
         ((40, 128, 64), 40)
     """
-
-    def whole(value) -> bool:
-        return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1
-
-    if not whole(frame_step):
+    if not is_whole(frame_step, 1):
         raise ValueError(f"frame_step must be a positive whole number, got {frame_step!r}")
-    if max_frames_per_clip is not None and not whole(max_frames_per_clip):
+    if max_frames_per_clip is not None and not is_whole(max_frames_per_clip, 1):
         raise ValueError(f"max_frames_per_clip must be a positive whole number or None, got {max_frames_per_clip!r}")
-    if rng is not None and (isinstance(rng, bool) or not isinstance(rng, (int, np.integer)) or rng < 0):
+    if rng is not None and not is_whole(rng, 0):
         # A Generator's state is not in its repr, so it could not key the cache.
         raise TypeError(f"rng must be a non-negative whole-number seed or None, got {rng!r}")
     rng = None if rng is None else int(rng)  # np.int64(3) and 3 are one seed, with one key

@@ -35,6 +35,7 @@ from sma_env.camera import (
     ring_viewpoints,
     sphere_viewpoints,
 )
+from sma_env.checks import is_number, is_whole
 from sma_env.clip import Clip
 from sma_env.corruption import Corruption
 from sma_env.fast_render import FastSilhouetteRenderer
@@ -121,7 +122,7 @@ def _builtin_library(frame_rate: float) -> dict[str, Clip]:
 
 def _is_index(value: Any, count: int) -> bool:
     """Whether ``value`` is a whole number (not a bool) in [0, count)."""
-    return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and 0 <= value < count
+    return is_whole(value, 0) and value < count
 
 
 def shared_skeleton(clips: Sequence[Clip], what: str = "clips in one env") -> Skeleton:
@@ -156,7 +157,7 @@ def resolve_viewpoints(viewpoints: Any) -> tuple[Viewpoint, ...]:
         if viewpoints == "elevations":
             return ring_and_elevation_viewpoints()
         raise ValueError(f"expected viewpoints 'sphere', 'elevations', a count or a list, got {viewpoints!r}")
-    if isinstance(viewpoints, (int, np.integer)) and not isinstance(viewpoints, bool):
+    if is_whole(viewpoints):
         return ring_viewpoints(int(viewpoints))
     if isinstance(viewpoints, (bool, float, np.floating)) or (
         isinstance(viewpoints, np.ndarray) and viewpoints.ndim == 0
@@ -232,14 +233,13 @@ class SilhouettePoseEnv(gym.Env):
         if (
             not isinstance(image_size, (tuple, list, np.ndarray))
             or len(image_size) != 2
-            or not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) for n in image_size)
-            or not all(8 <= n <= MAX_IMAGE_SIDE for n in image_size)
+            or not all(is_whole(n, 8) and n <= MAX_IMAGE_SIDE for n in image_size)
         ):
             raise ValueError(
                 f"expected image_size as (height, width), whole numbers of pixels from 8 to {MAX_IMAGE_SIDE}, "
                 f"got {image_size!r}"
             )
-        if isinstance(stature, bool) or not isinstance(stature, (int, float, np.integer, np.floating)):
+        if not is_number(stature):
             raise TypeError(f"expected stature as a number of metres, got {stature!r}")
         if not (np.isfinite(stature) and stature > 0):
             raise ValueError(f"expected a finite, positive stature in metres, got {stature}")

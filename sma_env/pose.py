@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from sma_env.checks import is_number
 from sma_env.skeleton import Skeleton, mirror_partners
 
 
@@ -159,9 +160,7 @@ class PoseCodec:
             (T, D) float64 pose vectors.
         """
         poses = self.validate(poses)
-        if isinstance(elevation_deg, bool) or not (
-            isinstance(elevation_deg, (int, float, np.integer, np.floating)) and -90 <= elevation_deg <= 90
-        ):
+        if not (is_number(elevation_deg) and -90 <= elevation_deg <= 90):
             raise ValueError(f"expected elevation_deg as a number of degrees in [-90, 90], got {elevation_deg!r}")
         local = self.decode(poses, np.zeros(len(poses)), checked=True)  # the camera at bearing 0
         elevation = np.radians(elevation_deg)

@@ -22,6 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from sma_env.checks import is_whole
 from sma_model.kmeans import MAX_ITER as KMEANS_MAX_ITER
 from sma_model.kmeans import kmeans, squared_distances
 
@@ -87,7 +88,7 @@ def _check_foreground(batch: np.ndarray) -> None:
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+    if not is_whole(value, minimum):
         raise ValueError(f"expected {name} to be an integer >= {minimum}, got {value!r}")
     return int(value)
 

@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from sma_env.checks import is_whole
 from sma_model.maps import BatchedMaps, Standardiser, as_2d
 
 
@@ -111,7 +112,7 @@ class LearnedFeedback:
         poses, features = _training_pairs(poses, features)
         for name in ("n_hidden", "max_iter"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            if not is_whole(value, 1):
                 raise ValueError(f"{name} must be a positive whole number, got {value!r}")
         if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")

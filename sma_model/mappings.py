@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from sma_env.checks import is_number, is_whole
 from sma_model.feedback import feedback_costs
 from sma_model.kmeans import kmeans
 from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d
@@ -154,11 +155,11 @@ class SpecializedMappings:
     def _check_parameters(self) -> None:
         for name in ("n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "patience", "n_init"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            if not is_whole(value, 1):
                 raise ValueError(f"{name} must be a positive whole number, got {value!r}")
         for name in ("temperature", "temperature_decay", "tol", "validation_fraction", "init_scale"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            if not is_number(value):
                 raise ValueError(f"{name} must be a number, got {value!r}")
         if not self.temperature >= 1:
             raise ValueError(f"temperature must be at least 1, got {self.temperature}")
@@ -563,7 +564,7 @@ class SpecializedMappings:
         return samples, log_weights
 
     def _draw(self, inputs: np.ndarray, n_samples: int, rng: np.random.Generator):
-        if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        if not is_whole(n_samples, 1):
             raise ValueError(f"n_samples must be a positive whole number, got {n_samples!r}")
         self.hypotheses(inputs[:1])  # checks the model and the inputs
         means = self._model_predictions(inputs)  # (n, M, k) in the maps' own space

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sma_env.checks import is_whole
 from sma_model.features import ShapeContextHistogram
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import SpecializedMappings
@@ -236,7 +237,7 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     feedback = None
     if header.get("feedback_hidden") is not None:
         hidden_f = header["feedback_hidden"]
-        if isinstance(hidden_f, bool) or not isinstance(hidden_f, int) or hidden_f < 1:
+        if not is_whole(hidden_f, 1):
             raise ValueError(f"{path}: the header's feedback_hidden is {hidden_f!r}, expected a positive whole number")
         n_features = len(field("feedback/feature_mean", (None,)))
         feedback = LearnedFeedback(n_hidden=hidden_f)

@@ -25,6 +25,7 @@ from typing import Protocol, Self, runtime_checkable
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from sma_env.checks import is_whole
 from trackers.states import pose_to_state, state_to_pose, wrap_angle  # noqa: F401 (re-exported)
 
 DEFAULT_ALPHAS = (*np.logspace(-6, 4, 21).tolist(), np.inf)
@@ -297,7 +298,7 @@ class SecondOrderDynamics(_LinearDynamics):
                 transitions in fewer than two folds.
         """
         alphas = _checked_alphas(self.alphas)
-        if isinstance(self.n_folds, bool) or not isinstance(self.n_folds, int | np.integer) or self.n_folds < 2:
+        if not is_whole(self.n_folds, 2):
             raise ValueError(f"expected n_folds to be an integer >= 2, got {self.n_folds!r}")
         if not (np.isfinite(self.stability_tolerance) and self.stability_tolerance >= 0):
             raise ValueError(f"expected a finite stability_tolerance >= 0, got {self.stability_tolerance!r}")

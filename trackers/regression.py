@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sma_env.checks import is_whole
 from trackers.states import pose_to_state, wrap_angle
 
 DEFAULT_ALPHAS = tuple(10.0 ** np.arange(-3, 5))
@@ -50,7 +51,7 @@ class RidgePoseRegressor:
             if not np.isfinite(values).all():
                 raise ValueError(f"expected finite {name}, got NaN or infinity")
         n_folds = self.n_folds
-        if isinstance(n_folds, bool) or not isinstance(n_folds, (int, np.integer)) or n_folds < 2:
+        if not is_whole(n_folds, 2):
             raise ValueError(f"n_folds must be a whole number of at least 2, got {n_folds!r}")
         if len(inputs) < 2 * n_folds:
             raise ValueError(f"expected at least {2 * n_folds} training pairs, got {len(inputs)}")

@@ -16,6 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sma_env.checks import is_whole
+
 WEIGHT_SUM_TOLERANCE = 1e-6
 """How far ``sum(weights)`` may be from 1 before a resampler refuses the weights."""
 
@@ -186,7 +188,7 @@ def _checked(weights: np.ndarray, rng: np.random.Generator, n: int | None) -> tu
             "normalise them first, e.g. np.exp(normalise_log_weights(log_weights))"
         )
     n = len(array) if n is None else n
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+    if not is_whole(n, 1):
         raise ValueError(f"expected n to be a positive integer (the number of children), got {n!r}")
     return array, int(n)
 
