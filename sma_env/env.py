@@ -507,11 +507,12 @@ class SilhouettePoseEnv(gym.Env):
         viewpoint's azimuth when the camera follows the root): what ``joints_3d`` holds."""
         poses = self.codec.validate(poses)
         bearing = np.asarray(bearing_deg, dtype=np.float64)
-        if bearing.ndim > 1 or (bearing.ndim == 1 and len(bearing) != len(poses)) or not np.isfinite(bearing).all():
+        if bearing.shape not in ((), (len(poses),)):
             raise ValueError(
                 f"expected bearing_deg as one finite number or one per pose ({len(poses)}), got shape {bearing.shape}"
-                + ("" if np.isfinite(bearing).all() else " with NaN or infinity")
             )
+        if not np.isfinite(bearing).all():
+            raise ValueError("expected bearing_deg as one finite number or one per pose, got NaN or infinity")
         bearing = np.radians(np.broadcast_to(bearing, (len(poses),)))
         local = self.codec.decode(poses, bearing, checked=True)
         positions, _ = self.skeleton.forward_kinematics(
