@@ -26,7 +26,7 @@ import torch
 from sma_env.checks import is_number, is_whole
 from sma_model.feedback import feedback_costs
 from sma_model.kmeans import kmeans
-from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d
+from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d, output_basis
 
 
 class ConvergenceWarning(UserWarning):
@@ -237,24 +237,9 @@ class SpecializedMappings:
         x, y = self.input_scaler_.forward(inputs), self.output_scaler_.forward(outputs)
         self.output_basis_ = None  # (k, d_out) rows spanning the outputs the maps learn
         if self.output_components is not None:
-            if self.output_components > outputs.shape[1]:
-                raise ValueError(f"output_components={self.output_components} exceeds the {outputs.shape[1]} outputs")
-            kept = np.asarray(self.keep_outputs, dtype=np.int64).reshape(-1)
-            if np.any(kept < 0) or np.any(kept >= outputs.shape[1]):
-                raise ValueError(f"keep_outputs must index the {outputs.shape[1]} outputs, got {self.keep_outputs}")
-            if self.output_components + len(kept) > outputs.shape[1]:
-                raise ValueError(
-                    f"output_components={self.output_components} plus {len(kept)} kept outputs exceeds "
-                    f"the {outputs.shape[1]} outputs"
-                )
-            singular, basis, rank = _output_directions(y, kept)
-            if self.output_components > rank:
-                raise ValueError(
-                    f"output_components={self.output_components} exceeds the {rank} independent directions "
-                    f"of the {len(y)} training outputs (other than the kept ones); ask for at most {rank}"
-                )
-            self.output_basis_ = np.vstack([np.eye(outputs.shape[1])[kept], basis[: self.output_components]])
-            self.explained_variance_ratio_ = (singular**2 / np.sum(singular**2))[: self.output_components]
+            self.output_basis_, self.explained_variance_ratio_ = output_basis(
+                y, self.output_components, self.keep_outputs
+            )
             y = y @ self.output_basis_.T
         if validation is None:
             order = rng.permutation(len(x))
@@ -586,25 +571,6 @@ class SpecializedMappings:
         self._check_fitted()
         _, log_det = np.linalg.slogdet(self.covariances_)
         return int(np.argmax(np.log(self.priors_) - 0.5 * log_det))
-
-
-RANK_TOLERANCE = 1e-10  # singular values below this fraction of the largest span no direction
-
-
-def _output_directions(standardised: np.ndarray, kept: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """Singular values and right singular vectors of the centred outputs other than the kept ones,
-    and how many of the vectors are directions the outputs span (the rank)."""
-    rest = standardised - standardised.mean(axis=0)
-    rest[:, kept] = 0.0  # the components span the other outputs only
-    _, singular, basis = np.linalg.svd(rest, full_matrices=False)
-    return singular, basis, int(np.sum(singular > RANK_TOLERANCE * max(singular[0], 1e-300)))
-
-
-def output_rank(outputs: np.ndarray, keep_outputs: tuple[int, ...] = ()) -> int:
-    """How many output components (``output_components``) ``outputs`` can give besides the kept ones."""
-    outputs = as_2d("outputs", outputs)
-    kept = np.asarray(keep_outputs, dtype=np.int64)
-    return _output_directions(Standardiser.fit(outputs).forward(outputs), kept)[2]
 
 
 def mean_log_likelihood(log_joint: np.ndarray) -> float:

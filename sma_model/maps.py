@@ -1,5 +1,7 @@
 """The pieces the SMA's estimators are built from: M perceptrons (or M affine maps) evaluated as
-one batched torch module, per-column standardisation, and the input check the estimators share.
+one batched torch module, per-column standardisation, the output components (principal directions
+of the standardised outputs, beside outputs kept whole) the maps may learn instead of the outputs,
+and the input check the estimators share.
 """
 
 from __future__ import annotations
@@ -89,3 +91,53 @@ def as_2d(name: str, array: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(array)):
         raise ValueError(f"expected finite {name}, got NaN or infinity")
     return array
+
+
+RANK_TOLERANCE = 1e-10  # singular values below this fraction of the largest span no direction
+
+
+def _output_directions(standardised: np.ndarray, kept: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Singular values and right singular vectors of the centred outputs other than the kept ones,
+    and how many of the vectors are directions the outputs span (the rank)."""
+    rest = standardised - standardised.mean(axis=0)
+    rest[:, kept] = 0.0  # the components span the other outputs only
+    _, singular, basis = np.linalg.svd(rest, full_matrices=False)
+    return singular, basis, int(np.sum(singular > RANK_TOLERANCE * max(singular[0], 1e-300)))
+
+
+def output_basis(standardised: np.ndarray, n_components: int, keep_outputs) -> tuple[np.ndarray, np.ndarray]:
+    """The rows spanning what the maps learn, and the components' shares of the variance.
+
+    Args:
+        standardised: (n, d_out) float64 training outputs, standardised per column.
+        n_components: how many principal directions of the outputs other than the kept ones.
+        keep_outputs: indices of outputs kept whole (the heading pair, say), not mixed into components.
+
+    Returns:
+        basis: (len(keep_outputs) + n_components, d_out) float64, the kept outputs' unit rows, then
+            the directions; outputs map to ``outputs @ basis.T`` and back by ``values @ basis``.
+        explained_variance_ratio: (n_components,) float64.
+    """
+    d_out = standardised.shape[1]
+    if n_components > d_out:
+        raise ValueError(f"output_components={n_components} exceeds the {d_out} outputs")
+    kept = np.asarray(keep_outputs, dtype=np.int64).reshape(-1)
+    if np.any(kept < 0) or np.any(kept >= d_out):
+        raise ValueError(f"keep_outputs must index the {d_out} outputs, got {keep_outputs}")
+    if n_components + len(kept) > d_out:
+        raise ValueError(f"output_components={n_components} plus {len(kept)} kept outputs exceeds the {d_out} outputs")
+    singular, directions, rank = _output_directions(standardised, kept)
+    if n_components > rank:
+        raise ValueError(
+            f"output_components={n_components} exceeds the {rank} independent directions "
+            f"of the {len(standardised)} training outputs (other than the kept ones); ask for at most {rank}"
+        )
+    basis = np.vstack([np.eye(d_out)[kept], directions[:n_components]])
+    return basis, (singular**2 / np.sum(singular**2))[:n_components]
+
+
+def output_rank(outputs: np.ndarray, keep_outputs: tuple[int, ...] = ()) -> int:
+    """How many output components (``output_components``) ``outputs`` can give besides the kept ones."""
+    outputs = as_2d("outputs", outputs)
+    kept = np.asarray(keep_outputs, dtype=np.int64)
+    return _output_directions(Standardiser.fit(outputs).forward(outputs), kept)[2]

@@ -27,7 +27,8 @@ from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.env import clips_pose_layout
 from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
 from sma_model.feedback import LearnedFeedback
-from sma_model.mappings import ConvergenceWarning, SpecializedMappings, output_rank
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.maps import output_rank
 from sma_model.persistence import save_model
 
 FEATURE_KINDS = ("shape_context", "moments")

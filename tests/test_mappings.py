@@ -7,7 +7,8 @@ import pytest
 from conftest import DAZ_WALK
 
 from sma_model.first_system import FirstSystem
-from sma_model.mappings import ConvergenceWarning, SpecializedMappings, output_rank
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.maps import output_rank
 
 
 def _two_lines(n, rng):

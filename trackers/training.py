@@ -36,7 +36,8 @@ from sma_env.dataset import (
 from sma_env.env import resolve_clips
 from sma_env.pose import PoseCodec
 from sma_model.feedback import LearnedFeedback
-from sma_model.mappings import ConvergenceWarning, SpecializedMappings, output_rank
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.maps import output_rank
 from sma_model.persistence import load_model, save_model
 from sma_model.train import fit_features
 from trackers.baselines import train_regressive
