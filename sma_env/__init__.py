@@ -13,7 +13,8 @@ How the pieces connect:
 - ``pose`` defines the pose vector (heading relative to the camera as cos/sin, then Euler
   angles) that the agent estimates; ``metrics`` scores estimates; ``corruption`` damages
   silhouettes as bad segmentation would.
-- ``env.SilhouettePoseEnv`` ties them together as ``sma_env/SilhouettePose-v0``;
+- ``specs`` turns what a user names (clips, folders, built-in names, viewpoints) into clips and
+  viewpoints; ``env.SilhouettePoseEnv`` ties them together as ``sma_env/SilhouettePose-v0``;
   ``dataset`` builds (pose, silhouette, viewpoint) training sets with an on-disk cache;
   ``preview``, ``bench`` and ``ambiguity`` (how close the front-for-back mirror of each frame
   comes to it) are the command-line tools, and ``cli`` holds the argument types they share;

@@ -33,8 +33,9 @@ import time
 import numpy as np
 
 from sma_env import metrics
-from sma_env.env import SilhouettePoseEnv, resolve_clips
+from sma_env.env import SilhouettePoseEnv
 from sma_env.fast_render import FastSilhouetteRenderer
+from sma_env.specs import resolve_clips
 
 LOST_MPJPE_MM = 150.0
 

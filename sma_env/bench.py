@@ -36,7 +36,8 @@ from sma_env.body import matrix_to_quat
 from sma_env.builtin import BUILTIN_NAMES
 from sma_env.cli import positive_int
 from sma_env.clip import Clip
-from sma_env.env import SilhouettePoseEnv, resolve_clips
+from sma_env.env import SilhouettePoseEnv
+from sma_env.specs import resolve_clips
 
 MOCAP = Path(__file__).resolve().parents[2] / "shared" / "mocap"
 PEAK_BATCH = 5000  # poses in the batch whose peak memory the renderers benchmark reports

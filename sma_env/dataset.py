@@ -22,7 +22,8 @@ from tqdm.auto import tqdm
 from sma_env.checks import is_whole
 from sma_env.cli import corruption_spec, folder, positive_int
 from sma_env.clip import Clip
-from sma_env.env import ClipSpec, SilhouettePoseEnv
+from sma_env.env import SilhouettePoseEnv
+from sma_env.specs import ClipSpec
 
 _FORMAT = 2  # bump when what is stored changes
 # The modules whose code decides the pairs a set holds (clips enter the key by their contents).
@@ -37,6 +38,7 @@ RENDERING_MODULES = (
     "sma_env.pose",
     "sma_env.skeleton",
     "sma_env.corruption",
+    "sma_env.specs",
 )
 
 

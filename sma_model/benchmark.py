@@ -47,7 +47,7 @@ from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
 from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
-from sma_env.env import split_clips
+from sma_env.specs import split_clips
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings

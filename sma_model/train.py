@@ -24,7 +24,7 @@ import numpy as np
 from sma_env import SilhouettePoseEnv, metrics
 from sma_env.cli import folder, non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
-from sma_env.env import clips_pose_layout
+from sma_env.specs import clips_pose_layout
 from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings

@@ -247,7 +247,7 @@ def test_bad_arguments(tmp_path):
 
 
 def test_a_folder_takes_every_bvh_whatever_the_suffix_case(tmp_path):
-    from sma_env.env import resolve_clips
+    from sma_env.specs import resolve_clips
 
     for stem, suffix in (("a", ".bvh"), ("b", ".BVH"), ("c", ".Bvh")):
         (tmp_path / f"{stem}{suffix}").write_text(GOOD)

@@ -240,7 +240,7 @@ def test_the_image_does_not_turn_over_the_pole():
 
 @needs_mocap
 def test_split_clips_gives_the_first_part_and_the_rest():
-    from sma_env.env import split_clips
+    from sma_env.specs import split_clips
 
     seen, unseen = split_clips(["walk", "run"], 0.25)
     whole = sma_env.builtin_clip("walk")

@@ -649,15 +649,15 @@ def test_bench_times_every_filter(kit):
 def test_the_kit_key_follows_the_motion_of_a_built_in_clip(monkeypatch):
     """A built-in clip enters the key by its motion, so a change to the procedural motions (or to
     the BVH reader, or to resampling) is a new key, not the old kit under the same name."""
-    import sma_env.env as env_module
+    import sma_env.specs as specs_module
     import trackers.training as training
     from sma_env.clip import Clip
 
     before = training.kit_key(["walk"], SMALL)
-    library = dict(env_module._builtin_library(30.0))
+    library = dict(specs_module._builtin_library(30.0))
     walk = library["walk"]
     library["walk"] = Clip(walk.name, walk.skeleton, walk.root_positions, walk.rotations * 1.01, walk.frame_rate)
-    monkeypatch.setattr(env_module, "_builtin_library", lambda frame_rate: library)
+    monkeypatch.setattr(specs_module, "_builtin_library", lambda frame_rate: library)
     assert training.kit_key(["walk"], SMALL) != before
 
 

@@ -6,7 +6,7 @@ from conftest import two_joint_skeleton
 
 from sma_env import CameraConfig, Clip, SilhouettePoseEnv, builtin_clip, ring_viewpoints
 from sma_env.camera import CameraPose, Viewpoint, look_at, sphere_viewpoints
-from sma_env.env import resolve_clips, resolve_viewpoints
+from sma_env.specs import resolve_clips, resolve_viewpoints
 
 
 @pytest.mark.parametrize(

@@ -31,7 +31,8 @@ import torch
 from threadpoolctl import threadpool_limits
 
 from sma_env.cli import folder, positive_int
-from sma_env.env import SilhouettePoseEnv, clips_pose_layout
+from sma_env.env import SilhouettePoseEnv
+from sma_env.specs import clips_pose_layout
 from trackers.compare import DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
 from trackers.registry import make_tracker

@@ -34,7 +34,8 @@ from tqdm.auto import tqdm
 from sma_env import BUILTIN_NAMES
 from sma_env.cli import folder, non_negative_int, positive_int
 from sma_env.clip import Clip
-from sma_env.env import SilhouettePoseEnv, clips_pose_layout, split_clips
+from sma_env.env import SilhouettePoseEnv
+from sma_env.specs import clips_pose_layout, split_clips
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 

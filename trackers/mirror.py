@@ -29,7 +29,8 @@ import numpy as np
 
 from sma_env import metrics
 from sma_env.cli import folder, positive_int
-from sma_env.env import SilhouettePoseEnv, clips_pose_layout
+from sma_env.env import SilhouettePoseEnv
+from sma_env.specs import clips_pose_layout
 from trackers.compare import DEFAULT_TEST, DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
 from trackers.training import KitSettings, load_or_train_kit

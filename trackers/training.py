@@ -33,8 +33,8 @@ from sma_env.dataset import (
     update_digest_with_clip,
     update_digest_with_sources,
 )
-from sma_env.env import resolve_clips
 from sma_env.pose import PoseCodec
+from sma_env.specs import resolve_clips
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.maps import output_rank
