@@ -109,8 +109,10 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
     backward = np.stack([Viewpoint(*view).direction() for view in data.viewpoints])[data.views]
     mirrored = metrics.depth_mirror(data.joints_3d, backward, env.marker_partners)
     mpjpe = metrics.mpjpe_mm(joints, data.joints_3d)
+    heading = env.codec.angles(estimates)[:, 0] - env.codec.angles(data.poses)[:, 0]
     return {
         "angle_error_deg": round(float(np.mean(angles)), 3),
+        "heading_error_deg": round(float(np.degrees(np.mean(np.abs(np.angle(np.exp(1j * heading)))))), 1),
         "mpjpe_mm": round(float(np.mean(mpjpe)), 1),
         "mpjpe_mirror_mm": round(float(np.mean(np.minimum(mpjpe, metrics.mpjpe_mm(joints, mirrored)))), 1),
         "marker_error_pct_height": round(float(np.mean(marker_errors(env, estimates, data))), 3),
@@ -119,6 +121,7 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
 
 TRAINING_CHECK = 2000  # training pairs each method is also scored on, to tell underfitting from not generalising
 ORACLE = "SMA best of M (oracle)"
+TRUE_HEADING = "SMA-MO with the true heading"
 THROUGH_COMPONENTS = "truth through the output components"
 ROWS = (  # the order of the tables
     "SMA-MO",
@@ -131,6 +134,7 @@ ROWS = (  # the order of the tables
     "nearest neighbour",
     "ridge",
     ORACLE,
+    TRUE_HEADING,
     THROUGH_COMPONENTS,
 )
 
@@ -181,16 +185,19 @@ def run_features(
 
     def estimates(x: np.ndarray, truth: np.ndarray) -> dict:
         """The estimates scored on the test clips and on training pairs alike (none draws random
-        numbers), with two diagnoses, not methods: the hypothesis nearest the truth at each input,
+        numbers), with three diagnoses, not methods: the hypothesis nearest the truth at each input,
         what a perfect choice among the M maps would score (the feedback's choice is "SMA-MO"),
-        and the truth itself through the maps' output components, what a perfect map would score."""
+        the mean output with its heading pair replaced by the truth's, what the heading costs, and
+        the truth itself through the maps' output components, what a perfect map would score."""
+        mean_output = sma.predict(x, feedback, method="mo")
         return {
-            "SMA-MO": sma.predict(x, feedback, method="mo"),
+            "SMA-MO": mean_output,
             "SMA weighted": sma.predict(x, feedback, method="weighted"),
             "first system": first.predict(x, feedback, method="mo"),
             "single MLP (M=1)": single.hypotheses(x)[:, 0],
             "ridge": np.hstack([x, np.ones((len(x), 1))]) @ ridge,
             ORACLE: nearest_hypotheses(env, sma.hypotheses(x), truth),
+            TRUE_HEADING: np.hstack([truth[:, :2], mean_output[:, 2:]]),
             THROUGH_COMPONENTS: sma.reconstruct(truth),
         }
 
@@ -359,13 +366,14 @@ def main(argv: list[str] | None = None) -> dict:
         report["features"][kind] = over_seeds([run[kind] for run in runs])
         seeds = f", {args.seeds} seeds: mean ± std" if args.seeds > 1 else ""
         print(f"\n{label}, {kind} features ({len(train)} training pairs, {len(test)} test pairs{seeds}):")
-        print(f"{'method':<37}{'angle (deg)':>14}{'MPJPE (mm)':>12}{'up to mirror':>14}{'marker (%)':>12}"
-              f"{'on training pairs (deg)':>26}")  # fmt: skip
+        print(f"{'method':<37}{'angle (deg)':>14}{'heading':>9}{'MPJPE (mm)':>12}{'up to mirror':>14}"
+              f"{'marker (%)':>12}{'on training pairs (deg)':>26}")  # fmt: skip
         figures_of = report["features"][kind]
         for name, figures in figures_of["results"].items():
             angle = _with_spread(figures_of, "results", name)
             trained = _with_spread(figures_of, "training", name) if name in figures_of["training"] else "-"
-            print(f"{name:<37}{angle:>14}{figures['mpjpe_mm']:>12.0f}{figures['mpjpe_mirror_mm']:>14.0f}"
+            print(f"{name:<37}{angle:>14}{figures['heading_error_deg']:>9.1f}{figures['mpjpe_mm']:>12.0f}"
+                  f"{figures['mpjpe_mirror_mm']:>14.0f}"
                   f"{figures['marker_error_pct_height']:>12.2f}{trained:>26}")  # fmt: skip
         print("fit seconds:", figures_of["fit_seconds"], "EM iterations:", figures_of["em_iterations"])
     report["floors"] = pose_space_floors(env, train, test)

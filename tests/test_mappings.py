@@ -328,10 +328,19 @@ def test_benchmark_scores_the_truth_as_zero(tmp_path):
     data = build_dataset(["walk", "kick"], 4, max_frames_per_clip=5, cache_dir=tmp_path, progress=False)
     env = SilhouettePoseEnv(clips=["walk"], viewpoints=1)
     scores = evaluate(env, data.poses, data)
-    assert scores == {"angle_error_deg": 0.0, "mpjpe_mm": 0.0, "mpjpe_mirror_mm": 0.0, "marker_error_pct_height": 0.0}
+    assert scores == {
+        "angle_error_deg": 0.0,
+        "heading_error_deg": 0.0,
+        "mpjpe_mm": 0.0,
+        "mpjpe_mirror_mm": 0.0,
+        "marker_error_pct_height": 0.0,
+    }
     wrong = data.poses.copy()
     wrong[:, 2:] += 0.1
-    assert all(value > 0 for value in evaluate(env, wrong, data).values())
+    turned = np.arctan2(data.poses[:, 1], data.poses[:, 0]) - np.radians(170.0)  # across +-180 for some
+    wrong[:, 0], wrong[:, 1] = np.cos(turned), np.sin(turned)
+    scores = evaluate(env, wrong, data)
+    assert all(value > 0 for value in scores.values()) and scores["heading_error_deg"] == 170.0
 
 
 def test_pose_space_floors_are_zero_when_the_test_poses_were_trained_on(tmp_path):
