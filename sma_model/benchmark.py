@@ -11,10 +11,12 @@ learned feedback, and with the rendered one; the M outputs weighted by their fee
 multiple sampling: the best-scoring sample and the weighted mean of the ten best), the thesis'
 first system, a single MLP (M = 1), nearest neighbour and ridge regression, and prints mean angle
 error (eq. 6, degrees), MPJPE (mm), MPJPE up to the depth mirror (against the nearer of the truth
-and its front-for-back mirror, see ``sma_env.ambiguity``) and the 2D marker error (% of body
-height) of each, with training times. The MLPs (SMA, first system, single MLP) share one weight
+and its front-for-back mirror, see ``sma_env.ambiguity``), the 2D marker error (% of body
+height) and the mean absolute error of the heading relative to the camera (degrees) of each,
+with training times. The MLPs (SMA, first system, single MLP) share one weight
 decay. Last come diagnoses, not methods: "SMA best of M (oracle)", the map output nearest the
-truth at each input, what a perfect choice among the hypotheses would score; "truth through the
+truth at each input, what a perfect choice among the hypotheses would score; "SMA-MO with the true
+heading", the mean output with the true heading pair put in, what the heading costs; "truth through the
 output components", the true pose projected onto the pose components the maps learn (20 by
 default, plus the heading pair) and back, what a perfect map would score; and, once per
 protocol, what training poses can score at best with no features at all (each test pose's
