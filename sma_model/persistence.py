@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from sma_env.checks import is_whole
-from sma_model.features import ShapeContextHistogram
+from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import SpecializedMappings
 from sma_model.maps import BatchedMaps, LinearMaps, Standardiser
@@ -42,6 +42,30 @@ class SavedModel:
     feedback: LearnedFeedback | None
     pose_layout: tuple[str, ...] | None
     settings: dict
+
+    def describe(self, silhouettes: np.ndarray) -> np.ndarray:
+        """The model's inputs for silhouettes: the features it was trained on.
+
+        Args:
+            silhouettes: (n, H, W) or (H, W) silhouettes, uint8 0/255 as the env gives them.
+
+        Returns:
+            (n, d_in) float64 features: the codebook's shape-context histograms when the file
+            holds a codebook, else Hu and Alt moments when its settings say ``"moments"``
+            (as ``python -m sma_model.train`` writes them).
+
+        Raises:
+            ValueError: the file holds no codebook and does not say its features are moments, or
+                the silhouettes are not a silhouette or a batch of them.
+        """
+        if self.features is not None:
+            return self.features.transform(silhouettes)
+        if self.settings.get("features") == "moments":
+            return np.hstack([hu_moments(silhouettes), alt_moments(silhouettes)])
+        raise ValueError(
+            "this model file holds no shape-context codebook and its settings do not say "
+            f"features='moments' (settings: {self.settings}); compute the inputs it was trained on yourself"
+        )
 
 
 def save_model(

@@ -1,6 +1,7 @@
 """A fitted model saves to one file and loads back; bad files are clear errors, never code."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import pytest
 import sma_env
 from sma_model.features import ShapeContextHistogram
 from sma_model.feedback import LearnedFeedback
-from sma_model.mappings import SpecializedMappings
+from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.persistence import load_model, save_model
 
 
@@ -160,3 +161,24 @@ def test_case_1_round_trip(tmp_path):
     loaded = load_model(tmp_path / "linear.npz")
     np.testing.assert_array_equal(loaded.model.hypotheses(x), model.hypotheses(x))
     assert loaded.features is None and loaded.pose_layout is None and loaded.feedback is None
+
+
+def test_describe_gives_the_inputs_the_model_was_trained_on(saved, tmp_path):
+    from sma_model.features import alt_moments, hu_moments
+
+    path, model, features, x, silhouettes, feedback = saved
+    loaded = load_model(path)
+    np.testing.assert_array_equal(loaded.describe(silhouettes), features.transform(silhouettes))
+    assert loaded.describe(silhouettes[0]).shape == (1, 2)  # one silhouette is a batch of one
+
+    moments = np.hstack([hu_moments(silhouettes), alt_moments(silhouettes)])
+    by_moments = SpecializedMappings(1, 2, max_iter=3, rng=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        by_moments.fit(moments, x[: len(moments)])
+    save_model(tmp_path / "moments.npz", by_moments, settings={"features": "moments"})
+    np.testing.assert_array_equal(load_model(tmp_path / "moments.npz").describe(silhouettes), moments)
+
+    save_model(tmp_path / "bare.npz", by_moments)
+    with pytest.raises(ValueError, match="holds no shape-context codebook and its settings do not say"):
+        load_model(tmp_path / "bare.npz").describe(silhouettes)
