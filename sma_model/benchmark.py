@@ -27,7 +27,9 @@ training motions resemble their test ones.
 The last column scores the same estimators on 2,000 training pairs (nearest neighbour leaving
 each pair out of its own search): a method as far off there as on the test clips underfits, one
 much better there does not generalise to the test motions. ``--em-max-iter``, ``--em-tol`` and
-``--temperature`` set the EM of the SMA and the single MLP.
+``--temperature`` set the EM of the SMA and the single MLP; ``--cluster-on markers`` starts the
+SMA's EM and the first system from clusters of the joints' image positions, as the thesis does,
+instead of clusters of the poses.
 ``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them (the
 population std, ddof 0).
 The last line is a JSON object with every figure.
@@ -53,7 +55,7 @@ from sma_env.specs import split_clips
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
-from sma_model.train import FEATURE_KINDS, fit_features
+from sma_model.train import FEATURE_KINDS, fit_features, image_markers
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 CMU_TEST = ("cmu_07_01_walk.bvh", "cmu_16_36_run_jog.bvh")
@@ -166,7 +168,8 @@ def run_features(
     )
     em = {"max_iter": args.em_max_iter, "tol": args.em_tol, "temperature": args.temperature}
     em = {name: value for name, value in em.items() if value is not None}  # unset: SpecializedMappings' default
-    sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced, **em).fit(x_train, y))
+    clusters = {"cluster_on": image_markers(train)} if args.cluster_on == "markers" else {}
+    sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced, **em).fit(x_train, y, **clusters))
     if args.rendered_feedback:
         renderer = test_env() if test_env is not None else env
         rendered = timed("rendered feedback", lambda: _rendered_feedback(renderer, extract, y, x_train, rng))
@@ -177,7 +180,7 @@ def run_features(
     top = np.take_along_axis(samples, best[:, :10, None], axis=1)
     top_weights = np.exp(np.take_along_axis(log_weights, best[:, :10], axis=1))
     rows["SMA-MS top-10"] = np.einsum("ns,nsd->nd", top_weights / top_weights.sum(1, keepdims=True), top)
-    first = timed("first system", lambda: FirstSystem(args.maps, args.hidden, **reduced).fit(x_train, y))
+    first = timed("first system", lambda: FirstSystem(args.maps, args.hidden, **reduced).fit(x_train, y, **clusters))
     single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, **reduced, **em).fit(x_train, y))
     tree = timed("nearest neighbour", lambda: cKDTree(x_train))
     rows["nearest neighbour"] = y[tree.query(x_test)[1]]
@@ -315,6 +318,13 @@ def main(argv: list[str] | None = None) -> dict:
         "--em-tol", type=non_negative_float, default=None, help="relative likelihood change that stops EM (0.005)"
     )
     em.add_argument("--temperature", type=at_least_one, default=None, help="initial annealing temperature (10)")
+    em.add_argument(
+        "--cluster-on",
+        choices=("outputs", "markers"),
+        default="outputs",
+        help="what the initial clustering of the SMA and the first system groups: the poses (default) or, as "
+        "the thesis, the joints' image positions, which part bodies facing the camera from bodies facing away",
+    )
     parser.add_argument(
         "--rendered-feedback",
         action=argparse.BooleanOptionalAction,
@@ -355,6 +365,7 @@ def main(argv: list[str] | None = None) -> dict:
     report = {
         "protocol": args.protocol,
         "seen_fraction": args.seen_fraction,
+        "cluster_on": args.cluster_on,
         "train_pairs": len(train),
         "test_pairs": len(test),
         "features": {},

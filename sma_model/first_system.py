@@ -22,11 +22,15 @@ class FirstSystem(SpecializedMappings):
     covariances follow from the same hard assignment; ``weight_decay`` adds its penalty to that
     fit as it does to EM's M-steps. A baseline, and what EM starts from with
     ``init="outputs"``; further EM iterations can only raise its likelihood (sec. 4.2.7).
-    Takes ``SpecializedMappings``' arguments; ``init`` is always ``"outputs"``.
+    Takes ``SpecializedMappings``' arguments (and ``fit``'s ``cluster_on``, which it clusters instead
+    of the outputs); ``init`` is always ``"outputs"``.
     """
 
-    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> _Run:
-        _, labels, _, _ = kmeans(y, self.n_maps, rng, what="outputs")
+    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator, clustered=None) -> _Run:
+        if clustered is None:
+            _, labels, _, _ = kmeans(y, self.n_maps, rng, what="outputs")
+        else:  # fit's cluster_on: the thesis clusters the joints' image positions
+            _, labels, _, _ = kmeans(clustered, self.n_maps, rng, what="cluster_on rows")
         responsibilities = np.eye(self.n_maps)[labels]
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
         maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)

@@ -201,6 +201,7 @@ class SpecializedMappings:
         outputs: np.ndarray,
         *,
         validation: tuple[np.ndarray, np.ndarray] | None = None,
+        cluster_on: np.ndarray | None = None,
     ) -> SpecializedMappings:
         """Learn the maps from (n, d_in) inputs and (n, d_out) outputs; returns self.
 
@@ -211,6 +212,10 @@ class SpecializedMappings:
                 parameters; when given, every training point is trained on and
                 ``validation_fraction`` is not used (the thesis draws its held-out data apart,
                 sec. 6.1.2).
+            cluster_on: (n, k) what ``init="outputs"`` clusters instead of the outputs,
+                standardised per column: the thesis clusters the joints' 2D image positions
+                (sec. 4.2.2), which puts a body facing the camera and one facing away in different
+                clusters, as clustering joint angles does not (``sma_model.train.image_markers``).
         """
         self._check_parameters()
         inputs, outputs = as_2d("inputs", inputs), as_2d("outputs", outputs)
@@ -231,6 +236,14 @@ class SpecializedMappings:
                 )
         if len(inputs) < 2 * self.n_maps:
             raise ValueError(f"expected at least {2 * self.n_maps} points for {self.n_maps} maps, got {len(inputs)}")
+        clustered = None  # what the initial clustering groups, when not the outputs
+        if cluster_on is not None:
+            if self.init != "outputs":
+                raise ValueError(f"cluster_on replaces the outputs of init='outputs', got init={self.init!r}")
+            cluster_on = as_2d("cluster_on", cluster_on)
+            if len(cluster_on) != len(inputs):
+                raise ValueError(f"expected a cluster_on row per input, got {len(cluster_on)} for {len(inputs)}")
+            clustered = Standardiser.fit(cluster_on).forward(cluster_on)
         rng = np.random.default_rng(self.rng)
         self.input_scaler_ = Standardiser.fit(inputs)
         self.output_scaler_ = Standardiser.fit(outputs)
@@ -251,12 +264,13 @@ class SpecializedMappings:
                     f"to train on; {self.n_maps} maps need at least {2 * self.n_maps}"
                 )
             x, y, x_held, y_held = x[train], y[train], x[held], y[held]
+            clustered = None if clustered is None else clustered[train]
         else:
             x_held, y_held = self.input_scaler_.forward(held_inputs), self._to_model(held_outputs)
         best, best_score = None, -np.inf
         fit_once = self._fit_joint if self.case == 1 else self._fit_once
         for _ in range(self.n_init):
-            run = fit_once(x, y, x_held, y_held, rng)
+            run = fit_once(x, y, x_held, y_held, rng, clustered)
             score = run.training_score if self.selection == "training" else run.score
             if best is None or score > best_score:
                 best, best_score = run, score  # the first run is kept even if its score is NaN
@@ -278,7 +292,7 @@ class SpecializedMappings:
             )
         return self
 
-    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator) -> _Run:
+    def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator, clustered=None) -> _Run:
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
         maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)
         optimiser = (
@@ -287,7 +301,7 @@ class SpecializedMappings:
             else torch.optim.Adam(maps.parameters(), lr=self.learning_rate)
         )
         xt, yt = torch.from_numpy(x), torch.from_numpy(y)
-        responsibilities = self._initial_responsibilities(x, y, rng)
+        responsibilities = self._initial_responsibilities(x, y, rng, clustered)
         priors, covariances = self._closed_form_m_step(responsibilities, y, y[None].repeat(self.n_maps, 0))
         history, validation, converged = [], [], False
         annealed_at = None  # the stopping rules look at the iterations after annealing only
@@ -358,10 +372,10 @@ class SpecializedMappings:
             best["iteration"],
         )
 
-    def _fit_joint(self, x, y, x_held, y_held, rng: np.random.Generator) -> _Run:
+    def _fit_joint(self, x, y, x_held, y_held, rng: np.random.Generator, clustered=None) -> _Run:
         """Case (1): exact EM for a Gaussian mixture over z = (x, y), then its linear conditionals."""
         z, d_in = np.hstack([x, y]), x.shape[1]
-        responsibilities = self._initial_responsibilities(x, y, rng)
+        responsibilities = self._initial_responsibilities(x, y, rng, clustered)
         history, converged = [], False
         for iteration in range(self.max_iter):
             totals = responsibilities.sum(axis=0) + 1e-12
@@ -412,9 +426,13 @@ class SpecializedMappings:
         temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
         return _softmax(log_joint / temperature), temperature
 
-    def _initial_responsibilities(self, x: np.ndarray, y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def _initial_responsibilities(
+        self, x: np.ndarray, y: np.ndarray, rng: np.random.Generator, clustered: np.ndarray | None = None
+    ) -> np.ndarray:
         if self.init == "random":
             return rng.dirichlet(np.ones(self.n_maps), size=len(x))
+        if clustered is not None:
+            return np.eye(self.n_maps)[kmeans(clustered, self.n_maps, rng, what="cluster_on rows")[1]]
         data = y if self.init == "outputs" else np.hstack([x, y])
         _, labels, _, _ = kmeans(
             data, self.n_maps, rng, what="outputs" if self.init == "outputs" else "(input, output) pairs"

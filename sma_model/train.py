@@ -45,6 +45,15 @@ def fit_features(kind: str, silhouettes: np.ndarray, rng: np.random.Generator, f
     raise ValueError(f"expected features in {FEATURE_KINDS}, got {kind!r}")
 
 
+def image_markers(data: PoseDataset) -> np.ndarray:
+    """(N, 2 K) the K landmarks' image positions relative to the pelvis', over the body's height in
+    the image: what the thesis' first system clusters (sec. 4.2.2), for ``SpecializedMappings.fit``'s
+    ``cluster_on``. A body facing the camera and one facing away put their left and right joints on
+    opposite sides of the image, so these clusters part them; joint angles do not."""
+    joints = data.joints_2d  # (N, K, 2) pixels, the pelvis first (sma_env.skeleton.LANDMARKS)
+    return ((joints - joints[:, :1]) / data.body_height_px[:, None, None]).reshape(len(joints), -1)
+
+
 def score(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset, rows: np.ndarray) -> dict[str, float]:
     """Mean angle error (eq. 6), its RMS, and MPJPE of estimates for dataset rows."""
     truth = data.poses[rows]
@@ -82,6 +91,12 @@ def main(argv: list[str] | None = None) -> dict:
         type=non_negative_float,
         default=3e-3,
         help="L2 penalty on the maps' weights (default 3e-3, as the benchmark)",
+    )
+    parser.add_argument(
+        "--cluster-on",
+        choices=("outputs", "markers"),
+        default="outputs",
+        help="what EM's initial clustering groups: the poses (default) or, as the thesis, the joints' image positions",
     )
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--cache-dir", type=folder, default=None, help="dataset cache folder (default: sma_env's)")
@@ -136,7 +151,8 @@ def main(argv: list[str] | None = None) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         try:
-            model.fit(train_features[train_rows], train.poses[train_rows])
+            clusters = {"cluster_on": image_markers(train)[train_rows]} if args.cluster_on == "markers" else {}
+            model.fit(train_features[train_rows], train.poses[train_rows], **clusters)
         except ValueError as error:  # settings the data cannot support, such as more components than pairs
             parser.error(f"cannot fit the SMA to {len(train_rows)} training pairs: {error}")
     feedback = LearnedFeedback(rng=rng).fit(train.poses[train_rows], train_features[train_rows])
@@ -158,7 +174,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     save_model(
         args.out, model, features=codebook, feedback=feedback, pose_layout=train.pose_layout,
-        settings={"features": args.features},
+        settings={"features": args.features, "cluster_on": args.cluster_on},
     )  # fmt: skip
     print(
         f"trained on {summary['pairs']} pairs in {fit_seconds:.1f} s; held-out {summary['test_pairs']} pairs: "

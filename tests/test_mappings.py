@@ -293,12 +293,13 @@ def test_train_command_end_to_end(tmp_path, capsys):
 
     out = tmp_path / "sma.npz"
     argv = ["walk", "squat", "--views", "4", "--frames-per-clip", "20", "--features", "moments", "--maps", "3"]
+    argv += ["--cluster-on", "markers"]  # EM starts from clusters of the joints' image positions
     summary = train.main([*argv, "--hidden", "5", "--max-iter", "20", "--cache-dir", str(tmp_path), "--out", str(out)])
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last == summary and summary["pairs"] + summary["test_pairs"] == 2 * 20 * 4
     assert 0 < summary["mo"]["angle_error_deg"] < 90 and summary["mo"]["mpjpe_mm"] > 0
     saved = load_model(out)
-    assert saved.pose_layout[0] == "heading.cos" and saved.settings == {"features": "moments"}
+    assert saved.pose_layout[0] == "heading.cos" and saved.settings == {"features": "moments", "cluster_on": "markers"}
     assert saved.feedback is not None and saved.features is None  # moments need no codebook
 
 
@@ -444,3 +445,30 @@ def test_reconstruct_is_the_projection_onto_the_kept_components():
         reduced.reconstruct(outputs[:, :3])
     with pytest.raises(RuntimeError, match="not fitted"):
         SpecializedMappings(1, 2).reconstruct(outputs)
+
+
+def test_cluster_on_sets_the_groups_the_first_system_and_em_start_from():
+    """The thesis clusters the joints' image positions, not the poses; ``cluster_on`` says what to
+    cluster. Groups of 30 % and 70 % that the outputs do not show come back as the priors."""
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-1, 1, (200, 2)), rng.uniform(-1, 1, (200, 1))
+    group = (np.arange(200) < 60).astype(float)[:, None]
+    first = FirstSystem(2, 3, max_iter=5, rng=0).fit(x, y, validation=(x, y), cluster_on=group)
+    np.testing.assert_allclose(np.sort(first.priors_), [0.3, 0.7])
+    by_outputs = FirstSystem(2, 3, max_iter=5, rng=0).fit(x, y, validation=(x, y))
+    assert abs(np.sort(by_outputs.priors_)[0] - 0.3) > 0.05
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        em = SpecializedMappings(2, 3, max_iter=1, temperature=1.0, rng=0)
+        em.fit(x, y, validation=(x, y), cluster_on=group)
+    np.testing.assert_allclose(np.sort(em.priors_), [0.3, 0.7], atol=0.05)  # one EM step from those groups
+
+
+def test_cluster_on_is_checked():
+    x, y = np.zeros((20, 2)) + np.arange(20)[:, None], np.arange(20.0)
+    with pytest.raises(ValueError, match="a cluster_on row per input, got 19 for 20"):
+        SpecializedMappings(2, 3, max_iter=2).fit(x, y, cluster_on=np.zeros((19, 1)))
+    with pytest.raises(ValueError, match="cluster_on replaces the outputs of init='outputs', got init='random'"):
+        SpecializedMappings(2, 3, max_iter=2, init="random").fit(x, y, cluster_on=np.zeros((20, 1)))
+    with pytest.raises(ValueError, match="expected finite cluster_on"):
+        SpecializedMappings(2, 3, max_iter=2).fit(x, y, cluster_on=np.full((20, 1), np.nan))
