@@ -979,3 +979,10 @@ def test_the_discriminative_likelihood_refuses_a_covariance_it_cannot_invert():
         RegressorLikelihood(lambda features: features, np.full((2, 2), np.nan))
     with pytest.raises(ValueError, match=r"square \(d, d\) covariance"):
         RegressorLikelihood(lambda features: features, np.eye(2)[:1])
+
+
+def test_the_kit_refuses_an_unknown_clustering():
+    from trackers.training import KitSettings, train_kit
+
+    with pytest.raises(ValueError, match="expected cluster_on 'outputs' or 'markers', got 'poses'"):
+        train_kit(["walk"], KitSettings(cluster_on="poses"), progress=False)

@@ -383,6 +383,12 @@ def main(argv: list[str] | None = None) -> dict:
         help=f"seed of the kit's training: another seed trains another kit on the same pairs (default {defaults.seed})",
     )
     parser.add_argument(
+        "--cluster-on",
+        choices=("outputs", "markers"),
+        default=defaults.cluster_on,
+        help="what the SMA's EM starts from: clusters of the poses (default) or of the joints' image positions",
+    )
+    parser.add_argument(
         "--seen-fraction",
         type=float,
         default=0.0,
@@ -443,6 +449,7 @@ def main(argv: list[str] | None = None) -> dict:
         components=args.components,
         max_iter=args.max_iter,
         seed=args.kit_seed,
+        cluster_on=args.cluster_on,
     )
     kit, kit_folder = load_or_train_kit(train_clips, settings, cache_dir=args.cache_dir)
     print(f"trackers' training: {kit.summary} (cached in {kit_folder})")

@@ -39,7 +39,7 @@ from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.maps import output_rank
 from sma_model.persistence import load_model, save_model
-from sma_model.train import fit_features
+from sma_model.train import fit_features, image_markers
 from trackers.baselines import train_regressive
 from trackers.dynamics import SecondOrderDynamics
 from trackers.regression import RidgePoseRegressor
@@ -79,6 +79,7 @@ class KitSettings:
     components: int = 20
     max_iter: int = 100
     seed: int = 0
+    cluster_on: str = "outputs"  # what the SMA's EM starts from: clusters of the poses, or "markers" (image_markers)
 
 
 @dataclass
@@ -111,6 +112,8 @@ def _clip_sequences(clips, frame_rate: float) -> list[np.ndarray]:
 
 def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> TrackerKit:
     """Train everything from the training ``clips`` (as the env takes them)."""
+    if settings.cluster_on not in ("outputs", "markers"):
+        raise ValueError(f"expected cluster_on 'outputs' or 'markers', got {settings.cluster_on!r}")
     rng = np.random.default_rng(settings.seed)
     start = time.perf_counter()
     data = build_dataset(
@@ -133,7 +136,8 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        model.fit(features, data.poses)
+        clusters = {"cluster_on": image_markers(data)} if settings.cluster_on == "markers" else {}
+        model.fit(features, data.poses, **clusters)
     feedback = LearnedFeedback(rng=rng).fit(data.poses, features)
     front_end = SMAFrontEnd(model, feedback, codebook.transform, codebook).fit_posterior(features, data.poses, rng=rng)
 
