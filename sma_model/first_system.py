@@ -10,8 +10,8 @@ import numpy as np
 import torch
 
 from sma_model.kmeans import kmeans
-from sma_model.mappings import SpecializedMappings, _Run, mean_log_likelihood
-from sma_model.maps import BatchedMaps
+from sma_model.mappings import SpecializedMappings, _Run
+from sma_model.maps import BatchedMaps, mean_log_likelihood
 
 
 class FirstSystem(SpecializedMappings):

@@ -26,7 +26,7 @@ import torch
 from sma_env.checks import is_number, is_whole
 from sma_model.feedback import feedback_costs
 from sma_model.kmeans import kmeans
-from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d, output_basis
+from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d, mean_log_likelihood, output_basis, softmax
 
 
 class ConvergenceWarning(UserWarning):
@@ -424,7 +424,7 @@ class SpecializedMappings:
         """The E-step's responsibilities from (n, M) log p(y, k | x) at ``iteration``'s temperature
         (eq. 3.17): the posterior r raised to 1/T and renormalised, T = max(1, T_0 decay^iteration)."""
         temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
-        return _softmax(log_joint / temperature), temperature
+        return softmax(log_joint / temperature), temperature
 
     def _initial_responsibilities(
         self, x: np.ndarray, y: np.ndarray, rng: np.random.Generator, clustered: np.ndarray | None = None
@@ -544,7 +544,7 @@ class SpecializedMappings:
         costs = feedback_costs(feedback, inputs, candidates)
         if method == "weighted":
             log_weights = np.log(self.priors_)[None] - 0.5 * costs
-            weights = _softmax(log_weights)  # (n, M)
+            weights = softmax(log_weights)  # (n, M)
             return np.einsum("nm,nmd->nd", weights, candidates)
         return candidates[np.arange(len(inputs)), np.argmin(costs, axis=1)]
 
@@ -589,14 +589,3 @@ class SpecializedMappings:
         self._check_fitted()
         _, log_det = np.linalg.slogdet(self.covariances_)
         return int(np.argmax(np.log(self.priors_) - 0.5 * log_det))
-
-
-def mean_log_likelihood(log_joint: np.ndarray) -> float:
-    """Mean over points of log sum_k of an (n, M) table of log lambda_k + log N(...)."""
-    return float(np.logaddexp.reduce(log_joint, axis=1).mean())
-
-
-def _softmax(logits: np.ndarray) -> np.ndarray:
-    shifted = logits - logits.max(axis=1, keepdims=True)
-    weights = np.exp(shifted)
-    return weights / weights.sum(axis=1, keepdims=True)

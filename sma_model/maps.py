@@ -1,7 +1,8 @@
 """The pieces the SMA's estimators are built from: M perceptrons (or M affine maps) evaluated as
-one batched torch module, per-column standardisation, the output components (principal directions
-of the standardised outputs, beside outputs kept whole) the maps may learn instead of the outputs,
-and the input check the estimators share.
+one batched torch module, per-column standardisation, the mixture's mean log-likelihood and the
+softmax of its E-step, the output components (principal directions of the standardised outputs,
+beside outputs kept whole) the maps may learn instead of the outputs, and the input check the
+estimators share.
 """
 
 from __future__ import annotations
@@ -141,3 +142,15 @@ def output_rank(outputs: np.ndarray, keep_outputs: tuple[int, ...] = ()) -> int:
     outputs = as_2d("outputs", outputs)
     kept = np.asarray(keep_outputs, dtype=np.int64)
     return _output_directions(Standardiser.fit(outputs).forward(outputs), kept)[2]
+
+
+def mean_log_likelihood(log_joint: np.ndarray) -> float:
+    """Mean over points of log sum_k of an (n, M) table of log lambda_k + log N(...)."""
+    return float(np.logaddexp.reduce(log_joint, axis=1).mean())
+
+
+def softmax(logits: np.ndarray) -> np.ndarray:
+    """(n, M) rows of weights summing to one from (n, M) logits, computed stably."""
+    shifted = logits - logits.max(axis=1, keepdims=True)
+    weights = np.exp(shifted)
+    return weights / weights.sum(axis=1, keepdims=True)
