@@ -194,6 +194,11 @@ def alt_moments(silhouettes: np.ndarray) -> np.ndarray:
     return features
 
 
+def moment_features(silhouettes: np.ndarray) -> np.ndarray:
+    """The ``"moments"`` feature type: (N, 17) float64, the 7 Hu moments then the 10 Alt moments."""
+    return np.hstack([hu_moments(silhouettes), alt_moments(silhouettes)])
+
+
 # -- shape contexts ---------------------------------------------------------------------------------
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from sma_env.checks import is_whole
-from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
+from sma_model.features import ShapeContextHistogram, moment_features
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import SpecializedMappings
 from sma_model.maps import BatchedMaps, LinearMaps, Standardiser
@@ -61,7 +61,7 @@ class SavedModel:
         if self.features is not None:
             return self.features.transform(silhouettes)
         if self.settings.get("features") == "moments":
-            return np.hstack([hu_moments(silhouettes), alt_moments(silhouettes)])
+            return moment_features(silhouettes)
         raise ValueError(
             "this model file holds no shape-context codebook and its settings do not say "
             f"features='moments' (settings: {self.settings}); compute the inputs it was trained on yourself"

@@ -25,7 +25,7 @@ from sma_env import SilhouettePoseEnv, metrics
 from sma_env.cli import folder, non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.specs import clips_pose_layout
-from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments
+from sma_model.features import ShapeContextHistogram, moment_features
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.maps import output_rank
@@ -37,7 +37,7 @@ FEATURE_KINDS = ("shape_context", "moments")
 def fit_features(kind: str, silhouettes: np.ndarray, rng: np.random.Generator, fit_size: int = 2000):
     """A fitted feature extractor: (transform function, codebook or None)."""
     if kind == "moments":
-        return (lambda s: np.hstack([hu_moments(s), alt_moments(s)])), None
+        return moment_features, None
     if kind == "shape_context":
         chosen = rng.choice(len(silhouettes), size=min(fit_size, len(silhouettes)), replace=False)
         codebook = ShapeContextHistogram(rng=rng).fit(silhouettes[np.sort(chosen)])

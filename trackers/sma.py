@@ -89,13 +89,9 @@ class SMAFrontEnd:
             raise ValueError("the saved SMA has no feedback function; train it with sma_model.train")
         if saved.features is not None:
             return cls(saved.model, saved.feedback, saved.features.transform, codebook=saved.features)
-        else:
-            from sma_model.features import alt_moments, hu_moments
+        from sma_model.features import moment_features
 
-            def extract(silhouettes):
-                return np.hstack([hu_moments(silhouettes), alt_moments(silhouettes)])
-
-        return cls(saved.model, saved.feedback, extract)
+        return cls(saved.model, saved.feedback, moment_features)
 
     # -- per frame -------------------------------------------------------------------------------
 
