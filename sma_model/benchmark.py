@@ -113,10 +113,10 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
     backward = np.stack([Viewpoint(*view).direction() for view in data.viewpoints])[data.views]
     mirrored = metrics.depth_mirror(data.joints_3d, backward, env.marker_partners)
     mpjpe = metrics.mpjpe_mm(joints, data.joints_3d)
-    heading = env.codec.angles(estimates)[:, 0] - env.codec.angles(data.poses)[:, 0]
+    heading = metrics.wrapped_difference_deg(env.codec.angles(estimates)[:, 0], env.codec.angles(data.poses)[:, 0])
     return {
         "angle_error_deg": round(float(np.mean(angles)), 3),
-        "heading_error_deg": round(float(np.degrees(np.mean(np.abs(np.angle(np.exp(1j * heading)))))), 1),
+        "heading_error_deg": round(float(np.mean(np.abs(heading))), 1),
         "mpjpe_mm": round(float(np.mean(mpjpe)), 1),
         "mpjpe_mirror_mm": round(float(np.mean(np.minimum(mpjpe, metrics.mpjpe_mm(joints, mirrored)))), 1),
         "marker_error_pct_height": round(float(np.mean(marker_errors(env, estimates, data))), 3),
