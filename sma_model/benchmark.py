@@ -55,7 +55,7 @@ from sma_env.specs import split_clips
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
-from sma_model.train import FEATURE_KINDS, fit_features, image_markers
+from sma_model.train import CLUSTERINGS, FEATURE_KINDS, cluster_arguments, fit_features
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 CMU_TEST = ("cmu_07_01_walk.bvh", "cmu_16_36_run_jog.bvh")
@@ -168,7 +168,7 @@ def run_features(
     )
     em = {"max_iter": args.em_max_iter, "tol": args.em_tol, "temperature": args.temperature}
     em = {name: value for name, value in em.items() if value is not None}  # unset: SpecializedMappings' default
-    clusters = {"cluster_on": image_markers(train)} if args.cluster_on == "markers" else {}
+    clusters = cluster_arguments(args.cluster_on, train)
     sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced, **em).fit(x_train, y, **clusters))
     if args.rendered_feedback:
         renderer = test_env() if test_env is not None else env
@@ -320,7 +320,7 @@ def main(argv: list[str] | None = None) -> dict:
     em.add_argument("--temperature", type=at_least_one, default=None, help="initial annealing temperature (10)")
     em.add_argument(
         "--cluster-on",
-        choices=("outputs", "markers"),
+        choices=CLUSTERINGS,
         default="outputs",
         help="what the initial clustering of the SMA and the first system groups: the poses (default) or, as "
         "the thesis, the joints' image positions, which part bodies facing the camera from bodies facing away",

@@ -27,10 +27,9 @@ class FirstSystem(SpecializedMappings):
     """
 
     def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator, clustered=None) -> _Run:
-        if clustered is None:
-            _, labels, _, _ = kmeans(y, self.n_maps, rng, what="outputs")
-        else:  # fit's cluster_on: the thesis clusters the joints' image positions
-            _, labels, _, _ = kmeans(clustered, self.n_maps, rng, what="cluster_on rows")
+        # fit's cluster_on, when given: the thesis clusters the joints' image positions
+        data, what = (y, "outputs") if clustered is None else (clustered, "cluster_on rows")
+        _, labels, _, _ = kmeans(data, self.n_maps, rng, what=what)
         responsibilities = np.eye(self.n_maps)[labels]
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
         maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)

@@ -32,6 +32,7 @@ from sma_model.maps import output_rank
 from sma_model.persistence import save_model
 
 FEATURE_KINDS = ("shape_context", "moments")
+CLUSTERINGS = ("outputs", "markers")  # what EM's initial clustering groups: the poses, or image_markers
 
 
 def fit_features(kind: str, silhouettes: np.ndarray, rng: np.random.Generator, fit_size: int = 2000):
@@ -52,6 +53,18 @@ def image_markers(data: PoseDataset) -> np.ndarray:
     opposite sides of the image, so these clusters part them; joint angles do not."""
     joints = data.joints_2d  # (N, K, 2) pixels, the pelvis first (sma_env.skeleton.LANDMARKS)
     return ((joints - joints[:, :1]) / data.body_height_px[:, None, None]).reshape(len(joints), -1)
+
+
+def check_clustering(clustering: str) -> None:
+    """A ValueError unless ``clustering`` is one of ``CLUSTERINGS``."""
+    if clustering not in CLUSTERINGS:
+        raise ValueError(f"expected cluster_on 'outputs' or 'markers', got {clustering!r}")
+
+
+def cluster_arguments(clustering: str, data: PoseDataset) -> dict:
+    """``SpecializedMappings.fit``'s keywords for a clustering of ``CLUSTERINGS``, over all of ``data``'s pairs."""
+    check_clustering(clustering)
+    return {"cluster_on": image_markers(data)} if clustering == "markers" else {}
 
 
 def score(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset, rows: np.ndarray) -> dict[str, float]:
@@ -94,7 +107,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument(
         "--cluster-on",
-        choices=("outputs", "markers"),
+        choices=CLUSTERINGS,
         default="outputs",
         help="what EM's initial clustering groups: the poses (default) or, as the thesis, the joints' image positions",
     )
@@ -151,7 +164,7 @@ def main(argv: list[str] | None = None) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         try:
-            clusters = {"cluster_on": image_markers(train)[train_rows]} if args.cluster_on == "markers" else {}
+            clusters = {name: rows[train_rows] for name, rows in cluster_arguments(args.cluster_on, train).items()}
             model.fit(train_features[train_rows], train.poses[train_rows], **clusters)
         except ValueError as error:  # settings the data cannot support, such as more components than pairs
             parser.error(f"cannot fit the SMA to {len(train_rows)} training pairs: {error}")

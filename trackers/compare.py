@@ -36,6 +36,7 @@ from sma_env.cli import folder, non_negative_int, positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
 from sma_env.specs import clips_pose_layout, split_clips
+from sma_model.train import CLUSTERINGS
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
@@ -384,7 +385,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument(
         "--cluster-on",
-        choices=("outputs", "markers"),
+        choices=CLUSTERINGS,
         default=defaults.cluster_on,
         help="what the SMA's EM starts from: clusters of the poses (default) or of the joints' image positions",
     )

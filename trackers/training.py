@@ -39,7 +39,7 @@ from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.maps import output_rank
 from sma_model.persistence import load_model, save_model
-from sma_model.train import fit_features, image_markers
+from sma_model.train import check_clustering, cluster_arguments, fit_features
 from trackers.baselines import train_regressive
 from trackers.dynamics import SecondOrderDynamics
 from trackers.regression import RidgePoseRegressor
@@ -112,8 +112,7 @@ def _clip_sequences(clips, frame_rate: float) -> list[np.ndarray]:
 
 def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> TrackerKit:
     """Train everything from the training ``clips`` (as the env takes them)."""
-    if settings.cluster_on not in ("outputs", "markers"):
-        raise ValueError(f"expected cluster_on 'outputs' or 'markers', got {settings.cluster_on!r}")
+    check_clustering(settings.cluster_on)  # before minutes of rendering
     rng = np.random.default_rng(settings.seed)
     start = time.perf_counter()
     data = build_dataset(
@@ -136,8 +135,7 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        clusters = {"cluster_on": image_markers(data)} if settings.cluster_on == "markers" else {}
-        model.fit(features, data.poses, **clusters)
+        model.fit(features, data.poses, **cluster_arguments(settings.cluster_on, data))
     feedback = LearnedFeedback(rng=rng).fit(data.poses, features)
     front_end = SMAFrontEnd(model, feedback, codebook.transform, codebook).fit_posterior(features, data.poses, rng=rng)
 
