@@ -44,7 +44,14 @@ def test_returning_the_last_truth_scores_exactly_zero(walk_env, clip):
         previous = info
         _, reward, done, truncated, info = walk_env.step(previous["pose"])
         assert reward == 0.0
-        for key in ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "mpjpe_mirror_mm", "marker_error_pct_height"):
+        for key in (
+            "angle_error_deg",
+            "angle_rms_deg",
+            "heading_error_deg",
+            "mpjpe_mm",
+            "mpjpe_mirror_mm",
+            "marker_error_pct_height",
+        ):
             assert info[key] == 0.0, key
         assert info["frame"] == previous["frame"] + 1
 
@@ -56,6 +63,17 @@ def test_a_wrong_estimate_scores_badly(walk_env):
     _, reward, *_, scored = walk_env.step(wrong)
     assert reward == -scored["angle_error_deg"] and scored["angle_error_deg"] > 3
     assert scored["mpjpe_mm"] > 50 and scored["marker_error_pct_height"] > 1
+    assert scored["heading_error_deg"] == pytest.approx(180.0)
+
+
+def test_the_heading_error_is_wrapped_and_unsigned(walk_env):
+    _, info = walk_env.reset(seed=3)
+    heading = np.arctan2(info["pose"][1], info["pose"][0])
+    for turn_deg in (-170.0, -25.0, 25.0, 190.0):
+        turned = info["pose"].copy()
+        turned[:2] = np.cos(heading + np.radians(turn_deg)), np.sin(heading + np.radians(turn_deg))
+        scored = walk_env.unwrapped.score(turned)
+        assert scored["heading_error_deg"] == pytest.approx(abs((turn_deg + 180.0) % 360.0 - 180.0))
 
 
 def test_info_holds_the_truth_of_the_frame_returned(walk_env):

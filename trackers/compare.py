@@ -41,7 +41,14 @@ from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAME
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
 LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
-METRICS = ("angle_error_deg", "angle_rms_deg", "mpjpe_mm", "mpjpe_mirror_mm", "marker_error_pct_height")
+METRICS = (
+    "angle_error_deg",
+    "angle_rms_deg",
+    "heading_error_deg",
+    "mpjpe_mm",
+    "mpjpe_mirror_mm",
+    "marker_error_pct_height",
+)
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
 RENDERED = {"sma_condensation_silhouette", "sma_condensation_mirrors", "sma_condensation_fused"}
@@ -227,6 +234,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         "episodes; `episodes.npz` beside this file holds every episode's per-frame figures",
         "- MPJPE up to the mirror: against the nearer of the truth and its depth mirror (front for back, "
         "left for right), which a silhouette can hardly tell apart (`python -m sma_env.ambiguity`)",
+        "- heading: the absolute error of the heading relative to the camera, one of the angles the angle "
+        "error averages; a body facing away drawn as facing the camera is 180 degrees off and turns every joint",
         "",
     ]
     winners = []
@@ -242,15 +251,15 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         lines += [
             f"## {clip}",
             "",
-            "| tracker | angle (deg) | RMS (deg) | MPJPE (mm) | MPJPE up to the mirror (mm) | marker (% height) | "
-            "lost (%) | recover (frames) | ends lost | ms/frame | re-seeds |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            "| tracker | angle (deg) | RMS (deg) | heading (deg) | MPJPE (mm) | MPJPE up to the mirror (mm) | "
+            "marker (% height) | lost (%) | recover (frames) | ends lost | ms/frame | re-seeds |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in mine:
             recover = "-" if r["frames_to_recover"] is None else f"{r['frames_to_recover']:.1f}"
             lines.append(
                 f"| {tracker_label(r['tracker'])} | {_cell(r, 'angle_error_deg', 2)} | "
-                f"{_cell(r, 'angle_rms_deg', 2)} | "
+                f"{_cell(r, 'angle_rms_deg', 2)} | {_cell(r, 'heading_error_deg', 1)} | "
                 f"{_cell(r, 'mpjpe_mm', 0)} | {_cell(r, 'mpjpe_mirror_mm', 0)} | "
                 f"{_cell(r, 'marker_error_pct_height', 2)} | {r['lost_pct']:.1f} | "
                 f"{recover} | {r['episodes_ending_lost']} / {r['episodes']} | {r['ms_per_frame']:.1f} | "
@@ -505,6 +514,7 @@ def main(argv: list[str] | None = None) -> dict:
                     "tracker",
                     "clip",
                     "angle_error_deg",
+                    "heading_error_deg",
                     "mpjpe_mm",
                     "mpjpe_mirror_mm",
                     "lost_pct",
