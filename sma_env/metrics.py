@@ -11,11 +11,22 @@
   the two is the MPJPE up to that ambiguity.
 
 Every function takes batches: leading dimensions are kept, the last (or last two) reduced.
+``SCORES`` names the scores a step's ``info`` carries, in order.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+# The scores a step's info carries (``SilhouettePoseEnv.score``), in the order it gives them.
+SCORES = (
+    "angle_error_deg",
+    "angle_rms_deg",
+    "heading_error_deg",
+    "mpjpe_mm",
+    "mpjpe_mirror_mm",
+    "marker_error_pct_height",
+)
 
 
 def _finite_pair(estimate, truth, what: str) -> tuple[np.ndarray, np.ndarray]:

@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env
 import sma_env
 from sma_env import BUILTIN_NAMES, SilhouettePoseEnv, builtin_clip
 from sma_env.body import skeleton_qpos
+from sma_env.metrics import SCORES
 from sma_env.render import BodyRenderer
 
 
@@ -44,14 +45,7 @@ def test_returning_the_last_truth_scores_exactly_zero(walk_env, clip):
         previous = info
         _, reward, done, truncated, info = walk_env.step(previous["pose"])
         assert reward == 0.0
-        for key in (
-            "angle_error_deg",
-            "angle_rms_deg",
-            "heading_error_deg",
-            "mpjpe_mm",
-            "mpjpe_mirror_mm",
-            "marker_error_pct_height",
-        ):
+        for key in SCORES:
             assert info[key] == 0.0, key
         assert info["frame"] == previous["frame"] + 1
 
@@ -64,6 +58,7 @@ def test_a_wrong_estimate_scores_badly(walk_env):
     assert reward == -scored["angle_error_deg"] and scored["angle_error_deg"] > 3
     assert scored["mpjpe_mm"] > 50 and scored["marker_error_pct_height"] > 1
     assert scored["heading_error_deg"] == pytest.approx(180.0)
+    assert tuple(walk_env.unwrapped.score(wrong, 0)) == SCORES  # the scores metrics.SCORES names, in order
 
 
 def test_the_heading_error_is_wrapped_and_unsigned(walk_env):

@@ -35,20 +35,14 @@ from sma_env import BUILTIN_NAMES
 from sma_env.cli import folder, non_negative_int, positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
+from sma_env.metrics import SCORES
 from sma_env.specs import clips_pose_layout, split_clips
 from sma_model.train import CLUSTERINGS
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
 LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
-METRICS = (
-    "angle_error_deg",
-    "angle_rms_deg",
-    "heading_error_deg",
-    "mpjpe_mm",
-    "mpjpe_mirror_mm",
-    "marker_error_pct_height",
-)
+METRICS = SCORES  # every score the env gives, per frame
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
 RENDERED = {"sma_condensation_silhouette", "sma_condensation_mirrors", "sma_condensation_fused"}
