@@ -13,7 +13,10 @@ frame of every clip from every viewpoint this measures:
   fast renderer); beside it, as a yardstick, ``next_frame_iou``, the overlap of the true
   silhouette with the next frame's (the same viewpoint, one frame of motion later);
 - ``mirror_mpjpe_mm``: the MPJPE between the true joints and the mirror's
-  (``sma_env.metrics.depth_mirror``).
+  (``sma_env.metrics.depth_mirror``);
+- ``mirror_heading_deg``: the absolute difference between the true heading and the mirror's
+  (``PoseCodec.depth_mirror``): a body facing the camera mirrors to one facing away (180
+  degrees), one seen in profile to itself (0).
 
 An estimator that cannot tell the two bodies apart is, by the triangle inequality, at least half
 that distance from one of them: if the data hold each body's mirror as often as the body
@@ -21,6 +24,12 @@ itself (a mirrored walk is a walk, and the viewpoints ring the body), its expect
 least half the mean ``mirror_mpjpe_mm`` (``mpjpe_floor_mm``). ``mirror_lost_pct`` counts the
 frames whose mirror is more than 150 mm (the trackers' lost threshold) from the truth: an
 estimate that takes the mirror there is lost, however well it fits the silhouette.
+The heading has a floor of the same kind, ``heading_floor_deg``: of two headings equally likely,
+no estimate is nearer than half their difference on average (any point on the shorter arc
+between them is exactly that far), so a side-blind estimator's mean absolute heading error is
+at least half the mean ``mirror_heading_deg``. On an even ring of 4, 8, 32 or any multiple of
+four viewpoints that mean is 90 degrees whatever the motion (a view and the one a quarter turn
+on sum to 180), so the floor is 45; other rings come close.
 The last line printed is the JSON summary.
 """
 
@@ -44,7 +53,8 @@ def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> di
     """Every frame of one clip from one viewpoint, drawn as it is and mirrored in depth.
 
     Returns:
-        ``true`` and ``mirrored`` (T, H, W) uint8 silhouettes, and ``mirror_mpjpe_mm`` (T,).
+        ``true`` and ``mirrored`` (T, H, W) uint8 silhouettes, ``mirror_mpjpe_mm`` (T,) and
+        ``mirror_heading_deg`` (T,).
     """
     renderer = FastSilhouetteRenderer(env.body, *env.image_size)
     geometry = env.frame_geometry(clip, view)
@@ -52,16 +62,19 @@ def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> di
     backward = np.stack([camera.rotation[:, 2] for camera in geometry["cameras"]])
     truth = geometry["joints_3d"]
     mirror_joints = metrics.depth_mirror(truth, backward, env.marker_partners)
+    mirror_poses = env.codec.depth_mirror(geometry["poses"], env.viewpoints[view].elevation)
+    headings = env.codec.angles(np.stack([geometry["poses"], mirror_poses]))[..., 0]
     return {
         "true": renderer.silhouettes(*poses),
         "mirrored": renderer.silhouettes(*poses, depth_mirror=True),
         "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth),
+        "mirror_heading_deg": np.abs(metrics.wrapped_difference_deg(headings[1], headings[0])),
     }
 
 
 def measure(clips: list[str], views: int, frame_rate: float) -> dict:
     """The figures for each clip (all viewpoints pooled) and for all clips together."""
-    rows, pooled = [], {"iou": [], "next": [], "mirror_mpjpe_mm": []}
+    rows, pooled = [], {"iou": [], "next": [], "mirror_mpjpe_mm": [], "mirror_heading_deg": []}
     for clip in resolve_clips(clips, frame_rate, True):
         env = SilhouettePoseEnv(clips=[clip], viewpoints=views, frame_rate=frame_rate, renderer="fast")  # no GL
         figures = {key: [] for key in pooled}
@@ -70,6 +83,7 @@ def measure(clips: list[str], views: int, frame_rate: float) -> dict:
             figures["iou"].append(metrics.silhouette_iou(frames["true"], frames["mirrored"]))
             figures["next"].append(metrics.silhouette_iou(frames["true"][1:], frames["true"][:-1]))
             figures["mirror_mpjpe_mm"].append(frames["mirror_mpjpe_mm"])
+            figures["mirror_heading_deg"].append(frames["mirror_heading_deg"])
         for key, values in figures.items():
             pooled[key].extend(values)
         rows.append({"clip": clip.name, **summarise(*(np.concatenate(figures[k]) for k in pooled))})
@@ -78,7 +92,7 @@ def measure(clips: list[str], views: int, frame_rate: float) -> dict:
     return {"clips": rows, "all": total, "views": views, "frame_rate": frame_rate}
 
 
-def summarise(overlaps: np.ndarray, next_overlaps: np.ndarray, distances: np.ndarray) -> dict:
+def summarise(overlaps: np.ndarray, next_overlaps: np.ndarray, distances: np.ndarray, turns: np.ndarray) -> dict:
     return {
         "frames": int(len(overlaps)),
         "mean_iou": float(overlaps.mean()),
@@ -87,6 +101,8 @@ def summarise(overlaps: np.ndarray, next_overlaps: np.ndarray, distances: np.nda
         "mean_mirror_mpjpe_mm": float(distances.mean()),
         "mpjpe_floor_mm": float(distances.mean() / 2),
         "mirror_lost_pct": float(100 * np.mean(distances > LOST_MPJPE_MM)),
+        "mean_mirror_heading_deg": float(turns.mean()),
+        "heading_floor_deg": float(turns.mean() / 2),
     }
 
 
@@ -101,12 +117,15 @@ def main(argv: list[str] | None = None) -> dict:
     start = time.perf_counter()
     result = measure(args.clips, args.views, args.frame_rate)
     result["seconds"] = round(time.perf_counter() - start, 1)
-    print("clip | frames | mirror IoU: mean | min | next frame's IoU | mirror MPJPE (mm) | MPJPE floor | mirror lost")
+    print(
+        "clip | frames | mirror IoU: mean | min | next frame's IoU | mirror MPJPE (mm) | MPJPE floor | mirror lost | "
+        "mirror heading (deg) | heading floor"
+    )
     for row in [*result["clips"], {"clip": "all", **result["all"]}]:
         print(
             f"{row['clip']} | {row['frames']} | {row['mean_iou']:.4f} | {row['min_iou']:.4f} | "
             f"{row['mean_next_frame_iou']:.4f} | {row['mean_mirror_mpjpe_mm']:.0f} | {row['mpjpe_floor_mm']:.0f} | "
-            f"{row['mirror_lost_pct']:.1f} %"
+            f"{row['mirror_lost_pct']:.1f} % | {row['mean_mirror_heading_deg']:.1f} | {row['heading_floor_deg']:.1f}"
         )
     print(json.dumps(result))
     return result

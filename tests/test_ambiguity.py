@@ -96,6 +96,19 @@ def test_ambiguity_command_ends_with_its_json_figures(capsys):
     assert last["all"]["frames"] == result["all"]["frames"] > 0
     assert last["all"]["mpjpe_floor_mm"] == pytest.approx(last["all"]["mean_mirror_mpjpe_mm"] / 2)
     assert 0 < last["all"]["mean_iou"] < 1
+    # A view and the one a quarter turn on: the mirror turns the heading by 180 degrees between them.
+    assert last["all"]["mean_mirror_heading_deg"] == pytest.approx(90.0, abs=1e-9)
+    assert last["all"]["heading_floor_deg"] == pytest.approx(45.0, abs=1e-9)
+
+
+def test_the_mirror_turns_a_frontal_heading_round_and_keeps_a_profile_one():
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=[0.0, 90.0], renderer="fast")
+    front, side = (mirror_silhouettes(env, 0, view)["mirror_heading_deg"] for view in (0, 1))
+    truth = env.frame_geometry(0, 0)["poses"]
+    heading = np.degrees(np.arctan2(truth[:, 1], truth[:, 0]))  # the walk faces the first camera
+    np.testing.assert_allclose(front, 180.0 - 2.0 * np.abs(heading), atol=1e-6)
+    np.testing.assert_allclose(front + side, 180.0, atol=1e-6)
+    env.close()
 
 
 @pytest.mark.parametrize("elevation", [0.0, 30.0])
