@@ -14,9 +14,11 @@ frame of every clip from every viewpoint this measures:
   silhouette with the next frame's (the same viewpoint, one frame of motion later);
 - ``mirror_mpjpe_mm``: the MPJPE between the true joints and the mirror's
   (``sma_env.metrics.depth_mirror``);
-- ``mirror_heading_deg``: the absolute difference between the true heading and the mirror's
-  (``PoseCodec.depth_mirror``): a body facing the camera mirrors to one facing away (180
-  degrees), one seen in profile to itself (0).
+- ``mirror_angle_deg``: the angle error (eq. 6, the env's scored angles) between the true pose
+  and the mirror's (``PoseCodec.depth_mirror``);
+- ``mirror_heading_deg``: the absolute difference between the true heading and the mirror's: a
+  body facing the camera mirrors to one facing away (180 degrees), one seen in profile to
+  itself (0).
 
 An estimator that cannot tell the two bodies apart is, by the triangle inequality, at least half
 that distance from one of them: if the data hold each body's mirror as often as the body
@@ -24,10 +26,11 @@ itself (a mirrored walk is a walk, and the viewpoints ring the body), its expect
 least half the mean ``mirror_mpjpe_mm`` (``mpjpe_floor_mm``). ``mirror_lost_pct`` counts the
 frames whose mirror is more than 150 mm (the trackers' lost threshold) from the truth: an
 estimate that takes the mirror there is lost, however well it fits the silhouette.
-The heading has a floor of the same kind, ``heading_floor_deg``: of two headings equally likely,
+The angles have floors of the same kind, since the triangle inequality holds for wrapped angle
+differences too: ``angle_floor_deg`` and ``heading_floor_deg``, half the mean
+``mirror_angle_deg`` and ``mirror_heading_deg``. For the heading, of two headings equally likely
 no estimate is nearer than half their difference on average (any point on the shorter arc
-between them is exactly that far), so a side-blind estimator's mean absolute heading error is
-at least half the mean ``mirror_heading_deg``. On an even ring of 4, 8, 32 or any multiple of
+between them is exactly that far). On an even ring of 4, 8, 32 or any multiple of
 four viewpoints that mean is 90 degrees whatever the motion (a view and the one a quarter turn
 on sum to 180), so the floor is 45; other rings come close.
 The last line printed is the JSON summary.
@@ -53,8 +56,8 @@ def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> di
     """Every frame of one clip from one viewpoint, drawn as it is and mirrored in depth.
 
     Returns:
-        ``true`` and ``mirrored`` (T, H, W) uint8 silhouettes, ``mirror_mpjpe_mm`` (T,) and
-        ``mirror_heading_deg`` (T,).
+        ``true`` and ``mirrored`` (T, H, W) uint8 silhouettes, and (T,) each: ``mirror_mpjpe_mm``,
+        ``mirror_angle_deg`` and ``mirror_heading_deg``.
     """
     renderer = FastSilhouetteRenderer(env.body, *env.image_size)
     geometry = env.frame_geometry(clip, view)
@@ -63,18 +66,20 @@ def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> di
     truth = geometry["joints_3d"]
     mirror_joints = metrics.depth_mirror(truth, backward, env.marker_partners)
     mirror_poses = env.codec.depth_mirror(geometry["poses"], env.viewpoints[view].elevation)
-    headings = env.codec.angles(np.stack([geometry["poses"], mirror_poses]))[..., 0]
+    angles = env.codec.angles(np.stack([mirror_poses, geometry["poses"]]))
     return {
         "true": renderer.silhouettes(*poses),
         "mirrored": renderer.silhouettes(*poses, depth_mirror=True),
         "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth),
-        "mirror_heading_deg": np.abs(metrics.wrapped_difference_deg(headings[1], headings[0])),
+        "mirror_angle_deg": metrics.angle_error_deg(angles[0], angles[1], env.codec.scored_angles),
+        "mirror_heading_deg": np.abs(metrics.wrapped_difference_deg(angles[0, :, 0], angles[1, :, 0])),
     }
 
 
 def measure(clips: list[str], views: int, frame_rate: float) -> dict:
     """The figures for each clip (all viewpoints pooled) and for all clips together."""
-    rows, pooled = [], {"iou": [], "next": [], "mirror_mpjpe_mm": [], "mirror_heading_deg": []}
+    keys = ("mirror_mpjpe_mm", "mirror_angle_deg", "mirror_heading_deg")
+    rows, pooled = [], {"iou": [], "next": [], **{key: [] for key in keys}}
     for clip in resolve_clips(clips, frame_rate, True):
         env = SilhouettePoseEnv(clips=[clip], viewpoints=views, frame_rate=frame_rate, renderer="fast")  # no GL
         figures = {key: [] for key in pooled}
@@ -82,8 +87,8 @@ def measure(clips: list[str], views: int, frame_rate: float) -> dict:
             frames = mirror_silhouettes(env, 0, view)
             figures["iou"].append(metrics.silhouette_iou(frames["true"], frames["mirrored"]))
             figures["next"].append(metrics.silhouette_iou(frames["true"][1:], frames["true"][:-1]))
-            figures["mirror_mpjpe_mm"].append(frames["mirror_mpjpe_mm"])
-            figures["mirror_heading_deg"].append(frames["mirror_heading_deg"])
+            for key in keys:
+                figures[key].append(frames[key])
         for key, values in figures.items():
             pooled[key].extend(values)
         rows.append({"clip": clip.name, **summarise(*(np.concatenate(figures[k]) for k in pooled))})
@@ -92,7 +97,9 @@ def measure(clips: list[str], views: int, frame_rate: float) -> dict:
     return {"clips": rows, "all": total, "views": views, "frame_rate": frame_rate}
 
 
-def summarise(overlaps: np.ndarray, next_overlaps: np.ndarray, distances: np.ndarray, turns: np.ndarray) -> dict:
+def summarise(
+    overlaps: np.ndarray, next_overlaps: np.ndarray, distances: np.ndarray, angles: np.ndarray, turns: np.ndarray
+) -> dict:
     return {
         "frames": int(len(overlaps)),
         "mean_iou": float(overlaps.mean()),
@@ -101,6 +108,8 @@ def summarise(overlaps: np.ndarray, next_overlaps: np.ndarray, distances: np.nda
         "mean_mirror_mpjpe_mm": float(distances.mean()),
         "mpjpe_floor_mm": float(distances.mean() / 2),
         "mirror_lost_pct": float(100 * np.mean(distances > LOST_MPJPE_MM)),
+        "mean_mirror_angle_deg": float(angles.mean()),
+        "angle_floor_deg": float(angles.mean() / 2),
         "mean_mirror_heading_deg": float(turns.mean()),
         "heading_floor_deg": float(turns.mean() / 2),
     }
@@ -119,13 +128,14 @@ def main(argv: list[str] | None = None) -> dict:
     result["seconds"] = round(time.perf_counter() - start, 1)
     print(
         "clip | frames | mirror IoU: mean | min | next frame's IoU | mirror MPJPE (mm) | MPJPE floor | mirror lost | "
-        "mirror heading (deg) | heading floor"
+        "mirror angle (deg) | angle floor | mirror heading (deg) | heading floor"
     )
     for row in [*result["clips"], {"clip": "all", **result["all"]}]:
         print(
             f"{row['clip']} | {row['frames']} | {row['mean_iou']:.4f} | {row['min_iou']:.4f} | "
             f"{row['mean_next_frame_iou']:.4f} | {row['mean_mirror_mpjpe_mm']:.0f} | {row['mpjpe_floor_mm']:.0f} | "
-            f"{row['mirror_lost_pct']:.1f} % | {row['mean_mirror_heading_deg']:.1f} | {row['heading_floor_deg']:.1f}"
+            f"{row['mirror_lost_pct']:.1f} % | {row['mean_mirror_angle_deg']:.2f} | {row['angle_floor_deg']:.2f} | "
+            f"{row['mean_mirror_heading_deg']:.1f} | {row['heading_floor_deg']:.1f}"
         )
     print(json.dumps(result))
     return result

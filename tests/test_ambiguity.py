@@ -99,6 +99,7 @@ def test_ambiguity_command_ends_with_its_json_figures(capsys):
     # A view and the one a quarter turn on: the mirror turns the heading by 180 degrees between them.
     assert last["all"]["mean_mirror_heading_deg"] == pytest.approx(90.0, abs=1e-9)
     assert last["all"]["heading_floor_deg"] == pytest.approx(45.0, abs=1e-9)
+    assert last["all"]["angle_floor_deg"] == pytest.approx(last["all"]["mean_mirror_angle_deg"] / 2)
 
 
 def test_the_mirror_turns_a_frontal_heading_round_and_keeps_a_profile_one():
@@ -108,6 +109,14 @@ def test_the_mirror_turns_a_frontal_heading_round_and_keeps_a_profile_one():
     heading = np.degrees(np.arctan2(truth[:, 1], truth[:, 0]))  # the walk faces the first camera
     np.testing.assert_allclose(front, 180.0 - 2.0 * np.abs(heading), atol=1e-6)
     np.testing.assert_allclose(front + side, 180.0, atol=1e-6)
+    # What the command reports of the mirror is what the env scores the mirror pose at.
+    side_frames = mirror_silhouettes(env, 0, 1)
+    mirrored = env.codec.depth_mirror(env.frame_geometry(0, 1)["poses"])
+    env.reset(seed=0, options={"clip": 0, "view": 1})
+    for t in (0, 17, 40):
+        scores = env.score(mirrored[t], t)
+        assert scores["angle_error_deg"] == pytest.approx(side_frames["mirror_angle_deg"][t], abs=1e-9)
+        assert scores["heading_error_deg"] == pytest.approx(side_frames["mirror_heading_deg"][t], abs=1e-9)
     env.close()
 
 
