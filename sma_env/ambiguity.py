@@ -52,24 +52,36 @@ from sma_env.specs import resolve_clips
 LOST_MPJPE_MM = 150.0
 
 
+def mirror_distances(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict[str, np.ndarray]:
+    """How far every frame of one clip from one viewpoint is from its depth mirror, without drawing:
+    (T,) each, ``mirror_mpjpe_mm``, ``mirror_angle_deg`` and ``mirror_heading_deg``. Half their
+    means are the floors of an estimator that cannot tell the two apart."""
+    return _distances(env, env.frame_geometry(clip, view), view)
+
+
 def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict[str, np.ndarray]:
     """Every frame of one clip from one viewpoint, drawn as it is and mirrored in depth.
 
     Returns:
-        ``true`` and ``mirrored`` (T, H, W) uint8 silhouettes, and (T,) each: ``mirror_mpjpe_mm``,
-        ``mirror_angle_deg`` and ``mirror_heading_deg``.
+        ``true`` and ``mirrored`` (T, H, W) uint8 silhouettes, and ``mirror_distances``' three.
     """
     renderer = FastSilhouetteRenderer(env.body, *env.image_size)
     geometry = env.frame_geometry(clip, view)
     poses = geometry["root"], geometry["local"], geometry["cameras"]
+    return {
+        "true": renderer.silhouettes(*poses),
+        "mirrored": renderer.silhouettes(*poses, depth_mirror=True),
+        **_distances(env, geometry, view),
+    }
+
+
+def _distances(env: SilhouettePoseEnv, geometry: dict, view: int) -> dict[str, np.ndarray]:
     backward = np.stack([camera.rotation[:, 2] for camera in geometry["cameras"]])
     truth = geometry["joints_3d"]
     mirror_joints = metrics.depth_mirror(truth, backward, env.marker_partners)
     mirror_poses = env.codec.depth_mirror(geometry["poses"], env.viewpoints[view].elevation)
     angles = env.codec.angles(np.stack([mirror_poses, geometry["poses"]]))
     return {
-        "true": renderer.silhouettes(*poses),
-        "mirrored": renderer.silhouettes(*poses, depth_mirror=True),
         "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth),
         "mirror_angle_deg": metrics.angle_error_deg(angles[0], angles[1], env.codec.scored_angles),
         "mirror_heading_deg": np.abs(metrics.wrapped_difference_deg(angles[0, :, 0], angles[1, :, 0])),

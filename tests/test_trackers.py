@@ -521,6 +521,17 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
             mpjpe = np.concatenate([stored[f"{i}/{row['tracker']}/mpjpe_mm"] for i in range(2)])
             assert row["angle_error_deg"] == pytest.approx(angle.mean())
             assert row["lost_pct"] == pytest.approx(100 * np.mean((angle > 30) | (mpjpe > 150)))
+    # The depth-mirror floor: half what the env scores the mirrors of the frames the episodes played.
+    floor = _strict_json((tmp_path / "report" / "results.json").read_text())["meta"]["mirror_floors"]["walk"]
+    assert f"Depth-mirror floor: {floor['angle_error_deg']:.2f} degrees" in report
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=2, renderer="fast")
+    scores = []
+    for view in range(2):
+        mirrored = env.codec.depth_mirror(env.frame_geometry(0, view)["poses"][:10])
+        env.reset(seed=0, options={"clip": 0, "view": view})
+        scores += [env.score(pose, t) for t, pose in enumerate(mirrored)]
+    for metric in ("angle_error_deg", "heading_error_deg", "mpjpe_mm"):
+        assert floor[metric] == pytest.approx(np.mean([s[metric] for s in scores]) / 2)
 
 
 def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys):

@@ -32,6 +32,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
+from sma_env.ambiguity import mirror_distances
 from sma_env.cli import folder, non_negative_int, positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
@@ -43,6 +44,12 @@ from trackers.training import KitSettings, load_kit, load_or_train_kit
 
 LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
 METRICS = SCORES  # every score the env gives, per frame
+# The report's depth-mirror floors: a score, and the sma_env.ambiguity distance that sets it.
+FLOORS = {
+    "angle_error_deg": "mirror_angle_deg",
+    "heading_error_deg": "mirror_heading_deg",
+    "mpjpe_mm": "mirror_mpjpe_mm",
+}
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
 RENDERED = {"sma_condensation_silhouette", "sma_condensation_mirrors", "sma_condensation_fused"}
@@ -127,6 +134,21 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
 
 
 # -- summaries -----------------------------------------------------------------------------------
+
+
+def mirror_floors(env: SilhouettePoseEnv, max_frames: int | None = None) -> dict[str, dict[str, float]]:
+    """Per test clip, over the frames its episodes score from every viewpoint, half the mean
+    distance of the truth from its depth mirror (``sma_env.ambiguity``): the angle error, heading
+    error and MPJPE below which, on average, no tracker can be that cannot tell the two apart
+    (where mirrored motions are as likely as the originals)."""
+    floors = {}
+    for c, clip in enumerate(env.clips):
+        pooled = [mirror_distances(env, c, view) for view in range(len(env.viewpoints))]
+        floors[clip.name] = {
+            metric: float(np.mean(np.concatenate([d[key][:max_frames] for d in pooled])) / 2)
+            for metric, key in FLOORS.items()
+        }
+    return floors
 
 
 def lost_runs(angle: np.ndarray, mpjpe: np.ndarray) -> tuple[np.ndarray, list[int], int]:
@@ -259,6 +281,15 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
                 f"{recover} | {r['episodes_ending_lost']} / {r['episodes']} | {r['ms_per_frame']:.1f} | "
                 f"{r['reseeded_frames']} |"
             )
+        floor = meta.get("mirror_floors", {}).get(clip)
+        if floor is not None:
+            lines += [
+                "",
+                f"Depth-mirror floor: {floor['angle_error_deg']:.2f} degrees, heading "
+                f"{floor['heading_error_deg']:.1f}, {floor['mpjpe_mm']:.0f} mm: half the mean distance of these "
+                "frames from their depth mirrors, below which, on average, no tracker can be that cannot tell "
+                "the two apart (`python -m sma_env.ambiguity`)",
+            ]
         lines.append("")
     lines += ["## Winner", "", *[f"- {w}" for w in winners], "", "## The trackers", ""]
     lines += [f"- `{name}`: {DESCRIPTIONS[name]}" for name in meta["trackers"]]
@@ -458,6 +489,7 @@ def main(argv: list[str] | None = None) -> dict:
     kit, kit_folder = load_or_train_kit(train_clips, settings, cache_dir=args.cache_dir)
     print(f"trackers' training: {kit.summary} (cached in {kit_folder})")
     jobs = [(c, v, s) for c in range(len(env.clips)) for v in range(args.views) for s in range(args.seeds)]
+    floors = mirror_floors(env, args.max_frames)
     env.close()
     names = list(args.trackers)
     # Each worker does small linear algebra on one core: threaded BLAS or OpenMP in every worker
@@ -487,6 +519,7 @@ def main(argv: list[str] | None = None) -> dict:
         "kit": kit.summary,
         "settings": asdict(settings),
         "features_ms": float(np.mean([e["features_ms"] for e in episodes])),
+        "mirror_floors": floors,
     }
     winners = write_markdown(out / "results.md", rows, meta)
     with open(out / "results.csv", "w", newline="") as handle:
