@@ -138,9 +138,9 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
 
 def mirror_floors(env: SilhouettePoseEnv, max_frames: int | None = None) -> dict[str, dict[str, float]]:
     """Per test clip, over the frames its episodes score from every viewpoint, half the mean
-    distance of the truth from its depth mirror (``sma_env.ambiguity``): the angle error, heading
-    error and MPJPE below which, on average, no tracker can be that cannot tell the two apart
-    (where mirrored motions are as likely as the originals)."""
+    distance of the truth from its depth mirror (``sma_env.ambiguity``): a tracker that cannot
+    tell the two apart has at least this angle error, heading error and MPJPE on average over the
+    clip and its mirrored twin, which draws nearly the same silhouettes."""
     floors = {}
     for c, clip in enumerate(env.clips):
         pooled = [mirror_distances(env, c, view) for view in range(len(env.viewpoints))]
@@ -287,8 +287,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
                 "",
                 f"Depth-mirror floor: {floor['angle_error_deg']:.2f} degrees, heading "
                 f"{floor['heading_error_deg']:.1f}, {floor['mpjpe_mm']:.0f} mm: half the mean distance of these "
-                "frames from their depth mirrors, below which, on average, no tracker can be that cannot tell "
-                "the two apart (`python -m sma_env.ambiguity`)",
+                "frames from their depth mirrors. A tracker that cannot tell a body from its mirror is at least "
+                "this far off, on average over this clip and its mirrored twin (`python -m sma_env.ambiguity`)",
             ]
         lines.append("")
     lines += ["## Winner", "", *[f"- {w}" for w in winners], "", "## The trackers", ""]
