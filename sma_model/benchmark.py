@@ -20,7 +20,9 @@ heading", the mean output with the true heading pair put in, what the heading co
 output components", the true pose projected onto the pose components the maps learn (20 by
 default, plus the heading pair) and back, what a perfect map would score; and, once per
 protocol, what training poses can score at best with no features at all (each test pose's
-nearest training pose in joint angles, and the training mean pose, both given the true heading).
+nearest training pose in joint angles, and the training mean pose, both given the true heading),
+and the depth-mirror floor: half of every score of the test poses' mirrors, what an estimator
+that cannot tell a body from its mirror scores at best on average.
 ``--seen-fraction F`` moves the first F of each test clip into the training set and tests on the
 rest, so that training has seen other cycles of the test motions, as in the papers, whose
 training motions resemble their test ones.
@@ -289,6 +291,17 @@ def pose_space_floors(env: SilhouettePoseEnv, train: PoseDataset, test: PoseData
     }
 
 
+def mirror_floor(env: SilhouettePoseEnv, test: PoseDataset) -> dict[str, float]:
+    """Half of every score of the test poses' depth mirrors (``sma_env.ambiguity``): what an
+    estimator that cannot tell a body from its mirror scores at best, on average over the test
+    clips and their mirrored twins, which draw nearly the same silhouettes. A diagnosis."""
+    mirrored = np.empty_like(test.poses)
+    for view in np.unique(test.views):
+        rows = test.views == view
+        mirrored[rows] = env.codec.depth_mirror(test.poses[rows], test.viewpoints[view][1])
+    return {metric: round(value / 2, 3) for metric, value in evaluate(env, mirrored, test).items()}
+
+
 def _rendered_feedback(env: SilhouettePoseEnv, extract, poses, features, rng, n_fit: int = 2000) -> RenderedFeedback:
     """zeta*: render each pose, compute its features; Sigma_zeta from n_fit training pairs."""
     chosen = np.sort(rng.choice(len(poses), size=min(n_fit, len(poses)), replace=False))
@@ -393,6 +406,12 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"\n{label}, what training poses can score at best (no features):")
     for name, figures in report["floors"].items():
         print(f"{name:<40}{figures['angle_error_deg']:>8.2f} deg{figures['mpjpe_mm']:>8.0f} mm")
+    report["mirror_floor"] = floor = mirror_floor(env, test)
+    print(
+        f"{label}, the depth-mirror floor (half the mirrors' scores): {floor['angle_error_deg']:.2f} deg, "
+        f"heading {floor['heading_error_deg']:.1f} deg, {floor['mpjpe_mm']:.0f} mm, "
+        f"marker {floor['marker_error_pct_height']:.2f} %"
+    )
     print(json.dumps(report))
     return report
 

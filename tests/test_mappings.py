@@ -356,6 +356,22 @@ def test_pose_space_floors_are_zero_when_the_test_poses_were_trained_on(tmp_path
     assert floors["training mean pose, true heading"]["angle_error_deg"] > 1.0
 
 
+def test_the_mirror_floor_is_half_the_mirrors_distance(tmp_path):
+    from sma_env import SilhouettePoseEnv
+    from sma_env.ambiguity import mirror_distances
+    from sma_env.dataset import build_dataset
+    from sma_model.benchmark import mirror_floor
+
+    data = build_dataset(["walk"], 4, max_frames_per_clip=None, cache_dir=tmp_path, progress=False)
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=4)
+    floor = mirror_floor(env, data)
+    distances = [mirror_distances(env, 0, view) for view in range(4)]  # the same frames, drawn another way
+    expected = np.mean(np.concatenate([d["mirror_angle_deg"] for d in distances])) / 2
+    assert floor["angle_error_deg"] == pytest.approx(expected, abs=1e-3)
+    assert floor["heading_error_deg"] == 45.0  # four views a quarter turn apart
+    assert floor["mpjpe_mirror_mm"] < 1.0  # the mirror is at no distance from itself
+
+
 def test_the_oracle_picks_the_hypothesis_nearest_the_truth():
     from sma_env import SilhouettePoseEnv
     from sma_model.benchmark import nearest_hypotheses
