@@ -107,6 +107,14 @@ def marker_errors(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDatas
 
 
 def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> dict[str, float]:
+    """``scores``, rounded as the tables print them."""
+    digits = {"heading_error_deg": 1, "mpjpe_mm": 1, "mpjpe_mirror_mm": 1}
+    return {metric: round(value, digits.get(metric, 3)) for metric, value in scores(env, estimates, data).items()}
+
+
+def scores(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> dict[str, float]:
+    """The mean of each score of ``estimates`` of ``data``'s poses: angle error, heading error,
+    MPJPE, MPJPE up to the depth mirror, marker error."""
     mask = env.codec.scored_angles
     angles = metrics.angle_error_deg(env.codec.angles(estimates), env.codec.angles(data.poses), mask)
     joints = env.pose_joints(estimates, data.viewpoints[data.views, 0])
@@ -117,11 +125,11 @@ def evaluate(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -
     mpjpe = metrics.mpjpe_mm(joints, data.joints_3d)
     heading = metrics.wrapped_difference_deg(env.codec.angles(estimates)[:, 0], env.codec.angles(data.poses)[:, 0])
     return {
-        "angle_error_deg": round(float(np.mean(angles)), 3),
-        "heading_error_deg": round(float(np.mean(np.abs(heading))), 1),
-        "mpjpe_mm": round(float(np.mean(mpjpe)), 1),
-        "mpjpe_mirror_mm": round(float(np.mean(np.minimum(mpjpe, metrics.mpjpe_mm(joints, mirrored)))), 1),
-        "marker_error_pct_height": round(float(np.mean(marker_errors(env, estimates, data))), 3),
+        "angle_error_deg": float(np.mean(angles)),
+        "heading_error_deg": float(np.mean(np.abs(heading))),
+        "mpjpe_mm": float(np.mean(mpjpe)),
+        "mpjpe_mirror_mm": float(np.mean(np.minimum(mpjpe, metrics.mpjpe_mm(joints, mirrored)))),
+        "marker_error_pct_height": float(np.mean(marker_errors(env, estimates, data))),
     }
 
 
@@ -299,7 +307,7 @@ def mirror_floor(env: SilhouettePoseEnv, test: PoseDataset) -> dict[str, float]:
     for view in np.unique(test.views):
         rows = test.views == view
         mirrored[rows] = env.codec.depth_mirror(test.poses[rows], test.viewpoints[view][1])
-    return {metric: round(value / 2, 3) for metric, value in evaluate(env, mirrored, test).items()}
+    return {metric: value / 2 for metric, value in scores(env, mirrored, test).items()}
 
 
 def _rendered_feedback(env: SilhouettePoseEnv, extract, poses, features, rng, n_fit: int = 2000) -> RenderedFeedback:

@@ -368,7 +368,7 @@ def test_the_mirror_floor_is_half_the_mirrors_distance(tmp_path):
     distances = [mirror_distances(env, 0, view) for view in range(4)]  # the same frames, drawn another way
     expected = np.mean(np.concatenate([d["mirror_angle_deg"] for d in distances])) / 2
     assert floor["angle_error_deg"] == pytest.approx(expected, abs=1e-3)
-    assert floor["heading_error_deg"] == 45.0  # four views a quarter turn apart
+    assert floor["heading_error_deg"] == pytest.approx(45.0, abs=1e-9)  # four views a quarter turn apart
     assert floor["mpjpe_mirror_mm"] < 1.0  # the mirror is at no distance from itself
 
 
