@@ -30,9 +30,15 @@ The angles have floors of the same kind, since the triangle inequality holds for
 differences too: ``angle_floor_deg`` and ``heading_floor_deg``, half the mean
 ``mirror_angle_deg`` and ``mirror_heading_deg``. For the heading, of two headings equally likely
 no estimate is nearer than half their difference on average (any point on the shorter arc
-between them is exactly that far). On an even ring of 4, 8, 32 or any multiple of
-four viewpoints that mean is 90 degrees whatever the motion (a view and the one a quarter turn
-on sum to 180), so the floor is 45; other rings come close.
+between them is exactly that far). Seen from the horizon (elevation 0) by a camera that follows
+the root (the env's default), the mirror of heading h faces 180 - h, and over a ring of 4, 8,
+32 or any multiple of four viewpoints the difference averages exactly 90 degrees whatever the
+motion (a view and the one a quarter turn on sum to 180), so the floor is 45. Other rings give
+other floors (87.4 degrees with 1 or 2 views of the built-in walk, 49.1 with 3 or 6), and so do
+elevated ones. These floors bind an estimator that cannot tell a body from its mirror, on
+average over a clip and its mirrored twin; the twin's silhouettes are nearly, not exactly, the
+clip's (the IoU above), so an estimator can do better where it reads the difference.
+The last line printed is the JSON summary.
 The last line printed is the JSON summary.
 """
 
@@ -55,7 +61,9 @@ LOST_MPJPE_MM = 150.0
 def mirror_distances(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict[str, np.ndarray]:
     """How far every frame of one clip from one viewpoint is from its depth mirror, without drawing:
     (T,) each, ``mirror_mpjpe_mm``, ``mirror_angle_deg`` and ``mirror_heading_deg``. Half their
-    means are the floors of an estimator that cannot tell the two apart."""
+    means are the floors of an estimator that cannot tell the two apart. The joints are mirrored
+    along the camera's axis and the pose about the viewpoint's direction, one body when the
+    camera follows the root (the default); a fixed camera would make them two."""
     return _distances(env, env.frame_geometry(clip, view), view)
 
 
@@ -84,7 +92,7 @@ def _distances(env: SilhouettePoseEnv, geometry: dict, view: int) -> dict[str, n
     return {
         "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth),
         "mirror_angle_deg": metrics.angle_error_deg(angles[0], angles[1], env.codec.scored_angles),
-        "mirror_heading_deg": np.abs(metrics.wrapped_difference_deg(angles[0, :, 0], angles[1, :, 0])),
+        "mirror_heading_deg": metrics.heading_error_deg(angles[0], angles[1]),
     }
 
 

@@ -298,7 +298,7 @@ class SilhouettePoseEnv(gym.Env):
         return {
             "angle_error_deg": float(metrics.angle_error_deg(angles[0], angles[1], mask)),
             "angle_rms_deg": float(metrics.angle_rms_deg(angles[0], angles[1], mask)),
-            "heading_error_deg": abs(float(metrics.wrapped_difference_deg(angles[0, 0], angles[1, 0]))),
+            "heading_error_deg": float(metrics.heading_error_deg(angles[0], angles[1])),
             "mpjpe_mm": mpjpe,
             "mpjpe_mirror_mm": min(mpjpe, float(metrics.mpjpe_mm(joints[0], mirrored))),
             "marker_error_pct_height": float(

@@ -2,6 +2,7 @@
 
 - ``angle_error_deg``: Agarwal and Triggs' eq. 6, the mean absolute wrapped angle difference.
 - ``angle_rms_deg``: the root mean square of the same differences (figures some papers report).
+- ``heading_error_deg``: the absolute wrapped difference of the headings alone.
 - ``mpjpe_mm``: mean per-joint position error of root-relative 3D joints, millimetres.
 - ``marker_error_pct_height``: Rosales' 2D marker error, the mean image distance between
   estimated and true projected joints as a percentage of the body's height in the image.
@@ -80,6 +81,18 @@ def angle_error_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | 
 def angle_rms_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Root mean square wrapped angle error, degrees; arguments as ``angle_error_deg``."""
     return np.sqrt(np.mean(_masked(wrapped_difference_deg(estimate, truth), mask) ** 2, axis=-1))
+
+
+def heading_error_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Absolute wrapped difference of the headings, degrees in [0, 180]: the first of the last
+    axis of two (..., A) angle arrays in radians, as ``PoseCodec.angles`` gives them.
+
+    Example:
+        >>> float(heading_error_deg(np.radians([[170.0, 1.0]]), np.radians([[-170.0, 0.0]]))[0])
+        20.0
+    """
+    estimate, truth = _finite_pair(estimate, truth, "(..., A) angle")
+    return np.abs(wrapped_difference_deg(estimate[..., 0], truth[..., 0]))
 
 
 def mpjpe_mm(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:

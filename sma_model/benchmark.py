@@ -123,10 +123,10 @@ def scores(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> 
     backward = np.stack([Viewpoint(*view).direction() for view in data.viewpoints])[data.views]
     mirrored = metrics.depth_mirror(data.joints_3d, backward, env.marker_partners)
     mpjpe = metrics.mpjpe_mm(joints, data.joints_3d)
-    heading = metrics.wrapped_difference_deg(env.codec.angles(estimates)[:, 0], env.codec.angles(data.poses)[:, 0])
+    heading = metrics.heading_error_deg(env.codec.angles(estimates), env.codec.angles(data.poses))
     return {
         "angle_error_deg": float(np.mean(angles)),
-        "heading_error_deg": float(np.mean(np.abs(heading))),
+        "heading_error_deg": float(np.mean(heading)),
         "mpjpe_mm": float(np.mean(mpjpe)),
         "mpjpe_mirror_mm": float(np.mean(np.minimum(mpjpe, metrics.mpjpe_mm(joints, mirrored)))),
         "marker_error_pct_height": float(np.mean(marker_errors(env, estimates, data))),
@@ -307,7 +307,8 @@ def mirror_floor(env: SilhouettePoseEnv, test: PoseDataset) -> dict[str, float]:
     for view in np.unique(test.views):
         rows = test.views == view
         mirrored[rows] = env.codec.depth_mirror(test.poses[rows], test.viewpoints[view][1])
-    return {metric: value / 2 for metric, value in scores(env, mirrored, test).items()}
+    halved = ("angle_error_deg", "heading_error_deg", "mpjpe_mm", "marker_error_pct_height")  # up to the mirror: 0
+    return {metric: value / 2 for metric, value in scores(env, mirrored, test).items() if metric in halved}
 
 
 def _rendered_feedback(env: SilhouettePoseEnv, extract, poses, features, rng, n_fit: int = 2000) -> RenderedFeedback:

@@ -369,7 +369,7 @@ def test_the_mirror_floor_is_half_the_mirrors_distance(tmp_path):
     expected = np.mean(np.concatenate([d["mirror_angle_deg"] for d in distances])) / 2
     assert floor["angle_error_deg"] == pytest.approx(expected, abs=1e-3)
     assert floor["heading_error_deg"] == pytest.approx(45.0, abs=1e-9)  # four views a quarter turn apart
-    assert floor["mpjpe_mirror_mm"] < 1.0  # the mirror is at no distance from itself
+    assert "mpjpe_mirror_mm" not in floor  # the mirror is at no distance from itself: no floor
 
 
 def test_the_oracle_picks_the_hypothesis_nearest_the_truth():
