@@ -56,6 +56,7 @@ from sma_env.fast_render import FastSilhouetteRenderer
 from sma_env.specs import resolve_clips
 
 LOST_MPJPE_MM = 150.0
+DISTANCES = ("mirror_mpjpe_mm", "mirror_angle_deg", "mirror_heading_deg")  # what mirror_distances gives
 
 
 def mirror_distances(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict[str, np.ndarray]:
@@ -98,8 +99,7 @@ def _distances(env: SilhouettePoseEnv, geometry: dict, view: int) -> dict[str, n
 
 def measure(clips: list[str], views: int, frame_rate: float) -> dict:
     """The figures for each clip (all viewpoints pooled) and for all clips together."""
-    keys = ("mirror_mpjpe_mm", "mirror_angle_deg", "mirror_heading_deg")
-    rows, pooled = [], {"iou": [], "next": [], **{key: [] for key in keys}}
+    rows, pooled = [], {"iou": [], "next": [], **{key: [] for key in DISTANCES}}
     for clip in resolve_clips(clips, frame_rate, True):
         env = SilhouettePoseEnv(clips=[clip], viewpoints=views, frame_rate=frame_rate, renderer="fast")  # no GL
         figures = {key: [] for key in pooled}
@@ -107,19 +107,20 @@ def measure(clips: list[str], views: int, frame_rate: float) -> dict:
             frames = mirror_silhouettes(env, 0, view)
             figures["iou"].append(metrics.silhouette_iou(frames["true"], frames["mirrored"]))
             figures["next"].append(metrics.silhouette_iou(frames["true"][1:], frames["true"][:-1]))
-            for key in keys:
+            for key in DISTANCES:
                 figures[key].append(frames[key])
         for key, values in figures.items():
             pooled[key].extend(values)
-        rows.append({"clip": clip.name, **summarise(*(np.concatenate(figures[k]) for k in pooled))})
+        rows.append({"clip": clip.name, **summarise(figures)})
         env.close()
-    total = summarise(*(np.concatenate(pooled[k]) for k in pooled))
+    total = summarise(pooled)
     return {"clips": rows, "all": total, "views": views, "frame_rate": frame_rate}
 
 
-def summarise(
-    overlaps: np.ndarray, next_overlaps: np.ndarray, distances: np.ndarray, angles: np.ndarray, turns: np.ndarray
-) -> dict:
+def summarise(figures: dict[str, list[np.ndarray]]) -> dict:
+    """The summary of ``measure``'s per-view figures, each list of arrays pooled over its views."""
+    overlaps, next_overlaps = np.concatenate(figures["iou"]), np.concatenate(figures["next"])
+    distances, angles, turns = (np.concatenate(figures[key]) for key in DISTANCES)
     return {
         "frames": int(len(overlaps)),
         "mean_iou": float(overlaps.mean()),
