@@ -58,7 +58,7 @@ def image_markers(data: PoseDataset) -> np.ndarray:
 def check_clustering(clustering: str) -> None:
     """A ValueError unless ``clustering`` is one of ``CLUSTERINGS``."""
     if clustering not in CLUSTERINGS:
-        raise ValueError(f"expected cluster_on 'outputs' or 'markers', got {clustering!r}")
+        raise ValueError(f"expected cluster_on {' or '.join(map(repr, CLUSTERINGS))}, got {clustering!r}")
 
 
 def cluster_arguments(clustering: str, data: PoseDataset) -> dict:
