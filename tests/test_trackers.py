@@ -910,8 +910,9 @@ def test_temporal_culling_switches_map_on_the_windowth_win_in_a_row():
     np.testing.assert_allclose([s[1] for s in states], [0.0, 0.0, 0.0, 0.0, 0.1, 0.1, 0.2, 0.2], atol=1e-12)
 
 
-def _report(folder, seed, errors, **meta_change):
-    """A trackers.compare results.json with the given angle errors per tracker, on one clip."""
+def _report(folder, seed, errors, heading=True, **meta_change):
+    """A trackers.compare results.json with the given angle errors per tracker, on one clip (its
+    rows without the heading column, as before 2026-12-21, unless ``heading``)."""
     meta = {
         "train_clips": ["run"],
         "train_views": 4,
@@ -928,6 +929,7 @@ def _report(folder, seed, errors, **meta_change):
     rows = [
         {"tracker": name, "clip": "walk", "angle_error_deg": e, "mpjpe_mm": 10 * e, "mpjpe_mirror_mm": 9 * e}
         | {"lost_pct": 0.0}
+        | ({"heading_error_deg": 4 * e} if heading else {})
         for name, e in errors.items()
     ]
     folder.mkdir()
@@ -955,9 +957,14 @@ def test_across_kits_pools_reports_and_names_who_was_first_on_each_kit(tmp_path,
     printed = capsys.readouterr().out.strip().splitlines()
     assert "no tracker is first on every kit" in printed[0] and _strict_json(printed[-1]) == pooled
     table = (tmp_path / "pooled.md").read_text()
-    assert "| `sma_condensation` | 5.75 ± 0.75 | 5.00 - 6.50 |" in table and "kit seeds 0, 1" in table
+    assert "| `sma_condensation` | 5.75 ± 0.75 | 5.00 - 6.50 | 23.0 ± 3.0 |" in table and "kit seeds 0, 1" in table
     c = _report(tmp_path / "k2", 2, {"sma_condensation": 5.5, "kalman_ar2": 6.0, "dynamics_only": 1.0})
     assert main([str(a), str(c)])["winners"]["walk"]["first_on_every_kit"] == "sma_condensation"
+    # A report from before the heading column: the heading is left out, the rest pooled.
+    old = _report(tmp_path / "old", 3, {"sma_condensation": 5.5, "kalman_ar2": 6.0, "dynamics_only": 1.0}, False)
+    rows = {r["tracker"]: r for r in main([str(a), str(old), "--out", str(tmp_path / "old.md")])["rows"]}
+    assert "heading_error_deg" not in rows["sma_condensation"] and rows["sma_condensation"]["mpjpe_mm"] == 52.5
+    assert "| `sma_condensation` | 5.25 ± 0.25 | 5.00 - 5.50 | - |" in (tmp_path / "old.md").read_text()
 
 
 def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, capsys):
@@ -977,6 +984,13 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
         with pytest.raises(SystemExit):
             main([str(x) for x in argv])
         assert message in capsys.readouterr().err
+    lacking = _report(tmp_path / "lacking", 1, errors)
+    report = json.loads((lacking / "results.json").read_text())
+    del report["rows"][0]["mpjpe_mm"]
+    (lacking / "results.json").write_text(json.dumps(report))
+    with pytest.raises(SystemExit):
+        main([str(a), str(lacking)])
+    assert "1 of the reports' rows lack 'mpjpe_mm'" in capsys.readouterr().err
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(SystemExit):
         main([str(a), str(tmp_path / "bad.json")])

@@ -24,7 +24,8 @@ import numpy as np
 
 from trackers.compare import SEES_TRUTH, tracker_label
 
-POOLED = ("angle_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
+POOLED = ("angle_error_deg", "heading_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
+SINCE = {"heading_error_deg": "2026-12-21"}  # pooled only when every report has it: older ones lack it
 # What must agree between the reports for them to be the same episodes and kits but for the seed.
 SAME_EPISODES = ("train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "corruption", "particles")
 
@@ -46,11 +47,12 @@ def read_report(folder) -> dict:
 
 
 def pool(reports: list[dict]) -> dict:
-    """Per (tracker, clip), the ``POOLED`` figures over the reports' kits, and the winners.
+    """Per (tracker, clip), the ``POOLED`` figures over the reports' kits, and the winners. A
+    figure of ``SINCE`` that some report lacks (one written before it was added) is left out.
 
     Raises:
         ValueError: fewer than two reports, reports of other episodes or kit settings, two of one
-            kit seed, or different trackers.
+            kit seed, different trackers, or a row without one of the other figures.
     """
     if len(reports) < 2:
         raise ValueError(f"expected at least two reports to pool, got {len(reports)}")
@@ -76,6 +78,13 @@ def pool(reports: list[dict]) -> dict:
             raise ValueError("the reports hold different (tracker, clip) rows")
         for key in table:
             table[key].append(by_key[key])
+    metrics = []
+    for metric in POOLED:
+        lacking = sum(metric not in r for cells in table.values() for r in cells)
+        if lacking and metric not in SINCE:
+            raise ValueError(f"{lacking} of the reports' rows lack {metric!r}: expected trackers.compare's rows")
+        if not lacking:
+            metrics.append(metric)
     rows, winners = [], {}
     contestants = [name for name in trackers if name not in SEES_TRUTH]
     for clip in clips:
@@ -88,7 +97,7 @@ def pool(reports: list[dict]) -> dict:
                 ranks[name].append(order.index(name) + 1 if name in order else None)
         for name in trackers:
             row = {"tracker": name, "clip": clip}
-            for metric in POOLED:
+            for metric in metrics:
                 values = np.array([r[metric] for r in table[name, clip]])
                 row[metric] = float(values.mean())
                 row[f"{metric}_std_over_kits"] = float(values.std())
@@ -120,16 +129,21 @@ def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> 
         lines += [
             f"## {clip}",
             "",
-            "| tracker | angle (deg) | range over kits | MPJPE (mm) | up to the mirror (mm) | lost (%) | ranks "
-            "| first |",
-            "|---|---|---|---|---|---|---|---|",
+            "| tracker | angle (deg) | range over kits | heading (deg) | MPJPE (mm) | up to the mirror (mm) | lost (%) "
+            "| ranks | first |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in mine:
             ranks = ", ".join("-" if rank is None else str(rank) for rank in r["ranks"])
+            heading = (
+                f"{r['heading_error_deg']:.1f} ± {r['heading_error_deg_std_over_kits']:.1f}"
+                if "heading_error_deg" in r
+                else "-"
+            )
             lines.append(
                 f"| {tracker_label(r['tracker'])} | "
                 f"{r['angle_error_deg']:.2f} ± {r['angle_error_deg_std_over_kits']:.2f} | "
-                f"{r['angle_error_deg_min']:.2f} - {r['angle_error_deg_max']:.2f} | "
+                f"{r['angle_error_deg_min']:.2f} - {r['angle_error_deg_max']:.2f} | {heading} | "
                 f"{r['mpjpe_mm']:.0f} ± {r['mpjpe_mm_std_over_kits']:.0f} | "
                 f"{r['mpjpe_mirror_mm']:.0f} ± {r['mpjpe_mirror_mm_std_over_kits']:.0f} | "
                 f"{r['lost_pct']:.1f} ± {r['lost_pct_std_over_kits']:.1f} | {ranks} | {r['firsts']} of {len(seeds)} |"
