@@ -14,10 +14,12 @@ error (eq. 6, degrees), MPJPE (mm), MPJPE up to the depth mirror (against the ne
 and its front-for-back mirror, see ``sma_env.ambiguity``), the 2D marker error (% of body
 height) and the mean absolute error of the heading relative to the camera (degrees) of each,
 with training times. The MLPs (SMA, first system, single MLP) share one weight
-decay. Last come diagnoses, not methods: "SMA best of M (oracle)", the map output nearest the
-truth at each input, what a perfect choice among the hypotheses would score; "SMA-MO with the true
-heading", the mean output with the true heading pair put in, what the heading costs; "truth through the
-output components", the true pose projected onto the pose components the maps learn (20 by
+decay. Last come diagnoses, not methods: with ``--deep``, a two-layer MLP of 512 rectified units
+per layer (``sma_model.deep``), what a network of far more capacity than the maps makes of the
+same features; "SMA best of M (oracle)", the map output nearest the truth at each input, what a
+perfect choice among the hypotheses would score; "SMA-MO with the true heading", the mean output
+with the true heading pair put in, what the heading costs; "truth through the output
+components", the true pose projected onto the pose components the maps learn (20 by
 default, plus the heading pair) and back, what a perfect map would score; and, once per
 protocol, what training poses can score at best with no features at all (each test pose's
 nearest training pose in joint angles, and the training mean pose, both given the true heading),
@@ -54,6 +56,7 @@ from sma_env.camera import CameraPose, Viewpoint, look_at
 from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.specs import split_clips
+from sma_model.deep import DeepRegressor
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
@@ -134,6 +137,7 @@ def scores(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> 
 
 
 TRAINING_CHECK = 2000  # training pairs each method is also scored on, to tell underfitting from not generalising
+DEEP = "two-layer MLP, 512 ReLUs each"
 ORACLE = "SMA best of M (oracle)"
 TRUE_HEADING = "SMA-MO with the true heading"
 THROUGH_COMPONENTS = "truth through the output components"
@@ -147,6 +151,7 @@ ROWS = (  # the order of the tables
     "single MLP (M=1)",
     "nearest neighbour",
     "ridge",
+    DEEP,
     ORACLE,
     TRUE_HEADING,
     THROUGH_COMPONENTS,
@@ -197,6 +202,8 @@ def run_features(
     design = np.hstack([x_train, np.ones((len(x_train), 1))])
     ridge = timed("ridge", lambda: np.linalg.solve(design.T @ design + 1e-3 * len(design) * np.eye(design.shape[1]),
                                                    design.T @ y))  # fmt: skip
+    # Its own stream, spawned without drawing from rng, so that --deep leaves every other figure as it was.
+    deep = timed("deep MLP", lambda: DeepRegressor(rng=rng.spawn(1)[0]).fit(x_train, y)) if args.deep else None
 
     def estimates(x: np.ndarray, truth: np.ndarray) -> dict:
         """The estimates scored on the test clips and on training pairs alike (none draws random
@@ -205,7 +212,8 @@ def run_features(
         the mean output with its heading pair replaced by the truth's, what the heading costs, and
         the truth itself through the maps' output components, what a perfect map would score."""
         mean_output = sma.predict(x, feedback, method="mo")
-        return {
+        deeper = {} if deep is None else {DEEP: deep.predict(x)}
+        return deeper | {
             "SMA-MO": mean_output,
             "SMA weighted": sma.predict(x, feedback, method="weighted"),
             "first system": first.predict(x, feedback, method="mo"),
@@ -352,6 +360,11 @@ def main(argv: list[str] | None = None) -> dict:
         action=argparse.BooleanOptionalAction,
         default=True,
         help="also choose the SMA's hypotheses by rendering them (the env's fast renderer when it has one)",
+    )
+    parser.add_argument(
+        "--deep",
+        action="store_true",
+        help="also fit a two-layer MLP of 512 ReLUs per layer (sma_model.deep), a diagnosis of what capacity buys",
     )
     parser.add_argument(
         "--seen-fraction",

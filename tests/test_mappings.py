@@ -488,3 +488,45 @@ def test_cluster_on_is_checked():
         SpecializedMappings(2, 3, max_iter=2, init="random").fit(x, y, cluster_on=np.zeros((20, 1)))
     with pytest.raises(ValueError, match="expected finite cluster_on"):
         SpecializedMappings(2, 3, max_iter=2).fit(x, y, cluster_on=np.full((20, 1), np.nan))
+
+
+def test_the_deep_regressor_fits_what_a_line_cannot_and_repeats_with_its_seed():
+    from sma_model.deep import DeepRegressor
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1, 1, size=(400, 2))
+    y = np.column_stack([np.abs(x[:, 0]) + x[:, 1] ** 2, np.sin(3 * x[:, 0])])
+    design = np.hstack([x, np.ones((len(x), 1))])
+    linear = design @ np.linalg.lstsq(design, y, rcond=None)[0]
+    model = DeepRegressor(32, 2, epochs=100, batch_size=32, learning_rate=1e-2, rng=0).fit(x, y)
+    fitted = model.predict(x)
+    assert fitted.shape == y.shape and fitted.dtype == np.float64
+    assert np.sqrt(np.mean((fitted - y) ** 2)) < 0.1 * np.sqrt(np.mean((linear - y) ** 2))
+    again = DeepRegressor(32, 2, epochs=100, batch_size=32, learning_rate=1e-2, rng=0).fit(x, y).predict(x)
+    np.testing.assert_array_equal(again, fitted)
+    other = DeepRegressor(32, 2, epochs=100, batch_size=32, learning_rate=1e-2, rng=1).fit(x, y).predict(x)
+    assert not np.array_equal(other, fitted)
+
+
+def test_the_deep_regressor_refuses_bad_settings_and_inputs():
+    from sma_model.deep import DeepRegressor
+
+    x, y = np.zeros((10, 3)), np.zeros((10, 2))
+    with pytest.raises(RuntimeError, match="not fitted yet"):
+        DeepRegressor().predict(x)
+    for settings, message in [
+        ({"n_hidden": 0}, "n_hidden must be a positive whole number"),
+        ({"n_layers": 1.5}, "n_layers must be a positive whole number"),
+        ({"epochs": True}, "epochs must be a positive whole number"),
+        ({"learning_rate": -1.0}, "learning_rate must be a finite positive number"),
+        ({"learning_rate": float("nan")}, "learning_rate must be a finite positive number"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            DeepRegressor(**settings).fit(x, y)
+    with pytest.raises(ValueError, match="as many inputs as outputs, got 10 and 9"):
+        DeepRegressor().fit(x, y[:9])
+    with pytest.raises(ValueError, match="expected finite inputs"):
+        DeepRegressor().fit(np.full((10, 3), np.nan), y)
+    model = DeepRegressor(4, 1, epochs=1, rng=0).fit(x, y)
+    with pytest.raises(ValueError, match="expected inputs with 3 columns, as in fit, got 2"):
+        model.predict(np.zeros((1, 2)))

@@ -1,0 +1,112 @@
+"""A deeper regressor than the thesis' maps, for the benchmark to measure what capacity buys.
+
+The SMA's maps have one hidden layer of sigmoid units each, as the thesis has them. Whether their
+error comes from that, or from what the features and the training clips allow, is a question a
+much larger network answers: ``DeepRegressor`` is several layers of rectified linear units fit
+by Adam to the standardised poses, one network for every input. It is a diagnosis, not one of the
+thesis' methods, and nothing but ``sma_model.benchmark`` uses it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from sma_env.checks import is_number, is_whole
+from sma_model.maps import Standardiser, as_2d
+
+
+class DeepRegressor:
+    """``n_layers`` hidden layers of ``n_hidden`` ReLUs and a linear output, by minibatch Adam.
+
+    Inputs and outputs are standardised per column; the loss is the mean squared error of the
+    standardised outputs; the step size falls from ``learning_rate`` to zero along a cosine over
+    the epochs.
+
+    Args:
+        n_hidden: units per hidden layer.
+        n_layers: hidden layers.
+        epochs: passes over the training pairs, each in a fresh random order.
+        batch_size: pairs per Adam step.
+        learning_rate: Adam's initial step size.
+        rng: seed or generator; the same seed gives the same network.
+
+    Example:
+        >>> x = np.linspace(-1, 1, 200)[:, None]
+        >>> model = DeepRegressor(32, 2, epochs=100, batch_size=20, rng=0).fit(x, np.abs(x))
+        >>> bool(np.abs(model.predict(x) - np.abs(x)).max() < 0.1)
+        True
+    """
+
+    def __init__(
+        self,
+        n_hidden: int = 512,
+        n_layers: int = 2,
+        *,
+        epochs: int = 60,
+        batch_size: int = 256,
+        learning_rate: float = 1e-3,
+        rng: None | int | np.random.Generator = None,
+    ) -> None:
+        self.n_hidden = n_hidden
+        self.n_layers = n_layers
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.rng = rng
+
+    def _check_parameters(self) -> None:
+        for name in ("n_hidden", "n_layers", "epochs", "batch_size"):
+            value = getattr(self, name)
+            if not is_whole(value, 1):
+                raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+        if not (is_number(self.learning_rate) and np.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise ValueError(f"learning_rate must be a finite positive number, got {self.learning_rate!r}")
+
+    def fit(self, inputs: np.ndarray, outputs: np.ndarray) -> DeepRegressor:
+        """Fit to (n, d_in) inputs and (n, d_out) outputs, both finite float arrays."""
+        self._check_parameters()
+        x, y = as_2d("inputs", inputs), as_2d("outputs", outputs)
+        if len(x) != len(y):
+            raise ValueError(f"expected as many inputs as outputs, got {len(x)} and {len(y)}")
+        rng = np.random.default_rng(self.rng)
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        self.input_scaler_, self.output_scaler_ = Standardiser.fit(x), Standardiser.fit(y)
+        xt = torch.from_numpy(self.input_scaler_.forward(x))
+        yt = torch.from_numpy(self.output_scaler_.forward(y))
+        layers, width = [], x.shape[1]
+        for _ in range(self.n_layers):
+            layers += [nn.Linear(width, self.n_hidden, dtype=torch.float64), nn.ReLU()]
+            width = self.n_hidden
+        layers.append(nn.Linear(width, y.shape[1], dtype=torch.float64))
+        network = nn.Sequential(*layers)
+        with torch.no_grad():  # He initialisation, drawn from this model's own stream
+            for layer in network[::2]:
+                layer.weight.normal_(0.0, float(np.sqrt(2.0 / layer.in_features)), generator=generator)
+                layer.bias.zero_()
+        optimiser = torch.optim.Adam(network.parameters(), lr=self.learning_rate)
+        schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, self.epochs)
+        for _ in range(self.epochs):
+            order = torch.randperm(len(x), generator=generator)
+            for start in range(0, len(x), self.batch_size):
+                batch = order[start : start + self.batch_size]
+                loss = ((network(xt[batch]) - yt[batch]) ** 2).mean()
+                optimiser.zero_grad()
+                loss.backward()
+                optimiser.step()
+            schedule.step()
+        self.network_ = network
+        self.n_inputs_, self.n_outputs_ = x.shape[1], y.shape[1]
+        return self
+
+    def predict(self, inputs: np.ndarray) -> np.ndarray:
+        """(n, d_out) float64 outputs of (n, d_in) inputs."""
+        if not hasattr(self, "network_"):
+            raise RuntimeError("this DeepRegressor is not fitted yet: call fit(inputs, outputs) first")
+        x = as_2d("inputs", inputs)
+        if x.shape[1] != self.n_inputs_:
+            raise ValueError(f"expected inputs with {self.n_inputs_} columns, as in fit, got {x.shape[1]}")
+        with torch.no_grad():
+            standardised = self.network_(torch.from_numpy(self.input_scaler_.forward(x))).numpy()
+        return self.output_scaler_.inverse(standardised)
