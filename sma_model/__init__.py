@@ -16,5 +16,6 @@ How the pieces connect (thesis ch. 3; ../shared/DESIGN.md, section 2):
   candidate poses against observed features, for inference here and for the trackers.
 - ``persistence`` saves and loads a fitted model with its codebook, feedback and pose layout in
   one ``.npz`` that loading never executes.
-- ``train``, ``mfa``, ``benchmark`` and ``speed`` are the command lines.
+- ``train``, ``mfa``, ``benchmark`` and ``speed`` are the command lines; ``deep.DeepRegressor``, a
+  network of far more capacity than the maps, is a diagnosis the benchmark offers (``--deep``).
 """
