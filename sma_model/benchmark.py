@@ -137,7 +137,8 @@ def scores(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> 
 
 
 TRAINING_CHECK = 2000  # training pairs each method is also scored on, to tell underfitting from not generalising
-DEEP = "two-layer MLP, 512 ReLUs each"
+DEEP_HIDDEN, DEEP_LAYERS = 512, 2
+DEEP = f"MLP, {DEEP_LAYERS} layers of {DEEP_HIDDEN} ReLUs"
 ORACLE = "SMA best of M (oracle)"
 TRUE_HEADING = "SMA-MO with the true heading"
 THROUGH_COMPONENTS = "truth through the output components"
@@ -202,15 +203,19 @@ def run_features(
     design = np.hstack([x_train, np.ones((len(x_train), 1))])
     ridge = timed("ridge", lambda: np.linalg.solve(design.T @ design + 1e-3 * len(design) * np.eye(design.shape[1]),
                                                    design.T @ y))  # fmt: skip
-    # Its own stream, spawned without drawing from rng, so that --deep leaves every other figure as it was.
-    deep = timed("deep MLP", lambda: DeepRegressor(rng=rng.spawn(1)[0]).fit(x_train, y)) if args.deep else None
+    # Its own stream, spawned whether or not it is used and without drawing from rng, so that
+    # --deep leaves every other figure as it was.
+    deep_stream = rng.spawn(1)[0]
+    deep = DeepRegressor(DEEP_HIDDEN, DEEP_LAYERS, rng=deep_stream)
+    deep = timed("deep MLP", lambda: deep.fit(x_train, y)) if args.deep else None
 
     def estimates(x: np.ndarray, truth: np.ndarray) -> dict:
         """The estimates scored on the test clips and on training pairs alike (none draws random
-        numbers), with three diagnoses, not methods: the hypothesis nearest the truth at each input,
-        what a perfect choice among the M maps would score (the feedback's choice is "SMA-MO"),
-        the mean output with its heading pair replaced by the truth's, what the heading costs, and
-        the truth itself through the maps' output components, what a perfect map would score."""
+        numbers), with diagnoses, not methods: with --deep the larger network's output, what
+        capacity buys; the hypothesis nearest the truth at each input, what a perfect choice among
+        the M maps would score (the feedback's choice is "SMA-MO"); the mean output with its
+        heading pair replaced by the truth's, what the heading costs; and the truth itself through
+        the maps' output components, what a perfect map would score."""
         mean_output = sma.predict(x, feedback, method="mo")
         deeper = {} if deep is None else {DEEP: deep.predict(x)}
         return deeper | {

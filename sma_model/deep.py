@@ -30,7 +30,13 @@ class DeepRegressor:
         epochs: passes over the training pairs, each in a fresh random order.
         batch_size: pairs per Adam step.
         learning_rate: Adam's initial step size.
-        rng: seed or generator; the same seed gives the same network.
+        rng: seed or generator. The same int seed gives the same network; a Generator is drawn
+            from, so fitting twice with one Generator object gives two networks.
+
+    Attributes (after ``fit``):
+        loss_curve_: (epochs,) float64, each epoch's mean squared error of the standardised
+            outputs over its minibatches, as they were met (whether the epochs sufficed).
+        n_inputs_, n_outputs_: the widths seen in ``fit``.
 
     Example:
         >>> x = np.linspace(-1, 1, 200)[:, None]
@@ -75,28 +81,34 @@ class DeepRegressor:
         self.input_scaler_, self.output_scaler_ = Standardiser.fit(x), Standardiser.fit(y)
         xt = torch.from_numpy(self.input_scaler_.forward(x))
         yt = torch.from_numpy(self.output_scaler_.forward(y))
-        layers, width = [], x.shape[1]
-        for _ in range(self.n_layers):
-            layers += [nn.Linear(width, self.n_hidden, dtype=torch.float64), nn.ReLU()]
-            width = self.n_hidden
-        layers.append(nn.Linear(width, y.shape[1], dtype=torch.float64))
-        network = nn.Sequential(*layers)
-        with torch.no_grad():  # He initialisation, drawn from this model's own stream
-            for layer in network[::2]:
-                layer.weight.normal_(0.0, float(np.sqrt(2.0 / layer.in_features)), generator=generator)
+        widths = [x.shape[1]] + [self.n_hidden] * self.n_layers + [y.shape[1]]
+        layers = []
+        for n_in, n_out in zip(widths[:-1], widths[1:]):
+            # Built uninitialised (torch's default would draw from its global generator), then
+            # He-initialised from this model's own stream.
+            layer = torch.nn.utils.skip_init(nn.Linear, n_in, n_out, dtype=torch.float64)
+            with torch.no_grad():
+                layer.weight.normal_(0.0, float(np.sqrt(2.0 / n_in)), generator=generator)
                 layer.bias.zero_()
+            layers += [layer, nn.ReLU()]
+        network = nn.Sequential(*layers[:-1])  # a linear output
         optimiser = torch.optim.Adam(network.parameters(), lr=self.learning_rate)
         schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, self.epochs)
+        losses = []
         for _ in range(self.epochs):
             order = torch.randperm(len(x), generator=generator)
+            total = 0.0
             for start in range(0, len(x), self.batch_size):
                 batch = order[start : start + self.batch_size]
                 loss = ((network(xt[batch]) - yt[batch]) ** 2).mean()
                 optimiser.zero_grad()
                 loss.backward()
                 optimiser.step()
+                total += loss.item() * len(batch)
             schedule.step()
+            losses.append(total / len(x))
         self.network_ = network
+        self.loss_curve_ = np.array(losses)
         self.n_inputs_, self.n_outputs_ = x.shape[1], y.shape[1]
         return self
 

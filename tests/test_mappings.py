@@ -498,10 +498,15 @@ def test_the_deep_regressor_fits_what_a_line_cannot_and_repeats_with_its_seed():
     y = np.column_stack([np.abs(x[:, 0]) + x[:, 1] ** 2, np.sin(3 * x[:, 0])])
     design = np.hstack([x, np.ones((len(x), 1))])
     linear = design @ np.linalg.lstsq(design, y, rcond=None)[0]
+    import torch
+
+    global_state = torch.get_rng_state()
     model = DeepRegressor(32, 2, epochs=100, batch_size=32, learning_rate=1e-2, rng=0).fit(x, y)
+    assert torch.equal(torch.get_rng_state(), global_state)  # it draws from its own stream only
     fitted = model.predict(x)
     assert fitted.shape == y.shape and fitted.dtype == np.float64
     assert np.sqrt(np.mean((fitted - y) ** 2)) < 0.1 * np.sqrt(np.mean((linear - y) ** 2))
+    assert model.loss_curve_.shape == (100,) and model.loss_curve_[-1] < 0.1 * model.loss_curve_[0]
     again = DeepRegressor(32, 2, epochs=100, batch_size=32, learning_rate=1e-2, rng=0).fit(x, y).predict(x)
     np.testing.assert_array_equal(again, fitted)
     other = DeepRegressor(32, 2, epochs=100, batch_size=32, learning_rate=1e-2, rng=1).fit(x, y).predict(x)
@@ -520,6 +525,8 @@ def test_the_deep_regressor_refuses_bad_settings_and_inputs():
         ({"epochs": True}, "epochs must be a positive whole number"),
         ({"learning_rate": -1.0}, "learning_rate must be a finite positive number"),
         ({"learning_rate": float("nan")}, "learning_rate must be a finite positive number"),
+        ({"learning_rate": float("inf")}, "learning_rate must be a finite positive number"),
+        ({"batch_size": 0}, "batch_size must be a positive whole number"),
     ]:
         with pytest.raises(ValueError, match=message):
             DeepRegressor(**settings).fit(x, y)
@@ -527,6 +534,34 @@ def test_the_deep_regressor_refuses_bad_settings_and_inputs():
         DeepRegressor().fit(x, y[:9])
     with pytest.raises(ValueError, match="expected finite inputs"):
         DeepRegressor().fit(np.full((10, 3), np.nan), y)
+    with pytest.raises(ValueError, match="expected finite outputs"):
+        DeepRegressor().fit(x, np.full((10, 2), np.inf))
     model = DeepRegressor(4, 1, epochs=1, rng=0).fit(x, y)
     with pytest.raises(ValueError, match="expected inputs with 3 columns, as in fit, got 2"):
         model.predict(np.zeros((1, 2)))
+
+
+def test_the_benchmarks_deep_row_leaves_every_other_figure_as_it_was(tmp_path, monkeypatch):
+    import argparse
+
+    from sma_env import SilhouettePoseEnv
+    from sma_env.dataset import build_dataset
+    from sma_model import benchmark
+    from sma_model.benchmark import DEEP, run_features
+
+    monkeypatch.setattr(benchmark, "TRAINING_CHECK", 20)  # fewer than the pairs: chosen by the run's generator
+
+    train = build_dataset(["walk", "kick"], 4, max_frames_per_clip=12, cache_dir=tmp_path, progress=False)
+    test = build_dataset(["run"], 2, max_frames_per_clip=6, cache_dir=tmp_path, progress=False)
+    env = SilhouettePoseEnv(clips=["run"], viewpoints=1)
+    settings = dict(components=4, weight_decay=3e-3, maps=2, hidden=3, em_max_iter=3, em_tol=None)
+    settings |= dict(temperature=None, cluster_on="outputs", rendered_feedback=False, samples=5)
+
+    def run(deep):
+        args = argparse.Namespace(**settings, deep=deep)
+        return run_features("moments", train, test, env, np.random.default_rng(0), args)
+
+    without, with_deep = run(False), run(True)
+    assert DEEP not in without["results"] and DEEP in with_deep["results"] and DEEP in with_deep["training"]
+    for table in ("results", "training"):
+        assert {k: v for k, v in with_deep[table].items() if k != DEEP} == without[table]

@@ -946,7 +946,8 @@ def test_across_kits_pools_reports_and_names_who_was_first_on_each_kit(tmp_path,
     rows = {r["tracker"]: r for r in pooled["rows"]}
     assert rows["sma_condensation"]["angle_error_deg"] == 5.75
     assert rows["sma_condensation"]["angle_error_deg_std_over_kits"] == 0.75  # ddof 0 over the two kits
-    assert rows["sma_condensation"]["mpjpe_mm"] == 57.5
+    assert rows["sma_condensation"]["mpjpe_mm"] == 57.5 and rows["sma_condensation"]["heading_error_deg"] == 23.0
+    assert pooled["left_out"] == []
     assert rows["sma_condensation"]["ranks"] == [1, 2] and rows["kalman_ar2"]["ranks"] == [2, 1]
     assert rows["dynamics_only"]["ranks"] == [None, None]  # it sees the truth: not ranked
     assert pooled["winners"]["walk"] == {
@@ -961,10 +962,15 @@ def test_across_kits_pools_reports_and_names_who_was_first_on_each_kit(tmp_path,
     c = _report(tmp_path / "k2", 2, {"sma_condensation": 5.5, "kalman_ar2": 6.0, "dynamics_only": 1.0})
     assert main([str(a), str(c)])["winners"]["walk"]["first_on_every_kit"] == "sma_condensation"
     # A report from before the heading column: the heading is left out, the rest pooled.
-    old = _report(tmp_path / "old", 3, {"sma_condensation": 5.5, "kalman_ar2": 6.0, "dynamics_only": 1.0}, False)
-    rows = {r["tracker"]: r for r in main([str(a), str(old), "--out", str(tmp_path / "old.md")])["rows"]}
+    errors = {"sma_condensation": 5.5, "kalman_ar2": 6.0, "dynamics_only": 1.0}
+    old = _report(tmp_path / "old", 3, errors, heading=False)
+    pooled = main([str(a), str(old), "--out", str(tmp_path / "old.md")])
+    rows = {r["tracker"]: r for r in pooled["rows"]}
     assert "heading_error_deg" not in rows["sma_condensation"] and rows["sma_condensation"]["mpjpe_mm"] == 52.5
-    assert "| `sma_condensation` | 5.25 ± 0.25 | 5.00 - 5.50 | - |" in (tmp_path / "old.md").read_text()
+    assert pooled["left_out"] == ["heading_error_deg"]
+    table = (tmp_path / "old.md").read_text()
+    assert "| `sma_condensation` | 5.25 ± 0.25 | 5.00 - 5.50 | - |" in table
+    assert "heading_error_deg left out: some reports predate it (written before 2026-12-21)" in table
 
 
 def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, capsys):
@@ -990,7 +996,8 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
     (lacking / "results.json").write_text(json.dumps(report))
     with pytest.raises(SystemExit):
         main([str(a), str(lacking)])
-    assert "1 of the reports' rows lack 'mpjpe_mm'" in capsys.readouterr().err
+    message = "the report of kit seed 1: its row for tracker 'sma_condensation' on clip 'walk' lacks 'mpjpe_mm'"
+    assert message in capsys.readouterr().err
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(SystemExit):
         main([str(a), str(tmp_path / "bad.json")])

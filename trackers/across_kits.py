@@ -25,7 +25,7 @@ import numpy as np
 from trackers.compare import SEES_TRUTH, tracker_label
 
 POOLED = ("angle_error_deg", "heading_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
-SINCE = {"heading_error_deg": "2026-12-21"}  # pooled only when every report has it: older ones lack it
+SINCE = {"heading_error_deg": "2026-12-21"}  # when each was added: pooled only where every report has it
 # What must agree between the reports for them to be the same episodes and kits but for the seed.
 SAME_EPISODES = ("train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "corruption", "particles")
 
@@ -78,13 +78,16 @@ def pool(reports: list[dict]) -> dict:
             raise ValueError("the reports hold different (tracker, clip) rows")
         for key in table:
             table[key].append(by_key[key])
-    metrics = []
+    metrics, left_out = [], []
     for metric in POOLED:
-        lacking = sum(metric not in r for cells in table.values() for r in cells)
+        lacking = [(key, k) for key, cells in table.items() for k, r in enumerate(cells) if metric not in r]
         if lacking and metric not in SINCE:
-            raise ValueError(f"{lacking} of the reports' rows lack {metric!r}: expected trackers.compare's rows")
-        if not lacking:
-            metrics.append(metric)
+            (tracker, clip), k = lacking[0]
+            raise ValueError(
+                f"the report of kit seed {seeds[k]}: its row for tracker {tracker!r} on clip {clip!r} lacks "
+                f"{metric!r}; expected the rows trackers.compare writes"
+            )
+        (left_out if lacking else metrics).append(metric)
     rows, winners = [], {}
     contestants = [name for name in trackers if name not in SEES_TRUTH]
     for clip in clips:
@@ -110,7 +113,7 @@ def pool(reports: list[dict]) -> dict:
         best_mean = min(mine, key=lambda r: r["angle_error_deg"])["tracker"]
         always = firsts[0] if len(set(firsts)) == 1 else None
         winners[clip] = {"best_mean": best_mean, "first_on_every_kit": always, "first_per_kit": firsts}
-    return {"kit_seeds": seeds, "rows": rows, "winners": winners}
+    return {"kit_seeds": seeds, "rows": rows, "winners": winners, "left_out": left_out}
 
 
 def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> None:
@@ -122,8 +125,12 @@ def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> 
         f"corruption: {meta['corruption'] or 'none'}",
         "- each figure: the mean over kits of each kit's mean; ± is the standard deviation over kits (ddof 0); "
         "ranks: the tracker's place by angle error on each kit, in the order of the seeds",
-        "",
     ]
+    lines += [
+        f"- {metric} left out: some reports predate it (written before {SINCE[metric]})"
+        for metric in pooled["left_out"]
+    ]
+    lines += [""]
     for clip, won in pooled["winners"].items():
         mine = sorted((r for r in pooled["rows"] if r["clip"] == clip), key=lambda r: r["angle_error_deg"])
         lines += [
