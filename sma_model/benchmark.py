@@ -14,8 +14,9 @@ error (eq. 6, degrees), MPJPE (mm), MPJPE up to the depth mirror (against the ne
 and its front-for-back mirror, see ``sma_env.ambiguity``), the 2D marker error (% of body
 height) and the mean absolute error of the heading relative to the camera (degrees) of each,
 with training times. The MLPs (SMA, first system, single MLP) share one weight
-decay. Last come diagnoses, not methods: with ``--deep``, a two-layer MLP of 512 rectified units
-per layer (``sma_model.deep``), what a network of far more capacity than the maps makes of the
+decay. Last come diagnoses, not methods: with ``--deep``, a larger MLP (``sma_model.deep``; by
+default two layers of 512 rectified units, ``--deep-layers``, ``--deep-hidden`` and
+``--deep-activation`` set it), what a network of far more capacity than the maps makes of the
 same features; "SMA best of M (oracle)", the map output nearest the truth at each input, what a
 perfect choice among the hypotheses would score; "SMA-MO with the true heading", the mean output
 with the true heading pair put in, what the heading costs; "truth through the output
@@ -56,7 +57,7 @@ from sma_env.camera import CameraPose, Viewpoint, look_at
 from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.specs import split_clips
-from sma_model.deep import DeepRegressor
+from sma_model.deep import ACTIVATIONS, DeepRegressor
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
@@ -137,8 +138,7 @@ def scores(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset) -> 
 
 
 TRAINING_CHECK = 2000  # training pairs each method is also scored on, to tell underfitting from not generalising
-DEEP_HIDDEN, DEEP_LAYERS = 512, 2
-DEEP = f"MLP, {DEEP_LAYERS} layers of {DEEP_HIDDEN} ReLUs"
+DEEP = "larger MLP (--deep)"
 ORACLE = "SMA best of M (oracle)"
 TRUE_HEADING = "SMA-MO with the true heading"
 THROUGH_COMPONENTS = "truth through the output components"
@@ -206,7 +206,7 @@ def run_features(
     # Its own stream, spawned whether or not it is used and without drawing from rng, so that
     # --deep leaves every other figure as it was.
     deep_stream = rng.spawn(1)[0]
-    deep = DeepRegressor(DEEP_HIDDEN, DEEP_LAYERS, rng=deep_stream)
+    deep = DeepRegressor(args.deep_hidden, args.deep_layers, activation=args.deep_activation, rng=deep_stream)
     deep = timed("deep MLP", lambda: deep.fit(x_train, y)) if args.deep else None
 
     def estimates(x: np.ndarray, truth: np.ndarray) -> dict:
@@ -366,11 +366,11 @@ def main(argv: list[str] | None = None) -> dict:
         default=True,
         help="also choose the SMA's hypotheses by rendering them (the env's fast renderer when it has one)",
     )
-    parser.add_argument(
-        "--deep",
-        action="store_true",
-        help="also fit a two-layer MLP of 512 ReLUs per layer (sma_model.deep), a diagnosis of what capacity buys",
-    )
+    deep = parser.add_argument_group("the larger MLP (sma_model.deep), a diagnosis of what capacity buys")
+    deep.add_argument("--deep", action="store_true", help="also fit it and score it as a row of its own")
+    deep.add_argument("--deep-layers", type=positive_int, default=2, help="its hidden layers (2)")
+    deep.add_argument("--deep-hidden", type=positive_int, default=512, help="units per hidden layer (512)")
+    deep.add_argument("--deep-activation", choices=ACTIVATIONS, default="relu", help="its hidden units (relu)")
     parser.add_argument(
         "--seen-fraction",
         type=float,
@@ -410,6 +410,10 @@ def main(argv: list[str] | None = None) -> dict:
         "test_pairs": len(test),
         "features": {},
     }
+    if args.deep:
+        report["deep"] = {"layers": args.deep_layers, "hidden": args.deep_hidden, "activation": args.deep_activation}
+        units = "ReLUs" if args.deep_activation == "relu" else "sigmoids"
+        print(f"{DEEP}: {args.deep_layers} hidden layer(s) of {args.deep_hidden} {units}")
     label = args.protocol + (f" (first {args.seen_fraction:g} of each test clip seen)" if args.seen_fraction else "")
     runs = []
     for offset in range(args.seeds):  # each seed draws everything (codebook, every fit) from its own stream

@@ -2,9 +2,10 @@
 
 The SMA's maps have one hidden layer of sigmoid units each, as the thesis has them. Whether their
 error comes from that, or from what the features and the training clips allow, is a question a
-much larger network answers: ``DeepRegressor`` is several layers of rectified linear units fit
-by Adam to the standardised poses, one network for every input. It is a diagnosis, not one of the
-thesis' methods, and nothing but ``sma_model.benchmark`` uses it.
+much larger network answers: ``DeepRegressor`` is one or more layers of rectified linear units
+(or of sigmoids, the maps' kind) fit by Adam to the standardised poses, one network for every
+input. It is a diagnosis, not one of the thesis' methods, and nothing but ``sma_model.benchmark``
+uses it.
 """
 
 from __future__ import annotations
@@ -16,9 +17,11 @@ from torch import nn
 from sma_env.checks import is_number, is_whole
 from sma_model.maps import Standardiser, as_2d
 
+ACTIVATIONS = ("relu", "sigmoid")
+
 
 class DeepRegressor:
-    """``n_layers`` hidden layers of ``n_hidden`` ReLUs and a linear output, by minibatch Adam.
+    """``n_layers`` hidden layers of ``n_hidden`` units and a linear output, by minibatch Adam.
 
     Inputs and outputs are standardised per column; the loss is the mean squared error of the
     standardised outputs; the step size falls from ``learning_rate`` to zero along a cosine over
@@ -27,6 +30,8 @@ class DeepRegressor:
     Args:
         n_hidden: units per hidden layer.
         n_layers: hidden layers.
+        activation: the hidden units, ``"relu"`` (He-initialised) or ``"sigmoid"`` (the maps' kind,
+            with weights of variance 1 / fan-in).
         epochs: passes over the training pairs, each in a fresh random order.
         batch_size: pairs per Adam step.
         learning_rate: Adam's initial step size.
@@ -53,10 +58,12 @@ class DeepRegressor:
         epochs: int = 60,
         batch_size: int = 256,
         learning_rate: float = 1e-3,
+        activation: str = "relu",
         rng: None | int | np.random.Generator = None,
     ) -> None:
         self.n_hidden = n_hidden
         self.n_layers = n_layers
+        self.activation = activation
         self.epochs = epochs
         self.batch_size = batch_size
         self.learning_rate = learning_rate
@@ -69,6 +76,8 @@ class DeepRegressor:
                 raise ValueError(f"{name} must be a positive whole number, got {value!r}")
         if not (is_number(self.learning_rate) and np.isfinite(self.learning_rate) and self.learning_rate > 0):
             raise ValueError(f"learning_rate must be a finite positive number, got {self.learning_rate!r}")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
 
     def fit(self, inputs: np.ndarray, outputs: np.ndarray) -> DeepRegressor:
         """Fit to (n, d_in) inputs and (n, d_out) outputs, both finite float arrays."""
@@ -82,15 +91,16 @@ class DeepRegressor:
         xt = torch.from_numpy(self.input_scaler_.forward(x))
         yt = torch.from_numpy(self.output_scaler_.forward(y))
         widths = [x.shape[1]] + [self.n_hidden] * self.n_layers + [y.shape[1]]
+        gain, unit = (2.0, nn.ReLU) if self.activation == "relu" else (1.0, nn.Sigmoid)
         layers = []
         for n_in, n_out in zip(widths[:-1], widths[1:]):
             # Built uninitialised (torch's default would draw from its global generator), then
-            # He-initialised from this model's own stream.
+            # initialised from this model's own stream.
             layer = torch.nn.utils.skip_init(nn.Linear, n_in, n_out, dtype=torch.float64)
             with torch.no_grad():
-                layer.weight.normal_(0.0, float(np.sqrt(2.0 / n_in)), generator=generator)
+                layer.weight.normal_(0.0, float(np.sqrt(gain / n_in)), generator=generator)
                 layer.bias.zero_()
-            layers += [layer, nn.ReLU()]
+            layers += [layer, unit()]
         network = nn.Sequential(*layers[:-1])  # a linear output
         optimiser = torch.optim.Adam(network.parameters(), lr=self.learning_rate)
         schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, self.epochs)

@@ -511,6 +511,9 @@ def test_the_deep_regressor_fits_what_a_line_cannot_and_repeats_with_its_seed():
     np.testing.assert_array_equal(again, fitted)
     other = DeepRegressor(32, 2, epochs=100, batch_size=32, learning_rate=1e-2, rng=1).fit(x, y).predict(x)
     assert not np.array_equal(other, fitted)
+    sigmoids = DeepRegressor(32, 1, epochs=100, batch_size=32, learning_rate=1e-2, activation="sigmoid", rng=0)
+    assert isinstance(sigmoids.fit(x, y).network_[1], torch.nn.Sigmoid) and len(sigmoids.network_) == 3
+    assert np.sqrt(np.mean((sigmoids.predict(x) - y) ** 2)) < 0.5 * np.sqrt(np.mean((linear - y) ** 2))
 
 
 def test_the_deep_regressor_refuses_bad_settings_and_inputs():
@@ -527,6 +530,7 @@ def test_the_deep_regressor_refuses_bad_settings_and_inputs():
         ({"learning_rate": float("nan")}, "learning_rate must be a finite positive number"),
         ({"learning_rate": float("inf")}, "learning_rate must be a finite positive number"),
         ({"batch_size": 0}, "batch_size must be a positive whole number"),
+        ({"activation": "tanh"}, r"activation must be one of \('relu', 'sigmoid'\), got 'tanh'"),
     ]:
         with pytest.raises(ValueError, match=message):
             DeepRegressor(**settings).fit(x, y)
@@ -558,7 +562,7 @@ def test_the_benchmarks_deep_row_leaves_every_other_figure_as_it_was(tmp_path, m
     settings |= dict(temperature=None, cluster_on="outputs", rendered_feedback=False, samples=5)
 
     def run(deep):
-        args = argparse.Namespace(**settings, deep=deep)
+        args = argparse.Namespace(**settings, deep=deep, deep_layers=1, deep_hidden=8, deep_activation="sigmoid")
         return run_features("moments", train, test, env, np.random.default_rng(0), args)
 
     without, with_deep = run(False), run(True)
