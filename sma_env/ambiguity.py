@@ -39,7 +39,6 @@ elevated ones. These floors bind an estimator that cannot tell a body from its m
 average over a clip and its mirrored twin; the twin's silhouettes are nearly, not exactly, the
 clip's (the IoU above), so an estimator can do better where it reads the difference.
 The last line printed is the JSON summary.
-The last line printed is the JSON summary.
 """
 
 from __future__ import annotations
