@@ -206,8 +206,8 @@ def run_features(
     # Its own stream, spawned whether or not it is used and without drawing from rng, so that
     # --deep leaves every other figure as it was.
     deep_stream = rng.spawn(1)[0]
-    deep = DeepRegressor(args.deep_hidden, args.deep_layers, activation=args.deep_activation, rng=deep_stream)
-    deep = timed("deep MLP", lambda: deep.fit(x_train, y)) if args.deep else None
+    shape = dict(n_hidden=args.deep_hidden, n_layers=args.deep_layers, activation=args.deep_activation)
+    deep = timed("deep MLP", lambda: DeepRegressor(**shape, rng=deep_stream).fit(x_train, y)) if args.deep else None
 
     def estimates(x: np.ndarray, truth: np.ndarray) -> dict:
         """The estimates scored on the test clips and on training pairs alike (none draws random
