@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from sma_env.checks import is_number, is_whole
-from sma_model.maps import Standardiser, as_2d
+from sma_env.checks import is_number
+from sma_model.maps import Standardiser, as_2d, check_whole_settings
 
 ACTIVATIONS = ("relu", "sigmoid")
 
@@ -70,10 +70,7 @@ class DeepRegressor:
         self.rng = rng
 
     def _check_parameters(self) -> None:
-        for name in ("n_hidden", "n_layers", "epochs", "batch_size"):
-            value = getattr(self, name)
-            if not is_whole(value, 1):
-                raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+        check_whole_settings(self, ("n_hidden", "n_layers", "epochs", "batch_size"))
         if not (is_number(self.learning_rate) and np.isfinite(self.learning_rate) and self.learning_rate > 0):
             raise ValueError(f"learning_rate must be a finite positive number, got {self.learning_rate!r}")
         if self.activation not in ACTIVATIONS:

@@ -16,8 +16,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from sma_env.checks import is_whole
-from sma_model.maps import BatchedMaps, Standardiser, as_2d
+from sma_model.maps import BatchedMaps, Standardiser, as_2d, check_whole_settings
 
 
 def _training_pairs(poses: np.ndarray, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,10 +109,7 @@ class LearnedFeedback:
 
     def fit(self, poses: np.ndarray, features: np.ndarray) -> LearnedFeedback:
         poses, features = _training_pairs(poses, features)
-        for name in ("n_hidden", "max_iter"):
-            value = getattr(self, name)
-            if not is_whole(value, 1):
-                raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+        check_whole_settings(self, ("n_hidden", "max_iter"))
         if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
         rng = np.random.default_rng(self.rng)

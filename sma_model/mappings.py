@@ -26,7 +26,16 @@ import torch
 from sma_env.checks import is_number, is_whole
 from sma_model.feedback import feedback_costs
 from sma_model.kmeans import kmeans
-from sma_model.maps import BatchedMaps, LinearMaps, Standardiser, as_2d, mean_log_likelihood, output_basis, softmax
+from sma_model.maps import (
+    BatchedMaps,
+    LinearMaps,
+    Standardiser,
+    as_2d,
+    check_whole_settings,
+    mean_log_likelihood,
+    output_basis,
+    softmax,
+)
 
 
 class ConvergenceWarning(UserWarning):
@@ -153,10 +162,9 @@ class SpecializedMappings:
     # -- fitting ---------------------------------------------------------------------------------
 
     def _check_parameters(self) -> None:
-        for name in ("n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "patience", "n_init"):
-            value = getattr(self, name)
-            if not is_whole(value, 1):
-                raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+        check_whole_settings(
+            self, ("n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "patience", "n_init")
+        )
         for name in ("temperature", "temperature_decay", "tol", "validation_fraction", "init_scale"):
             value = getattr(self, name)
             if not is_number(value):

@@ -1,8 +1,8 @@
 """The pieces the SMA's estimators are built from: M perceptrons (or M affine maps) evaluated as
 one batched torch module, per-column standardisation, the mixture's mean log-likelihood and the
 softmax of its E-step, the output components (principal directions of the standardised outputs,
-beside outputs kept whole) the maps may learn instead of the outputs, and the input check the
-estimators share.
+beside outputs kept whole) the maps may learn instead of the outputs, and the checks of inputs
+and of whole-number settings the estimators share.
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from torch import nn
+
+from sma_env.checks import is_whole
 
 
 class BatchedMaps(nn.Module):
@@ -92,6 +94,14 @@ def as_2d(name: str, array: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(array)):
         raise ValueError(f"expected finite {name}, got NaN or infinity")
     return array
+
+
+def check_whole_settings(estimator, names) -> None:
+    """A ValueError unless each of ``estimator``'s settings ``names`` is a whole number of at least 1."""
+    for name in names:
+        value = getattr(estimator, name)
+        if not is_whole(value, 1):
+            raise ValueError(f"{name} must be a positive whole number, got {value!r}")
 
 
 RANK_TOLERANCE = 1e-10  # singular values below this fraction of the largest span no direction
