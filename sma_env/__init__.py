@@ -14,7 +14,9 @@ How the pieces connect:
   angles) that the agent estimates; ``metrics`` scores estimates; ``corruption`` damages
   silhouettes as bad segmentation would.
 - ``specs`` turns what a user names (clips, folders, built-in names, viewpoints) into clips and
-  viewpoints; ``env.SilhouettePoseEnv`` ties them together as ``sma_env/SilhouettePose-v0``;
+  viewpoints; ``scene.Scene`` holds the body, cameras and renderers and draws what a camera
+  sees of a clip; ``env.SilhouettePoseEnv`` plays episodes on it and scores them, as
+  ``sma_env/SilhouettePose-v0``;
   ``dataset`` builds (pose, silhouette, viewpoint) training sets with an on-disk cache;
   ``preview``, ``bench`` and ``ambiguity`` (how close the front-for-back mirror of each frame
   comes to it) are the command-line tools, and ``cli`` holds the argument types they share;

@@ -63,7 +63,7 @@ class _Timer:
 def time_env(env: SilhouettePoseEnv, steps: int, seed: int) -> tuple[dict[str, float], list]:
     """Mean milliseconds per step of an ``env.step`` loop whose agent returns the last truth,
     and the (qpos, camera) of every frame it rendered."""
-    renderer = env._renderer
+    renderer = env.scene.body_renderer
     kinematics, render = _Timer(renderer.set_pose, keep=True), _Timer(renderer.silhouette)
     renderer.set_pose, renderer.silhouette = kinematics, render
     try:

@@ -27,10 +27,12 @@ from sma_env.specs import ClipSpec
 
 _FORMAT = 2  # bump when what is stored changes
 # The modules whose code decides the pairs a set holds (clips enter the key by their contents).
-# Their source goes into the key, so that changed rendering code renders a new set.
+# Their source goes into the key, so that changed rendering code renders a new set. The env
+# (sma_env.env) is not among them: what it streams is drawn by sma_env.scene, and a change to
+# how it scores or what its info holds leaves the sets as they were.
 RENDERING_MODULES = (
     "sma_env.dataset",
-    "sma_env.env",
+    "sma_env.scene",
     "sma_env.body",
     "sma_env.render",
     "sma_env.fast_render",

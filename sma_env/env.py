@@ -20,20 +20,11 @@ import numpy as np
 from gymnasium import spaces
 
 from sma_env import metrics
-from sma_env.body import BVH_TO_WORLD, build_body, skeleton_qpos
-from sma_env.camera import (
-    CameraConfig,
-    CameraPose,
-    Viewpoint,
-    look_at,
-)
+from sma_env.body import BVH_TO_WORLD
+from sma_env.camera import CameraConfig
 from sma_env.checks import is_number, is_whole
-from sma_env.clip import Clip
 from sma_env.corruption import Corruption
-from sma_env.fast_render import FastSilhouetteRenderer
-from sma_env.pose import PoseCodec
-from sma_env.render import BodyRenderer
-from sma_env.skeleton import LANDMARKS, mirror_partners
+from sma_env.scene import Scene
 from sma_env.specs import ClipSpec, resolve_clips, resolve_viewpoints, shared_skeleton
 
 RENDERERS = ("mujoco", "fast")
@@ -127,28 +118,21 @@ class SilhouettePoseEnv(gym.Env):
         self.corruption = Corruption.from_spec(corruption)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.frame_rate = float(frame_rate)
-        self.body = build_body(
+        self.scene = Scene(
+            self.clips,
             skeleton,
-            stature=stature,
+            self.viewpoints,
+            self.camera_config,
+            self.corruption,
+            self.image_size,
+            stature,
+            renderer,
             ghost=render_mode == "rgb_array",
-            image_size=self.image_size,
-            fovy=self.camera_config.fovy,
         )
-        self.codec = PoseCodec(skeleton)
+        self.body, self.codec = self.scene.body, self.scene.codec
         self.pose_layout: tuple[str, ...] = self.codec.names
-        try:
-            landmarks = skeleton.landmarks()
-            self.marker_names: tuple[str, ...] = LANDMARKS
-            self._markers = np.array([landmarks[name] for name in LANDMARKS])
-        except ValueError:  # an unknown skeleton: score every joint
-            self.marker_names = skeleton.names
-            self._markers = np.arange(skeleton.n_joints)
-        self.marker_partners = mirror_partners(self.marker_names)  # each scored joint's other-side twin
-        self._renderer = BodyRenderer(self.body, *self.image_size)
-        self._fast_renderer = FastSilhouetteRenderer(self.body, *self.image_size) if renderer == "fast" else None
-        self._truth_qpos_index = self.body.qpos_index()
-        self._ghost_qpos_index = self.body.qpos_index(ghost=True) if render_mode == "rgb_array" else None
-        self._ground = [self._ground_height(clip) for clip in self.clips]
+        self.marker_names: tuple[str, ...] = self.scene.marker_names
+        self.marker_partners = self.scene.marker_partners  # each scored joint's other-side twin
 
         self.observation_space = spaces.Box(0, 255, self.image_size, dtype=np.uint8)
         low = np.full(self.codec.dim, -np.pi, dtype=np.float32)
@@ -157,55 +141,8 @@ class SilhouettePoseEnv(gym.Env):
         self._episode: dict[str, Any] | None = None
         self._ghost_pose: np.ndarray | None = None
 
-    # -- geometry ------------------------------------------------------------------------------
-
-    def _world_kinematics(self, local_matrices: np.ndarray, root: np.ndarray) -> np.ndarray:
-        """World positions (T, J + E, 3) of the joints and end sites, the root at ``root``."""
-        positions, _ = self.skeleton.forward_kinematics(
-            root, local_matrices=local_matrices, root_matrix=BVH_TO_WORLD, scale=self.body.scale, with_end_sites=True
-        )
-        return positions
-
-    def _ground_height(self, clip: Clip) -> float:
-        """World height of the clip's lowest point, which the floor is put under."""
-        root = clip.root_positions @ BVH_TO_WORLD.T * self.body.scale
-        positions = self._world_kinematics(self.skeleton.local_matrices(clip.rotations), root)
-        return float(positions[..., 2].min())
-
-    def _cameras(self, view: Viewpoint, targets: np.ndarray) -> list[CameraPose]:
-        """The camera of ``view`` looking at each of the (T, 3) targets."""
-        # Target and camera move together (or not at all), so the camera's orientation is fixed.
-        offset = self.camera_config.distance * view.direction()
-        rotation = look_at(offset, np.zeros(3), view.right())
-        return [CameraPose(t + offset, rotation, self.camera_config.fovy, *self.image_size) for t in targets]
-
     def _start_episode(self, clip_index: int, view_index: int) -> None:
-        clip, view = self.clips[clip_index], self.viewpoints[view_index]
-        scale, stature = self.body.scale, self.body.stature
-        root = clip.root_positions @ BVH_TO_WORLD.T * scale
-        root[:, 2] -= self._ground[clip_index]
-        target = np.column_stack([root[:, :2], np.full(len(root), self.camera_config.target_height * stature)])
-        if not self.camera_config.follow:
-            target[:] = target[0]
-        cameras = self._cameras(view, target)
-        bearing = np.array([camera.bearing(r) for camera, r in zip(cameras, root)])
-        local = self.skeleton.local_matrices(clip.rotations)
-        positions = self._world_kinematics(local, root)[:, self._markers]
-        depth = np.array([-(r - c.position) @ c.rotation[:, 2] for c, r in zip(cameras, root)])
-        self._episode = {
-            "clip": clip_index,
-            "view": view_index,
-            "root": root,
-            "cameras": cameras,
-            "bearing": bearing,
-            "poses": self.codec.encode(clip.rotations, bearing),
-            "qpos": skeleton_qpos(self.body, root, local),
-            "local": local,
-            "joints_3d": positions - root[:, None],
-            "joints_2d": np.stack([c.project(p) for c, p in zip(cameras, positions)]),
-            "height_px": cameras[0].focal * stature / depth,
-            "frame": 0,
-        }
+        self._episode = {**self.scene.geometry(clip_index, view_index), "frame": 0}
 
     # -- the Gymnasium interface --------------------------------------------------------------
 
@@ -248,21 +185,10 @@ class SilhouettePoseEnv(gym.Env):
             return None
         if self._episode is None:
             raise RuntimeError("call reset() before render()")
-        episode, t = self._episode, self._episode["frame"]
-        qpos = np.zeros(self.body.model.nq)
-        qpos[self._truth_qpos_index] = episode["qpos"][t]
-        ghost_root = episode["root"][t : t + 1].copy()
-        if self._ghost_pose is None:
-            ghost_root[:, 2] -= 100.0  # no estimate yet: keep the ghost out of sight, under the floor
-            local = self.skeleton.local_matrices(self.clips[episode["clip"]].rotations[t : t + 1])
-        else:
-            local = self.codec.decode(self._ghost_pose[None], episode["bearing"][t : t + 1])
-        qpos[self._ghost_qpos_index] = skeleton_qpos(self.body, ghost_root, local)[0]
-        self._renderer.set_pose(qpos, episode["cameras"][t])
-        return self._renderer.shaded()
+        return self.scene.shaded(self._episode, self._episode["frame"], self._ghost_pose)
 
     def close(self):
-        self._renderer.close()
+        self.scene.close()
 
     # -- scoring ---------------------------------------------------------------------------------
 
@@ -288,7 +214,7 @@ class SilhouettePoseEnv(gym.Env):
             root_matrix=BVH_TO_WORLD,
             scale=self.body.scale,
         )
-        markers = positions[:, self._markers]
+        markers = positions[:, self.scene.markers]
         pixels = episode["cameras"][t].project(markers)
         angles = self.codec.angles(poses)
         mask = self.codec.scored_angles
@@ -335,37 +261,19 @@ class SilhouettePoseEnv(gym.Env):
             if frames.ndim != 1 or np.any(frames < 0) or np.any(frames >= n_frames):
                 raise ValueError(f"expected a list of frame indices in [0, {n_frames}), got {frames}")
             frames = frames.astype(np.int64)
-        self._start_episode(clip_index, view_index)
-        episode = self._episode
-        if self._fast_renderer is None:
-            silhouettes = np.empty((len(frames), *self.image_size), dtype=np.uint8)
-            for i, t in enumerate(frames):
-                episode["frame"] = int(t)
-                silhouettes[i] = self._observe(rng)
-        else:  # one batch, then the corruption frame by frame, drawing from rng as above
-            cameras = [episode["cameras"][t] for t in frames]
-            silhouettes = self._fast_renderer.silhouettes(episode["root"][frames], episode["local"][frames], cameras)
-            if not self.corruption.is_identity:
-                for i in range(len(frames)):
-                    silhouettes[i] = self.corruption.apply(silhouettes[i], rng)
-        self._episode = None
-        return {
-            "silhouettes": silhouettes,
-            "poses": episode["poses"][frames],
-            "joints_3d": episode["joints_3d"][frames],
-            "joints_2d": episode["joints_2d"][frames],
-            "body_height_px": episode["height_px"][frames],
-            "frames": frames,
-        }
+        self._episode = None  # rendering ends any episode in progress
+        return self.scene.render_frames(clip_index, view_index, frames, rng)
 
     def frame_geometry(self, clip: int | str, view: int) -> dict[str, Any]:
         """What the renderers draw for every frame of one clip from one viewpoint: ``root`` (T, 3)
         world root positions (metres), ``local`` (T, J, 3, 3) local rotations, ``cameras`` (T
         ``CameraPose``), and the truth's ``joints_3d`` (T, K, 3) and ``poses`` (T, D). It ends
         any episode in progress."""
-        self._start_episode(self._choose("clip", clip, [c.name for c in self.clips]), self._choose("view", view, None))
-        episode, self._episode = self._episode, None
-        return {key: episode[key] for key in ("root", "local", "cameras", "joints_3d", "poses")}
+        geometry = self.scene.geometry(
+            self._choose("clip", clip, [c.name for c in self.clips]), self._choose("view", view, None)
+        )
+        self._episode = None
+        return {key: geometry[key] for key in ("root", "local", "cameras", "joints_3d", "poses")}
 
     def pose_joints(self, poses: np.ndarray, bearing_deg: np.ndarray | float) -> np.ndarray:
         """Root-relative positions (n, K, 3), metres, world axes, of the scored joints
@@ -379,12 +287,7 @@ class SilhouettePoseEnv(gym.Env):
             )
         if not np.isfinite(bearing).all():
             raise ValueError("expected bearing_deg as one finite number or one per pose, got NaN or infinity")
-        bearing = np.radians(np.broadcast_to(bearing, (len(poses),)))
-        local = self.codec.decode(poses, bearing, checked=True)
-        positions, _ = self.skeleton.forward_kinematics(
-            np.zeros((len(poses), 3)), local_matrices=local, root_matrix=BVH_TO_WORLD, scale=self.body.scale
-        )
-        return positions[:, self._markers] - positions[:, :1]
+        return self.scene.pose_joints(poses, np.radians(np.broadcast_to(bearing, (len(poses),))))
 
     def render_poses(self, poses: np.ndarray, view: int = 0) -> np.ndarray:
         """Silhouettes (n, H, W) uint8 of pose vectors, each standing at the origin with its root
@@ -392,24 +295,7 @@ class SilhouettePoseEnv(gym.Env):
         feedback function's renderer (pose -> silhouette). It does not disturb an episode. With
         ``renderer="fast"`` the whole batch is drawn in one call."""
         poses = self.codec.validate(poses)
-        view_index = self._choose("view", view, None)
-        if not len(poses):
-            return np.empty((0, *self.image_size), dtype=np.uint8)
-        target = np.array([[0.0, 0.0, self.camera_config.target_height * self.body.stature]])
-        camera = self._cameras(self.viewpoints[view_index], target)[0]
-        rest = self.skeleton.rest_points()
-        root = np.tile([0.0, 0.0, (rest[0, 1] - rest[:, 1].min()) * self.body.scale], (len(poses), 1))
-        local = self.codec.decode(poses, np.full(len(poses), camera.bearing(root[0])), checked=True)
-        if self._fast_renderer is not None:
-            return self._fast_renderer.silhouettes(root, local, camera)
-        qpos_rows = skeleton_qpos(self.body, root, local)
-        qpos = np.zeros(self.body.model.nq)
-        silhouettes = np.empty((len(poses), *self.image_size), dtype=np.uint8)
-        for i, row in enumerate(qpos_rows):
-            qpos[self._truth_qpos_index] = row
-            self._renderer.set_pose(qpos, camera)
-            silhouettes[i] = self._renderer.silhouette()
-        return silhouettes
+        return self.scene.render_poses(poses, self._choose("view", view, None))
 
     # -- internals -------------------------------------------------------------------------------
 
@@ -425,31 +311,18 @@ class SilhouettePoseEnv(gym.Env):
             return int(requested)
         raise ValueError(f"expected options[{what!r}] to be an index in [0, {count}) or a name, got {requested!r}")
 
-    def _observe(self, rng: np.random.Generator | None = None, first: bool = False) -> np.ndarray:
+    def _observe(self, first: bool = False) -> np.ndarray:
         """The silhouette of the episode's current frame, corrupted; ``first`` (at ``reset``) warns
         when the camera sees none of the body, which only a misplaced camera or body does."""
-        episode, t = self._episode, self._episode["frame"]
-        if self._fast_renderer is not None:
-            frame = slice(t, t + 1)
-            silhouette = self._fast_renderer.silhouettes(
-                episode["root"][frame], episode["local"][frame], episode["cameras"][t]
-            )[0]
-        else:
-            qpos = np.zeros(self.body.model.nq)
-            qpos[self._truth_qpos_index] = episode["qpos"][t]
-            if self._ghost_qpos_index is not None:
-                qpos[self._ghost_qpos_index] = episode["qpos"][t]
-            self._renderer.set_pose(qpos, episode["cameras"][t])
-            silhouette = self._renderer.silhouette()
+        episode = self._episode
+        silhouette = self.scene.silhouette(episode, episode["frame"])
         if first and not silhouette.any():
             warnings.warn(
                 f"the camera sees none of the body on the episode's first frame ({self.clips[episode['clip']].name!r}, "
                 f"view {episode['view']}): check the camera's distance and target_height, and the stature",
                 stacklevel=3,
             )
-        if not self.corruption.is_identity:
-            silhouette = self.corruption.apply(silhouette, self.np_random if rng is None else rng)
-        return silhouette
+        return self.scene.corrupt(silhouette, self.np_random)
 
     def _truth_info(self) -> dict[str, Any]:
         episode, t = self._episode, self._episode["frame"]

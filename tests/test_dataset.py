@@ -69,6 +69,32 @@ def test_cache_key_follows_the_rendering_code(tmp_path, monkeypatch):
     assert len(list(tmp_path.glob("dataset-*.npz"))) == 2
 
 
+def _sma_env_imports(name: str, found: set[str]) -> set[str]:
+    """The sma_env modules that module ``name`` imports, and theirs, read off their source."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    found.add(name)
+    tree = ast.parse(Path(importlib.import_module(name).__file__).read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("sma_env."):
+            if node.module not in found:
+                _sma_env_imports(node.module, found)
+    return found
+
+
+def test_every_module_the_scene_draws_with_is_in_the_cache_key():
+    """A cached set is keyed on the source of what draws it: each sma_env module that
+    sma_env.scene imports, directly or not, is in RENDERING_MODULES, but for the value checks and
+    the Clip type (a clip's contents enter the key). The env, which plays and scores, is not."""
+    import sma_env.dataset as dataset
+
+    drawing = _sma_env_imports("sma_env.scene", set()) - {"sma_env.checks", "sma_env.clip"}
+    assert drawing <= set(dataset.RENDERING_MODULES), sorted(drawing - set(dataset.RENDERING_MODULES))
+    assert "sma_env.env" not in dataset.RENDERING_MODULES
+
+
 def test_corrupted_cache_file_is_a_clear_error(tmp_path):
     path = tmp_path / "broken.npz"
     path.write_bytes(b"not a zip file")

@@ -246,7 +246,8 @@ def test_a_failed_reset_leaves_the_episode_as_it_was(walk_env):
 def test_the_image_does_not_turn_over_the_pole():
     """Near straight down the camera's right comes from the azimuth, as it does lower down."""
     env = SilhouettePoseEnv(clips=["walk"], viewpoints=[(135.0, 80.0), (135.0, 89.0), (135.0, 90.0)])
-    rights = [env.unwrapped._cameras(view, np.zeros((1, 3)))[0].rotation[:, 0] for view in env.unwrapped.viewpoints]
+    scene = env.unwrapped.scene
+    rights = [scene.cameras(view, np.zeros((1, 3)))[0].rotation[:, 0] for view in env.unwrapped.viewpoints]
     for right in rights[1:]:
         np.testing.assert_allclose(right, rights[0], atol=1e-9)
 
@@ -353,4 +354,12 @@ def test_a_camera_that_sees_none_of_the_body_is_warned_of():
     with pytest.warns(UserWarning, match="the camera sees none of the body on the episode's first frame"):
         observation, _ = env.reset(seed=0)
     assert not observation.any()
+    env.close()
+
+
+def test_a_scene_without_a_ghost_has_no_shaded_view():
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=2)
+    geometry = env.scene.geometry(0, 1)
+    with pytest.raises(RuntimeError, match="built without a ghost body: build it with ghost=True"):
+        env.scene.shaded(geometry, 0, None)
     env.close()

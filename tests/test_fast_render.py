@@ -121,7 +121,7 @@ def test_fast_env_passes_check_env_and_draws_without_gl():
         assert reward == 0.0
     assert observation.dtype == np.uint8 and observation.shape == (128, 64)
     assert set(np.unique(observation)) == {0, 255}
-    assert env._renderer._silhouette_renderer is None  # no GL context made
+    assert env.scene.body_renderer._silhouette_renderer is None  # no GL context made
     reference = SilhouettePoseEnv(clips=["walk"], viewpoints=4)
     again, _ = reference.reset(seed=2, options={"clip": 0, "view": info["camera"]["view"], "frame": 3})
     assert _iou(observation, again) > 0.97
