@@ -20,7 +20,8 @@ How the pieces connect:
   ``dataset`` builds (pose, silhouette, viewpoint) training sets with an on-disk cache;
   ``preview``, ``bench`` and ``ambiguity`` (how close the front-for-back mirror of each frame
   comes to it) are the command-line tools, and ``cli`` holds the argument types they share;
-  ``checks`` holds the type predicates every package's argument checks use.
+  ``checks`` holds the type predicates every package's argument checks use, and the check of
+  an ``rng`` argument.
 
 ``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and registers the env.
 """

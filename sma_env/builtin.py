@@ -19,6 +19,7 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.spatial.transform import Rotation
 from scipy.special import ndtr
 
+from sma_env.checks import as_generator
 from sma_env.clip import Clip
 from sma_env.humanoid import (
     ANATOMICAL_AXES,
@@ -455,7 +456,7 @@ def make_clip(
     turn_rate = style.turn_rate if turn_rate is None else turn_rate
     turn_rate = _check("turn_rate", turn_rate, -inf, inf, "finite")
     phase_noise = _check("phase_noise", phase_noise, 0, 0.2, "between 0 and 0.2 cycles")
-    rng = np.random.default_rng(rng)
+    rng = as_generator(rng)
 
     skeleton = default_skeleton()
     times = np.arange(int(round(duration * frame_rate)) + 1) / frame_rate
@@ -517,4 +518,4 @@ def builtin_clips(frame_rate: float = 30.0, rng: None | int | np.random.Generato
 
 def _seeded_streams(seed: int | None) -> list[np.random.Generator]:
     """One independent Generator per built-in motion, spawned from ``seed``."""
-    return [np.random.default_rng(child) for child in np.random.SeedSequence(seed).spawn(len(BUILTIN_NAMES))]
+    return as_generator(seed).spawn(len(BUILTIN_NAMES))

@@ -17,3 +17,32 @@ def is_whole(value: Any, minimum: int | None = None) -> bool:
     """Whether ``value`` is an int, Python's or NumPy's, not a bool, and at least ``minimum``."""
     whole = not isinstance(value, bool) and isinstance(value, (int, np.integer))
     return whole and (minimum is None or value >= minimum)
+
+
+def as_generator(rng: Any, name: str = "rng") -> np.random.Generator:
+    """``np.random.default_rng(rng)`` for what SPEC 7 allows, with an error naming ``name`` otherwise.
+
+    Allowed: None (fresh entropy), a whole-number seed of 0 or more or a non-empty sequence of
+    them, a ``np.random.SeedSequence``, a ``BitGenerator``, or a ``Generator`` (returned as it is,
+    so that the caller draws from the same stream). A bool, a float, a string or a negative seed
+    raises, where NumPy would take ``True`` for the seed 1 or say only "expected non-negative
+    integer".
+
+    Example:
+        >>> as_generator(0).integers(10) == as_generator(0).integers(10)
+        np.True_
+    """
+    if rng is None or isinstance(rng, (np.random.Generator, np.random.BitGenerator, np.random.SeedSequence)):
+        return np.random.default_rng(rng)
+    if isinstance(rng, (list, tuple, np.ndarray)):
+        seeds = list(rng) if np.ndim(rng) == 1 else []  # NumPy takes a flat sequence only
+    else:
+        seeds = [rng]
+    if seeds and all(is_whole(seed) for seed in seeds):
+        if all(seed >= 0 for seed in seeds):
+            return np.random.default_rng(rng)
+        raise ValueError(f"expected {name} as a seed of 0 or more, got {rng!r}")
+    raise TypeError(
+        f"expected {name} as None, a whole-number seed (or a list of them), a np.random.SeedSequence or a "
+        f"np.random.Generator, got {rng!r}"
+    )

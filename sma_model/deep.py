@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from sma_env.checks import is_number
+from sma_env.checks import as_generator, is_number
 from sma_model.maps import Standardiser, as_2d, check_whole_settings
 
 ACTIVATIONS = ("relu", "sigmoid")
@@ -82,7 +82,7 @@ class DeepRegressor:
         x, y = as_2d("inputs", inputs), as_2d("outputs", outputs)
         if len(x) != len(y):
             raise ValueError(f"expected as many inputs as outputs, got {len(x)} and {len(y)}")
-        rng = np.random.default_rng(self.rng)
+        rng = as_generator(self.rng)
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
         self.input_scaler_, self.output_scaler_ = Standardiser.fit(x), Standardiser.fit(y)
         xt = torch.from_numpy(self.input_scaler_.forward(x))

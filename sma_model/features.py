@@ -22,7 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from sma_env.checks import is_number, is_whole
+from sma_env.checks import as_generator, is_number, is_whole
 from sma_model.kmeans import MAX_ITER as KMEANS_MAX_ITER
 from sma_model.kmeans import kmeans, squared_distances
 
@@ -430,7 +430,7 @@ class ShapeContextHistogram:
                 named), fewer training contexts than ``n_centres`` or too few distinct ones.
         """
         self._validate_hyperparameters()
-        rng = np.random.default_rng(self.rng)
+        rng = as_generator(self.rng)
         contexts = self._contexts(silhouettes)
         contexts = contexts.reshape(-1, contexts.shape[-1])
         if len(contexts) < self.n_centres:

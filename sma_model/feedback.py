@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from sma_env.checks import as_generator
 from sma_model.maps import BatchedMaps, Standardiser, as_2d, check_whole_settings
 
 
@@ -112,7 +113,7 @@ class LearnedFeedback:
         check_whole_settings(self, ("n_hidden", "max_iter"))
         if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
-        rng = np.random.default_rng(self.rng)
+        rng = as_generator(self.rng)
         self.pose_scaler_ = Standardiser.fit(poses)
         self.feature_scaler_ = Standardiser.fit(features)
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))

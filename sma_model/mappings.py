@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sma_env.checks import is_number, is_whole
+from sma_env.checks import as_generator, is_number, is_whole
 from sma_model.feedback import feedback_costs
 from sma_model.kmeans import kmeans
 from sma_model.maps import (
@@ -252,7 +252,7 @@ class SpecializedMappings:
             if len(cluster_on) != len(inputs):
                 raise ValueError(f"expected a cluster_on row per input, got {len(cluster_on)} for {len(inputs)}")
             clustered = Standardiser.fit(cluster_on).forward(cluster_on)
-        rng = np.random.default_rng(self.rng)
+        rng = as_generator(self.rng)
         self.input_scaler_ = Standardiser.fit(inputs)
         self.output_scaler_ = Standardiser.fit(outputs)
         x, y = self.input_scaler_.forward(inputs), self.output_scaler_.forward(outputs)
@@ -546,7 +546,7 @@ class SpecializedMappings:
             raise ValueError(f"method {method!r} needs a feedback function (LearnedFeedback or RenderedFeedback)")
         inputs = as_2d("inputs", inputs)
         if method == "ms":
-            candidates, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
+            candidates, _ = self._draw(inputs, n_samples, as_generator(rng))
         else:
             candidates = self.hypotheses(inputs)
         costs = feedback_costs(feedback, inputs, candidates)
@@ -569,7 +569,7 @@ class SpecializedMappings:
                 "sample needs a feedback function (LearnedFeedback or RenderedFeedback) to weigh its draws"
             )
         inputs = as_2d("inputs", inputs)
-        samples, _ = self._draw(inputs, n_samples, np.random.default_rng(rng))
+        samples, _ = self._draw(inputs, n_samples, as_generator(rng))
         log_weights = -0.5 * feedback_costs(feedback, inputs, samples)
         log_weights -= np.logaddexp.reduce(log_weights, axis=1, keepdims=True)
         return samples, log_weights

@@ -20,6 +20,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from sma_env.checks import as_generator
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -74,7 +76,7 @@ class TrackerBase:
     name = "tracker"
 
     def __init__(self, rng=None) -> None:
-        self.rng = np.random.default_rng(rng)
+        self.rng = as_generator(rng)
         self.last: Estimate | None = None
         self._shape: tuple[int, int] | None = None  # the episode's image size, from its first frame
 
@@ -84,7 +86,7 @@ class TrackerBase:
         does); ``info`` is the env's first ``info``, which only trackers that say so use (none looks
         at the truth unless documented)."""
         if seed is not None:
-            self.rng = np.random.default_rng(seed)
+            self.rng = as_generator(seed, "seed")
         observation = _check_observation(observation)
         self._shape = observation.shape
         self.last = self._reset(observation, info)

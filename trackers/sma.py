@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sma_env.checks import as_generator
 from sma_model.features import UndescribableSilhouette, as_silhouette_batch
 from sma_model.feedback import feedback_costs, noise_whitener
 from trackers.states import pose_to_state, wrap_angle
@@ -162,7 +163,7 @@ class SMAFrontEnd:
                 f"expected (n, F) features and (n, D) poses with the same n >= 2, "
                 f"got {features.shape} and {poses.shape}"
             )
-        rng = np.random.default_rng(rng)
+        rng = as_generator(rng)
         if len(poses) > max_points:
             rows = np.sort(rng.choice(len(poses), size=max_points, replace=False))
             features, poses = features[rows], poses[rows]
