@@ -157,9 +157,10 @@ def build_dataset(
         raise TypeError(f"rng must be a non-negative whole-number seed or None, got {rng!r}")
     rng = None if rng is None else int(rng)  # np.int64(3) and 3 are one seed, with one key
     env = SilhouettePoseEnv(clips=clips, viewpoints=viewpoints, renderer=renderer, **env_kwargs)
-    selections = [_select_frames(clip.n_frames, frame_step, max_frames_per_clip) for clip in env.clips]
+    scene = env.scene  # what draws the pairs; the set, and its key, are read from it, not from the env
+    selections = [_select_frames(clip.n_frames, frame_step, max_frames_per_clip) for clip in scene.clips]
     cache = default_cache_dir() if cache_dir is None else (Path(cache_dir) if cache_dir else None)
-    if rng is None and not env.corruption.is_identity:
+    if rng is None and not scene.corruption.is_identity:
         cache = None  # unseeded corruption: each call draws anew, and the cache must not freeze one draw
     path = None
     if cache is not None:
@@ -170,9 +171,9 @@ def build_dataset(
     parts: dict[str, list[np.ndarray]] = {
         k: [] for k in ("silhouettes", "poses", "joints_3d", "joints_2d", "body_height_px", "frames", "views", "clips")
     }
-    pairs = [(c, v) for c in range(len(env.clips)) for v in range(len(env.viewpoints))]
+    pairs = [(c, v) for c in range(len(scene.clips)) for v in range(len(scene.viewpoints))]
     for c, v in tqdm(pairs, desc="rendering", unit="clip-view", disable=not progress):
-        rendered = env.render_frames(c, v, selections[c], rng=generator)
+        rendered = scene.render_frames(c, v, selections[c], generator)
         for key, value in rendered.items():
             parts[key].append(value)
         parts["views"].append(np.full(len(selections[c]), v, dtype=np.int64))
@@ -180,9 +181,9 @@ def build_dataset(
     env.close()
     dataset = PoseDataset(
         **{k: np.concatenate(v) for k, v in parts.items()},
-        viewpoints=np.array([[vp.azimuth, vp.elevation] for vp in env.viewpoints]),
-        clip_names=tuple(c.name for c in env.clips),
-        pose_layout=env.pose_layout,
+        viewpoints=np.array([[vp.azimuth, vp.elevation] for vp in scene.viewpoints]),
+        clip_names=tuple(c.name for c in scene.clips),
+        pose_layout=scene.codec.names,
     )
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -219,13 +220,15 @@ def _cache_key(env: SilhouettePoseEnv, selections: list[np.ndarray], rng: int | 
     digest = hashlib.sha256()
     digest.update(f"format={_FORMAT}".encode())
     update_digest_with_sources(digest, RENDERING_MODULES)
-    for clip, frames in zip(env.clips, selections):
+    scene = env.scene
+    for clip, frames in zip(scene.clips, selections):
         update_digest_with_clip(digest, clip)
         digest.update(np.ascontiguousarray(frames).tobytes())
-    digest.update(repr([(v.azimuth, v.elevation) for v in env.viewpoints]).encode())
-    digest.update(repr((env.image_size, env.camera_config, env.body.stature, env.corruption, rng)).encode())
-    if env.renderer != "mujoco":  # left out for MuJoCo, so that sets cached before there was a choice keep their names
-        digest.update(f"renderer={env.renderer}".encode())
+    digest.update(repr([(v.azimuth, v.elevation) for v in scene.viewpoints]).encode())
+    digest.update(repr((scene.image_size, scene.camera_config, scene.body.stature, scene.corruption, rng)).encode())
+    digest.update(repr(scene.codec.names).encode())
+    if scene.fast_renderer is not None:  # none for MuJoCo, as before there was a choice of renderer
+        digest.update(b"renderer=fast")
     digest.update(
         repr(sorted((k, repr(v)) for k, v in env_kwargs.items() if k not in ("corruption", "camera"))).encode()
     )

@@ -24,10 +24,9 @@ from sma_env.body import BVH_TO_WORLD
 from sma_env.camera import CameraConfig
 from sma_env.checks import is_number, is_whole
 from sma_env.corruption import Corruption
-from sma_env.scene import Scene
+from sma_env.scene import RENDERERS, Scene
 from sma_env.specs import ClipSpec, resolve_clips, resolve_viewpoints, shared_skeleton
 
-RENDERERS = ("mujoco", "fast")
 MAX_IMAGE_SIDE = 2048  # pixels: the offscreen framebuffer, 3 times larger for the shaded view, must fit GL's limits
 
 
@@ -119,14 +118,14 @@ class SilhouettePoseEnv(gym.Env):
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.frame_rate = float(frame_rate)
         self.scene = Scene(
-            self.clips,
-            skeleton,
-            self.viewpoints,
-            self.camera_config,
-            self.corruption,
-            self.image_size,
-            stature,
-            renderer,
+            clips=self.clips,
+            skeleton=skeleton,
+            viewpoints=self.viewpoints,
+            camera_config=self.camera_config,
+            corruption=self.corruption,
+            image_size=self.image_size,
+            stature=stature,
+            renderer=renderer,
             ghost=render_mode == "rgb_array",
         )
         self.body, self.codec = self.scene.body, self.scene.codec
@@ -322,7 +321,9 @@ class SilhouettePoseEnv(gym.Env):
                 f"view {episode['view']}): check the camera's distance and target_height, and the stature",
                 stacklevel=3,
             )
-        return self.scene.corrupt(silhouette, self.np_random)
+        if not self.corruption.is_identity:
+            silhouette = self.scene.corrupt(silhouette, self.np_random)
+        return silhouette
 
     def _truth_info(self) -> dict[str, Any]:
         episode, t = self._episode, self._episode["frame"]

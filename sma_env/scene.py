@@ -31,6 +31,8 @@ from sma_env.pose import PoseCodec
 from sma_env.render import BodyRenderer
 from sma_env.skeleton import LANDMARKS, Skeleton, mirror_partners
 
+RENDERERS = ("mujoco", "fast")
+
 
 class Scene:
     """The body, its cameras and its renderers, for clips that share one skeleton.
@@ -50,6 +52,7 @@ class Scene:
 
     def __init__(
         self,
+        *,
         clips: list[Clip],
         skeleton: Skeleton,
         viewpoints: list[Viewpoint],
@@ -60,6 +63,8 @@ class Scene:
         renderer: str,
         ghost: bool,
     ) -> None:
+        if renderer not in RENDERERS:
+            raise ValueError(f"expected renderer 'mujoco' or 'fast', got {renderer!r}")
         self.clips, self.skeleton, self.viewpoints = clips, skeleton, viewpoints
         self.camera_config, self.corruption, self.image_size = camera_config, corruption, image_size
         self.body = build_body(skeleton, stature=stature, ghost=ghost, image_size=image_size, fovy=camera_config.fovy)
@@ -79,6 +84,7 @@ class Scene:
         self._ground = [self._ground_height(clip) for clip in clips]
 
     def close(self) -> None:
+        """Free the GL renderers (the scene draws again on demand)."""
         self.body_renderer.close()
 
     # -- geometry ------------------------------------------------------------------------------
@@ -157,15 +163,21 @@ class Scene:
         self.body_renderer.set_pose(qpos, geometry["cameras"][t])
         return self.body_renderer.silhouette()
 
-    def corrupt(self, silhouette: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """``silhouette`` after the scene's corruption, drawing from ``rng`` (itself if none)."""
-        return silhouette if self.corruption.is_identity else self.corruption.apply(silhouette, rng)
+    def corrupt(self, silhouette: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """``silhouette`` after the scene's corruption, drawing from ``rng``; without corruption,
+        ``silhouette`` itself, and ``rng`` may be None."""
+        if self.corruption.is_identity:
+            return silhouette
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"this scene corrupts its silhouettes: pass rng as a np.random.Generator, got {rng!r}")
+        return self.corruption.apply(silhouette, rng)
 
     def render_frames(
         self, clip_index: int, view_index: int, frames: np.ndarray, rng: np.random.Generator | None
     ) -> dict[str, np.ndarray]:
         """Silhouettes and truth of frames (n,) int64 of one clip from one viewpoint: what
         ``SilhouettePoseEnv.render_frames`` returns (``rng`` may be None only without corruption)."""
+        frames = np.asarray(frames, dtype=np.int64)
         geometry = self.geometry(clip_index, view_index)
         if self.fast_renderer is None:
             silhouettes = np.empty((len(frames), *self.image_size), dtype=np.uint8)

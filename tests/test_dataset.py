@@ -73,14 +73,23 @@ def _sma_env_imports(name: str, found: set[str]) -> set[str]:
     """The sma_env modules that module ``name`` imports, and theirs, read off their source."""
     import ast
     import importlib
+    import importlib.util
     from pathlib import Path
 
     found.add(name)
     tree = ast.parse(Path(importlib.import_module(name).__file__).read_text())
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("sma_env."):
-            if node.module not in found:
-                _sma_env_imports(node.module, found)
+        if isinstance(node, ast.ImportFrom) and node.module == "sma_env":  # from sma_env import metrics
+            names = [f"sma_env.{alias.name}" for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:  # from sma_env.camera import look_at
+            names = [node.module]
+        elif isinstance(node, ast.Import):  # import sma_env.camera
+            names = [alias.name for alias in node.names]
+        else:
+            continue
+        for module in names:
+            if module.startswith("sma_env.") and module not in found and importlib.util.find_spec(module):
+                _sma_env_imports(module, found)
     return found
 
 

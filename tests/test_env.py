@@ -12,6 +12,7 @@ from sma_env import BUILTIN_NAMES, SilhouettePoseEnv, builtin_clip
 from sma_env.body import skeleton_qpos
 from sma_env.metrics import SCORES
 from sma_env.render import BodyRenderer
+from sma_env.scene import Scene
 
 
 @pytest.fixture(scope="module")
@@ -362,4 +363,24 @@ def test_a_scene_without_a_ghost_has_no_shaded_view():
     geometry = env.scene.geometry(0, 1)
     with pytest.raises(RuntimeError, match="built without a ghost body: build it with ghost=True"):
         env.scene.shaded(geometry, 0, None)
+    env.close()
+
+
+def test_a_scene_checks_its_renderer_and_its_corruptions_stream():
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=2, corruption="moderate")
+    scene = env.scene
+    settings = dict(
+        clips=scene.clips,
+        skeleton=scene.skeleton,
+        viewpoints=scene.viewpoints,
+        camera_config=scene.camera_config,
+        corruption=scene.corruption,
+        image_size=scene.image_size,
+        stature=1.7,
+        ghost=False,
+    )
+    with pytest.raises(ValueError, match="expected renderer 'mujoco' or 'fast', got 'opengl'"):
+        Scene(**settings, renderer="opengl")
+    with pytest.raises(ValueError, match="this scene corrupts its silhouettes: pass rng as a np.random.Generator"):
+        scene.render_frames(0, 1, np.arange(3), None)
     env.close()
