@@ -17,5 +17,6 @@ How the pieces connect (thesis ch. 3; ../shared/DESIGN.md, section 2):
 - ``persistence`` saves and loads a fitted model with its codebook, feedback and pose layout in
   one ``.npz`` that loading never executes.
 - ``train``, ``mfa``, ``benchmark`` and ``speed`` are the command lines; ``deep.DeepRegressor``, a
-  network of far more capacity than the maps, is a diagnosis the benchmark offers (``--deep``).
+  network of far more capacity than the maps, is a diagnosis the benchmark offers (``--deep``);
+  ``provenance`` records what a measurement ran on (package versions, CPU, threads).
 """

@@ -61,6 +61,7 @@ from sma_model.deep import ACTIVATIONS, DeepRegressor
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.provenance import describe, environment
 from sma_model.train import CLUSTERINGS, FEATURE_KINDS, cluster_arguments, fit_features
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
@@ -409,7 +410,9 @@ def main(argv: list[str] | None = None) -> dict:
         "train_pairs": len(train),
         "test_pairs": len(test),
         "features": {},
+        "environment": environment(),
     }
+    print(f"ran on: {describe(report['environment'])}")
     if args.deep:
         report["deep"] = {"layers": args.deep_layers, "hidden": args.deep_hidden, "activation": args.deep_activation}
         units = "ReLUs" if args.deep_activation == "relu" else "sigmoids"

@@ -2,6 +2,7 @@
 
 import copy
 import json
+import os
 
 import numpy as np
 import pytest
@@ -501,12 +502,14 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     printed = capsys.readouterr().out.strip().splitlines()
     assert f"cached in {folder}" in printed[0]  # the kit was loaded, not trained again
     assert _strict_json(printed[-1]) == summary
-    _strict_json((tmp_path / "report" / "results.json").read_text())
+    ran_on = _strict_json((tmp_path / "report" / "results.json").read_text())["meta"]["environment"]
+    assert ran_on["packages"]["numpy"] == np.__version__ and ran_on["cores"] == os.cpu_count()
     assert [row["tracker"] for row in summary["rows"]] == names
     for row in summary["rows"]:
         assert row["mpjpe_mirror_mm"] <= row["mpjpe_mm"] and 0 <= row["lost_pct"] <= 100
     report = (tmp_path / "report" / "results.md").read_text()
     assert "| `dynamics_only` (sees the truth) |" in report and "tracks best" in report
+    assert f"- ran on: {ran_on['cpu']} ({ran_on['cores']} cores" in report
     winner = report.split("## Winner")[1].splitlines()[2]
     assert "dynamics_only" not in winner
     for plot in ("error_by_frame.png", "error_by_view.png", "ess_by_frame.png", "strip.png"):

@@ -38,6 +38,7 @@ from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
 from sma_env.metrics import SCORES
 from sma_env.specs import clips_pose_layout, split_clips
+from sma_model.provenance import describe, environment
 from sma_model.train import CLUSTERINGS
 from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
@@ -238,6 +239,7 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"({meta['kit']['pairs']} pairs at {meta['train_views']} views; kit seed {meta['settings']['seed']})",
         f"- test clips: {', '.join(meta['clips'])}; {meta['views']} viewpoints x {meta['seeds']} seeds; "
         f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles",
+        f"- ran on: {describe(meta['environment'])}",
         f"- features (shared by all trackers that use them): {meta['features_ms']:.1f} ms per frame, "
         "not in ms/frame below",
         f"- lost: angle error above {LOST_ANGLE_DEG:.0f} degrees or MPJPE above {LOST_MPJPE_MM:.0f} mm; "
@@ -520,6 +522,7 @@ def main(argv: list[str] | None = None) -> dict:
         "settings": asdict(settings),
         "features_ms": float(np.mean([e["features_ms"] for e in episodes])),
         "mirror_floors": floors,
+        "environment": environment(),
     }
     winners = write_markdown(out / "results.md", rows, meta)
     with open(out / "results.csv", "w", newline="") as handle:

@@ -1,0 +1,77 @@
+"""What a measurement ran on: the packages that compute the figures, the CPU and the thread counts.
+
+``trackers.compare`` puts this in its report and ``sma_model.benchmark`` in its JSON line, so that
+a figure can be traced to the machine and the library versions that gave it. On one machine with
+one set of packages every figure reproduces to the last digit; training's arithmetic is not the
+same on every CPU (torch and OpenBLAS pick their kernels by the instruction sets they find), and
+a kit trained where the last digits differ is another kit (docs/trackers.md, "Across three kits").
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from threadpoolctl import threadpool_info
+
+# The distributions whose code computes the figures (rendering, features, learning, filtering).
+PACKAGES = ("numpy", "scipy", "torch", "mujoco", "opencv-python-headless", "gymnasium", "filterpy")
+
+
+def cpu_model() -> str:
+    """The CPU's model name as the system reports it (``/proc/cpuinfo`` on Linux), or
+    ``platform.processor()`` where there is none."""
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text(errors="replace").splitlines():
+            if line.startswith("model name") and ":" in line:
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
+def environment() -> dict[str, Any]:
+    """The Python, each of ``PACKAGES``' installed version (None if missing), the CPU, its
+    cores, torch's CPU capability (the widest instruction set its kernels use) and thread count,
+    and NumPy's BLAS with the CPU kernels it chose.
+
+    Example:
+        >>> import numpy as np
+        >>> environment()["packages"]["numpy"] == np.__version__
+        True
+    """
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    numpy_dir = str(Path(np.__file__).parent)
+    blas = [
+        f"{lib['internal_api']} {lib['version']}, {lib.get('architecture') or 'unreported'} kernels"
+        for lib in threadpool_info()
+        if lib["user_api"] == "blas" and lib["filepath"].startswith(numpy_dir)
+    ]
+    return {
+        "python": platform.python_version(),
+        "packages": versions,
+        "cpu": cpu_model(),
+        "cores": os.cpu_count(),
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "torch_threads": torch.get_num_threads(),
+        "numpy_blas": blas[0] if blas else "not found",
+    }
+
+
+def describe(env: dict[str, Any]) -> str:
+    """One line of ``environment()`` for a report's header."""
+    packages = env["packages"]
+    return (
+        f"{env['cpu']} ({env['cores']} cores; torch kernels {env['torch_cpu_capability']}), Python {env['python']}, "
+        f"torch {packages['torch']}, NumPy {packages['numpy']} ({env['numpy_blas']}), MuJoCo {packages['mujoco']}, "
+        f"OpenCV {packages['opencv-python-headless']}"
+    )
