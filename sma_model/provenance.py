@@ -2,9 +2,11 @@
 
 ``trackers.compare`` puts this in its report and ``sma_model.benchmark`` in its JSON line, so that
 a figure can be traced to the machine and the library versions that gave it. On one machine with
-one set of packages every figure reproduces to the last digit; training's arithmetic is not the
-same on every CPU (torch and OpenBLAS pick their kernels by the instruction sets they find), and
-a kit trained where the last digits differ is another kit (docs/trackers.md, "Across three kits").
+one set of packages every figure reproduces to the last digit, but training's arithmetic is not
+the same on every CPU: NumPy's OpenBLAS picks its kernels by the CPU it finds, and on a SkylakeX
+machine forcing its Haswell kernels (``OPENBLAS_CORETYPE=Haswell``) moves a small SMA's
+hypotheses in their sixth digit. EM carries such differences on to another model (docs/trackers.md,
+"Kits: what the trackers learn, cached").
 """
 
 from __future__ import annotations
