@@ -4,9 +4,9 @@
 a figure can be traced to the machine and the library versions that gave it. On one machine with
 one set of packages every figure reproduces to the last digit, but training's arithmetic is not
 the same on every CPU: NumPy's OpenBLAS picks its kernels by the CPU it finds, and on a SkylakeX
-machine forcing its Haswell kernels (``OPENBLAS_CORETYPE=Haswell``) moves a small SMA's
-hypotheses in their sixth digit. EM carries such differences on to another model (docs/trackers.md,
-"Kits: what the trackers learn, cached").
+machine forcing its Haswell kernels (``OPENBLAS_CORETYPE=Haswell``) moves the hypotheses of a
+small SMA fitted with the same seed by up to 2e-4 (their mean size is 0.65). EM carries such
+differences on to another model (docs/trackers.md, "Kits: what the trackers learn, cached").
 """
 
 from __future__ import annotations
