@@ -509,13 +509,10 @@ def builtin_clips(frame_rate: float = 30.0, rng: None | int | np.random.Generato
         >>> [clip.name for clip in builtin_clips()][:3]
         ['walk', 'walk_circle', 'run']
     """
-    if isinstance(rng, np.random.Generator):
-        streams = rng.spawn(len(BUILTIN_NAMES))
-    else:
-        streams = _seeded_streams(rng)
+    streams = _seeded_streams(rng)
     return [make_clip(name, frame_rate=frame_rate, rng=streams[i]) for i, name in enumerate(BUILTIN_NAMES)]
 
 
-def _seeded_streams(seed: int | None) -> list[np.random.Generator]:
-    """One independent Generator per built-in motion, spawned from ``seed``."""
+def _seeded_streams(seed: None | int | np.random.Generator) -> list[np.random.Generator]:
+    """One independent Generator per built-in motion, spawned from ``seed`` (a Generator itself)."""
     return as_generator(seed).spawn(len(BUILTIN_NAMES))

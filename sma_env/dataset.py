@@ -23,6 +23,7 @@ from sma_env.checks import is_whole
 from sma_env.cli import corruption_spec, folder, positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
+from sma_env.scene import Scene
 from sma_env.specs import ClipSpec
 
 _FORMAT = 2  # bump when what is stored changes
@@ -164,7 +165,7 @@ def build_dataset(
         cache = None  # unseeded corruption: each call draws anew, and the cache must not freeze one draw
     path = None
     if cache is not None:
-        path = cache / f"dataset-{_cache_key(env, selections, rng, env_kwargs)}.npz"
+        path = cache / f"dataset-{_cache_key(scene, selections, rng, env_kwargs)}.npz"
         if path.exists():
             return PoseDataset.load(path)
     generator = np.random.default_rng(rng)
@@ -216,11 +217,10 @@ def update_digest_with_sources(digest, modules: tuple[str, ...]) -> None:
         digest.update(Path(importlib.import_module(name).__file__).read_bytes())
 
 
-def _cache_key(env: SilhouettePoseEnv, selections: list[np.ndarray], rng: int | None, env_kwargs: dict) -> str:
+def _cache_key(scene: Scene, selections: list[np.ndarray], rng: int | None, env_kwargs: dict) -> str:
     digest = hashlib.sha256()
     digest.update(f"format={_FORMAT}".encode())
     update_digest_with_sources(digest, RENDERING_MODULES)
-    scene = env.scene
     for clip, frames in zip(scene.clips, selections):
         update_digest_with_clip(digest, clip)
         digest.update(np.ascontiguousarray(frames).tobytes())

@@ -24,7 +24,7 @@ from sma_env.body import BVH_TO_WORLD
 from sma_env.camera import CameraConfig
 from sma_env.checks import is_number, is_whole
 from sma_env.corruption import Corruption
-from sma_env.scene import RENDERERS, Scene
+from sma_env.scene import Scene, check_renderer
 from sma_env.specs import ClipSpec, resolve_clips, resolve_viewpoints, shared_skeleton
 
 MAX_IMAGE_SIDE = 2048  # pixels: the offscreen framebuffer, 3 times larger for the shaded view, must fit GL's limits
@@ -81,8 +81,7 @@ class SilhouettePoseEnv(gym.Env):
         drop_reference_frame: bool = True,
         renderer: str = "mujoco",
     ) -> None:
-        if renderer not in RENDERERS:
-            raise ValueError(f"expected renderer 'mujoco' or 'fast', got {renderer!r}")
+        check_renderer(renderer)  # before the clips are read, which can take a while
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"expected render_mode None or 'rgb_array', got {render_mode!r}")
         if (
@@ -321,7 +320,7 @@ class SilhouettePoseEnv(gym.Env):
                 f"view {episode['view']}): check the camera's distance and target_height, and the stature",
                 stacklevel=3,
             )
-        if not self.corruption.is_identity:
+        if not self.corruption.is_identity:  # np_random is made on first use: not when nothing is drawn
             silhouette = self.scene.corrupt(silhouette, self.np_random)
         return silhouette
 

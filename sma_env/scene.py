@@ -34,6 +34,12 @@ from sma_env.skeleton import LANDMARKS, Skeleton, mirror_partners
 RENDERERS = ("mujoco", "fast")
 
 
+def check_renderer(renderer: str) -> None:
+    """Raise ValueError unless ``renderer`` is one of ``RENDERERS``."""
+    if renderer not in RENDERERS:
+        raise ValueError(f"expected renderer 'mujoco' or 'fast', got {renderer!r}")
+
+
 class Scene:
     """The body, its cameras and its renderers, for clips that share one skeleton.
 
@@ -63,8 +69,7 @@ class Scene:
         renderer: str,
         ghost: bool,
     ) -> None:
-        if renderer not in RENDERERS:
-            raise ValueError(f"expected renderer 'mujoco' or 'fast', got {renderer!r}")
+        check_renderer(renderer)
         self.clips, self.skeleton, self.viewpoints = clips, skeleton, viewpoints
         self.camera_config, self.corruption, self.image_size = camera_config, corruption, image_size
         self.body = build_body(skeleton, stature=stature, ghost=ghost, image_size=image_size, fovy=camera_config.fovy)
