@@ -147,7 +147,7 @@ class ParticleFilter(TrackerBase):
         observed = self._observe(observation, features)
         posterior = self.front_end.posterior(features if features is not None else self.front_end.mean_features_)
         self.states = posterior.sample(self.n_particles, self.rng)
-        self.previous = self.states.copy()  # start at rest: zero velocity
+        self.previous = self.states.copy()  # start at rest (docs/trackers.md, "Starting at rest")
         log_likelihood = np.zeros(self.n_particles)
         if observed and self.likelihood is not None:
             log_likelihood = self.likelihood.log_likelihood(self.states)

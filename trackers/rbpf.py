@@ -71,7 +71,7 @@ class SwitchingKalmanFilter(TrackerBase):
         observed = features is not None and (self.likelihood is None or self.likelihood.observe(observation, features))
         means, log_weights = self._hypotheses(features if features is not None else self.front_end.mean_features_)
         start = means[self.rng.choice(len(means), size=n, p=np.exp(log_weights))]
-        self.means = np.hstack([start, start])  # zero velocity
+        self.means = np.hstack([start, start])  # at rest (docs/trackers.md, "Starting at rest")
         # x_t and x_{t-1} start equal, each uncertain by S
         self.covariance = np.block([[self._S, self._S], [self._S, self._S]]) + 1e-9 * np.eye(2 * d)
         log_likelihood = np.zeros(n)
