@@ -91,7 +91,8 @@ class SpecializedMappings:
         init_scale: spread of the maps' initial input weights and hidden biases (1: the hidden
             pre-activations of standardised inputs have standard deviation about 2).
         weight_decay: L2 penalty on the maps' weights (not biases) added to the partial M-step's
-            loss, the responsibility-weighted whitened squared error per point (0: none).
+            loss, the responsibility-weighted whitened squared error per point (0: none); each
+            map's penalty is weighted by its prior lambda_k, as its share of that loss is.
         min_covar: added to each covariance's diagonal (in standardised units).
         optimizer: ``"lbfgs"`` (with a strong Wolfe line search) or ``"adam"`` for the maps.
         output_components: learn in the span of this many principal components of the
@@ -323,15 +324,20 @@ class SpecializedMappings:
             precision *= y.shape[1] / np.trace(precision, axis1=1, axis2=2)[:, None, None]
             precision = torch.from_numpy(precision)
             weights = torch.from_numpy(responsibilities)
+            # Map k's data term is about lambda_k d (its share of the points, each whitened), so its
+            # weight decay is weighted by lambda_k too: every map is held back against its own data
+            # as a single map is against all of it. A decay that ignores lambda_k holds each of 15
+            # maps about 15 times as hard, which keeps them from specialising (docs/sma_model.md).
+            map_decay = torch.from_numpy(np.asarray(priors, dtype=np.float64))
             for _ in range(1 if self.optimizer == "lbfgs" else self.m_step_iters):
                 batch = torch.from_numpy(rng.choice(len(x), size=min(self.batch_size, len(x)), replace=False))
 
-                def closure(batch=batch, precision=precision, weights=weights):
+                def closure(batch=batch, precision=precision, weights=weights, map_decay=map_decay):
                     errors = yt[batch][None] - maps(xt[batch])  # (M, b, d)
                     whitened = torch.einsum("mbd,mde,mbe->mb", errors, precision, errors)
                     loss = (weights[batch].T * whitened).sum() / len(batch)
                     if self.weight_decay:
-                        loss = loss + self.weight_decay * maps.weight_penalty()
+                        loss = loss + self.weight_decay * maps.weight_penalty(map_decay)
                     optimiser.zero_grad()
                     loss.backward()
                     return loss

@@ -48,9 +48,13 @@ class BatchedMaps(nn.Module):
         hidden = torch.sigmoid(torch.einsum("ni,mih->mnh", inputs, self.w_in) + self.b_in)
         return torch.bmm(hidden, self.w_out) + self.b_out
 
-    def weight_penalty(self) -> torch.Tensor:
-        """The sum of the squared weights (not biases), which weight decay multiplies."""
-        return (self.w_in**2).sum() + (self.w_out**2).sum()
+    def weight_penalty(self, map_weights: torch.Tensor | None = None) -> torch.Tensor:
+        """The sum of the squared weights (not biases), which weight decay multiplies; with
+        ``map_weights`` (M,), each map's sum weighted by its entry."""
+        if map_weights is None:
+            return (self.w_in**2).sum() + (self.w_out**2).sum()
+        per_map = (self.w_in**2).flatten(1).sum(1) + (self.w_out**2).flatten(1).sum(1)
+        return (map_weights * per_map).sum()
 
 
 class LinearMaps(nn.Module):
