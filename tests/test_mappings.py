@@ -150,6 +150,23 @@ def test_weight_decay_shrinks_the_weights():
     assert norms[1] < 0.5 * norms[0]
 
 
+def test_each_maps_weight_penalty_is_weighted_by_its_prior():
+    """The partial M-step weighs map k's share of the loss by its responsibilities, about lambda_k
+    of the points, and its weight decay by lambda_k too."""
+    import torch
+
+    from sma_model.maps import BatchedMaps
+
+    maps = BatchedMaps(3, 2, 4, 1, torch.Generator().manual_seed(0), 1.0)
+    per_map = [float((maps.w_in[k] ** 2).sum() + (maps.w_out[k] ** 2).sum()) for k in range(3)]
+    priors = torch.tensor([0.6, 0.3, 0.1], dtype=torch.float64)
+    assert float(maps.weight_penalty()) == pytest.approx(sum(per_map), rel=1e-12)
+    assert float(maps.weight_penalty(priors)) == pytest.approx(float(np.dot(priors.numpy(), per_map)), rel=1e-12)
+    # the gradient on map k's weights is 2 lambda_k W_k
+    maps.weight_penalty(priors).backward()
+    np.testing.assert_allclose(maps.w_in.grad.numpy(), 2 * priors.numpy()[:, None, None] * maps.w_in.detach().numpy())
+
+
 def test_the_mfa_command_runs_a_cell(tmp_path, capsys):
     import json
 
