@@ -324,7 +324,7 @@ class SpecializedMappings:
             precision *= y.shape[1] / np.trace(precision, axis1=1, axis2=2)[:, None, None]
             precision = torch.from_numpy(precision)
             weights = torch.from_numpy(responsibilities)
-            # Map k's data term is about lambda_k d (its share of the points, each whitened), so its
+            # Map k's term sums over its responsibilities, about lambda_k of the points, so its
             # weight decay is weighted by lambda_k too: every map is held back against its own data
             # as a single map is against all of it. A decay that ignores lambda_k holds each of 15
             # maps about 15 times as hard, which keeps them from specialising (docs/sma_model.md).
