@@ -167,6 +167,25 @@ def test_each_maps_weight_penalty_is_weighted_by_its_prior():
     np.testing.assert_allclose(maps.w_in.grad.numpy(), 2 * priors.numpy()[:, None, None] * maps.w_in.detach().numpy())
 
 
+def test_em_weighs_each_maps_decay_by_its_prior(monkeypatch):
+    """Every partial M-step passes the maps' current priors (M,), which sum to 1, to the penalty."""
+    from sma_model.maps import BatchedMaps
+
+    seen, penalty = [], BatchedMaps.weight_penalty
+
+    def recorded(self, map_weights=None):
+        seen.append(None if map_weights is None else map_weights.detach().numpy().copy())
+        return penalty(self, map_weights)
+
+    monkeypatch.setattr(BatchedMaps, "weight_penalty", recorded)
+    x, y = _two_lines(200, np.random.default_rng(10))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        SpecializedMappings(2, 4, max_iter=5, weight_decay=0.01, rng=0).fit(x, y)
+    assert seen and all(w is not None and w.shape == (2,) and abs(w.sum() - 1) < 1e-9 for w in seen)
+    assert not np.allclose(seen[-1], 0.5)  # the priors EM found, not equal shares
+
+
 def test_the_mfa_command_runs_a_cell(tmp_path, capsys):
     import json
 
