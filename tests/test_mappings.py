@@ -158,10 +158,11 @@ def test_each_maps_weight_penalty_is_weighted_by_its_prior():
     from sma_model.maps import BatchedMaps
 
     maps = BatchedMaps(3, 2, 4, 1, torch.Generator().manual_seed(0), 1.0)
-    per_map = [float((maps.w_in[k] ** 2).sum() + (maps.w_out[k] ** 2).sum()) for k in range(3)]
+    per_map = [float((maps.w_in[k].detach() ** 2).sum() + (maps.w_out[k].detach() ** 2).sum()) for k in range(3)]
     priors = torch.tensor([0.6, 0.3, 0.1], dtype=torch.float64)
-    assert float(maps.weight_penalty()) == pytest.approx(sum(per_map), rel=1e-12)
-    assert float(maps.weight_penalty(priors)) == pytest.approx(float(np.dot(priors.numpy(), per_map)), rel=1e-12)
+    assert float(maps.weight_penalty().detach()) == pytest.approx(sum(per_map), rel=1e-12)
+    expected = float(np.dot(priors.numpy(), per_map))
+    assert float(maps.weight_penalty(priors).detach()) == pytest.approx(expected, rel=1e-12)
     # the gradient on map k's weights is 2 lambda_k W_k
     maps.weight_penalty(priors).backward()
     np.testing.assert_allclose(maps.w_in.grad.numpy(), 2 * priors.numpy()[:, None, None] * maps.w_in.detach().numpy())
