@@ -35,6 +35,14 @@ def at_least_one(text: str) -> float:
     return _finite_at_least(text, 1)
 
 
+def unit_interval(text: str) -> float:
+    """A number in (0, 1] (where annealing ends)."""
+    value = _finite_at_least(text, 0)
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text}")
+    return value
+
+
 def _finite_at_least(text: str, minimum: float) -> float:
     try:
         value = float(text)

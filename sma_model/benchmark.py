@@ -31,8 +31,10 @@ rest, so that training has seen other cycles of the test motions, as in the pape
 training motions resemble their test ones.
 The last column scores the same estimators on 2,000 training pairs (nearest neighbour leaving
 each pair out of its own search): a method as far off there as on the test clips underfits, one
-much better there does not generalise to the test motions. ``--em-max-iter``, ``--em-tol`` and
-``--temperature`` set the EM of the SMA and the single MLP; ``--cluster-on markers`` starts the
+much better there does not generalise to the test motions. ``--em-max-iter``, ``--em-tol``,
+``--temperature`` and ``--final-temperature`` set the EM of the SMA and the single MLP
+(``--final-temperature 0.1`` anneals on past EM's own responsibilities towards binary ownership,
+as the thesis' schedule does); ``--cluster-on markers`` starts the
 SMA's EM and the first system from clusters of the joints' image positions, as the thesis does,
 instead of clusters of the poses.
 ``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them (the
@@ -54,7 +56,7 @@ from scipy.spatial import cKDTree
 from sma_env import SilhouettePoseEnv, metrics
 from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
-from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int
+from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int, unit_interval
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.specs import split_clips
 from sma_model.deep import ACTIVATIONS, DeepRegressor
@@ -183,7 +185,12 @@ def run_features(
     reduced = dict(  # the heading pair is kept whole beside the pose components
         output_components=components, keep_outputs=(0, 1), weight_decay=args.weight_decay, rng=rng
     )
-    em = {"max_iter": args.em_max_iter, "tol": args.em_tol, "temperature": args.temperature}
+    em = {
+        "max_iter": args.em_max_iter,
+        "tol": args.em_tol,
+        "temperature": args.temperature,
+        "final_temperature": args.final_temperature,
+    }
     em = {name: value for name, value in em.items() if value is not None}  # unset: SpecializedMappings' default
     clusters = cluster_arguments(args.cluster_on, train)
     sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced, **em).fit(x_train, y, **clusters))
@@ -354,6 +361,12 @@ def main(argv: list[str] | None = None) -> dict:
         "--em-tol", type=non_negative_float, default=None, help="relative likelihood change that stops EM (0.005)"
     )
     em.add_argument("--temperature", type=at_least_one, default=None, help="initial annealing temperature (10)")
+    em.add_argument(
+        "--final-temperature",
+        type=unit_interval,
+        default=None,
+        help="where annealing ends (1); below 1 drives the SMA's ownership towards binary, as the thesis' schedule",
+    )
     em.add_argument(
         "--cluster-on",
         choices=CLUSTERINGS,

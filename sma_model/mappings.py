@@ -76,8 +76,11 @@ class SpecializedMappings:
             built-in library with 20 output components).
         batch_size: points per M-step, drawn at random each iteration.
         learning_rate: Adam's step size for the map weights (``optimizer="adam"``).
-        temperature: initial annealing temperature T_0 (1 turns annealing off).
-        temperature_decay: T_t = max(1, T_0 * decay^t).
+        temperature: initial annealing temperature T_0 (1, with ``final_temperature`` 1, turns annealing off).
+        temperature_decay: T_t = max(T_final, T_0 * decay^t).
+        final_temperature: T_final, where annealing ends. 1 (the default) ends at EM's own
+            responsibilities; below 1 goes on towards binary ownership, as the thesis' schedule
+            does at low temperatures (sec. 3.6).
         tol: stop when the training log-likelihood changes by less than this fraction,
             averaged over the last ``patience`` iterations (the thesis: 0.5 %).
         patience: iterations averaged by both stopping rules (the thesis: 10).
@@ -122,6 +125,7 @@ class SpecializedMappings:
         learning_rate: float = 0.03,
         temperature: float = 10.0,
         temperature_decay: float = 0.9,
+        final_temperature: float = 1.0,
         tol: float = 0.005,
         patience: int = 10,
         validation_fraction: float = 0.1,
@@ -149,6 +153,7 @@ class SpecializedMappings:
         self.learning_rate = learning_rate
         self.temperature = temperature
         self.temperature_decay = temperature_decay
+        self.final_temperature = final_temperature
         self.tol = tol
         self.patience = patience
         self.validation_fraction = validation_fraction
@@ -166,12 +171,21 @@ class SpecializedMappings:
         check_whole_settings(
             self, ("n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "patience", "n_init")
         )
-        for name in ("temperature", "temperature_decay", "tol", "validation_fraction", "init_scale"):
+        for name in (
+            "temperature",
+            "temperature_decay",
+            "final_temperature",
+            "tol",
+            "validation_fraction",
+            "init_scale",
+        ):
             value = getattr(self, name)
             if not is_number(value):
                 raise ValueError(f"{name} must be a number, got {value!r}")
-        if not self.temperature >= 1:
-            raise ValueError(f"temperature must be at least 1, got {self.temperature}")
+        if not (np.isfinite(self.final_temperature) and 0 < self.final_temperature <= 1):
+            raise ValueError(f"final_temperature must be in (0, 1], got {self.final_temperature}")
+        if not (np.isfinite(self.temperature) and self.temperature >= 1):
+            raise ValueError(f"temperature must be a finite number of at least 1, got {self.temperature}")
         if not 0 < self.temperature_decay <= 1:
             raise ValueError(f"temperature_decay must be in (0, 1], got {self.temperature_decay}")
         if not 0 <= self.validation_fraction < 1:
@@ -355,7 +369,7 @@ class SpecializedMappings:
                     held = maps(torch.from_numpy(x_held)).numpy()
                 held_joint = self._log_joint(y_held, held, priors, covariances)
                 validation.append(mean_log_likelihood(held_joint))
-            if temperature == 1.0:
+            if temperature == self.final_temperature:
                 annealed_at = iteration if annealed_at is None else annealed_at
                 # Keep the parameters with the best held-out likelihood seen since annealing ended.
                 score = validation[-1] if validation else history[-1]
@@ -400,7 +414,7 @@ class SpecializedMappings:
             log_joint = self._log_joint(z, centres, priors, covariances)
             history.append(mean_log_likelihood(log_joint))
             responsibilities, temperature = self._anneal(log_joint, iteration)
-            if temperature == 1.0 and self._should_stop(history, []):
+            if temperature == self.final_temperature and self._should_stop(history, []):
                 converged = True
                 break
         # p(y | x, k) = N(mu_y + S_yx S_xx^-1 (x - mu_x), S_yy - S_yx S_xx^-1 S_xy).
@@ -436,8 +450,8 @@ class SpecializedMappings:
 
     def _anneal(self, log_joint: np.ndarray, iteration: int) -> tuple[np.ndarray, float]:
         """The E-step's responsibilities from (n, M) log p(y, k | x) at ``iteration``'s temperature
-        (eq. 3.17): the posterior r raised to 1/T and renormalised, T = max(1, T_0 decay^iteration)."""
-        temperature = max(1.0, self.temperature * self.temperature_decay**iteration)
+        (eq. 3.17): the posterior r raised to 1/T and renormalised, T = max(T_final, T_0 decay^iteration)."""
+        temperature = max(self.final_temperature, self.temperature * self.temperature_decay**iteration)
         return softmax(log_joint / temperature), temperature
 
     def _initial_responsibilities(

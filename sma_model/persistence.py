@@ -27,7 +27,7 @@ FORMAT, VERSION = "sma-model", 1
 _HYPERPARAMETERS = (
     "n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "learning_rate", "temperature",
     "temperature_decay", "tol", "patience", "validation_fraction", "init", "n_init", "min_covar", "optimizer",
-    "case", "output_components", "keep_outputs", "selection", "init_scale", "weight_decay",
+    "case", "output_components", "keep_outputs", "selection", "init_scale", "weight_decay", "final_temperature",
 )  # fmt: skip
 # Files written before a hyperparameter was added load with its default (the names are looked up).
 _WEIGHTS = {"mlp": ("w_in", "b_in", "w_out", "b_out"), "linear": ("weight", "bias")}

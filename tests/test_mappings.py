@@ -234,6 +234,7 @@ def test_the_commands_numbers_are_usage_errors(capsys):
         (benchmark.main, ["--em-tol", "-0.1"], "argument --em-tol: expected a finite number of at least 0"),
         (benchmark.main, ["--em-max-iter", "0"], "argument --em-max-iter: expected a whole number of at least 1"),
         (benchmark.main, ["--temperature", "0.5"], "argument --temperature: expected a finite number of at least 1"),
+        (benchmark.main, ["--final-temperature", "0"], "argument --final-temperature: expected a number in"),
         (bench.main, ["--steps", "0"], "argument --steps: expected a whole number of at least 1"),
         (bench.main, ["--renderers", "--batch-sizes", "0"], "argument --batch-sizes: expected a whole number"),
         (compare.main, ["--views", "0"], "argument --views: expected a whole number of at least 1"),
@@ -464,7 +465,7 @@ def test_the_m_step_priors_are_the_mean_responsibilities():
 
 
 def test_annealing_raises_the_posterior_to_one_over_the_decaying_temperature():
-    """Eq. 3.17: r_ik^(1/T) renormalised over k, with T = max(1, T_0 decay^t)."""
+    """Eq. 3.17: r_ik^(1/T) renormalised over k, with T = max(1, T_0 decay^t) by default."""
     rng = np.random.default_rng(0)
     log_joint = rng.normal(0, 3, (6, 4))
     posterior = np.exp(log_joint) / np.exp(log_joint).sum(axis=1, keepdims=True)
@@ -474,6 +475,35 @@ def test_annealing_raises_the_posterior_to_one_over_the_decaying_temperature():
         responsibilities, used = model._anneal(log_joint, iteration)
         assert used == temperature
         np.testing.assert_allclose(responsibilities, annealed / annealed.sum(axis=1, keepdims=True), rtol=1e-12)
+
+
+def test_annealing_below_one_goes_on_towards_binary_ownership():
+    """With final_temperature < 1, T decays past 1 to it (the thesis' low temperatures), the
+    responsibilities sharpen beyond EM's own, and the stopping rules wait for T to reach it."""
+    rng = np.random.default_rng(0)
+    log_joint = rng.normal(0, 3, (6, 4))
+    model = SpecializedMappings(4, temperature=8.0, temperature_decay=0.5, final_temperature=0.25)
+    assert [model._anneal(log_joint, t)[1] for t in (0, 3, 4, 5, 9)] == [8.0, 1.0, 0.5, 0.25, 0.25]
+    own, sharper = model._anneal(log_joint, 3)[0], model._anneal(log_joint, 9)[0]
+    assert (sharper.max(axis=1) > own.max(axis=1)).all() and (sharper.argmax(1) == own.argmax(1)).all()
+
+    x, y = _two_lines(400, np.random.default_rng(0))
+    for final, reached in ((1.0, 4), (0.1, 11)):  # 4 * 0.7^t falls to 1 at t = 4, to 0.1 at t = 11
+        fitted = SpecializedMappings(
+            2, 4, m_step_iters=20, init="joint", temperature=4.0, temperature_decay=0.7, final_temperature=final, rng=1
+        ).fit(x, y)
+        assert fitted.best_iteration_ >= reached and fitted.n_iter_ >= reached + fitted.patience
+        grid = np.linspace(-0.9, 0.9, 7)
+        nearest = np.abs(fitted.hypotheses(grid)[:, None, :, 0] - np.stack([2 * grid + 1, -grid], 1)[:, :, None])
+        assert nearest.min(axis=2).max() < 0.05  # both lines found
+
+
+def test_the_final_temperature_is_checked():
+    for final in (0, 1.5, float("nan"), "0.1"):
+        with pytest.raises(ValueError, match="final_temperature must be"):
+            SpecializedMappings(2, final_temperature=final).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="temperature must be a finite number of at least 1, got 0.5"):
+        SpecializedMappings(2, temperature=0.5).fit(np.zeros((10, 1)), np.zeros((10, 1)))
 
 
 def test_reconstruct_is_the_projection_onto_the_kept_components():
@@ -596,7 +626,7 @@ def test_the_benchmarks_deep_row_leaves_every_other_figure_as_it_was(tmp_path, m
     test = build_dataset(["run"], 2, max_frames_per_clip=6, cache_dir=tmp_path, progress=False)
     env = SilhouettePoseEnv(clips=["run"], viewpoints=1)
     settings = dict(components=4, weight_decay=3e-3, maps=2, hidden=3, em_max_iter=3, em_tol=None)
-    settings |= dict(temperature=None, cluster_on="outputs", rendered_feedback=False, samples=5)
+    settings |= dict(temperature=None, final_temperature=None, cluster_on="outputs", rendered_feedback=False, samples=5)
 
     def run(deep):
         args = argparse.Namespace(**settings, deep=deep, deep_layers=1, deep_hidden=8, deep_activation="sigmoid")
