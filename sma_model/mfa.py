@@ -52,11 +52,15 @@ FUNCTIONS = ((0.2397, 20.0, 5.0, 0.4377), (0.30, 16.0, 6.0, -0.25), (0.20, 22.0,
 # inputs, 5 L-BFGS iterations per M-step. Annealing lets maps split into upper and lower envelopes
 # that switch functions where the functions cross, a strong local optimum; without it, fewer
 # restarts are needed to find one map per function (M = 3), while with M = 7 the annealed scheme
-# fits its pieces more closely.
+# fits its pieces more closely. "hard" (not run unless named): "annealed" with the temperature
+# going on to 0.1, towards the binary ownership of the thesis' low temperatures; on the cells
+# that fall short it did worse (docs/sma_model.md).
 SCHEMES = {
     "annealed": {"temperature": 10.0, "init_scale": 1.0, "m_step_iters": 20},
     "steep": {"temperature": 1.0, "init_scale": 2.0, "m_step_iters": 5},
+    "hard": {"temperature": 10.0, "init_scale": 1.0, "m_step_iters": 20, "final_temperature": 0.1},
 }
+DEFAULT_SCHEMES = ("annealed", "steep")
 
 # Table 6.1: test RMSE by number of maps (rows) and hidden units (columns).
 THESIS_RMSE = {
@@ -109,7 +113,7 @@ def lower_bound_rmse(n_maps: int, grid_size: int = 20001) -> float:
 
 
 def run_cell(
-    n_maps: int, n_hidden: int, data, seed: int, schemes: tuple[str, ...] = tuple(SCHEMES), n_init: int = 1, **settings
+    n_maps: int, n_hidden: int, data, seed: int, schemes: tuple[str, ...] = DEFAULT_SCHEMES, n_init: int = 1, **settings
 ) -> dict:
     """Fit one (M, W) cell on (train, test, held-out) data: ``n_init`` restarts of each scheme,
     each stopped on the held-out set, and score the restart whose best of M hypotheses has the
@@ -196,7 +200,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--hidden", type=positive_int, nargs="+", default=[3, 5, 7, 9], help="hidden units W")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="seed for the data and the models")
     parser.add_argument("--n-init", type=positive_int, default=10, help="EM restarts per cell and scheme")
-    parser.add_argument("--schemes", nargs="+", choices=tuple(SCHEMES), default=list(SCHEMES), help="EM schemes")
+    parser.add_argument(
+        "--schemes",
+        nargs="+",
+        choices=tuple(SCHEMES),
+        default=list(DEFAULT_SCHEMES),
+        help="EM schemes (annealed, steep)",
+    )
     parser.add_argument("--max-iter", type=positive_int, default=200, help="EM iterations at most")
     parser.add_argument("--out", default="report/mfa", help="folder for the plots")
     args = parser.parse_args(argv)
