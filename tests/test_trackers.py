@@ -872,6 +872,28 @@ def test_the_ridge_regressor_cross_validates_its_alpha():
         fitted.predict(corrupt[:5])
 
 
+def test_grouped_folds_hold_out_whole_groups_and_see_through_near_copies():
+    """Ten groups of near-copies interleaved: contiguous folds see each group's copies in training
+    and choose the least shrinkage; folds of whole groups find that nothing carries over to a new
+    group and choose the most."""
+    from trackers.regression import RidgePoseRegressor, _folds
+
+    rng = np.random.default_rng(0)
+    groups = np.arange(200) % 10
+    inputs = rng.normal(size=(10, 5))[groups] + 0.01 * rng.normal(size=(200, 5))
+    poses = np.hstack([np.ones((200, 1)), np.zeros((200, 1)), rng.normal(0, 0.5, (10, 3))[groups]])
+    alphas = (1e-6, 1e-2, 1.0, 1e2, 1e4)
+    assert RidgePoseRegressor(alphas=alphas).fit(inputs, poses).alpha_ == 1e-6
+    assert RidgePoseRegressor(alphas=alphas).fit(inputs, poses, groups=groups).alpha_ == 1e4
+    folds = _folds(200, 5, groups)
+    assert [sorted(set(groups[fold])) for fold in folds] == [[0, 1], [2, 3], [4, 5], [6, 7], [8, 9]]
+    assert sorted(np.concatenate(folds)) == list(range(200))
+    with pytest.raises(ValueError, match="at least n_folds=5 groups to cross-validate over, got 4"):
+        RidgePoseRegressor().fit(inputs, poses, groups=groups % 4)
+    with pytest.raises(ValueError, match=r"a group label per pair, shape \(200,\), got \(199,\)"):
+        RidgePoseRegressor().fit(inputs, poses, groups=groups[:199])
+
+
 def test_the_posterior_mixture_density_is_scipys():
     from scipy.stats import multivariate_normal
 

@@ -177,17 +177,26 @@ class RegressiveTracker(TrackerBase):
 
 
 def train_regressive(
-    dynamics, sequences: list[tuple[np.ndarray, np.ndarray]], rng: np.random.Generator, copies: int = 3
+    dynamics,
+    sequences: list[tuple[np.ndarray, np.ndarray]],
+    rng: np.random.Generator,
+    copies: int = 3,
+    groups: list | None = None,
 ) -> RidgePoseRegressor:
     """Fit eq. 8's regressor on training sequences of (poses (T, D), features (T, F)).
 
     The inputs are dynamical predictions from the true previous two frames, perturbed (as the
     paper does) so the regressor learns to correct a prediction that is off: Gaussian noise with
     the dynamics' process covariance scaled by 3, plus extra spread along the trajectory's tangent
-    (the velocity, times a standard normal).
+    (the velocity, times a standard normal). ``groups`` labels each sequence (its clip, say) for
+    the cross-validation's folds, which then hold whole groups with every perturbed copy of their
+    frames; None: contiguous blocks of the stacked pairs.
     """
-    inputs, targets = [], []
-    for poses, features in sequences:
+    if groups is not None and len(groups) != len(sequences):
+        raise ValueError(f"expected a group label per sequence, {len(sequences)}, got {len(groups)}")
+    inputs, targets, labels = [], [], []
+    names = range(len(sequences)) if groups is None else groups
+    for (poses, features), group in zip(sequences, names):
         states = pose_to_state(poses)
         previous, previous2, current = states[1:-1], states[:-2], states[2:]
         predicted = dynamics.predict(previous, previous2)
@@ -199,7 +208,9 @@ def train_regressive(
             perturbed = wrap_angle(predicted + noise + tangent)
             inputs.append(np.hstack([state_to_pose(perturbed), features[2:]]))
             targets.append(state_to_pose(current))
-    return RidgePoseRegressor().fit(np.vstack(inputs), np.vstack(targets))
+            labels.append(np.full(len(current), group))
+    grouped = None if groups is None else np.concatenate(labels)
+    return RidgePoseRegressor().fit(np.vstack(inputs), np.vstack(targets), groups=grouped)
 
 
 class DynamicsOnly(TrackerBase):

@@ -5,7 +5,8 @@ centre of their discriminative likelihood), and the input of their regressive tr
 x_t = C xp_t + D z_t: the same ridge on the dynamical prediction and the features together.
 Inputs are standardised, the intercept is not penalised, and lambda is picked by K-fold
 cross-validation over contiguous blocks (neighbouring frames are nearly copies of each other, so
-shuffled folds would choose too little regularisation).
+shuffled folds would choose too little regularisation), or over whole groups when ``fit`` is
+given them (the trackers' kit holds out whole clips, as the test clips are held out).
 """
 
 from __future__ import annotations
@@ -26,6 +27,25 @@ def _solve_ridge(inputs: np.ndarray, targets: np.ndarray, alpha: float) -> tuple
     return weights, mean_y - mean_x @ weights
 
 
+def _folds(n: int, n_folds: int, groups: np.ndarray | None) -> list[np.ndarray]:
+    """The row indices of each cross-validation fold: contiguous blocks, or runs of whole groups."""
+    if groups is None:
+        return np.array_split(np.arange(n), n_folds)
+    groups = np.asarray(groups)
+    if groups.shape != (n,):
+        raise ValueError(f"expected a group label per pair, shape ({n},), got {groups.shape}")
+    labels, first, codes = np.unique(groups, return_index=True, return_inverse=True)
+    if len(labels) < n_folds:
+        raise ValueError(f"expected at least n_folds={n_folds} groups to cross-validate over, got {len(labels)}")
+    rank = np.empty(len(labels), dtype=np.int64)
+    rank[np.argsort(first)] = np.arange(len(labels))  # each group's place in order of first appearance
+    fold_of_rank = np.empty(len(labels), dtype=np.int64)
+    for k, ranks in enumerate(np.array_split(np.arange(len(labels)), n_folds)):
+        fold_of_rank[ranks] = k
+    fold = fold_of_rank[rank[codes]]  # each pair's fold
+    return [np.flatnonzero(fold == k) for k in range(n_folds)]
+
+
 class RidgePoseRegressor:
     """Features (or any inputs) -> pose vectors, by ridge regression.
 
@@ -41,7 +61,15 @@ class RidgePoseRegressor:
         self.alphas = alphas
         self.n_folds = n_folds
 
-    def fit(self, inputs: np.ndarray, poses: np.ndarray) -> RidgePoseRegressor:
+    def fit(self, inputs: np.ndarray, poses: np.ndarray, groups: np.ndarray | None = None) -> RidgePoseRegressor:
+        """Choose alpha by cross-validation, then fit on every pair; returns self.
+
+        Args:
+            inputs: (n, F); poses: (n, D).
+            groups: (n,) labels (a pair's clip, say): each fold then holds whole groups, the groups
+                in the order they first appear split into ``n_folds`` runs, so that no pair is
+                predicted by a fit that saw its near-copies. None: contiguous blocks of pairs.
+        """
         inputs, poses = np.asarray(inputs, dtype=np.float64), np.asarray(poses, dtype=np.float64)
         if inputs.ndim != 2 or poses.ndim != 2 or len(inputs) != len(poses):
             raise ValueError(
@@ -59,7 +87,7 @@ class RidgePoseRegressor:
             raise ValueError(f"expected one or more positive finite alphas, got {self.alphas}")
         self.input_mean_, self.input_scale_ = inputs.mean(axis=0), inputs.std(axis=0) + 1e-12
         x = (inputs - self.input_mean_) / self.input_scale_
-        folds = np.array_split(np.arange(len(x)), self.n_folds)
+        folds = _folds(len(x), n_folds, groups)
         errors = np.zeros(len(self.alphas))
         held_out = np.empty((len(self.alphas), *poses.shape))
         for fold in folds:

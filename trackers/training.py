@@ -146,18 +146,22 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     mean_output = model.predict(features[subset], feedback, method="mo")
     errors = wrap_angle(pose_to_state(data.poses[subset]) - pose_to_state(mean_output))
     mean_output_covariance = errors.T @ errors / len(errors) + 1e-6 * np.eye(errors.shape[1])
-    regressor = RidgePoseRegressor().fit(features, data.poses)
+    # Both ridges choose their alpha on held-out clips, as the test clips are held out (with
+    # fewer clips than folds, on contiguous blocks of pairs).
+    by_clip = data.clips if len(np.unique(data.clips)) >= RidgePoseRegressor().n_folds else None
+    regressor = RidgePoseRegressor().fit(features, data.poses, groups=by_clip)
 
-    runs = []  # consecutive frames of one clip from one view, for eq. 8
+    runs, run_clips = [], []  # consecutive frames of one clip from one view, for eq. 8
     for clip in np.unique(data.clips):
         for view in np.unique(data.views):
             rows = np.flatnonzero((data.clips == clip) & (data.views == view))
             rows = rows[np.argsort(data.frames[rows])]
             if len(rows) >= 3 and np.all(np.diff(data.frames[rows]) == 1):
                 runs.append((data.poses[rows], features[rows]))
+                run_clips.append(clip)
     if not runs:
         raise ValueError("the regressive tracker needs consecutive training frames: use max_frames_per_clip=None")
-    regressive = train_regressive(dynamics, runs, rng)
+    regressive = train_regressive(dynamics, runs, rng, groups=run_clips if by_clip is not None else None)
     summary = {
         "pairs": len(data),
         "render_and_feature_seconds": round(render_seconds, 1),
