@@ -194,9 +194,8 @@ def train_regressive(
     """
     if groups is not None and len(groups) != len(sequences):
         raise ValueError(f"expected a group label per sequence, {len(sequences)}, got {len(groups)}")
-    inputs, targets, labels = [], [], []
-    names = range(len(sequences)) if groups is None else groups
-    for (poses, features), group in zip(sequences, names):
+    inputs, targets, sequence_of_pair = [], [], []
+    for index, (poses, features) in enumerate(sequences):
         states = pose_to_state(poses)
         previous, previous2, current = states[1:-1], states[:-2], states[2:]
         predicted = dynamics.predict(previous, previous2)
@@ -208,8 +207,8 @@ def train_regressive(
             perturbed = wrap_angle(predicted + noise + tangent)
             inputs.append(np.hstack([state_to_pose(perturbed), features[2:]]))
             targets.append(state_to_pose(current))
-            labels.append(np.full(len(current), group))
-    grouped = None if groups is None else np.concatenate(labels)
+            sequence_of_pair.append(np.full(len(current), index))
+    grouped = None if groups is None else np.asarray(groups)[np.concatenate(sequence_of_pair)]
     return RidgePoseRegressor().fit(np.vstack(inputs), np.vstack(targets), groups=grouped)
 
 

@@ -34,16 +34,11 @@ def _folds(n: int, n_folds: int, groups: np.ndarray | None) -> list[np.ndarray]:
     groups = np.asarray(groups)
     if groups.shape != (n,):
         raise ValueError(f"expected a group label per pair, shape ({n},), got {groups.shape}")
-    labels, first, codes = np.unique(groups, return_index=True, return_inverse=True)
-    if len(labels) < n_folds:
-        raise ValueError(f"expected at least n_folds={n_folds} groups to cross-validate over, got {len(labels)}")
-    rank = np.empty(len(labels), dtype=np.int64)
-    rank[np.argsort(first)] = np.arange(len(labels))  # each group's place in order of first appearance
-    fold_of_rank = np.empty(len(labels), dtype=np.int64)
-    for k, ranks in enumerate(np.array_split(np.arange(len(labels)), n_folds)):
-        fold_of_rank[ranks] = k
-    fold = fold_of_rank[rank[codes]]  # each pair's fold
-    return [np.flatnonzero(fold == k) for k in range(n_folds)]
+    _, first = np.unique(groups, return_index=True)
+    if len(first) < n_folds:
+        raise ValueError(f"expected at least n_folds={n_folds} groups to cross-validate over, got {len(first)}")
+    in_order = groups[np.sort(first)]  # the groups as they first appear
+    return [np.flatnonzero(np.isin(groups, part)) for part in np.array_split(in_order, n_folds)]
 
 
 class RidgePoseRegressor:
