@@ -16,7 +16,9 @@ import numpy as np
 from sma_env.checks import is_whole
 from trackers.states import pose_to_state, wrap_angle
 
-DEFAULT_ALPHAS = tuple(10.0 ** np.arange(-3, 5))
+# Wide enough that the kit's choice is inside it: on the built-in kit's shape contexts the held-out
+# error is least at 1e5 (standardised inputs, 16,832 pairs), past the old grid's top of 1e4.
+DEFAULT_ALPHAS = tuple(10.0 ** np.arange(-3, 8))
 
 
 def _solve_ridge(inputs: np.ndarray, targets: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
