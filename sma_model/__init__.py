@@ -16,6 +16,9 @@ How the pieces connect (thesis ch. 3; ../shared/DESIGN.md, section 2):
   candidate poses against observed features, for inference here and for the trackers.
 - ``persistence`` saves and loads a fitted model with its codebook, feedback and pose layout in
   one ``.npz`` that loading never executes.
+- ``ridge.RidgeRegressor`` is the paper's linear regressor, its alpha cross-validated (over whole
+  clips where it is given them): the benchmark's ridge baseline, and what the trackers' regressors
+  build on.
 - ``train``, ``mfa``, ``benchmark`` and ``speed`` are the command lines; ``deep.DeepRegressor``, a
   network of far more capacity than the maps, is a diagnosis the benchmark offers (``--deep``);
   ``provenance`` records what a measurement ran on (package versions, CPU, threads).

@@ -9,7 +9,8 @@ library without its walk, test on a walk with other parameters (faster, longer s
 swing, another seed) at 8 viewpoints. For each feature type it fits the SMA (mean output with the
 learned feedback, and with the rendered one; the M outputs weighted by their feedback posterior;
 multiple sampling: the best-scoring sample and the weighted mean of the ten best), the thesis'
-first system, a single MLP (M = 1), nearest neighbour and ridge regression, and prints mean angle
+first system, a single MLP (M = 1), nearest neighbour and ridge regression (``sma_model.ridge``,
+alpha chosen on held-out whole training clips), and prints mean angle
 error (eq. 6, degrees), MPJPE (mm), MPJPE up to the depth mirror (against the nearer of the truth
 and its front-for-back mirror, see ``sma_env.ambiguity``), the 2D marker error (% of body
 height) and the mean absolute error of the heading relative to the camera (degrees) of each,
@@ -64,6 +65,7 @@ from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.provenance import describe, environment
+from sma_model.ridge import RidgeRegressor, groups_or_blocks
 from sma_model.train import CLUSTERINGS, FEATURE_KINDS, cluster_arguments, fit_features
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
@@ -208,9 +210,8 @@ def run_features(
     single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, **reduced, **em).fit(x_train, y))
     tree = timed("nearest neighbour", lambda: cKDTree(x_train))
     rows["nearest neighbour"] = y[tree.query(x_test)[1]]
-    design = np.hstack([x_train, np.ones((len(x_train), 1))])
-    ridge = timed("ridge", lambda: np.linalg.solve(design.T @ design + 1e-3 * len(design) * np.eye(design.shape[1]),
-                                                   design.T @ y))  # fmt: skip
+    # alpha on held-out whole training clips (new motions) where there are enough of them
+    ridge = timed("ridge", lambda: RidgeRegressor().fit(x_train, y, groups=groups_or_blocks(train.clips)))
     # Its own stream, spawned whether or not it is used and without drawing from rng, so that
     # --deep leaves every other figure as it was.
     deep_stream = rng.spawn(1)[0]
@@ -231,7 +232,7 @@ def run_features(
             "SMA weighted": sma.predict(x, feedback, method="weighted"),
             "first system": first.predict(x, feedback, method="mo"),
             "single MLP (M=1)": single.hypotheses(x)[:, 0],
-            "ridge": np.hstack([x, np.ones((len(x), 1))]) @ ridge,
+            "ridge": ridge.predict(x),
             ORACLE: nearest_hypotheses(env, sma.hypotheses(x), truth),
             TRUE_HEADING: np.hstack([truth[:, :2], mean_output[:, 2:]]),
             THROUGH_COMPONENTS: sma.reconstruct(truth),

@@ -843,57 +843,6 @@ def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_s
     assert not np.array_equal(first["trackers"]["sma_mo"]["poses"], other["trackers"]["sma_mo"]["poses"])
 
 
-def test_the_ridge_regressor_cross_validates_its_alpha():
-    """A noiseless linear map wants the least shrinkage, and pure noise the most; the fit then
-    returns the map itself."""
-    from trackers.regression import RidgePoseRegressor
-
-    rng = np.random.default_rng(0)
-    inputs = rng.normal(size=(200, 5))
-    angles = inputs @ rng.normal(0, 0.2, (5, 3)) + 0.1
-    poses = np.hstack([np.ones((200, 1)), np.zeros((200, 1)), angles])  # heading 0, then three angles
-    alphas = (1e-6, 1e-2, 1e2, 1e6)
-    fitted = RidgePoseRegressor(alphas=alphas).fit(inputs, poses)
-    assert fitted.alpha_ == 1e-6 and np.argmin(fitted.cv_errors_) == 0
-    np.testing.assert_allclose(fitted.predict(inputs[:5]), poses[:5], atol=1e-5)
-    noise = np.hstack([np.ones((200, 1)), np.zeros((200, 1)), rng.normal(0, 0.1, (200, 3))])
-    assert RidgePoseRegressor(alphas=alphas).fit(inputs, noise).alpha_ == 1e6
-    corrupt = inputs.copy()
-    corrupt[3, 1] = np.nan
-    for settings, data, match in (
-        ({}, (corrupt, poses), "expected finite inputs"),  # not blamed on the poses
-        ({"n_folds": 1}, (inputs, poses), "n_folds must be a whole number of at least 2"),
-        ({"n_folds": 2.5}, (inputs, poses), "n_folds must be a whole number of at least 2"),
-        ({"alphas": ()}, (inputs, poses), "one or more positive finite alphas"),
-    ):
-        with pytest.raises(ValueError, match=match):
-            RidgePoseRegressor(**settings).fit(*data)
-    with pytest.raises(ValueError, match="expected finite inputs"):
-        fitted.predict(corrupt[:5])
-
-
-def test_grouped_folds_hold_out_whole_groups_and_see_through_near_copies():
-    """Ten groups of near-copies interleaved: contiguous folds see each group's copies in training
-    and choose the least shrinkage; folds of whole groups find that nothing carries over to a new
-    group and choose the most."""
-    from trackers.regression import RidgePoseRegressor, _folds
-
-    rng = np.random.default_rng(0)
-    groups = np.arange(200) % 10
-    inputs = rng.normal(size=(10, 5))[groups] + 0.01 * rng.normal(size=(200, 5))
-    poses = np.hstack([np.ones((200, 1)), np.zeros((200, 1)), rng.normal(0, 0.5, (10, 3))[groups]])
-    alphas = (1e-6, 1e-2, 1.0, 1e2, 1e4)
-    assert RidgePoseRegressor(alphas=alphas).fit(inputs, poses).alpha_ == 1e-6
-    assert RidgePoseRegressor(alphas=alphas).fit(inputs, poses, groups=groups).alpha_ == 1e4
-    folds = _folds(200, 5, groups)
-    assert [sorted(set(groups[fold])) for fold in folds] == [[0, 1], [2, 3], [4, 5], [6, 7], [8, 9]]
-    assert sorted(np.concatenate(folds)) == list(range(200))
-    with pytest.raises(ValueError, match="at least n_folds=5 groups to cross-validate over, got 4"):
-        RidgePoseRegressor().fit(inputs, poses, groups=groups % 4)
-    with pytest.raises(ValueError, match=r"a group label per pair, shape \(200,\), got \(199,\)"):
-        RidgePoseRegressor().fit(inputs, poses, groups=groups[:199])
-
-
 def test_the_posterior_mixture_density_is_scipys():
     from scipy.stats import multivariate_normal
 

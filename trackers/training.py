@@ -39,6 +39,7 @@ from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.maps import output_rank
 from sma_model.persistence import load_model, save_model
+from sma_model.ridge import groups_or_blocks
 from sma_model.train import check_clustering, cluster_arguments, fit_features
 from trackers.baselines import train_regressive
 from trackers.dynamics import SecondOrderDynamics
@@ -58,6 +59,7 @@ TRAINING_MODULES = (
     "sma_model.mappings",
     "sma_model.feedback",
     "sma_model.persistence",
+    "sma_model.ridge",
     "sma_model.train",
     "trackers.training",
     "trackers.sma",
@@ -148,7 +150,7 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     mean_output_covariance = errors.T @ errors / len(errors) + 1e-6 * np.eye(errors.shape[1])
     # Both ridges choose their alpha on held-out clips, as the test clips are held out (with
     # fewer clips than folds, on contiguous blocks of pairs).
-    by_clip = data.clips if len(np.unique(data.clips)) >= RidgePoseRegressor().n_folds else None
+    by_clip = groups_or_blocks(data.clips)
     regressor = RidgePoseRegressor().fit(features, data.poses, groups=by_clip)
 
     runs, run_clips = [], []  # consecutive frames of one clip from one view, for eq. 8

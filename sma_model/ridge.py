@@ -1,0 +1,127 @@
+"""Ridge regression with the regulariser chosen by cross-validation: Agarwal and Triggs' linear
+regressor x = A f(z) + e with f(z) = z, the static baseline the SMA is measured against.
+
+Inputs are standardised, the intercept is not penalised, and alpha is picked by K-fold
+cross-validation over contiguous blocks (neighbouring frames are nearly copies of each other, so
+shuffled folds would choose too little regularisation), or over whole groups when ``fit`` is
+given them (a pair's clip, so that held-out pairs are new motions, as test clips are). The
+trackers build on it (``trackers.regression``).
+"""
+
+from __future__ import annotations
+
+from typing import Self
+
+import numpy as np
+
+from sma_env.checks import is_whole
+
+# Wide enough that the choice is inside it: on the trackers' built-in kit (standardised shape
+# contexts, 16,832 pairs) the held-out error is least at 1e5, past an older grid's top of 1e4.
+DEFAULT_ALPHAS = tuple(10.0 ** np.arange(-3, 8))
+N_FOLDS = 5
+
+
+def solve_ridge(inputs: np.ndarray, targets: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """Weights (F, D) and intercept (D,) minimising ||X W + b - Y||^2 + alpha ||W||^2."""
+    mean_x, mean_y = inputs.mean(axis=0), targets.mean(axis=0)
+    x, y = inputs - mean_x, targets - mean_y
+    weights = np.linalg.solve(x.T @ x + alpha * np.eye(x.shape[1]), x.T @ y)
+    return weights, mean_y - mean_x @ weights
+
+
+def groups_or_blocks(labels: np.ndarray, n_folds: int = N_FOLDS) -> np.ndarray | None:
+    """``labels`` (a pair's clip, say) as ``fit``'s groups where there are at least ``n_folds`` of
+    them; None (contiguous blocks) where there are too few to hold whole ones out."""
+    return labels if len(np.unique(labels)) >= n_folds else None
+
+
+def folds(n: int, n_folds: int, groups: np.ndarray | None) -> list[np.ndarray]:
+    """The row indices of each cross-validation fold: contiguous blocks, or runs of whole groups."""
+    if groups is None:
+        return np.array_split(np.arange(n), n_folds)
+    groups = np.asarray(groups)
+    if groups.shape != (n,):
+        raise ValueError(f"expected a group label per pair, shape ({n},), got {groups.shape}")
+    _, first = np.unique(groups, return_index=True)
+    if len(first) < n_folds:
+        raise ValueError(f"expected at least n_folds={n_folds} groups to cross-validate over, got {len(first)}")
+    in_order = groups[np.sort(first)]  # the groups as they first appear
+    return [np.flatnonzero(np.isin(groups, part)) for part in np.array_split(in_order, n_folds)]
+
+
+class RidgeRegressor:
+    """Inputs (n, F) -> targets (n, D), by ridge regression with alpha chosen on held-out folds.
+
+    Args:
+        alphas: the regularisers tried; n_folds: cross-validation folds.
+
+    Attributes (after ``fit``):
+        alpha_, cv_errors_ (held-out mean squared error per alpha), weights_, intercept_,
+        input_mean_, input_scale_ (the standardisation).
+
+    Example:
+        >>> rng = np.random.default_rng(0)
+        >>> x = rng.normal(size=(100, 3))
+        >>> y = x @ np.array([[1.0], [-2.0], [0.5]]) + 0.01 * rng.normal(size=(100, 1))
+        >>> model = RidgeRegressor().fit(x, y)
+        >>> model.alpha_, bool(np.abs(model.predict(x) - y).max() < 0.05)
+        (0.001, True)
+    """
+
+    def __init__(self, alphas: tuple[float, ...] = DEFAULT_ALPHAS, n_folds: int = N_FOLDS) -> None:
+        self.alphas = alphas
+        self.n_folds = n_folds
+
+    def fit(self, inputs: np.ndarray, targets: np.ndarray, groups: np.ndarray | None = None) -> Self:
+        """Choose alpha by cross-validation, then fit on every pair; returns self.
+
+        Args:
+            inputs: (n, F); targets: (n, D).
+            groups: (n,) labels (a pair's clip, say): each fold then holds whole groups, the groups
+                in the order they first appear split into ``n_folds`` runs, so that no pair is
+                predicted by a fit that saw its near-copies. None: contiguous blocks of pairs.
+        """
+        inputs, targets = np.asarray(inputs, dtype=np.float64), np.asarray(targets, dtype=np.float64)
+        if inputs.ndim != 2 or targets.ndim != 2 or len(inputs) != len(targets):
+            raise ValueError(
+                f"expected (n, F) inputs and (n, D) targets with one n, got {inputs.shape} and {targets.shape}"
+            )
+        for name, values in (("inputs", inputs), ("targets", targets)):
+            if not np.isfinite(values).all():
+                raise ValueError(f"expected finite {name}, got NaN or infinity")
+        n_folds = self.n_folds
+        if not is_whole(n_folds, 2):
+            raise ValueError(f"n_folds must be a whole number of at least 2, got {n_folds!r}")
+        if len(inputs) < 2 * n_folds:
+            raise ValueError(f"expected at least {2 * n_folds} training pairs, got {len(inputs)}")
+        if not len(self.alphas) or not all(np.isfinite(a) and a > 0 for a in self.alphas):
+            raise ValueError(f"expected one or more positive finite alphas, got {self.alphas}")
+        self.input_mean_, self.input_scale_ = inputs.mean(axis=0), inputs.std(axis=0) + 1e-12
+        x = (inputs - self.input_mean_) / self.input_scale_
+        held_out = np.empty((len(self.alphas), *targets.shape))
+        for fold in folds(len(x), n_folds, groups):
+            train = np.setdiff1d(np.arange(len(x)), fold)
+            for i, alpha in enumerate(self.alphas):
+                weights, intercept = solve_ridge(x[train], targets[train], alpha)
+                held_out[i, fold] = x[fold] @ weights + intercept
+        errors = np.mean((held_out - targets[None]) ** 2, axis=(1, 2))
+        best = int(np.argmin(errors))
+        self.alpha_, self.cv_errors_ = float(self.alphas[best]), errors
+        self._held_out_fitted(targets, held_out[best])
+        self.weights_, self.intercept_ = solve_ridge(x, targets, self.alpha_)
+        return self
+
+    def _held_out_fitted(self, targets: np.ndarray, predictions: np.ndarray) -> None:
+        """A hook for what a subclass learns from the chosen alpha's held-out predictions."""
+
+    def predict(self, inputs: np.ndarray) -> np.ndarray:
+        """(n, D) targets of (n, F) inputs."""
+        if not hasattr(self, "weights_"):
+            raise RuntimeError(f"this {type(self).__name__} is not fitted yet: call fit(inputs, targets) first")
+        inputs = np.asarray(inputs, dtype=np.float64)
+        if inputs.ndim != 2 or inputs.shape[1] != len(self.input_mean_):
+            raise ValueError(f"expected inputs of shape (n, {len(self.input_mean_)}), got {inputs.shape}")
+        if not np.isfinite(inputs).all():
+            raise ValueError("expected finite inputs, got NaN or infinity")
+        return (inputs - self.input_mean_) / self.input_scale_ @ self.weights_ + self.intercept_

@@ -1,0 +1,84 @@
+"""The ridge regressor: alpha by cross-validation, over contiguous blocks or whole groups
+(``sma_model.ridge``), and the trackers' pose regressor built on it (``trackers.regression``)."""
+
+import numpy as np
+import pytest
+
+from sma_model.ridge import RidgeRegressor, folds, groups_or_blocks, solve_ridge
+from trackers.regression import RidgePoseRegressor
+from trackers.states import pose_to_state, wrap_angle
+
+
+def test_the_ridge_regressor_cross_validates_its_alpha():
+    """A noiseless linear map wants the least shrinkage, and pure noise the most; the fit then
+    returns the map itself."""
+    rng = np.random.default_rng(0)
+    inputs = rng.normal(size=(200, 5))
+    targets = inputs @ rng.normal(0, 0.2, (5, 3)) + 0.1
+    alphas = (1e-6, 1e-2, 1e2, 1e6)
+    fitted = RidgeRegressor(alphas=alphas).fit(inputs, targets)
+    assert fitted.alpha_ == 1e-6 and np.argmin(fitted.cv_errors_) == 0
+    np.testing.assert_allclose(fitted.predict(inputs[:5]), targets[:5], atol=1e-5)
+    assert RidgeRegressor(alphas=alphas).fit(inputs, rng.normal(0, 0.1, (200, 3))).alpha_ == 1e6
+    corrupt = inputs.copy()
+    corrupt[3, 1] = np.nan
+    for settings, data, match in (
+        ({}, (corrupt, targets), "expected finite inputs"),  # not blamed on the targets
+        ({}, (inputs, np.full_like(targets, np.inf)), "expected finite targets"),
+        ({}, (inputs, targets[:199]), r"with one n, got \(200, 5\) and \(199, 3\)"),
+        ({}, (inputs[:9], targets[:9]), "at least 10 training pairs, got 9"),
+        ({"n_folds": 1}, (inputs, targets), "n_folds must be a whole number of at least 2"),
+        ({"n_folds": 2.5}, (inputs, targets), "n_folds must be a whole number of at least 2"),
+        ({"alphas": ()}, (inputs, targets), "one or more positive finite alphas"),
+        ({"alphas": (1.0, -1.0)}, (inputs, targets), "one or more positive finite alphas"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            RidgeRegressor(**settings).fit(*data)
+    with pytest.raises(ValueError, match="expected finite inputs"):
+        fitted.predict(corrupt[:5])
+    with pytest.raises(ValueError, match=r"expected inputs of shape \(n, 5\), got \(5, 4\)"):
+        fitted.predict(inputs[:5, :4])
+    with pytest.raises(RuntimeError, match="this RidgePoseRegressor is not fitted yet"):
+        RidgePoseRegressor().predict(inputs)
+
+
+def test_grouped_folds_hold_out_whole_groups_and_see_through_near_copies():
+    """Ten groups of near-copies interleaved: contiguous folds see each group's copies in training
+    and choose the least shrinkage; folds of whole groups find that nothing carries over to a new
+    group and choose the most."""
+    rng = np.random.default_rng(0)
+    groups = np.arange(200) % 10
+    inputs = rng.normal(size=(10, 5))[groups] + 0.01 * rng.normal(size=(200, 5))
+    targets = rng.normal(0, 0.5, (10, 3))[groups]
+    alphas = (1e-6, 1e-2, 1.0, 1e2, 1e4)
+    assert RidgeRegressor(alphas=alphas).fit(inputs, targets).alpha_ == 1e-6
+    assert RidgeRegressor(alphas=alphas).fit(inputs, targets, groups=groups).alpha_ == 1e4
+    held_out = folds(200, 5, groups)
+    assert [sorted(set(groups[fold])) for fold in held_out] == [[0, 1], [2, 3], [4, 5], [6, 7], [8, 9]]
+    assert sorted(np.concatenate(held_out)) == list(range(200))
+    assert groups_or_blocks(groups) is groups and groups_or_blocks(groups % 4) is None  # too few to hold out
+    with pytest.raises(ValueError, match="at least n_folds=5 groups to cross-validate over, got 4"):
+        RidgeRegressor().fit(inputs, targets, groups=groups % 4)
+    with pytest.raises(ValueError, match=r"a group label per pair, shape \(200,\), got \(199,\)"):
+        RidgeRegressor().fit(inputs, targets, groups=groups[:199])
+
+
+def test_the_pose_regressors_error_covariance_is_that_of_its_held_out_errors():
+    """The discriminative likelihood's covariance: the chosen alpha's held-out residuals in the
+    angle state (the heading pair as one angle, wrapped), not the errors on pairs the fit saw."""
+    rng = np.random.default_rng(1)
+    inputs = rng.normal(size=(120, 4))
+    heading = rng.uniform(-np.pi, np.pi, 120)
+    angles = inputs @ rng.normal(0, 0.3, (4, 2)) + rng.normal(0, 0.2, (120, 2))
+    poses = np.column_stack([np.cos(heading), np.sin(heading), angles])
+    groups = np.arange(120) // 12
+    fitted = RidgePoseRegressor(alphas=(1e-2, 1.0, 1e2)).fit(inputs, poses, groups=groups)
+    x = (inputs - fitted.input_mean_) / fitted.input_scale_
+    predictions = np.empty_like(poses)
+    for fold in folds(120, 5, groups):
+        train = np.setdiff1d(np.arange(120), fold)
+        weights, intercept = solve_ridge(x[train], poses[train], fitted.alpha_)
+        predictions[fold] = x[fold] @ weights + intercept
+    residuals = wrap_angle(pose_to_state(poses) - pose_to_state(predictions))
+    np.testing.assert_allclose(fitted.error_covariance_, residuals.T @ residuals / 120 + 1e-6 * np.eye(3))
+    assert fitted.predict_state(inputs[0]).shape == (3,)
