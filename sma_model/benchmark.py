@@ -254,6 +254,7 @@ def run_features(
         "training": {name: evaluate(env, seen_rows[name], seen) for name in ROWS if name in seen_rows},
         "fit_seconds": seconds,
         "em_iterations": {"sma": int(sma.n_iter_), "single MLP": int(single.n_iter_)},
+        "ridge_alpha": ridge.alpha_,
         "feature_seconds": round(feature_seconds, 1),
     }
 
@@ -271,8 +272,8 @@ def nearest_hypotheses(env: SilhouettePoseEnv, hypotheses: np.ndarray, truth: np
 def over_seeds(runs: list[dict]) -> dict:
     """One feature type's figures over seeds: the run itself for one seed; for several, the mean
     of every figure (``results``, and ``training`` on training pairs), its standard deviation
-    (``results_std``, ``training_std``), the mean fit times, each seed's EM iterations and every
-    seed's results (``per_seed``)."""
+    (``results_std``, ``training_std``), the mean fit times, each seed's EM iterations and ridge
+    alpha, and every seed's results (``per_seed``)."""
     if len(runs) == 1:
         return runs[0]
 
@@ -292,6 +293,7 @@ def over_seeds(runs: list[dict]) -> dict:
             k: round(float(np.mean([run["fit_seconds"][k] for run in runs])), 1) for k in runs[0]["fit_seconds"]
         },
         "em_iterations": {k: [run["em_iterations"][k] for run in runs] for k in runs[0]["em_iterations"]},
+        "ridge_alpha": [run["ridge_alpha"] for run in runs],
         "feature_seconds": round(float(np.mean([run["feature_seconds"] for run in runs])), 1),
         "per_seed": [run["results"] for run in runs],
     }
@@ -449,7 +451,8 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"{name:<37}{angle:>14}{figures['heading_error_deg']:>9.1f}{figures['mpjpe_mm']:>12.0f}"
                   f"{figures['mpjpe_mirror_mm']:>14.0f}"
                   f"{figures['marker_error_pct_height']:>12.2f}{trained:>26}")  # fmt: skip
-        print("fit seconds:", figures_of["fit_seconds"], "EM iterations:", figures_of["em_iterations"])
+        print("fit seconds:", figures_of["fit_seconds"], "EM iterations:", figures_of["em_iterations"], end=" ")
+        print("ridge alpha:", figures_of["ridge_alpha"])
     report["floors"] = pose_space_floors(env, train, test)
     print(f"\n{label}, what training poses can score at best (no features):")
     for name, figures in report["floors"].items():

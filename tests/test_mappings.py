@@ -432,6 +432,7 @@ def test_benchmark_figures_over_seeds():
             "training": {"SMA-MO": {"angle_error_deg": angle - 2}},
             "fit_seconds": {"sma": seconds},
             "em_iterations": {"sma": int(seconds)},
+            "ridge_alpha": 10.0**seconds,
             "feature_seconds": 1.0,
         }
 
@@ -442,7 +443,7 @@ def test_benchmark_figures_over_seeds():
     assert summary["training"]["SMA-MO"] == {"angle_error_deg": 7.5}
     assert summary["training_std"]["SMA-MO"] == {"angle_error_deg": 0.5}
     assert summary["fit_seconds"] == {"sma": 4.0} and len(summary["per_seed"]) == 2
-    assert summary["em_iterations"] == {"sma": [3, 5]}
+    assert summary["em_iterations"] == {"sma": [3, 5]} and summary["ridge_alpha"] == [1e3, 1e5]
 
 
 def test_kept_outputs_stay_whole_beside_the_components():
