@@ -22,12 +22,22 @@ DEFAULT_ALPHAS = tuple(10.0 ** np.arange(-3, 8))
 N_FOLDS = 5
 
 
-def solve_ridge(inputs: np.ndarray, targets: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
-    """Weights (F, D) and intercept (D,) minimising ||X W + b - Y||^2 + alpha ||W||^2."""
+def ridge_path(inputs: np.ndarray, targets: np.ndarray, alphas) -> list[tuple[np.ndarray, np.ndarray]]:
+    """For each alpha, weights (F, D) and intercept (D,) minimising ||X W + b - Y||^2 + alpha ||W||^2
+    (the Gram matrix computed once for all of them)."""
     mean_x, mean_y = inputs.mean(axis=0), targets.mean(axis=0)
     x, y = inputs - mean_x, targets - mean_y
-    weights = np.linalg.solve(x.T @ x + alpha * np.eye(x.shape[1]), x.T @ y)
-    return weights, mean_y - mean_x @ weights
+    gram, moment = x.T @ x, x.T @ y
+    solutions = []
+    for alpha in alphas:
+        weights = np.linalg.solve(gram + alpha * np.eye(x.shape[1]), moment)
+        solutions.append((weights, mean_y - mean_x @ weights))
+    return solutions
+
+
+def solve_ridge(inputs: np.ndarray, targets: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """Weights (F, D) and intercept (D,) minimising ||X W + b - Y||^2 + alpha ||W||^2."""
+    return ridge_path(inputs, targets, (alpha,))[0]
 
 
 def groups_or_blocks(labels: np.ndarray, n_folds: int = N_FOLDS) -> np.ndarray | None:
@@ -102,8 +112,7 @@ class RidgeRegressor:
         held_out = np.empty((len(self.alphas), *targets.shape))
         for fold in folds(len(x), n_folds, groups):
             train = np.setdiff1d(np.arange(len(x)), fold)
-            for i, alpha in enumerate(self.alphas):
-                weights, intercept = solve_ridge(x[train], targets[train], alpha)
+            for i, (weights, intercept) in enumerate(ridge_path(x[train], targets[train], self.alphas)):
                 held_out[i, fold] = x[fold] @ weights + intercept
         errors = np.mean((held_out - targets[None]) ** 2, axis=(1, 2))
         best = int(np.argmin(errors))
