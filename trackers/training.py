@@ -150,8 +150,7 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     mean_output_covariance = errors.T @ errors / len(errors) + 1e-6 * np.eye(errors.shape[1])
     # Both ridges choose their alpha on held-out clips, as the test clips are held out (with
     # fewer clips than folds, on contiguous blocks of pairs).
-    by_clip = groups_or_blocks(data.clips)
-    regressor = RidgePoseRegressor().fit(features, data.poses, groups=by_clip)
+    regressor = RidgePoseRegressor().fit(features, data.poses, groups=groups_or_blocks(data.clips))
 
     runs, run_clips = [], []  # consecutive frames of one clip from one view, for eq. 8
     for clip in np.unique(data.clips):
@@ -163,7 +162,7 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
                 run_clips.append(clip)
     if not runs:
         raise ValueError("the regressive tracker needs consecutive training frames: use max_frames_per_clip=None")
-    regressive = train_regressive(dynamics, runs, rng, groups=run_clips if by_clip is not None else None)
+    regressive = train_regressive(dynamics, runs, rng, groups=groups_or_blocks(np.asarray(run_clips)))
     summary = {
         "pairs": len(data),
         "render_and_feature_seconds": round(render_seconds, 1),
