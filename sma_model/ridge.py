@@ -109,15 +109,24 @@ class RidgeRegressor:
             raise ValueError(f"expected one or more positive finite alphas, got {self.alphas}")
         self.input_mean_, self.input_scale_ = inputs.mean(axis=0), inputs.std(axis=0) + 1e-12
         x = (inputs - self.input_mean_) / self.input_scale_
-        held_out = np.empty((len(self.alphas), *targets.shape))
+        # Each fold's solutions are kept (alphas x F x D), not its predictions (alphas x n x D,
+        # hundreds of MB at the benchmark's 54k pairs): the chosen alpha's are recomputed.
+        squared = np.zeros(len(self.alphas))
+        solved = []
         for fold in folds(len(x), n_folds, groups):
             train = np.setdiff1d(np.arange(len(x)), fold)
-            for i, (weights, intercept) in enumerate(ridge_path(x[train], targets[train], self.alphas)):
-                held_out[i, fold] = x[fold] @ weights + intercept
-        errors = np.mean((held_out - targets[None]) ** 2, axis=(1, 2))
+            path = ridge_path(x[train], targets[train], self.alphas)
+            for i, (weights, intercept) in enumerate(path):
+                squared[i] += np.sum((x[fold] @ weights + intercept - targets[fold]) ** 2)
+            solved.append((fold, path))
+        errors = squared / targets.size
         best = int(np.argmin(errors))
         self.alpha_, self.cv_errors_ = float(self.alphas[best]), errors
-        self._held_out_fitted(targets, held_out[best])
+        held_out = np.empty_like(targets)
+        for fold, path in solved:
+            weights, intercept = path[best]
+            held_out[fold] = x[fold] @ weights + intercept
+        self._held_out_fitted(targets, held_out)
         self.weights_, self.intercept_ = solve_ridge(x, targets, self.alpha_)
         return self
 
