@@ -1,6 +1,7 @@
 """The trackers on real renders of the built-in clips, with a small kit trained once per session."""
 
 import copy
+import dataclasses
 import json
 import os
 
@@ -60,6 +61,16 @@ def test_check_tracker_catches_a_tracker_that_ignores_its_seed(kit, env):
 
     tracker = Unseeded(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=None)
     with pytest.raises(AssertionError, match="same seed gave different estimates"):
+        check_tracker(tracker, env, n_steps=3)
+
+
+def test_check_tracker_catches_a_tracker_that_claims_to_observe_an_empty_frame(kit, env):
+    class Claims(ParticleFilter):
+        def reset(self, observation, info=None, *, seed=None):
+            return dataclasses.replace(super().reset(observation, info, seed=seed), observed=True)
+
+    tracker = Claims(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=0)
+    with pytest.raises(AssertionError, match="reset on an empty silhouette: the estimate says observed=True"):
         check_tracker(tracker, env, n_steps=3)
 
 
@@ -337,6 +348,33 @@ def test_the_fused_proposal_draws_from_the_exact_product_of_dynamics_and_sma():
     np.testing.assert_allclose(estimate.weights, 1 / len(particles), rtol=1e-4)  # all from one state
     assert np.mean(particles) == pytest.approx(exact_mean, abs=4 * exact_sd / np.sqrt(len(particles)))
     assert np.std(particles) == pytest.approx(exact_sd, rel=0.03)
+
+
+def test_both_proposals_reseed_when_the_effective_sample_size_collapses():
+    """``reseed_ess`` re-draws every particle from the SMA, whichever the proposal; at N + 1 the
+    effective sample size (at most N) is always collapsed, at 0 never."""
+    frame = np.zeros((2, 2), np.uint8)
+    for proposal, likelihood in (("mixture", _GaussianLikelihood(0.5)), ("fused", None)):
+        for reseed_ess, reseeded in ((21.0, True), (0.0, False)):
+            front_end = _FrontEnd(lambda z: _gaussian([z], [0.3]))
+            pf = ParticleFilter(
+                front_end,
+                _LinearDynamics(0.9, 0.2),
+                likelihood,
+                n_particles=20,
+                proposal=proposal,
+                reseed_margin=None,
+                reseed_ess=reseed_ess,
+                rng=0,
+            )
+            pf.reset(frame)
+            assert [pf.step(frame).reseeded for _ in range(3)] == [reseeded] * 3, (proposal, reseed_ess)
+            assert pf.frames_reseeded == 3 * reseeded
+
+
+def test_a_process_noise_scale_below_one_is_refused():
+    with pytest.raises(ValueError, match="process noise scale of at least 1"):
+        ParticleFilter(_FrontEnd(), _LinearDynamics(0.9, 0.2), _GaussianLikelihood(0.5), process_noise_scale=0.5)
 
 
 def test_the_filter_resamples_when_its_effective_sample_size_falls_below_half_the_particles():

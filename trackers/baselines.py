@@ -35,11 +35,12 @@ def _mean_output_state(front_end, features: np.ndarray) -> np.ndarray:
     return pose_to_state(front_end.mean_output(features)[0][None])[0]
 
 
-def _start_state(front_end, observation: np.ndarray) -> np.ndarray:
-    """Where a track starts: the mean output of the first frame, or of the training features'
-    mean when that frame is empty."""
+def _start_state(front_end, observation: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Where a track starts, and whether the first frame was observed: the mean output of that
+    frame, or of the training features' mean when it is empty."""
     features = front_end.features(observation)
-    return _mean_output_state(front_end, front_end.mean_features_ if features is None else features)
+    observed = features is not None
+    return _mean_output_state(front_end, features if observed else front_end.mean_features_), observed
 
 
 class PerFrameSMA(TrackerBase):
@@ -82,10 +83,10 @@ class TemporalCulling(TrackerBase):
 
     def _reset(self, observation, info):
         features = self.front_end.features(observation)
-        features = self.front_end.mean_features_ if features is None else features
-        pose, self.current = self.front_end.mean_output(features)
+        observed = features is not None
+        pose, self.current = self.front_end.mean_output(features if observed else self.front_end.mean_features_)
         self.candidate, self.streak = self.current, 0
-        return _estimate(pose_to_state(pose[None])[0])
+        return _estimate(pose_to_state(pose[None])[0], observed)
 
     def _step(self, observation):
         features = self.front_end.features(observation)
@@ -110,6 +111,7 @@ class KalmanTracker(TrackerBase):
         front_end: the SMA (measurements are its mean outputs, as states).
         dynamics: a fitted ``SecondOrderDynamics`` (its ``to_linear()`` gives F, the offset and Q).
         measurement_covariance: (d, d) R, the mean output's error covariance on training data.
+        rng: accepted as every tracker does; the filter draws no random numbers.
     """
 
     name = "kalman_ar2"
@@ -127,10 +129,10 @@ class KalmanTracker(TrackerBase):
         kf.H = np.hstack([np.eye(d), np.zeros((d, d))])
         kf.R = self.measurement_covariance
         self.kf, self.d = kf, d
-        start = _start_state(self.front_end, observation)
+        start, observed = _start_state(self.front_end, observation)
         kf.x = np.concatenate([start, start])
         kf.P = np.block([[self.measurement_covariance, self.measurement_covariance]] * 2) + 1e-6 * np.eye(2 * d)
-        return _estimate(start, covariance=kf.P[:d, :d].copy())
+        return _estimate(start, observed, covariance=kf.P[:d, :d].copy())
 
     def _step(self, observation):
         kf, d = self.kf, self.d
@@ -160,9 +162,9 @@ class RegressiveTracker(TrackerBase):
         self.front_end, self.dynamics, self.regressor = front_end, dynamics, regressor
 
     def _reset(self, observation, info):
-        self.current = _start_state(self.front_end, observation)
+        self.current, observed = _start_state(self.front_end, observation)
         self.previous = self.current.copy()
-        return _estimate(self.current)
+        return _estimate(self.current, observed)
 
     def _step(self, observation):
         predicted = self.dynamics.predict(self.current[None], self.previous[None])[0]
@@ -230,11 +232,11 @@ class DynamicsOnly(TrackerBase):
                     f"expected info['pose'] to be a finite pose vector of {size} entries with a non-zero heading "
                     f"pair, the env's truth; got shape {pose.shape}"
                 )
-            start = pose_to_state(pose[None])[0]
+            start, observed = pose_to_state(pose[None])[0], True  # started from the truth
         else:
-            start = _start_state(self.front_end, observation)
+            start, observed = _start_state(self.front_end, observation)
         self.current, self.previous = start, start.copy()
-        return _estimate(start)
+        return _estimate(start, observed)
 
     def _step(self, observation):
         predicted = self.dynamics.predict(self.current[None], self.previous[None])[0]

@@ -33,6 +33,16 @@ def _check_estimate(estimate, env, where: str) -> None:
             raise AssertionError(f"{where}: effective sample size {ess!r} is outside [1, N]")
 
 
+def _check_unobserved(estimate, where: str) -> None:
+    """A frame with nothing to observe is marked so, and claims no likelihood for it."""
+    if estimate.observed:
+        raise AssertionError(f"{where}: the estimate says observed=True of a frame with no silhouette")
+    if estimate.log_likelihood is not None:
+        raise AssertionError(
+            f"{where}: log_likelihood {estimate.log_likelihood!r} of an unobserved frame; expected None"
+        )
+
+
 def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> list[np.ndarray]:
     observation, info = env.reset(seed=seed, options={"frame": 0})
     poses = [np.asarray(tracker.reset(observation, seed=seed).pose).copy()]
@@ -41,10 +51,13 @@ def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> 
         observation, _, terminated, _, _ = env.step(poses[-1].astype(np.float32))
         if terminated:
             break
-        if blank_at is not None and t == blank_at:
+        blank = blank_at is not None and t == blank_at
+        if blank:
             observation = np.zeros_like(observation)
         action = tracker.act(observation)
         _check_estimate(tracker.last, env, f"step {t + 1}")
+        if blank:
+            _check_unobserved(tracker.last, f"step {t + 1}, an empty silhouette")
         if action.dtype != np.float32 or not env.action_space.shape == action.shape:
             raise AssertionError(
                 f"act: expected a float32 action of shape {env.action_space.shape}, got {action.dtype} {action.shape}"
@@ -59,8 +72,8 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     Checks: ``reset`` and ``step`` return ``Estimate``s with finite poses in the env's layout (and,
     for particle filters, weights summing to one and an effective sample size in [1, N]); ``act``
     returns a float32 action the env accepts; an empty silhouette (first or later) leaves
-    everything finite; the same seed gives the same estimates; and ``reset``
-    really resets (a second run after it repeats the first).
+    everything finite, the estimate marked unobserved and without a log-likelihood; the same seed
+    gives the same estimates; and ``reset`` really resets (a second run after it repeats the first).
     """
     for attribute in ("reset", "step", "act", "name"):
         if not hasattr(tracker, attribute):
@@ -73,4 +86,6 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     _run(tracker, env, seed + 1, n_steps, blank_at=1)
     # a blank first frame
     observation, _ = env.reset(seed=seed, options={"frame": 0})
-    _check_estimate(tracker.reset(np.zeros_like(observation), seed=seed), env, "reset on an empty silhouette")
+    estimate = tracker.reset(np.zeros_like(observation), seed=seed)
+    _check_estimate(estimate, env, "reset on an empty silhouette")
+    _check_unobserved(estimate, "reset on an empty silhouette")

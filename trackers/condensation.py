@@ -93,12 +93,15 @@ class ParticleFilter(TrackerBase):
         likelihood: a ``Likelihood`` (``observe``, ``log_likelihood``).
         n_particles: N.
         alpha: fraction of particles drawn from the SMA each frame (0: plain Condensation).
+        proposal: ``"mixture"`` (ICondensation: a fraction ``alpha`` of the particles from the
+            SMA's posterior) or ``"fused"`` (every particle from the product of the dynamics and
+            the SMA's mixture; see the module docstring).
         resample_threshold: resample when the effective sample size < this fraction of N.
         resampler: "systematic", "stratified", "multinomial" or "residual".
         reseed_margin: re-seed when the best dynamics-carried particle's log-likelihood is this far
             below the best SMA hypothesis' (None: never, for plain Condensation).
         reseed_ess: re-seed when the effective sample size is at most this (0: never).
-        process_noise_scale: multiplies the dynamics' process noise covariance (``ScaledNoise``).
+        process_noise_scale: multiplies the dynamics' process noise covariance (``ScaledNoise``; >= 1).
         name: what reports call it.
         rng: seed or generator.
 
@@ -152,7 +155,7 @@ class ParticleFilter(TrackerBase):
         if observed and self.likelihood is not None:
             log_likelihood = self.likelihood.log_likelihood(self.states)
         self.log_weights = finite_log_weights(log_likelihood)
-        return self._finish(log_likelihood, observed, reseeded=True)
+        return self._finish(log_likelihood if observed else None, observed, reseeded=True)
 
     def _observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
         if features is None:
@@ -182,10 +185,11 @@ class ParticleFilter(TrackerBase):
             # w *= p(x | x_{t-1}, x_{t-2}) / (alpha q(x | z) + (1 - alpha) p(x | x_{t-1}, x_{t-2}))
             log_mix = np.logaddexp(np.log(self.alpha) + log_sma, np.log1p(-self.alpha) + log_prior)
             log_weights += log_prior - log_mix
+        # An SMA draw keeps its parent's velocity. This is an approximation: its weight is that of
+        # the pair (x, the parent's x_{t-1}), but keeping that x_{t-1} would give it the jump from
+        # its parent as a velocity, which the dynamics would carry on into the next frames.
         previous = self.states.copy()
-        previous[from_sma] = wrap_angle(
-            proposed[from_sma] - velocity[from_sma]
-        )  # an SMA draw keeps its parent's velocity
+        previous[from_sma] = wrap_angle(proposed[from_sma] - velocity[from_sma])
         self.previous, self.states = previous, proposed
         if not observed:
             self.log_weights = normalise_log_weights(finite_log_weights(log_weights))
@@ -242,18 +246,24 @@ class ParticleFilter(TrackerBase):
         if self.likelihood is not None:
             log_likelihood += self.likelihood.log_likelihood(self.states)
         self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
-        if self.reseed_margin is not None:
-            typical = float(np.median(posterior.log_density(posterior.sample(16, self.rng))))
-            if float(np.max(log_predictive)) < typical - self.reseed_margin:
-                self.frames_reseeded += 1
-                self.states = posterior.sample(self.n_particles, self.rng)
-                self.previous = self.states.copy()
-                log_likelihood = np.zeros(self.n_particles)
-                if self.likelihood is not None:
-                    log_likelihood = self.likelihood.log_likelihood(self.states)
-                self.log_weights = finite_log_weights(log_likelihood)
-                return self._finish(log_likelihood, observed=True, reseeded=True)
+        if self._collapsed() or self._fused_lost(posterior, log_predictive):
+            self.frames_reseeded += 1
+            self.states = posterior.sample(self.n_particles, self.rng)
+            self.previous = self.states.copy()
+            log_likelihood = np.zeros(self.n_particles)
+            if self.likelihood is not None:
+                log_likelihood = self.likelihood.log_likelihood(self.states)
+            self.log_weights = finite_log_weights(log_likelihood)
+            return self._finish(log_likelihood, observed=True, reseeded=True)
         return self._finish(log_likelihood, observed=True, reseeded=False)
+
+    def _fused_lost(self, posterior, log_predictive: np.ndarray) -> bool:
+        """The fused track is lost when its best particle's predictive likelihood is below, by
+        ``reseed_margin`` nats, the SMA posterior's density at a typical draw from it."""
+        if self.reseed_margin is None:
+            return False
+        typical = float(np.median(posterior.log_density(posterior.sample(16, self.rng))))
+        return float(np.max(log_predictive)) < typical - self.reseed_margin
 
     def _fused_parts(self, posterior) -> dict:
         """Per SMA component: (Q + S_k)'s whitener and half log-determinant, the gain K_k and the
@@ -279,12 +289,16 @@ class ParticleFilter(TrackerBase):
     def _lost(self, posterior, log_likelihood: np.ndarray, from_sma: np.ndarray) -> bool:
         """The track is lost when the weights have collapsed, or when the best particle the dynamics
         carried explains the frame worse, by ``reseed_margin`` nats, than the SMA's best hypothesis."""
-        if self.reseed_ess > 0 and effective_sample_size(self.log_weights) <= self.reseed_ess:
+        if self._collapsed():
             return True
         if self.reseed_margin is None or from_sma.all():
             return False
         best_hypothesis = float(np.max(self.likelihood.log_likelihood(posterior.means)))
         return float(np.max(log_likelihood[~from_sma])) < best_hypothesis - self.reseed_margin
+
+    def _collapsed(self) -> bool:
+        """The weights have collapsed: the effective sample size is down to ``reseed_ess``."""
+        return self.reseed_ess > 0 and effective_sample_size(self.log_weights) <= self.reseed_ess
 
     def _finish(self, log_likelihood: np.ndarray | None, observed: bool, reseeded: bool) -> Estimate:
         """Normalise, estimate, and resample when the effective sample size is low."""
@@ -306,8 +320,10 @@ class ScaledNoise:
     """
 
     def __init__(self, dynamics, scale: float) -> None:
-        if not np.isfinite(scale) or scale <= 0:
-            raise ValueError(f"expected a positive finite process noise scale, got {scale!r}")
+        # log_density maps a residual r to r / sqrt(scale) and wraps it; below 1 that can pass pi
+        # and wrap round, giving a far state the density of a near one.
+        if not np.isfinite(scale) or scale < 1:
+            raise ValueError(f"expected a finite process noise scale of at least 1 (a widening), got {scale!r}")
         self.dynamics, self.scale = dynamics, float(scale)
 
     @property

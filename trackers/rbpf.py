@@ -78,7 +78,7 @@ class SwitchingKalmanFilter(TrackerBase):
         if observed and self.likelihood is not None:
             log_likelihood = self.likelihood.log_likelihood(self.means[:, :d])
         self.log_weights = finite_log_weights(log_likelihood)
-        return self._finish(log_likelihood, observed)
+        return self._finish(log_likelihood if observed else None, observed)
 
     def _step(self, observation):
         d = self._d
