@@ -3,11 +3,12 @@
 As in the thesis: every chosen frame of every clip is rendered from every viewpoint (1,000
 frames x 32 views = 32,000 pairs). A built set is cached on disk as a plain ``.npz`` (read
 without pickle) under a name that hashes every input (the clips' contents, the settings and the
-source of ``RENDERING_MODULES``), so asking again costs a file read.
+code of ``RENDERING_MODULES``, docstrings and comments left out), so asking again costs a file read.
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib
 import json
@@ -28,7 +29,7 @@ from sma_env.specs import ClipSpec
 
 _FORMAT = 2  # bump when what is stored changes
 # The modules whose code decides the pairs a set holds (clips enter the key by their contents).
-# Their source goes into the key, so that changed rendering code renders a new set. The env
+# Their code goes into the key, so that changed rendering code renders a new set. The env
 # (sma_env.env) is not among them: what it streams is drawn by sma_env.scene, and a change to
 # how it scores or what its info holds leaves the sets as they were.
 RENDERING_MODULES = (
@@ -210,11 +211,32 @@ def update_digest_with_clip(digest, clip: Clip) -> None:
         digest.update(np.ascontiguousarray(array).tobytes())
 
 
+def code_of(source: str) -> bytes:
+    """What of a module's source decides what it computes: its syntax tree without docstrings,
+    so that comments, docstrings and layout can change without invalidating a cache.
+
+    Example:
+        >>> documented = "def f(x):\\n    'Twice x.'\\n    return 2 * x  # doubled"
+        >>> code_of(documented) == code_of("def f(x): return 2*x")
+        True
+        >>> code_of("def f(x): return 2 * x") == code_of("def f(x): return 3 * x")
+        False
+    """
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            docstring = isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+            if docstring and isinstance(first.value.value, str):
+                node.body = node.body[1:] or [ast.Pass()]
+    return ast.dump(tree).encode()
+
+
 def update_digest_with_sources(digest, modules: tuple[str, ...]) -> None:
-    """Feed the source files of the named modules into a ``hashlib`` digest (for cache keys that
-    must change when the code that computes the cached values does)."""
+    """Feed the code of the named modules (``code_of`` their source) into a ``hashlib`` digest,
+    for cache keys that must change when the code that computes the cached values does."""
     for name in modules:
-        digest.update(Path(importlib.import_module(name).__file__).read_bytes())
+        digest.update(code_of(Path(importlib.import_module(name).__file__).read_text(encoding="utf-8")))
 
 
 def _cache_key(scene: Scene, selections: list[np.ndarray], rng: int | None, env_kwargs: dict) -> str:

@@ -189,8 +189,8 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 def kit_key(clips, settings: KitSettings) -> str:
     """A hash of the training clips' contents (as the kit trains on them, at 30 frames per second:
     so a change to a built-in motion, to the BVH reader or to resampling gives a new key), the
-    settings, the format, torch's and the BLAS libraries' thread counts and the source of
-    ``RENDERING_MODULES`` and ``TRAINING_MODULES``."""
+    settings, the format, torch's and the BLAS libraries' thread counts and the code of
+    ``RENDERING_MODULES`` and ``TRAINING_MODULES`` (``sma_env.dataset.code_of``)."""
     # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
     # (1e-11 here) depend on the counts.
     blas = sorted((lib["internal_api"], lib["num_threads"]) for lib in threadpool_info() if lib["user_api"] == "blas")
