@@ -2,26 +2,17 @@
 
 How the pieces connect:
 
-- ``skeleton`` and ``clip`` hold motion as values: a ``Skeleton`` (joint tree, rest offsets,
-  Euler orders, vectorised forward kinematics) and an immutable ``Clip`` of per-frame root
-  positions and joint rotations. ``bvh.load_bvh`` reads files into clips; ``builtin`` makes
-  seeded procedural clips (walk, run, jump, ...) on the 18-joint default humanoid of ``humanoid``.
-- ``body`` builds a MuJoCo model of any skeleton with ``mujoco.MjSpec`` (capsules on the bones,
-  a free root, ball joints), scaled to a stature; ``camera`` places a pinhole camera around it;
-  ``render`` draws silhouettes by segmentation rendering and shaded views with a ghost;
-  ``fast_render`` draws batches of silhouettes of the same capsules without GL (``renderer="fast"``).
-- ``pose`` defines the pose vector (heading relative to the camera as cos/sin, then Euler
-  angles) that the agent estimates; ``metrics`` scores estimates; ``corruption`` damages
-  silhouettes as bad segmentation would.
-- ``specs`` turns what a user names (clips, folders, built-in names, viewpoints) into clips and
-  viewpoints; ``scene.Scene`` holds the body, cameras and renderers and draws what a camera
-  sees of a clip; ``env.SilhouettePoseEnv`` plays episodes on it and scores them, as
-  ``sma_env/SilhouettePose-v0``;
-  ``dataset`` builds (pose, silhouette, viewpoint) training sets with an on-disk cache;
-  ``preview``, ``bench`` and ``ambiguity`` (how close the front-for-back mirror of each frame
-  comes to it) are the command-line tools, and ``cli`` holds the argument types they share;
-  ``checks`` holds the type predicates every package's argument checks use, and the check of
-  an ``rng`` argument.
+- Motion as values: ``skeleton`` (joint tree, vectorised forward kinematics) and ``clip``;
+  ``bvh.load_bvh`` reads files, ``builtin`` makes seeded clips on the humanoid of ``humanoid``.
+- Drawing: ``body`` builds a MuJoCo body of any skeleton with ``mujoco.MjSpec``, ``camera``
+  places a pinhole camera, ``render`` draws silhouettes by segmentation rendering (``fast_render``
+  the same capsules without GL), and ``scene.Scene`` holds them all for a set of clips.
+- Scoring: ``pose`` defines the pose vector the agent estimates (heading relative to the camera
+  as cos/sin, then Euler angles), ``metrics`` scores it, ``corruption`` damages silhouettes.
+- ``env.SilhouettePoseEnv`` (``sma_env/SilhouettePose-v0``) plays episodes and scores them;
+  ``specs`` resolves the clips and viewpoints a user names; ``dataset`` builds cached training sets.
+- Tools: ``preview``, ``bench`` and ``ambiguity`` (the depth mirror) are command lines, ``cli``
+  their argument types, ``checks`` the argument checks every package shares.
 
 ``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and registers the env.
 """

@@ -155,6 +155,7 @@ class PoseCodec:
 
         Args:
             poses: (T, D) or (D,) pose vectors.
+            elevation_deg: the camera's elevation above the body's horizon, degrees.
 
         Returns:
             (T, D) float64 pose vectors.

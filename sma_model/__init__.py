@@ -2,24 +2,40 @@
 
 How the pieces connect (thesis ch. 3; ../shared/DESIGN.md, section 2):
 
-- ``features`` turns silhouettes into feature vectors: Hu moments, the thesis' Alt moments and
-  Agarwal and Triggs' histograms of shape contexts (a k-means codebook with ``fit`` / ``transform``).
-- ``mappings.SpecializedMappings`` holds M one-hidden-layer perceptrons as one batched torch
-  module (``maps.BatchedMaps``), learned by annealed EM (log-space E-step, closed-form priors and covariances, a partial
-  M-step), with restarts, optional output PCA, case (1) as a joint Gaussian mixture, and the
-  thesis' first system as a baseline (``first_system.FirstSystem``). Inference: ``hypotheses``, ``predict``
-  (mean output, multiple sampling, the feedback-weighted output, the input-independent choice)
-  and ``sample`` (the weighted set of eq. 3.48). Its initial responsibilities and the
-  shape-context codebook come from one ``kmeans``.
-- ``feedback`` is zeta, pose back to features: learned (``LearnedFeedback``) or rendered through
-  the env (``RenderedFeedback``), each with its noise covariance; ``feedback_costs`` scores
-  candidate poses against observed features, for inference here and for the trackers.
-- ``persistence`` saves and loads a fitted model with its codebook, feedback and pose layout in
-  one ``.npz`` that loading never executes.
-- ``ridge.RidgeRegressor`` is the paper's linear regressor, its alpha cross-validated (over whole
-  clips where it is given them): the benchmark's ridge baseline, and what the trackers' regressors
-  build on.
-- ``train``, ``mfa``, ``benchmark`` and ``speed`` are the command lines; ``deep.DeepRegressor``, a
-  network of far more capacity than the maps, is a diagnosis the benchmark offers (``--deep``);
-  ``provenance`` records what a measurement ran on (package versions, CPU, threads).
+- ``features``: silhouettes to feature vectors (Hu and Alt moments; histograms of shape contexts
+  over a ``kmeans`` codebook, ``fit`` / ``transform``).
+- ``mappings.SpecializedMappings``: M one-hidden-layer perceptrons as one batched torch module
+  (``maps``), learned by annealed EM with partial M-steps; the thesis' first system
+  (``first_system``) is a baseline. Inference: ``hypotheses``, ``predict`` and ``sample`` (eq. 3.48).
+- ``feedback``: zeta, pose back to features, learned or rendered through the env, with its noise
+  covariance; ``feedback_costs`` scores candidate poses here and in the trackers.
+- ``persistence``: a fitted model, codebook and pose layout in one ``.npz``, loaded without
+  executing anything from it.
+- ``ridge.RidgeRegressor``: the paper's linear regressor, alpha cross-validated; the benchmark's
+  baseline and what the trackers' regressors build on.
+- Command lines: ``train``, ``mfa``, ``benchmark``, ``speed``; ``deep`` is the benchmark's
+  capacity diagnosis, ``provenance`` what a measurement ran on.
 """
+
+from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments, moment_features
+from sma_model.feedback import LearnedFeedback, RenderedFeedback, feedback_costs
+from sma_model.first_system import FirstSystem
+from sma_model.mappings import SpecializedMappings
+from sma_model.persistence import SavedModel, load_model, save_model
+from sma_model.ridge import RidgeRegressor
+
+__all__ = [
+    "FirstSystem",
+    "LearnedFeedback",
+    "RenderedFeedback",
+    "RidgeRegressor",
+    "SavedModel",
+    "ShapeContextHistogram",
+    "SpecializedMappings",
+    "alt_moments",
+    "feedback_costs",
+    "hu_moments",
+    "load_model",
+    "moment_features",
+    "save_model",
+]

@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> dict:
         nargs="+",
         choices=tuple(SCHEMES),
         default=list(DEFAULT_SCHEMES),
-        help="EM schemes (annealed, steep)",
+        help="EM schemes among annealed, steep and hard (default: annealed steep)",
     )
     parser.add_argument("--max-iter", type=positive_int, default=200, help="EM iterations at most")
     parser.add_argument("--out", default="report/mfa", help="folder for the plots")

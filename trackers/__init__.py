@@ -2,27 +2,19 @@
 
 How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
 
-- ``states``: the trackers' angle state (heading angle, then joint angles). ``dynamics``: the
-  paper's AR(2) model x_t = (I + A)(2 x_{t-1} - x_{t-2}) + B x_{t-1} + noise, fitted by cross-validated ridge;
-  a constant-velocity model beside it. ``resampling``: vectorised resamplers of normalised
-  weights, and the log-weight helpers.
-- ``sma``: ``SMAFrontEnd`` turns a silhouette into features, SMA hypotheses and a Gaussian-mixture
-  posterior over states that proposals can sample from and evaluate.
-- ``likelihoods``: p(z | x) plug-ins (feature space through the feedback function, silhouette
-  overlap by rendering, a Gaussian at a regressor's output). ``regression``: ridge to poses.
-- ``condensation.ParticleFilter``: one filter loop for any dynamics and likelihood; the SMA as
-  importance function (ICondensation, or fused with the dynamics) and for re-seeding.
-  ``rbpf.SwitchingKalmanFilter`` (the flagship ``sma_condensation``): particles over which SMA
-  hypothesis to trust, each with an exact Kalman filter of the dynamics (optionally with each
-  hypothesis' depth mirror as well). ``baselines``: per-frame
-  SMA, temporal culling, a Kalman filter, the regressive tracker, dynamics alone.
-- ``base``: the ``Estimate`` and the tracker interface (``reset``, ``step``, ``act``);
-  ``check.check_tracker`` checks any tracker against it. ``registry`` builds trackers by name from a
-  ``training.TrackerKit`` (everything learned from training clips, cached); ``compare`` is the
-  command that runs them all on the same episodes and writes the report; ``across_kits`` pools
-  such reports whose kits differ only in their training seed; ``mirror`` measures whether a
-  silhouette's overlap tells the SMA's estimates from their depth mirrors; ``bench`` measures the
-  trackers' speed.
+- ``states``: the angle state (heading, then joints). ``dynamics``: the paper's AR(2) model,
+  fitted by cross-validated ridge, and constant velocity. ``resampling``: resamplers, log-weights.
+- ``sma.SMAFrontEnd``: silhouette to features, SMA hypotheses and a Gaussian-mixture posterior
+  over states. ``likelihoods``: p(z | x) in feature space, by silhouette overlap, or at a
+  regressor's output (``regression``).
+- ``condensation.ParticleFilter``: one loop for any dynamics and likelihood, the SMA as importance
+  function and for re-seeding. ``rbpf.SwitchingKalmanFilter`` (the flagship ``sma_condensation``):
+  particles over which SMA hypothesis to trust, each with a Kalman filter of the dynamics.
+  ``baselines``: per-frame SMA, temporal culling, a Kalman filter, the regressive tracker, dynamics.
+- ``base``: ``Estimate`` and the interface (``reset``, ``step``, ``act``), which ``check.check_tracker``
+  checks. ``registry`` builds trackers by name from a ``training.TrackerKit`` (cached).
+- Command lines: ``compare`` runs them all on the same episodes and writes the report,
+  ``across_kits`` pools reports, ``mirror`` measures the depth mirror, ``bench`` the speed.
 """
 
 from trackers.base import Estimate, Tracker, TrackerBase

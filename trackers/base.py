@@ -30,7 +30,7 @@ class Estimate:
     Attributes:
         pose: (D,) float64, the pose vector in the env's layout (the tracker's answer).
         state: (d,) float64, the same pose in the trackers' angle state (heading angle, then
-            joint angles; ``trackers.dynamics.pose_to_state``).
+            joint angles; ``trackers.states.pose_to_state``).
         covariance: (d, d) posterior covariance of the state, where the tracker has one.
         particles: (N, d) particle states and ``weights`` (N,) summing to one, for particle filters.
         best_pose: (D,) the pose of the highest-weighted particle (or best hypothesis).

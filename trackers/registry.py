@@ -74,7 +74,7 @@ def make_tracker(
     mirror: Callable[[np.ndarray], np.ndarray] | None = None,
 ):
     """A fresh tracker ``name`` (one of ``TRACKER_NAMES`` or ``OPTIONAL_TRACKER_NAMES``) from ``kit``.
-    ``mirror`` ((n, D) poses -> their depth mirrors, ``env.codec.depth_mirror``) is needed only by
+    ``mirror`` ((n, D) poses -> their depth mirrors, ``env.unwrapped.codec.depth_mirror``) is needed only by
     ``sma_condensation_mirrors``."""
     front_end, dynamics = kit.front_end, kit.dynamics
 

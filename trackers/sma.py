@@ -156,6 +156,7 @@ class SMAFrontEnd:
             shrinkage: pseudo-count pulling each S_k towards the pooled covariance (maps with few points).
             min_variance: added to each S_k's diagonal (radians squared).
             max_points: at most this many pairs are used (a random subset).
+            rng: seed or generator that draws that subset.
         """
         features, poses = np.asarray(features, dtype=np.float64), np.asarray(poses, dtype=np.float64)
         if features.ndim != 2 or poses.ndim != 2 or len(features) != len(poses) or len(poses) < 2:
