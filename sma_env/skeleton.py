@@ -38,9 +38,11 @@ LANDMARK_ALIASES: dict[str, tuple[str, ...]] = {
 LANDMARKS: tuple[str, ...] = tuple(LANDMARK_ALIASES)
 
 # A joint's name with its side swapped: "left_hip" <-> "right_hip", "LeftUpLeg" <-> "RightUpLeg",
-# "lThigh" <-> "rThigh" (a lone l or r before a capital letter, as CMU's Daz-friendly names).
-_SIDE = re.compile(r"^(left|right|Left|Right|LEFT|RIGHT|l(?=[A-Z])|r(?=[A-Z]))")
-_OTHER_SIDE = {"left": "right", "Left": "Right", "LEFT": "RIGHT", "l": "r"}
+# "lThigh" <-> "rThigh" (a lone l or r before a capital letter, as CMU's Daz-friendly names),
+# "LHipJoint" <-> "RHipJoint" (a lone L or R before a capitalised word, as CMU's other files;
+# not the L of "LowerBack").
+_SIDE = re.compile(r"^(left|right|Left|Right|LEFT|RIGHT|l(?=[A-Z])|r(?=[A-Z])|L(?=[A-Z][a-z])|R(?=[A-Z][a-z]))")
+_OTHER_SIDE = {"left": "right", "Left": "Right", "LEFT": "RIGHT", "l": "r", "L": "R"}
 _OTHER_SIDE.update({v: k for k, v in _OTHER_SIDE.items()})
 
 
@@ -49,6 +51,8 @@ def mirror_partners(names: tuple[str, ...] | list[str]) -> np.ndarray:
 
     Example:
         >>> mirror_partners(["pelvis", "left_hip", "right_hip", "lShin", "rShin"]).tolist()
+        [0, 2, 1, 4, 3]
+        >>> mirror_partners(["LowerBack", "LHipJoint", "RHipJoint", "LThumb", "RThumb"]).tolist()
         [0, 2, 1, 4, 3]
     """
     names = list(names)
