@@ -135,24 +135,25 @@ def main(argv: list[str] | None = None) -> dict:
         test = build_dataset(args.test_clips, args.test_views, cache_dir=args.cache_dir) if args.test_clips else None
     except (ValueError, FileNotFoundError) as error:  # clips that cannot be found or read
         parser.error(str(error))
-    extract, codebook = fit_features(args.features, train.silhouettes, rng)
-    train_features = extract(train.silhouettes)
     if test is not None:
-        test_features, train_rows = extract(test.silhouettes), np.arange(len(train))
-        test_rows = np.arange(len(test))
+        train_rows, test_rows = np.arange(len(train)), np.arange(len(test))
     else:
         # Hold out whole frames (all their views), so no test pose is seen from another side.
         frames = np.unique(train.clips * 100_000 + train.frames)
         held = set(rng.choice(frames, size=max(1, len(frames) // 10), replace=False).tolist())
         is_test = np.array([c * 100_000 + f in held for c, f in zip(train.clips, train.frames)])
         train_rows, test_rows = np.flatnonzero(~is_test), np.flatnonzero(is_test)
-        test, test_features = train, train_features
-    features_seconds = time.perf_counter() - start
-
-    fit_start = time.perf_counter()
+        test = train
     if not len(train_rows):
         parser.error(f"no training pairs are left once the held-out frames (a tenth, at least one) are set aside "
                      f"from the {len(train)} pairs; give more frames per clip or --test-clips")  # fmt: skip
+    # the codebook sees only training silhouettes, so the held-out summary is of unseen ones
+    extract, codebook = fit_features(args.features, train.silhouettes[train_rows], rng)
+    train_features = extract(train.silhouettes)
+    test_features = train_features if test is train else extract(test.silhouettes)
+    features_seconds = time.perf_counter() - start
+
+    fit_start = time.perf_counter()
     components = min(args.components, output_rank(train.poses[train_rows], keep_outputs=(0, 1)))
     if components < args.components:
         print(f"--components {args.components}: the training poses span {components} directions; using {components}")

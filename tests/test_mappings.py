@@ -323,18 +323,27 @@ def test_first_system_is_a_baseline_em_improves_on():
     assert decayed._maps.weight_penalty() < 0.5 * first._maps.weight_penalty()  # the setting is applied
 
 
-def test_train_command_end_to_end(tmp_path, capsys):
+def test_train_command_end_to_end(tmp_path, capsys, monkeypatch):
     import json
 
     from sma_model import train
     from sma_model.persistence import load_model
 
+    fitted_on = []  # the silhouettes the features (a codebook, for shape contexts) are fitted on
+
+    def fit_features(kind, silhouettes, rng):
+        fitted_on.append(len(silhouettes))
+        return features_of(kind, silhouettes, rng)
+
+    features_of = train.fit_features
+    monkeypatch.setattr(train, "fit_features", fit_features)
     out = tmp_path / "sma.npz"
     argv = ["walk", "squat", "--views", "4", "--frames-per-clip", "20", "--features", "moments", "--maps", "3"]
     argv += ["--cluster-on", "markers"]  # EM starts from clusters of the joints' image positions
     summary = train.main([*argv, "--hidden", "5", "--max-iter", "20", "--cache-dir", str(tmp_path), "--out", str(out)])
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last == summary and summary["pairs"] + summary["test_pairs"] == 2 * 20 * 4
+    assert fitted_on == [summary["pairs"]]  # not the held-out frames
     assert 0 < summary["mo"]["angle_error_deg"] < 90 and summary["mo"]["mpjpe_mm"] > 0
     saved = load_model(out)
     assert saved.pose_layout[0] == "heading.cos" and saved.settings == {"features": "moments", "cluster_on": "markers"}
