@@ -331,9 +331,11 @@ class SpecializedMappings:
         best = None
         for iteration in range(self.max_iter):
             # Partial M-step for the map weights, against the current responsibilities.
-            # Each map's weights appear in its own term only, so scaling a term leaves its optimum
-            # where it is; scaling every precision to unit mean eigenvalue keeps one map with a
-            # tiny covariance from swamping the others' steps (and L-BFGS's curvature estimate).
+            # Each map's weights appear in its own term only, so without weight decay scaling a
+            # term leaves its optimum where it is; scaling every precision to unit mean eigenvalue
+            # keeps one map with a tiny covariance from swamping the others' steps (and L-BFGS's
+            # curvature estimate). With decay it also sets what the decay is weighed against: each
+            # map's error in units of its own covariance's mean scale, not in raw precision.
             precision = np.linalg.inv(covariances)
             precision *= y.shape[1] / np.trace(precision, axis1=1, axis2=2)[:, None, None]
             precision = torch.from_numpy(precision)
