@@ -11,7 +11,7 @@ import torch
 
 from sma_model.kmeans import kmeans
 from sma_model.mappings import SpecializedMappings, _Run
-from sma_model.maps import BatchedMaps, mean_log_likelihood
+from sma_model.maps import BatchedMaps, closed_form_m_step, log_joint_of, mean_log_likelihood
 
 
 class FirstSystem(SpecializedMappings):
@@ -47,7 +47,7 @@ class FirstSystem(SpecializedMappings):
         optimiser.step(closure)
         with torch.no_grad():
             predictions = maps(xt).numpy()
-        priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
-        history = [mean_log_likelihood(self._log_joint(y, predictions, priors, covariances))]
+        priors, covariances = closed_form_m_step(responsibilities, y, predictions, self.min_covar)
+        history = [mean_log_likelihood(log_joint_of(y, predictions, priors, covariances))]
         validation = self._held_out_scores(maps, priors, covariances, x_held, y_held)
         return _Run.last(maps, priors, covariances, history, validation, converged=True)

@@ -32,6 +32,8 @@ from sma_model.maps import (
     Standardiser,
     as_2d,
     check_whole_settings,
+    closed_form_m_step,
+    log_joint_of,
     mean_log_likelihood,
     output_basis,
     softmax,
@@ -171,14 +173,8 @@ class SpecializedMappings:
         check_whole_settings(
             self, ("n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "patience", "n_init")
         )
-        for name in (
-            "temperature",
-            "temperature_decay",
-            "final_temperature",
-            "tol",
-            "validation_fraction",
-            "init_scale",
-        ):
+        numbers = ("temperature", "temperature_decay", "final_temperature", "tol", "validation_fraction", "init_scale")
+        for name in numbers:
             value = getattr(self, name)
             if not is_number(value):
                 raise ValueError(f"{name} must be a number, got {value!r}")
@@ -325,7 +321,7 @@ class SpecializedMappings:
         )
         xt, yt = torch.from_numpy(x), torch.from_numpy(y)
         responsibilities = self._initial_responsibilities(x, y, rng, clustered)
-        priors, covariances = self._closed_form_m_step(responsibilities, y, y[None].repeat(self.n_maps, 0))
+        priors, covariances = closed_form_m_step(responsibilities, y, y[None].repeat(self.n_maps, 0), self.min_covar)
         history, validation, converged = [], [], False
         annealed_at = None  # the stopping rules look at the iterations after annealing only
         best = None
@@ -361,15 +357,15 @@ class SpecializedMappings:
                 optimiser.step(closure)
             with torch.no_grad():
                 predictions = maps(xt).numpy()
-            priors, covariances = self._closed_form_m_step(responsibilities, y, predictions)
+            priors, covariances = closed_form_m_step(responsibilities, y, predictions, self.min_covar)
             # E-step (eq. 3.7), in log space, then annealed (eq. 3.17).
-            log_joint = self._log_joint(y, predictions, priors, covariances)
+            log_joint = log_joint_of(y, predictions, priors, covariances)
             history.append(mean_log_likelihood(log_joint))
             responsibilities, temperature = self._anneal(log_joint, iteration)
             if len(x_held):
                 with torch.no_grad():
                     held = maps(torch.from_numpy(x_held)).numpy()
-                held_joint = self._log_joint(y_held, held, priors, covariances)
+                held_joint = log_joint_of(y_held, held, priors, covariances)
                 validation.append(mean_log_likelihood(held_joint))
             if temperature == self.final_temperature:
                 annealed_at = iteration if annealed_at is None else annealed_at
@@ -412,8 +408,8 @@ class SpecializedMappings:
             means = responsibilities.T @ z / totals[:, None]  # (M, p)
             centres = np.broadcast_to(means[:, None], (self.n_maps, len(z), z.shape[1]))
             # The same closed form as case (2), with each component's mean as its "prediction".
-            priors, covariances = self._closed_form_m_step(responsibilities, z, centres)
-            log_joint = self._log_joint(z, centres, priors, covariances)
+            priors, covariances = closed_form_m_step(responsibilities, z, centres, self.min_covar)
+            log_joint = log_joint_of(z, centres, priors, covariances)
             history.append(mean_log_likelihood(log_joint))
             responsibilities, temperature = self._anneal(log_joint, iteration)
             if temperature == self.final_temperature and self._should_stop(history, []):
@@ -438,7 +434,7 @@ class SpecializedMappings:
             return []
         with torch.no_grad():
             predictions = maps(torch.from_numpy(x_held)).numpy()
-        return [mean_log_likelihood(self._log_joint(y_held, predictions, priors, covariances))]
+        return [mean_log_likelihood(log_joint_of(y_held, predictions, priors, covariances))]
 
     def _should_stop(self, history: list[float], validation: list[float]) -> bool:
         k = self.patience
@@ -468,27 +464,6 @@ class SpecializedMappings:
             data, self.n_maps, rng, what="outputs" if self.init == "outputs" else "(input, output) pairs"
         )
         return np.eye(self.n_maps)[labels]
-
-    def _closed_form_m_step(self, responsibilities: np.ndarray, y: np.ndarray, predictions: np.ndarray):
-        """Priors (eq. 3.15) and covariances (eq. 3.16) given responsibilities (n, M)."""
-        totals = responsibilities.sum(axis=0) + 1e-12
-        priors = totals / totals.sum()
-        errors = y[None] - predictions  # (M, n, d)
-        weighted = errors * responsibilities.T[:, :, None]
-        covariances = weighted.transpose(0, 2, 1) @ errors / totals[:, None, None]
-        covariances += self.min_covar * np.eye(y.shape[1])
-        return priors, covariances
-
-    @staticmethod
-    def _log_joint(y, predictions, priors, covariances) -> np.ndarray:
-        """(n, M) log lambda_k + log N(y_i; phi_k(x_i), Sigma_k)."""
-        d = y.shape[1]
-        cholesky = np.linalg.cholesky(covariances)  # (M, d, d)
-        errors = y[None] - predictions  # (M, n, d)
-        solved = np.linalg.solve(cholesky, errors.transpose(0, 2, 1))  # (M, d, n)
-        mahalanobis = np.sum(solved**2, axis=1).T  # (n, M)
-        log_det = 2 * np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
-        return np.log(priors) - 0.5 * (mahalanobis + log_det + d * np.log(2 * np.pi))
 
     # -- inference -------------------------------------------------------------------------------
 
@@ -542,7 +517,7 @@ class SpecializedMappings:
             raise ValueError(f"expected as many inputs as outputs, got {len(inputs)} and {len(outputs)}")
         predictions = self._model_predictions(inputs)
         y = self._to_model(outputs)
-        joint = self._log_joint(y, predictions.transpose(1, 0, 2), self.priors_, self.covariances_)
+        joint = log_joint_of(y, predictions.transpose(1, 0, 2), self.priors_, self.covariances_)
         return mean_log_likelihood(joint)
 
     # -- inference with feedback ----------------------------------------------------------------

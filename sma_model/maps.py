@@ -1,7 +1,8 @@
 """The pieces the SMA's estimators are built from: M perceptrons (or M affine maps) evaluated as
 one batched torch module, per-column standardisation, the mixture's mean log-likelihood and the
 softmax of its E-step, the output components (principal directions of the standardised outputs,
-beside outputs kept whole) the maps may learn instead of the outputs, and the checks of inputs
+beside outputs kept whole) the maps may learn instead of the outputs, EM's closed-form M-step
+and log joint, and the checks of inputs
 and of whole-number settings the estimators share.
 """
 
@@ -156,6 +157,31 @@ def output_rank(outputs: np.ndarray, keep_outputs: tuple[int, ...] = ()) -> int:
     outputs = as_2d("outputs", outputs)
     kept = np.asarray(keep_outputs, dtype=np.int64)
     return _output_directions(Standardiser.fit(outputs).forward(outputs), kept)[2]
+
+
+def closed_form_m_step(
+    responsibilities: np.ndarray, y: np.ndarray, predictions: np.ndarray, min_covar: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The M-step's priors (M,) (eq. 3.15) and covariances (M, d, d) (eq. 3.16, plus ``min_covar``
+    on the diagonal) of (n, d) outputs, given (n, M) responsibilities and (M, n, d) predictions."""
+    totals = responsibilities.sum(axis=0) + 1e-12
+    priors = totals / totals.sum()
+    errors = y[None] - predictions  # (M, n, d)
+    weighted = errors * responsibilities.T[:, :, None]
+    covariances = weighted.transpose(0, 2, 1) @ errors / totals[:, None, None]
+    covariances += min_covar * np.eye(y.shape[1])
+    return priors, covariances
+
+
+def log_joint_of(y: np.ndarray, predictions: np.ndarray, priors: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+    """(n, M) log lambda_k + log N(y_i; phi_k(x_i), Sigma_k) of (n, d) outputs and (M, n, d) predictions."""
+    d = y.shape[1]
+    cholesky = np.linalg.cholesky(covariances)  # (M, d, d)
+    errors = y[None] - predictions  # (M, n, d)
+    solved = np.linalg.solve(cholesky, errors.transpose(0, 2, 1))  # (M, d, n)
+    mahalanobis = np.sum(solved**2, axis=1).T  # (n, M)
+    log_det = 2 * np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
+    return np.log(priors) - 0.5 * (mahalanobis + log_det + d * np.log(2 * np.pi))
 
 
 def mean_log_likelihood(log_joint: np.ndarray) -> float:

@@ -8,7 +8,7 @@ from conftest import DAZ_WALK
 
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
-from sma_model.maps import output_rank
+from sma_model.maps import closed_form_m_step, output_rank
 
 
 def _two_lines(n, rng):
@@ -470,7 +470,7 @@ def test_kept_outputs_stay_whole_beside_the_components():
 def test_the_m_step_priors_are_the_mean_responsibilities():
     responsibilities = np.array([[1.0, 0.0], [1.0, 0.0], [0.8, 0.2], [0.0, 1.0]])  # eq. 3.15
     outputs = np.arange(4.0)[:, None]
-    priors, _ = SpecializedMappings(2)._closed_form_m_step(responsibilities, outputs, np.zeros((2, 4, 1)))
+    priors, _ = closed_form_m_step(responsibilities, outputs, np.zeros((2, 4, 1)), 1e-6)
     np.testing.assert_allclose(priors, [0.7, 0.3], atol=1e-9)
 
 
