@@ -87,6 +87,8 @@ def save_model(
             raise ValueError(
                 f"the feedback takes poses of {feedback.n_poses_} entries, the model outputs {model.n_outputs_}"
             )
+        if feedback.n_features_ != model.n_inputs_:
+            raise ValueError(f"the feedback gives {feedback.n_features_} features, the model takes {model.n_inputs_}")
     if features is not None:
         if not hasattr(features, "codebook_"):
             raise ValueError("the feature codebook is not fitted: call fit(silhouettes) before saving it")
@@ -122,6 +124,7 @@ def save_model(
     }
     if model.output_basis_ is not None:
         arrays["output_basis"] = model.output_basis_
+        arrays["explained_variance_ratio"] = model.explained_variance_ratio_
     kind = "linear" if isinstance(model._maps, LinearMaps) else "mlp"
     header["map_kind"] = kind
     arrays |= {name: getattr(model._maps, name).detach().numpy() for name in _WEIGHTS[kind]}
@@ -180,10 +183,10 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         raise ValueError(f"{path}: the 'header' field is not JSON ({error})") from error
     if not isinstance(header, dict):
         raise ValueError(f"{path}: the 'header' field is JSON but not an object: {type(header).__name__}")
-    if header.get("format") != FORMAT or header.get("version") != VERSION:
+    version = header.get("version")
+    if header.get("format") != FORMAT or isinstance(version, bool) or version != VERSION:
         raise ValueError(
-            f"{path}: expected format {FORMAT!r} version {VERSION}, got {header.get('format')!r} "
-            f"version {header.get('version')!r}"
+            f"{path}: expected format {FORMAT!r} version {VERSION}, got {header.get('format')!r} version {version!r}"
         )
 
     def field(name: str, shape: tuple[int | None, ...]) -> np.ndarray:
@@ -227,6 +230,8 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     except (AttributeError, KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{path}: the header lacks or garbles {error}") from error
     model.output_basis_ = field("output_basis", (k, d_out)) if params.get("output_components") else None
+    if model.output_basis_ is not None and "explained_variance_ratio" in contents:  # files before 2026-12-22 lack it
+        model.explained_variance_ratio_ = field("explained_variance_ratio", (None,))
     kind = header.get("map_kind")
     if kind == "linear":
         maps = LinearMaps(field("weight", (m, d_in, k)), field("bias", (m, 1, k)))
@@ -258,12 +263,18 @@ def load_model(path: str | os.PathLike) -> SavedModel:
             features = ShapeContextHistogram.from_state(state)
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"{path}: the feature codebook under 'features/' is malformed: {error}") from error
+        if features.n_centres != d_in:
+            raise ValueError(
+                f"{path}: the feature codebook gives {features.n_centres} features, the model takes {d_in}"
+            )
     feedback = None
     if header.get("feedback_hidden") is not None:
         hidden_f = header["feedback_hidden"]
         if not is_whole(hidden_f, 1):
             raise ValueError(f"{path}: the header's feedback_hidden is {hidden_f!r}, expected a positive whole number")
         n_features = len(field("feedback/feature_mean", (None,)))
+        if n_features != d_in:
+            raise ValueError(f"{path}: the feedback gives {n_features} features, the model takes {d_in}")
         feedback = LearnedFeedback(n_hidden=hidden_f)
         feedback.network_ = BatchedMaps(1, d_out, hidden_f, n_features, torch.Generator().manual_seed(0))
         shapes = {"w_in": (1, d_out, hidden_f), "b_in": (1, 1, hidden_f), "w_out": (1, hidden_f, n_features),
@@ -279,4 +290,7 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         feedback.n_poses_, feedback.n_features_ = d_out, n_features
     if layout is not None and len(layout) != d_out:
         raise ValueError(f"{path}: the pose layout names {len(layout)} entries, the model outputs {d_out}")
-    return SavedModel(model, features, feedback, layout, header.get("settings", {}))
+    settings = header.get("settings", {})
+    if not isinstance(settings, dict):
+        raise ValueError(f"{path}: the header's settings are a {type(settings).__name__}, expected a JSON object")
+    return SavedModel(model, features, feedback, layout, settings)

@@ -41,6 +41,7 @@ def test_round_trip(saved):
     np.testing.assert_array_equal(loaded.features.transform(silhouettes), features.transform(silhouettes))
     assert loaded.pose_layout == ("a", "b") and loaded.settings == {"views": 4}
     assert loaded.model.log_likelihood_history_ == model.log_likelihood_history_
+    np.testing.assert_array_equal(loaded.model.explained_variance_ratio_, model.explained_variance_ratio_)
 
 
 def _rewrite(path, target, drop=(), change=None, header=None):
@@ -124,6 +125,10 @@ def test_parts_that_do_not_fit_the_model_are_not_saved(saved, tmp_path):
         ({"feedback": LearnedFeedback()}, "the feedback is not fitted"),
         ({"features": ShapeContextHistogram(n_centres=3, rng=0)}, "the feature codebook is not fitted"),
         ({"pose_layout": ("a", "b", "c")}, "the pose layout names 3 entries, the model outputs 2"),
+        (
+            {"feedback": LearnedFeedback(n_hidden=2, rng=0).fit(x, np.hstack([x, x]))},
+            "gives 4 features, the model takes 2",
+        ),
     ):
         with pytest.raises(ValueError, match=match):
             save_model(tmp_path / "unfit.npz", model, **parts)
@@ -145,6 +150,24 @@ def test_scales_and_noise_that_cannot_be_used_are_refused(saved, tmp_path):
         header["feedback_hidden"] = hidden
         with pytest.raises(ValueError, match="bad.npz: the header's feedback_hidden is"):
             load_model(_rewrite(path, tmp_path / "bad.npz", header=header))
+
+
+def test_parts_that_do_not_fit_the_model_are_not_loaded(saved, tmp_path):
+    path, *_ = saved
+    with np.load(path, allow_pickle=False) as stored:
+        header = json.loads(str(stored["header"]))
+        codebook = stored["features/codebook"]
+    wider = {"features/codebook": np.vstack([codebook, codebook[:1]]), "features/n_centres": np.array(3)}
+    with pytest.raises(ValueError, match="codebook.npz: the feature codebook gives 3 features, the model takes 2"):
+        load_model(_rewrite(path, tmp_path / "codebook.npz", change=wider))
+    with pytest.raises(ValueError, match="feedback.npz: the feedback gives 3 features, the model takes 2"):
+        load_model(_rewrite(path, tmp_path / "feedback.npz", change={"feedback/feature_mean": np.zeros(3)}))
+    for name, value, match in (
+        ("settings", [1, 2], "the header's settings are a list, expected a JSON object"),
+        ("version", True, "expected format 'sma-model' version 1, got 'sma-model' version True"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            load_model(_rewrite(path, tmp_path / "header.npz", header={**header, name: value}))
 
 
 def test_loading_never_unpickles(saved, tmp_path):
