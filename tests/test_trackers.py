@@ -994,6 +994,7 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
         ([a], "expected at least two reports"),
         ([a, _report(tmp_path / "same", 0, errors)], "kit seeds [0, 0] repeat"),
         ([a, _report(tmp_path / "views", 1, errors, views=4)], "the reports differ in 'views'"),
+        ([a, _report(tmp_path / "short", 1, errors, max_frames=30)], "the reports differ in 'max_frames'"),
         ([a, _report(tmp_path / "maps", 1, errors, settings={"views": 4, "maps": 8, "seed": 1})], "more than the seed"),
         ([a, _report(tmp_path / "other", 1, {"sma_condensation": 5.0})], "the reports ran other trackers"),
         ([a, tmp_path / "absent"], "cannot read the report"),
@@ -1010,6 +1011,13 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
         main([str(a), str(lacking)])
     message = "the report of kit seed 1: its row for tracker 'sma_condensation' on clip 'walk' lacks 'mpjpe_mm'"
     assert message in capsys.readouterr().err
+    fewer = _report(tmp_path / "fewer", 1, errors)
+    report = json.loads((fewer / "results.json").read_text())
+    report["rows"][0]["frames"] = 30  # the other report's rows have no count: None
+    (fewer / "results.json").write_text(json.dumps(report))
+    with pytest.raises(SystemExit):
+        main([str(a), str(fewer)])
+    assert "scored tracker 'sma_condensation' on clip 'walk' over [None, 30] frames" in capsys.readouterr().err
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(SystemExit):
         main([str(a), str(tmp_path / "bad.json")])

@@ -27,7 +27,11 @@ from trackers.compare import SEES_TRUTH, tracker_label
 POOLED = ("angle_error_deg", "heading_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
 SINCE = {"heading_error_deg": "2026-12-21"}  # when each was added: pooled only where every report has it
 # What must agree between the reports for them to be the same episodes and kits but for the seed.
-SAME_EPISODES = ("train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "corruption", "particles")
+# (Reports from before max_frames was recorded lack it and count as whole episodes; their rows'
+# frame counts, compared as well, would tell.)
+SAME_EPISODES = (
+    "train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "max_frames", "corruption", "particles"
+)  # fmt: skip
 
 
 def read_report(folder) -> dict:
@@ -77,6 +81,12 @@ def pool(reports: list[dict]) -> dict:
         if set(by_key) != set(table):
             raise ValueError("the reports hold different (tracker, clip) rows")
         for key in table:
+            frames = [cell.get("frames") for cell in (*table[key], by_key[key])]
+            if len(set(frames)) > 1:
+                raise ValueError(
+                    f"the reports scored tracker {key[0]!r} on clip {key[1]!r} over {frames} frames: "
+                    "not the same episodes"
+                )
             table[key].append(by_key[key])
     metrics, left_out = [], []
     for metric in POOLED:

@@ -238,7 +238,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"- training clips: {', '.join(meta['train_clips'])} "
         f"({meta['kit']['pairs']} pairs at {meta['train_views']} views; kit seed {meta['settings']['seed']})",
         f"- test clips: {', '.join(meta['clips'])}; {meta['views']} viewpoints x {meta['seeds']} seeds; "
-        f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles",
+        f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles"
+        + ("" if meta.get("max_frames") is None else f"; only the first {meta['max_frames']} frames of each episode"),
         f"- ran on: {describe(meta['environment'])}",
         f"- features (shared by all trackers that use them): {meta['features_ms']:.1f} ms per frame, "
         "not in ms/frame below",
@@ -515,6 +516,7 @@ def main(argv: list[str] | None = None) -> dict:
         "seen_fraction": args.seen_fraction,
         "views": args.views,
         "seeds": args.seeds,
+        "max_frames": args.max_frames,
         "corruption": corruption,
         "particles": args.particles,
         "trackers": names,
