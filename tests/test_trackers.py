@@ -548,8 +548,15 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     report = (tmp_path / "report" / "results.md").read_text()
     assert "| `dynamics_only` (sees the truth) |" in report and "tracks best" in report
     assert f"- ran on: {ran_on['cpu']} ({ran_on['cores']} cores" in report
+    assert "only the first 10 frames of each episode" in report  # --max-frames 10
     winner = report.split("## Winner")[1].splitlines()[2]
     assert "dynamics_only" not in winner
+    first, second = sorted(
+        (r for r in summary["rows"] if r["tracker"] != "dynamics_only"), key=lambda r: r["angle_error_deg"]
+    )[:2]
+    margin = second["angle_error_deg"] - first["angle_error_deg"]
+    assert f"`{first['tracker']}` tracks best" in winner and f"next `{second['tracker']}`" in winner
+    assert f"{margin:.2f} behind" in winner
     for plot in ("error_by_frame.png", "error_by_view.png", "ess_by_frame.png", "strip.png"):
         assert (tmp_path / "report" / plot).stat().st_size > 1000
     with open(tmp_path / "report" / "results.csv") as handle:

@@ -263,9 +263,14 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         contestants = [r for r in mine if r["tracker"] not in SEES_TRUTH]
         if contestants:
             best = contestants[0]
+            runner_up = ""
+            if len(contestants) > 1:  # how far ahead: a margin within the seeds' spread decides little
+                second = contestants[1]
+                margin = second["angle_error_deg"] - best["angle_error_deg"]
+                runner_up = f"; next `{second['tracker']}` at {second['angle_error_deg']:.2f}, {margin:.2f} behind"
             winners.append(
                 f"**{clip}**: `{best['tracker']}` tracks best ({best['angle_error_deg']:.2f} degrees mean angle error, "
-                f"{best['mpjpe_mm']:.0f} mm MPJPE; trackers marked 'sees the truth' do not compete)"
+                f"{best['mpjpe_mm']:.0f} mm MPJPE{runner_up}; trackers marked 'sees the truth' do not compete)"
             )
         lines += [
             f"## {clip}",
