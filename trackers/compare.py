@@ -248,7 +248,13 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         "ends lost: the episodes still lost at their last frame, whose last stretch that mean leaves out",
         "- angle error: each frame's mean over the scored angles (the env's eq. 6); RMS: each frame's "
         "root mean square over them; each figure shown with ± is averaged over the frames of a seed's episodes, and ± "
-        "is the standard deviation of those per-seed means over seeds (ddof 0)",
+        "is the standard deviation of those per-seed means over seeds (ddof 0)"
+        + (
+            ""
+            if meta["corruption"]
+            else "; without corruption every seed sees the same frames, so the seeds vary "
+            "only the trackers' own random draws, and a tracker that draws none shows ± 0"
+        ),
         "- ms/frame and re-seeds leave out each episode's first frame; re-seeds is the total over all "
         "episodes; `episodes.npz` beside this file holds every episode's per-frame figures",
         "- MPJPE up to the mirror: against the nearer of the truth and its depth mirror (front for back, "
