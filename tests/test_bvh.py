@@ -6,9 +6,8 @@ from sma_env.bvh import frame_rate_from_frame_time, load_bvh, save_bvh
 from sma_env.clip import Clip
 from sma_env.skeleton import Skeleton
 
-pytestmark = needs_mocap
 
-
+@needs_mocap
 @pytest.mark.parametrize("path", MOCAP_FILES, ids=[p.stem for p in MOCAP_FILES])
 def test_every_cmu_file_loads(path):
     clip = load_bvh(path)
@@ -34,6 +33,7 @@ def test_every_cmu_file_loads(path):
     }
 
 
+@needs_mocap
 def test_the_two_cmu_conventions():
     daz, mb = load_bvh(DAZ_WALK), load_bvh(MB_JUMPS)
     assert daz.skeleton.n_joints == 43 and daz.skeleton.names[0] == "hip"
@@ -44,6 +44,7 @@ def test_the_two_cmu_conventions():
     assert daz.root_positions[:, 1].mean() / mb.root_positions[:, 1].mean() > 3
 
 
+@needs_mocap
 def test_arrays_are_read_only():
     clip = load_bvh(DAZ_WALK)
     with pytest.raises(ValueError, match="read-only"):
@@ -52,6 +53,7 @@ def test_arrays_are_read_only():
         clip.skeleton.offsets[0, 0] = 1.0
 
 
+@needs_mocap
 def test_reference_frame_and_blend_in_are_dropped():
     daz, mb = load_bvh(DAZ_WALK), load_bvh(MB_JUMPS)
     daz_trimmed = load_bvh(DAZ_WALK, drop_reference_frame=True)
@@ -62,6 +64,7 @@ def test_reference_frame_and_blend_in_are_dropped():
     np.testing.assert_array_equal(daz_trimmed.rotations[0], daz.rotations[4])
 
 
+@needs_mocap
 def test_resampling_to_30_fps_takes_every_fourth_frame():
     clip = load_bvh(DAZ_WALK)
     resampled = load_bvh(DAZ_WALK, frame_rate=30)
@@ -85,6 +88,7 @@ def test_a_rounded_frame_time_reads_as_the_whole_rate_it_rounds():
     assert frame_rate_from_frame_time("0.03") == pytest.approx(100 / 3)
 
 
+@needs_mocap
 def test_save_and_load_round_trip(tmp_path):
     clip = load_bvh(MB_JUMPS).slice(0, 50)
     save_bvh(clip, tmp_path / "copy.bvh")
@@ -95,6 +99,7 @@ def test_save_and_load_round_trip(tmp_path):
     assert copy.frame_rate == pytest.approx(clip.frame_rate)
 
 
+@needs_mocap
 def test_two_rotation_orders_of_one_clip_decode_alike(tmp_path):
     """The same motion written with XYZ channels instead of ZXY gives the same joint positions."""
     clip = load_bvh(DAZ_WALK).slice(10, 30)

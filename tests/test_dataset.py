@@ -43,17 +43,19 @@ def test_cache_is_keyed_by_inputs(tmp_path):
     first = build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
     files = list(tmp_path.glob("dataset-*.npz"))
     assert len(files) == 1
+    written = files[0].stat().st_mtime_ns
     again = build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
     np.testing.assert_array_equal(again.silhouettes, first.silhouettes)
     np.testing.assert_array_equal(again.poses, first.poses)
-    assert len(list(tmp_path.glob("dataset-*.npz"))) == 1  # read from the cache, not rebuilt
+    assert list(tmp_path.glob("dataset-*.npz")) == files and files[0].stat().st_mtime_ns == written  # read, not rebuilt
     build_dataset(["walk"], 3, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
     build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False, corruption="mild")
     assert len(list(tmp_path.glob("dataset-*.npz"))) == 3
 
 
 def test_cache_key_follows_the_rendering_code(tmp_path, monkeypatch):
-    """Editing a module that makes the pairs gives a new name, so no stale set is read back."""
+    """Editing a module that makes the pairs gives a new name, so no stale set is read back; editing
+    only its comments or docstrings does not."""
     import sma_env.dataset as dataset
 
     code = tmp_path / "code"
@@ -62,6 +64,9 @@ def test_cache_key_follows_the_rendering_code(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(code))
     monkeypatch.setattr(dataset, "RENDERING_MODULES", (*dataset.RENDERING_MODULES, "render_step"))
     build_dataset(["walk"], 1, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    build_dataset(["walk"], 1, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    assert len(list(tmp_path.glob("dataset-*.npz"))) == 1
+    (code / "render_step.py").write_text('"""The step."""\n\nWIDTH = 1  # pixels\n')
     build_dataset(["walk"], 1, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
     assert len(list(tmp_path.glob("dataset-*.npz"))) == 1
     (code / "render_step.py").write_text("WIDTH = 2\n")

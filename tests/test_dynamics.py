@@ -158,13 +158,14 @@ def test_cross_validation_picks_a_larger_alpha_on_shorter_data():
             assert dynamics.alpha_cv_ == dynamics.alphas_[np.argmin(dynamics.cv_scores_)]
 
 
-def test_second_order_predicts_a_held_out_clip_no_worse_than_constant_velocity(fitted, training_poses):
+def test_second_order_predicts_a_held_out_clip_better_than_constant_velocity(fitted, training_poses):
     constant_velocity = ConstantVelocityDynamics().fit(training_poses)
     held_out = clip_poses(make_clip("walk", rng=1))
     second_order_error = one_step_errors(fitted, held_out).mean()
     constant_velocity_error = one_step_errors(constant_velocity, held_out).mean()
-    # measured: 0.11 degrees against 0.16 (mean absolute error per angle and frame)
-    assert second_order_error <= constant_velocity_error
+    # measured: 0.11 degrees against 0.16 (mean absolute error per angle and frame); a fit that fell
+    # back to alpha = inf would be constant velocity exactly
+    assert second_order_error < 0.85 * constant_velocity_error
 
 
 def test_builtin_walk_dynamics_are_stable(walk_states):

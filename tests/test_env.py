@@ -113,14 +113,17 @@ def test_the_camera_follows_the_root(walk_env):
 
 
 def test_rgb_array_draws_the_ghost(walk_env):
-    _, info = walk_env.reset(seed=0, options={"clip": "walk", "view": 0})
-    before = walk_env.render()
-    assert before.shape == (384, 192, 3) and before.dtype == np.uint8
-    wrong = info["pose"].copy()
-    wrong[:2] = [0.0, 1.0]
-    walk_env.step(wrong)
-    after = walk_env.render()
-    assert np.abs(after.astype(int) - before.astype(int)).sum() > 0
+    """The same frame drawn after two different estimates differs: the ghost is the estimate."""
+    drawn = []
+    for turned in (False, True):
+        _, info = walk_env.reset(seed=0, options={"clip": "walk", "view": 0})
+        estimate = info["pose"].copy()
+        if turned:
+            estimate[:2] = [0.0, 1.0]  # a quarter turn
+        walk_env.step(estimate)
+        drawn.append(walk_env.render().astype(int))
+    assert drawn[0].shape == (384, 192, 3)
+    assert np.abs(drawn[1] - drawn[0]).sum() > 0
 
 
 @pytest.mark.parametrize(

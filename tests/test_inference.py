@@ -37,8 +37,9 @@ def test_mean_output_picks_the_hypothesis_feedback_explains(two_branch_model):
     # The true branch whose cube is x is y = cbrt(x): feedback picks it every time.
     np.testing.assert_allclose(chosen, np.cbrt(x), atol=0.05)
     # Without feedback the choice is one map for every input (eq. 3.46), right for at most some.
-    assert model.predict(x, method="prior").shape == (9, 1)
-    assert 0 <= model.input_independent_choice() < 2
+    prior = model.predict(x, method="prior")
+    np.testing.assert_array_equal(prior, model.hypotheses(x)[:, model.input_independent_choice()])
+    assert np.any(np.abs(prior[:, 0] - chosen) > 0.5)  # it takes the other branch where feedback does not
 
 
 def test_without_feedback_the_sharpest_most_probable_map_is_chosen(two_branch_model):
@@ -169,7 +170,8 @@ def test_feedback_errors():
 
 def test_rendered_feedback_through_the_env():
     """zeta*(true pose) reproduces the observed Hu moments: the rendered feedback's residuals are
-    small next to the spread of the features over a clip."""
+    small next to the spread of the features over a clip (under 0.006 against spreads of 0.04 and
+    0.15; the frames' poses in reverse order are 0.06 off)."""
     import sma_env
     from sma_model.features import hu_moments
 
@@ -179,7 +181,7 @@ def test_rendered_feedback_through_the_env():
     observed = hu_moments(data["silhouettes"])
     feedback.fit(data["poses"], observed)
     residual = observed - feedback.transform(data["poses"])
-    assert np.all(np.abs(residual[:, :2]).max(axis=0) < 0.2 * observed[:, :2].std(axis=0) + 0.05)
+    assert np.all(np.abs(residual[:, :2]).max(axis=0) < 0.02)
     env.close()
 
 

@@ -164,7 +164,6 @@ def test_scores_refuse_non_finite_values_and_unequal_shapes(score, shape):
         score(good, good[:1])  # would broadcast
 
 
-@needs_mocap
 def test_mpjpe_is_the_mean_of_the_joints_distances():
     truth = np.zeros((3, 3))
     estimate = truth.copy()
@@ -178,6 +177,7 @@ def test_the_angle_rms_leaves_out_the_masked_angles():
     np.testing.assert_allclose(metrics.angle_rms_deg(estimate, truth, mask=[True, True, False]), [np.sqrt(52.0)])
 
 
+@needs_mocap
 def test_bodies_are_scaled_to_the_stature():
     for path in (DAZ_WALK, MB_JUMPS):
         skeleton = load_bvh(path).skeleton

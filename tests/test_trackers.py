@@ -165,8 +165,12 @@ def test_dropped_frames_stay_finite_and_tracking_recovers(kit, env):
     assert all(np.all(np.isfinite(e.pose)) and np.all(np.isfinite(e.weights)) for e in estimates)
     assert not any(e.observed for e in estimates[10:16]) and all(e.observed for e in estimates[16:])
     errors = _angle_errors(env, [e.pose for e in estimates], truths)
-    # after the gap the error comes back to what it was before it
-    assert errors[-10:].mean() < errors[:10].mean() + 3.0, errors
+    tracker = _tracker("sma_condensation", kit, env, n_particles=200)
+    clean = [tracker.reset(observations[0], seed=0)] + [tracker.step(o) for o in observations[1:]]
+    clean_errors = _angle_errors(env, [e.pose for e in clean], truths)
+    # After the gap the track comes back to the one that never lost its frames: 0.01 degrees apart
+    # on the last ten frames, where a track frozen at the gap is 0.35 off (2026-12-22).
+    assert abs(errors[-10:].mean() - clean_errors[-10:].mean()) < 0.15, (errors, clean_errors)
 
 
 def test_noise_and_an_empty_first_frame_give_finite_estimates(kit, env):
@@ -301,8 +305,9 @@ def test_particle_filter_matches_a_kalman_filter_on_a_linear_gaussian_model():
         _FrontEnd(), _LinearDynamics(a, q), _GaussianLikelihood(r), n_particles=n, alpha=0.0, reseed_margin=None, rng=0
     )
     means = [pf.reset(observations[0]).state[0]] + [pf.step(o).state[0] for o in observations[1:]]
-    # the circular mean equals the ordinary mean to O(var^2) at these small angles
-    standard_error = np.sqrt(variance / n) * 3
+    # the circular mean equals the ordinary mean to O(var^2) at these small angles; five Monte-Carlo
+    # standard errors of an ideal sampler (a filter with R 1.5 times too large is 0.117 off)
+    standard_error = np.sqrt(variance / n)
     assert np.max(np.abs(np.array(means) - kalman)) < 5 * standard_error + 0.01, (means, kalman)
 
 
@@ -443,12 +448,17 @@ def test_circular_mean_across_the_wrap():
 def test_kit_round_trips_through_its_files(kit, tmp_path, env):
     save_kit(kit, tmp_path / "kit")
     loaded = load_kit(tmp_path / "kit")
-    observation, _ = env.reset(seed=0, options={"clip": 0, "view": 0})
-    for name in ("sma_condensation", "kalman_ar2", "regressive"):
-        a = make_tracker(name, kit, n_particles=40, rng=0).reset(observation, seed=0)
-        b = make_tracker(name, loaded, n_particles=40, rng=0).reset(observation, seed=0)
-        assert isinstance(a, Estimate)
-        np.testing.assert_array_equal(a.pose, b.pose)
+    observations, _ = _episode(env, frames=6)
+
+    def run(name, which):
+        tracker = make_tracker(name, which, n_particles=40, rng=0)
+        return [tracker.reset(observations[0], seed=0)] + [tracker.step(o) for o in observations[1:]]
+
+    # a few frames, not only the reset: the dynamics and the regressors act from the second frame
+    for name in ("sma_condensation", "kalman_ar2", "regressive", "condensation_discriminative"):
+        for a, b in zip(run(name, kit), run(name, loaded), strict=True):
+            assert isinstance(b, Estimate)
+            np.testing.assert_array_equal(a.pose, b.pose)
     (tmp_path / "kit" / "kit.npz").write_bytes(b"not a zip file")
     with pytest.raises(ValueError, match="not a readable tracker kit"):
         load_kit(tmp_path / "kit")
