@@ -105,7 +105,7 @@ def shared_skeleton(clips: Sequence[Clip], what: str = "clips in one env") -> Sk
             raise ValueError(
                 f"{what} must share a skeleton (so the pose layout is fixed): "
                 f"{clip.name!r} has {clip.skeleton.n_joints} joints, {clips[0].name!r} has "
-                f"{skeleton.n_joints} (or their offsets or orders differ); use clips of one skeleton"
+                f"{skeleton.n_joints} (or their joint names, offsets or orders differ); use clips of one skeleton"
             )
     return skeleton
 

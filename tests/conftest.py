@@ -35,3 +35,16 @@ def two_joint_skeleton(**change):
     )
     fields.update(change)
     return Skeleton(**fields)
+
+
+@pytest.fixture
+def other_skeleton_bvh(tmp_path):
+    """A BVH file of another skeleton than the built-in clips' (the built-in walk with its chest
+    named otherwise), for the errors that mixing skeletons gives, without the CMU clips."""
+    from sma_env.builtin import make_clip
+    from sma_env.bvh import save_bvh
+
+    path = tmp_path / "renamed_walk.bvh"
+    save_bvh(make_clip("walk", duration=1.0, rng=0), path)
+    path.write_text(path.read_text().replace("JOINT chest", "JOINT upper_chest"))
+    return path

@@ -274,7 +274,13 @@ def test_split_clips_gives_the_first_part_and_the_rest():
         split_clips(["walk"], 0.001)
 
 
-def test_mixing_skeletons_is_an_error():
+def test_mixing_skeletons_is_an_error(other_skeleton_bvh):
+    with pytest.raises(ValueError, match="share a skeleton.*joint names, offsets or orders differ"):
+        SilhouettePoseEnv(clips=["walk", str(other_skeleton_bvh)])
+
+
+@needs_mocap
+def test_mixing_the_cmu_skeletons_is_an_error():
     with pytest.raises(ValueError, match="share a skeleton"):
         SilhouettePoseEnv(clips=["walk", str(DAZ_WALK)])
     with pytest.raises(ValueError, match="share a skeleton"):

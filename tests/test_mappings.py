@@ -4,7 +4,6 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import DAZ_WALK
 
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
@@ -350,7 +349,7 @@ def test_train_command_end_to_end(tmp_path, capsys, monkeypatch):
     assert saved.feedback is not None and saved.features is None  # moments need no codebook
 
 
-def test_train_command_usage_errors(tmp_path, capsys):
+def test_train_command_usage_errors(tmp_path, capsys, other_skeleton_bvh):
     from sma_model import train
 
     for argv, message in [
@@ -359,8 +358,8 @@ def test_train_command_usage_errors(tmp_path, capsys):
         (["walk", "--out", str(tmp_path / "no" / "sma.npz")], "--out: the folder"),
         (["walk", "--weight-decay", "nan"], "argument --weight-decay: expected a finite number"),
         (["walk", "--out", str(tmp_path)], "is a folder; expected a model file name"),
-        (["walk", "--test-clips", str(DAZ_WALK)], "--test-clips: their skeleton differs"),
-        (["walk", str(DAZ_WALK)], "must share a skeleton"),
+        (["walk", "--test-clips", str(other_skeleton_bvh)], "--test-clips: their skeleton differs"),
+        (["walk", str(other_skeleton_bvh)], "must share a skeleton"),
         (["walk", "--views", "1", "--frames-per-clip", "1"], "no training pairs are left"),
     ]:
         with pytest.raises(SystemExit) as exit_info:

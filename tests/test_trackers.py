@@ -7,7 +7,6 @@ import os
 
 import numpy as np
 import pytest
-from conftest import DAZ_WALK
 from filterpy.kalman import KalmanFilter
 
 from sma_env import SilhouettePoseEnv
@@ -592,7 +591,7 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
         assert floor[metric] == pytest.approx(np.mean([s[metric] for s in scores]) / 2)
 
 
-def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys):
+def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skeleton_bvh):
     from trackers.compare import main
 
     for argv, message in [
@@ -600,8 +599,8 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys):
         (["--train-clips", "walk", "moonwalk"], "built-in clip name"),
         (["--corruption", "bogus"], "unknown corruption level"),
         (["--max-frames", "1"], "--max-frames of at least 2"),
-        (["--clips", str(DAZ_WALK)], "the test clips' skeleton (131 pose entries) differs"),
-        (["--train-clips", "walk", str(DAZ_WALK)], "the training clips must share a skeleton"),
+        (["--clips", str(other_skeleton_bvh)], "the test clips' skeleton (56 pose entries) differs"),
+        (["--train-clips", "walk", str(other_skeleton_bvh)], "the training clips must share a skeleton"),
         (["--clips", "walk", "walk"], "test clips ['walk'] share a name"),
         (["--trackers", "sma_mo", "kalman_ar2", "sma_mo"], "--trackers names ['sma_mo'] more than once"),
     ]:
@@ -829,14 +828,14 @@ def test_switching_kalman_filter_weighs_its_hypotheses_as_the_exact_mixture():
     assert np.sum(second.weights * second.particles[:, 0]) == pytest.approx(exact_mean, abs=2e-3)
 
 
-def test_mirror_and_bench_refuse_clips_of_another_skeleton_before_the_kit(tmp_path, capsys):
+def test_mirror_and_bench_refuse_clips_of_another_skeleton_before_the_kit(tmp_path, capsys, other_skeleton_bvh):
     from trackers import bench, mirror
 
     with pytest.raises(SystemExit):
-        mirror.main(["--clips", str(DAZ_WALK), "--cache-dir", str(tmp_path)])
+        mirror.main(["--clips", str(other_skeleton_bvh), "--cache-dir", str(tmp_path)])
     assert "differs from the training clips'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        bench.main(["--clip", str(DAZ_WALK), "--cache-dir", str(tmp_path)])
+        bench.main(["--clip", str(other_skeleton_bvh), "--cache-dir", str(tmp_path)])
     assert "trained on the built-in clips" in capsys.readouterr().err
     assert not list(tmp_path.glob("trackers-*"))
 
