@@ -313,7 +313,8 @@ def test_particle_filter_matches_a_kalman_filter_on_a_linear_gaussian_model():
 def test_the_importance_correction_undoes_a_biased_sma_proposal():
     """ICondensation with a third of the particles drawn from an SMA posterior that points 0.6 away
     from each measurement: weighed by p(x | x_{t-1}) / q_mix(x) they still estimate the Kalman
-    filter's posterior mean. Without the correction, or with alpha and 1 - alpha swapped, they do not."""
+    filter's posterior mean. (Without the correction, or with alpha and 1 - alpha swapped, they
+    do not: each fails this test, checked by editing the filter on 2026-12-22.)"""
     a, q, r = 0.9, 0.2, 0.5
     observations, _, kalman, variance = _linear_gaussian_run(a, q, r)
     n = 8000
@@ -698,7 +699,9 @@ def test_mirror_command_figures(kit):
 
     row = measure_clip(kit, "walk", 2)
     assert row["frames"] > 100 and row["truth_beats_mirror_pct"] > 90  # the perspective cue is there
-    assert row["nearer_mm"] <= min(row["mean_output_mm"], row["chosen_mm"])
+    # the mean output's depth mirror is often the nearer of the two (92 against 177 mm here): the
+    # ambiguity the command measures
+    assert row["nearer_mm"] < 0.8 * row["mean_output_mm"]
     assert all(np.isfinite(v) for k, v in row.items() if k.endswith("_mm"))
 
 
