@@ -138,6 +138,21 @@ def test_held_out_set_given_apart():
         model.fit(x, y, validation=(np.zeros(5), np.zeros(4)))
 
 
+def test_the_best_held_out_parameters_are_kept_not_the_last():
+    """Few points and many hidden units: the held-out likelihood peaks after annealing and then
+    falls; EM stops on it and keeps the parameters of the peak."""
+    x, y = _two_lines(30, np.random.default_rng(8))
+    x_held, y_held = _two_lines(100, np.random.default_rng(9))
+    model = SpecializedMappings(2, 30, m_step_iters=5, max_iter=60, rng=0).fit(x, y, validation=(x_held, y_held))
+    history = np.array(model.validation_history_)
+    temperatures = np.maximum(model.final_temperature, model.temperature * model.temperature_decay ** np.arange(60))
+    annealed = int(np.argmax(temperatures == model.final_temperature))  # the first iteration at T_final
+    assert model.converged_ and model.best_iteration_ < model.n_iter_ - 1
+    assert history[-1] < history[model.best_iteration_] - 10  # it fell far after the peak
+    assert model.best_iteration_ == annealed + np.argmax(history[annealed:])
+    assert model.log_likelihood(x_held, y_held) == pytest.approx(history[model.best_iteration_], abs=1e-9)
+
+
 def test_weight_decay_shrinks_the_weights():
     x, y = _two_lines(200, np.random.default_rng(10))
     norms = []
