@@ -188,8 +188,9 @@ class ParticleFilter(TrackerBase):
         # An SMA draw keeps its parent's velocity. This is an approximation: its weight is that of
         # the pair (x, the parent's x_{t-1}), but keeping that x_{t-1} would give it the jump from
         # its parent as a velocity, which the dynamics would carry on into the next frames. On the
-        # built-in protocol keeping it gives sma_icondensation the same per-frame errors to the bit
-        # (2026-12-22): in 55 angles such draws do not outlive resampling (docs/trackers.md).
+        # built-in protocol, keeping the parent's x_{t-1} instead gives sma_icondensation the same
+        # per-frame errors to the bit (2026-12-22): in 55 angles such draws do not outlive
+        # resampling (docs/trackers.md).
         previous = self.states.copy()
         previous[from_sma] = wrap_angle(proposed[from_sma] - velocity[from_sma])
         self.previous, self.states = previous, proposed
