@@ -200,12 +200,7 @@ class ParticleFilter(TrackerBase):
         log_likelihood = self.likelihood.log_likelihood(proposed)
         self.log_weights = finite_log_weights(log_weights + log_likelihood)
         if self._lost(posterior, log_likelihood, from_sma):
-            self.frames_reseeded += 1
-            self.states = posterior.sample(n, self.rng)
-            self.previous = self.states.copy()
-            log_likelihood = self.likelihood.log_likelihood(self.states)
-            self.log_weights = finite_log_weights(log_likelihood)
-            return self._finish(log_likelihood, observed=True, reseeded=True)
+            return self._reseed(posterior)
         return self._finish(log_likelihood, observed=True, reseeded=False)
 
     def _step_fused(self, observation: np.ndarray) -> Estimate:
@@ -250,15 +245,20 @@ class ParticleFilter(TrackerBase):
             log_likelihood += self.likelihood.log_likelihood(self.states)
         self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
         if self._collapsed() or self._fused_lost(posterior, log_predictive):
-            self.frames_reseeded += 1
-            self.states = posterior.sample(self.n_particles, self.rng)
-            self.previous = self.states.copy()
-            log_likelihood = np.zeros(self.n_particles)
-            if self.likelihood is not None:
-                log_likelihood = self.likelihood.log_likelihood(self.states)
-            self.log_weights = finite_log_weights(log_likelihood)
-            return self._finish(log_likelihood, observed=True, reseeded=True)
+            return self._reseed(posterior)
         return self._finish(log_likelihood, observed=True, reseeded=False)
+
+    def _reseed(self, posterior) -> Estimate:
+        """An observed frame on which the track is lost: every particle re-drawn from the SMA's
+        posterior, at rest, and weighed by the filter's likelihood (if it has one)."""
+        self.frames_reseeded += 1
+        self.states = posterior.sample(self.n_particles, self.rng)
+        self.previous = self.states.copy()
+        log_likelihood = np.zeros(self.n_particles)
+        if self.likelihood is not None:
+            log_likelihood = self.likelihood.log_likelihood(self.states)
+        self.log_weights = finite_log_weights(log_likelihood)
+        return self._finish(log_likelihood, observed=True, reseeded=True)
 
     def _fused_lost(self, posterior, log_predictive: np.ndarray) -> bool:
         """The fused track is lost when its best particle's predictive likelihood is below, by
