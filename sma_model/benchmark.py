@@ -37,7 +37,8 @@ much better there does not generalise to the test motions. ``--em-max-iter``, ``
 (``--final-temperature 0.1`` anneals on past EM's own responsibilities towards binary ownership,
 as the thesis' schedule does); ``--cluster-on markers`` starts the
 SMA's EM and the first system from clusters of the joints' image positions, as the thesis does,
-instead of clusters of the poses.
+instead of clusters of the poses. ``--feedback-hidden`` sizes the learned feedback (25, the
+thesis' choice).
 ``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them (the
 population std, ddof 0).
 The last line is a JSON object with every figure.
@@ -183,7 +184,7 @@ def run_features(
         seconds[name] = round(time.perf_counter() - begin, 1)
         return result
 
-    feedback = timed("feedback", lambda: LearnedFeedback(rng=rng).fit(y, x_train))
+    feedback = timed("feedback", lambda: LearnedFeedback(args.feedback_hidden, rng=rng).fit(y, x_train))
     reduced = dict(  # the heading pair is kept whole beside the pose components
         output_components=components, keep_outputs=(0, 1), weight_decay=args.weight_decay, rng=rng
     )
@@ -378,6 +379,9 @@ def main(argv: list[str] | None = None) -> dict:
         "the thesis, the joints' image positions, which part bodies facing the camera from bodies facing away",
     )
     parser.add_argument(
+        "--feedback-hidden", type=positive_int, default=25, help="hidden units of the learned feedback (the thesis: 25)"
+    )
+    parser.add_argument(
         "--rendered-feedback",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -423,6 +427,7 @@ def main(argv: list[str] | None = None) -> dict:
         "protocol": args.protocol,
         "seen_fraction": args.seen_fraction,
         "cluster_on": args.cluster_on,
+        "feedback_hidden": args.feedback_hidden,
         "train_pairs": len(train),
         "test_pairs": len(test),
         "features": {},

@@ -249,6 +249,7 @@ def test_the_commands_numbers_are_usage_errors(capsys):
         (benchmark.main, ["--em-max-iter", "0"], "argument --em-max-iter: expected a whole number of at least 1"),
         (benchmark.main, ["--temperature", "0.5"], "argument --temperature: expected a finite number of at least 1"),
         (benchmark.main, ["--final-temperature", "0"], "argument --final-temperature: expected a number in"),
+        (benchmark.main, ["--feedback-hidden", "0"], "argument --feedback-hidden: expected a whole number of at least"),
         (bench.main, ["--steps", "0"], "argument --steps: expected a whole number of at least 1"),
         (bench.main, ["--renderers", "--batch-sizes", "0"], "argument --batch-sizes: expected a whole number"),
         (compare.main, ["--views", "0"], "argument --views: expected a whole number of at least 1"),
