@@ -342,7 +342,8 @@ def _rendered_feedback(env: SilhouettePoseEnv, extract, poses, features, rng, n_
     return RenderedFeedback(env.render_poses, extract).fit(poses[chosen], features[chosen])
 
 
-def main(argv: list[str] | None = None) -> dict:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's arguments (``main`` parses them; tests take their defaults from here)."""
     parser = argparse.ArgumentParser(prog="python -m sma_model.benchmark", description=__doc__.split("\n")[0])
     parser.add_argument("--protocol", choices=("cmu", "builtin"), default="cmu")
     parser.add_argument("--features", nargs="+", choices=FEATURE_KINDS, default=list(FEATURE_KINDS))
@@ -402,6 +403,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--seeds", type=positive_int, default=1, help="repeat with seeds seed, seed + 1, ...: mean ± std"
     )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = build_parser()
     args = parser.parse_args(argv)
     train_clips, test_clips = protocol_clips(args.protocol)
     if args.seen_fraction:

@@ -638,8 +638,6 @@ def test_the_deep_regressor_refuses_bad_settings_and_inputs():
 
 
 def test_the_benchmarks_deep_row_leaves_every_other_figure_as_it_was(tmp_path, monkeypatch):
-    import argparse
-
     from sma_env import SilhouettePoseEnv
     from sma_env.dataset import build_dataset
     from sma_model import benchmark
@@ -650,11 +648,11 @@ def test_the_benchmarks_deep_row_leaves_every_other_figure_as_it_was(tmp_path, m
     train = build_dataset(["walk", "kick"], 4, max_frames_per_clip=12, cache_dir=tmp_path, progress=False)
     test = build_dataset(["run"], 2, max_frames_per_clip=6, cache_dir=tmp_path, progress=False)
     env = SilhouettePoseEnv(clips=["run"], viewpoints=1)
-    settings = dict(components=4, weight_decay=3e-3, maps=2, hidden=3, em_max_iter=3, em_tol=None)
-    settings |= dict(temperature=None, final_temperature=None, cluster_on="outputs", rendered_feedback=False, samples=5)
+    small = ["--components", "4", "--maps", "2", "--hidden", "3", "--em-max-iter", "3", "--samples", "5"]
+    small += ["--no-rendered-feedback", "--deep-layers", "1", "--deep-hidden", "8", "--deep-activation", "sigmoid"]
 
     def run(deep):
-        args = argparse.Namespace(**settings, deep=deep, deep_layers=1, deep_hidden=8, deep_activation="sigmoid")
+        args = benchmark.build_parser().parse_args(small + ["--deep"] * deep)
         return run_features("moments", train, test, env, np.random.default_rng(0), args)
 
     without, with_deep = run(False), run(True)
