@@ -30,6 +30,14 @@ def non_negative_float(text: str) -> float:
     return _finite_at_least(text, 0)
 
 
+def positive_float(text: str) -> float:
+    """A finite number above 0 (a scale)."""
+    value = _finite_at_least(text, 0)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number above 0, got {text}")
+    return value
+
+
 def at_least_one(text: str) -> float:
     """A finite number of at least 1 (an annealing temperature)."""
     return _finite_at_least(text, 1)

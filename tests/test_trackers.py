@@ -135,6 +135,18 @@ def test_bad_tracker_arguments_raise(kit):
         make_tracker("oracle", kit)
     with pytest.raises(ValueError, match="positive finite temperature"):
         FeatureLikelihood(kit.front_end, temperature=0.0)
+    for bad in (0.0, -2.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="error_scale to be a finite number above 0"):
+            make_tracker("sma_condensation", kit, error_scale=bad)
+    for bad in ("2", True, None):
+        with pytest.raises(ValueError, match="error_scale to be a number above 0"):
+            make_tracker("kalman_ar2", kit, error_scale=bad)
+
+
+def test_error_scale_multiplies_the_kalman_filters_measurement_covariance(kit):
+    """kalman_ar2's R is the kit's mean-output error covariance times error_scale."""
+    scaled = make_tracker("kalman_ar2", kit, error_scale=2.5).measurement_covariance
+    np.testing.assert_array_equal(scaled, 2.5 * kit.mean_output_covariance)
 
 
 def _episode(env, seed=0, frames=40):
@@ -464,9 +476,11 @@ def test_kit_round_trips_through_its_files(kit, tmp_path, env):
         load_kit(tmp_path / "kit")
 
 
-def test_switching_kalman_filter_with_one_hypothesis_is_the_kalman_filter():
+@pytest.mark.parametrize("error_scale", [1.0, 6.0])
+def test_switching_kalman_filter_with_one_hypothesis_is_the_kalman_filter(error_scale):
     """With a single SMA hypothesis every particle makes the same choice, so the Rao-Blackwellised
-    filter's mean must be filterpy's Kalman filter's, exactly (up to rounding)."""
+    filter's mean must be filterpy's Kalman filter's, exactly (up to rounding); with ``error_scale``
+    c, filterpy's with measurement noise c S."""
     from trackers.dynamics import LinearTransition
     from trackers.rbpf import SwitchingKalmanFilter
     from trackers.sma import GaussianMixture
@@ -498,14 +512,15 @@ def test_switching_kalman_filter_with_one_hypothesis_is_the_kalman_filter():
             )
 
     frames = [np.full((2, 2), t, np.uint8) for t in range(len(measurements))]
-    tracker = SwitchingKalmanFilter(OneHypothesis(), Dynamics(), n_particles=7, rng=0)
+    tracker = SwitchingKalmanFilter(OneHypothesis(), Dynamics(), n_particles=7, error_scale=error_scale, rng=0)
     means = [tracker.reset(frames[0]).state] + [tracker.step(f).state for f in frames[1:]]
 
+    R = error_scale * S
     kf = KalmanFilter(dim_x=2 * d, dim_z=d, dim_u=1)
-    kf.F, kf.B, kf.Q, kf.R = F, offset[:, None], Q, S
+    kf.F, kf.B, kf.Q, kf.R = F, offset[:, None], Q, R
     kf.H = np.hstack([np.eye(d), np.zeros((d, d))])
     kf.x = np.concatenate([measurements[0], measurements[0]])
-    kf.P = np.block([[S, S], [S, S]]) + 1e-9 * np.eye(2 * d)
+    kf.P = np.block([[R, R], [R, R]]) + 1e-9 * np.eye(2 * d)
     expected = [kf.x[:d].copy()]
     for z in measurements[1:]:
         kf.predict(u=np.ones(1))
@@ -545,7 +560,7 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     summary = main(
         ["--train-clips", "walk", "run", *small, "--clips", "walk", "--views", "2", "--seeds", "1"]
         + ["--trackers", *names, "--particles", "20", "--max-frames", "10", "--workers", "1"]
-        + ["--cache-dir", str(folder.parent), "--out", str(tmp_path / "report")]
+        + ["--error-scale", "3", "--cache-dir", str(folder.parent), "--out", str(tmp_path / "report")]
     )
     printed = capsys.readouterr().out.strip().splitlines()
     assert f"cached in {folder}" in printed[0]  # the kit was loaded, not trained again
@@ -559,6 +574,7 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     assert "| `dynamics_only` (sees the truth) |" in report and "tracks best" in report
     assert f"- ran on: {ran_on['cpu']} ({ran_on['cores']} cores" in report
     assert "only the first 10 frames of each episode" in report  # --max-frames 10
+    assert "; the SMA's error covariance x 3" in report  # --error-scale 3
     winner = report.split("## Winner")[1].splitlines()[2]
     assert "dynamics_only" not in winner
     first, second = sorted(
@@ -604,6 +620,8 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skel
         (["--train-clips", "walk", str(other_skeleton_bvh)], "the training clips must share a skeleton"),
         (["--clips", "walk", "walk"], "test clips ['walk'] share a name"),
         (["--trackers", "sma_mo", "kalman_ar2", "sma_mo"], "--trackers names ['sma_mo'] more than once"),
+        (["--error-scale", "0"], "expected a finite number above 0, got 0"),
+        (["--error-scale", "nan"], "expected a finite number of at least 0, got nan"),
     ]:
         with pytest.raises(SystemExit):
             main([*argv, "--cache-dir", str(tmp_path), "--out", str(tmp_path / "report")])

@@ -33,14 +33,14 @@ from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
 from sma_env.ambiguity import mirror_distances
-from sma_env.cli import folder, non_negative_int, positive_int
+from sma_env.cli import folder, non_negative_int, positive_float, positive_int
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
 from sma_env.metrics import SCORES
 from sma_env.specs import clips_pose_layout, split_clips
 from sma_model.provenance import describe, environment
 from sma_model.train import CLUSTERINGS
-from trackers.registry import DESCRIPTIONS, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
+from trackers.registry import DESCRIPTIONS, KALMAN_TRACKER_NAMES, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
 LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
@@ -61,13 +61,15 @@ SEES_TRUTH = {"dynamics_only"}  # starts from the true first pose: a reference l
 _worker: dict = {}
 
 
-def _start_worker(kit_folder: str, env_options: dict, tracker_names: list[str], n_particles: int) -> None:
+def _start_worker(
+    kit_folder: str, env_options: dict, tracker_names: list[str], n_particles: int, error_scale: float = 1.0
+) -> None:
     import torch
 
     torch.set_num_threads(1)
     _worker["kit"] = load_kit(Path(kit_folder))
     _worker["env"] = SilhouettePoseEnv(**env_options)
-    _worker["names"], _worker["n_particles"] = tracker_names, n_particles
+    _worker["names"], _worker["n_particles"], _worker["error_scale"] = tracker_names, n_particles, error_scale
     if RENDERED & set(tracker_names):
         _worker["render_env"] = SilhouettePoseEnv(**{**env_options, "corruption": None, "renderer": _fast_renderer()})
 
@@ -109,7 +111,15 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
             def mirror(poses, render_env=render_env):
                 return render_env.codec.depth_mirror(poses, render_env.viewpoints[view].elevation)
 
-        tracker = make_tracker(name, kit, render=render, n_particles=_worker["n_particles"], rng=seed, mirror=mirror)
+        tracker = make_tracker(
+            name,
+            kit,
+            render=render,
+            n_particles=_worker["n_particles"],
+            rng=seed,
+            mirror=mirror,
+            error_scale=_worker.get("error_scale", 1.0),
+        )
         estimates, seconds = [], []
         for t, observation in enumerate(observations):
             kit.front_end.features(observation)  # cached: features are timed once, above
@@ -239,6 +249,7 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"({meta['kit']['pairs']} pairs at {meta['train_views']} views; kit seed {meta['settings']['seed']})",
         f"- test clips: {', '.join(meta['clips'])}; {meta['views']} viewpoints x {meta['seeds']} seeds; "
         f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles"
+        + ("" if meta.get("error_scale", 1.0) == 1.0 else f"; the SMA's error covariance x {meta['error_scale']:g}")
         + ("" if meta.get("max_frames") is None else f"; only the first {meta['max_frames']} frames of each episode"),
         f"- ran on: {describe(meta['environment'])}",
         f"- features (shared by all trackers that use them): {meta['features_ms']:.1f} ms per frame, "
@@ -446,6 +457,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--corruption", default=None, help="mild, moderate, severe or a level in [0, 1]")
     parser.add_argument("--particles", type=int, default=500, help="particles per filter (default 500)")
     parser.add_argument("--max-frames", type=int, default=None, help="at most this many frames per episode")
+    parser.add_argument(
+        "--error-scale",
+        type=positive_float,
+        default=1.0,
+        help="multiplies the SMA's error covariance in the trackers with Kalman filters "
+        f"({', '.join(KALMAN_TRACKER_NAMES)}); default 1: as fitted on the training pairs",
+    )
     parser.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="worker processes")
     parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
     parser.add_argument("--out", default="report", help="report folder (default report/)")
@@ -515,7 +533,7 @@ def main(argv: list[str] | None = None) -> dict:
         args.workers,
         mp_context=context,
         initializer=_start_worker,
-        initargs=(str(kit_folder), env_options, names, args.particles),
+        initargs=(str(kit_folder), env_options, names, args.particles, args.error_scale),
     ) as pool:
         futures = [pool.submit(run_episode, job, args.max_frames) for job in jobs]
         episodes = [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
@@ -530,6 +548,7 @@ def main(argv: list[str] | None = None) -> dict:
         "max_frames": args.max_frames,
         "corruption": corruption,
         "particles": args.particles,
+        "error_scale": args.error_scale,
         "trackers": names,
         "kit": kit.summary,
         "settings": asdict(settings),

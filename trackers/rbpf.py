@@ -27,6 +27,14 @@ from trackers.resampling import RESAMPLERS, normalise_log_weights
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
 
 
+def check_error_scale(error_scale) -> None:
+    """A ValueError unless ``error_scale`` (a covariance's multiplier) is a finite number above 0."""
+    if isinstance(error_scale, bool) or not isinstance(error_scale, (int, float, np.integer, np.floating)):
+        raise ValueError(f"expected error_scale to be a number above 0, got {error_scale!r}")
+    if not (np.isfinite(error_scale) and error_scale > 0):
+        raise ValueError(f"expected error_scale to be a finite number above 0, got {error_scale}")
+
+
 class SwitchingKalmanFilter(TrackerBase):
     """Particles over the SMA's map choices, each with a Kalman mean (shared covariance).
 
@@ -39,6 +47,8 @@ class SwitchingKalmanFilter(TrackerBase):
         name: what reports call it.
         mirror: optional (n, D) poses -> their depth mirrors (``PoseCodec.depth_mirror``); when
             given, each hypothesis' mirror joins the choices, the two sharing its weight.
+        error_scale: multiplies S (1: as fitted on the training pairs; larger trusts the dynamics
+            more against the SMA's outputs).
         rng: seed or generator.
     """
 
@@ -52,10 +62,12 @@ class SwitchingKalmanFilter(TrackerBase):
         resampler: str = "systematic",
         name: str = "sma_switching_kalman",
         mirror=None,
+        error_scale: float = 1.0,
         rng=None,
     ) -> None:
         super().__init__(rng)
         check_particle_settings(n_particles, resample_threshold, resampler)
+        check_error_scale(error_scale)
         self.front_end, self.dynamics, self.likelihood = front_end, dynamics, likelihood
         self.n_particles, self.resample_threshold, self.resampler = int(n_particles), resample_threshold, resampler
         self.name, self.mirror = name, mirror
@@ -63,7 +75,7 @@ class SwitchingKalmanFilter(TrackerBase):
         self._F, self._offset, self._Q = linear.F, linear.offset, linear.Q
         self._d = len(self._F) // 2
         cholesky = front_end.state_cholesky_
-        self._S = np.mean(cholesky @ cholesky.transpose(0, 2, 1), axis=0)
+        self._S = float(error_scale) * np.mean(cholesky @ cholesky.transpose(0, 2, 1), axis=0)
 
     def _reset(self, observation, info):
         d, n = self._d, self.n_particles

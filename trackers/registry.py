@@ -1,6 +1,6 @@
 """The trackers by name, built from a trained ``TrackerKit``.
 
-``make_tracker(name, kit, render=None, n_particles=500, rng=None, mirror=None)``; ``TRACKER_NAMES``
+``make_tracker(name, kit, render=None, n_particles=500, rng=None, mirror=None, error_scale=1.0)``; ``TRACKER_NAMES``
 lists the trackers a comparison runs by default, in the order reports show them, and
 ``OPTIONAL_TRACKER_NAMES`` the ones it runs when named. ``render`` ((n, D) poses -> (n, H, W)
 silhouettes, such as a ``SilhouettePoseEnv(renderer="fast").render_poses``) is needed only by the
@@ -16,7 +16,7 @@ import numpy as np
 from trackers.baselines import DynamicsOnly, KalmanTracker, PerFrameSMA, RegressiveTracker, TemporalCulling
 from trackers.condensation import ParticleFilter
 from trackers.likelihoods import FeatureLikelihood, RegressorLikelihood, SilhouetteLikelihood
-from trackers.rbpf import SwitchingKalmanFilter
+from trackers.rbpf import SwitchingKalmanFilter, check_error_scale
 
 # Likelihood temperatures: see docs/trackers.md for how they were chosen (on training clips).
 FEATURE_TEMPERATURE = 1.0
@@ -38,6 +38,10 @@ TRACKER_NAMES = (
     "sma_ms",
     "dynamics_only",
 )
+
+# The trackers whose Kalman filters weigh the SMA's outputs by an error covariance, which
+# make_tracker's error_scale multiplies.
+KALMAN_TRACKER_NAMES = ("sma_condensation", "sma_condensation_silhouette", "sma_condensation_mirrors", "kalman_ar2")
 
 # Built and measured, but not run by default: on the held-out CMU walk it tracks worse than
 # sma_condensation_silhouette (docs/trackers.md). Name it in --trackers to run it.
@@ -72,17 +76,23 @@ def make_tracker(
     n_particles: int = 500,
     rng=None,
     mirror: Callable[[np.ndarray], np.ndarray] | None = None,
+    error_scale: float = 1.0,
 ):
     """A fresh tracker ``name`` (one of ``TRACKER_NAMES`` or ``OPTIONAL_TRACKER_NAMES``) from ``kit``.
     ``mirror`` ((n, D) poses -> their depth mirrors, ``env.unwrapped.codec.depth_mirror``) is needed only by
-    ``sma_condensation_mirrors``."""
+    ``sma_condensation_mirrors``. ``error_scale`` multiplies the SMA's error covariance in the trackers
+    that carry Kalman filters (``KALMAN_TRACKER_NAMES``: S of the ``sma_condensation`` family, R of
+    ``kalman_ar2``); the others do not use it."""
+    check_error_scale(error_scale)
     front_end, dynamics = kit.front_end, kit.dynamics
 
     def particle_filter(likelihood, **options):
         return ParticleFilter(front_end, dynamics, likelihood, n_particles=n_particles, name=name, rng=rng, **options)
 
     if name == "sma_condensation":
-        return SwitchingKalmanFilter(front_end, dynamics, None, n_particles=n_particles, name=name, rng=rng)
+        return SwitchingKalmanFilter(
+            front_end, dynamics, None, n_particles=n_particles, name=name, error_scale=error_scale, rng=rng
+        )
     if name in ("sma_condensation_silhouette", "sma_condensation_mirrors"):
         if render is None:
             raise ValueError(f"{name} renders particles: pass render=env.unwrapped.render_poses")
@@ -93,7 +103,14 @@ def make_tracker(
         likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
         mirror = mirror if name == "sma_condensation_mirrors" else None
         return SwitchingKalmanFilter(
-            front_end, dynamics, likelihood, n_particles=n_particles, name=name, mirror=mirror, rng=rng
+            front_end,
+            dynamics,
+            likelihood,
+            n_particles=n_particles,
+            name=name,
+            mirror=mirror,
+            error_scale=error_scale,
+            rng=rng,
         )
     if name == "sma_condensation_fused":
         if render is None:
@@ -110,7 +127,7 @@ def make_tracker(
         )
         return particle_filter(likelihood, alpha=0.0, reseed_margin=None)
     if name == "kalman_ar2":
-        return KalmanTracker(front_end, dynamics, kit.mean_output_covariance, rng=rng)
+        return KalmanTracker(front_end, dynamics, error_scale * kit.mean_output_covariance, rng=rng)
     if name == "regressive":
         return RegressiveTracker(front_end, dynamics, kit.regressive, rng=rng)
     if name == "sma_mo":
