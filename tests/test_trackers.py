@@ -144,9 +144,13 @@ def test_bad_tracker_arguments_raise(kit):
 
 
 def test_error_scale_multiplies_the_kalman_filters_measurement_covariance(kit):
-    """kalman_ar2's R is the kit's mean-output error covariance times error_scale."""
-    scaled = make_tracker("kalman_ar2", kit, error_scale=2.5).measurement_covariance
-    np.testing.assert_array_equal(scaled, 2.5 * kit.mean_output_covariance)
+    """kalman_ar2's R is the kit's mean-output error covariance times MEAN_OUTPUT_ERROR_SCALE times
+    error_scale."""
+    from trackers.registry import MEAN_OUTPUT_ERROR_SCALE
+
+    for error_scale in (1.0, 2.5):
+        scaled = make_tracker("kalman_ar2", kit, error_scale=error_scale).measurement_covariance
+        np.testing.assert_allclose(scaled, MEAN_OUTPUT_ERROR_SCALE * error_scale * kit.mean_output_covariance)
 
 
 def _episode(env, seed=0, frames=40):

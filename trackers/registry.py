@@ -42,6 +42,12 @@ TRACKER_NAMES = (
 # The trackers whose Kalman filters weigh the SMA's outputs by an error covariance, which
 # make_tracker's error_scale multiplies.
 KALMAN_TRACKER_NAMES = ("sma_condensation", "sma_condensation_silhouette", "sma_condensation_mirrors", "kalman_ar2")
+# Those covariances are fitted on the training pairs; on clips the SMA has not trained on its mean
+# squared errors are about these many times larger (python -m trackers.held_out, three folds of
+# whole training clips: docs/trackers.md, "How far the filters trust the SMA"), so S and R are
+# scaled by them.
+HYPOTHESIS_ERROR_SCALE = 4.0  # S: the hypothesis nearest the truth
+MEAN_OUTPUT_ERROR_SCALE = 3.0  # R: the mean output
 
 # Built and measured, but not run by default: on the held-out CMU walk it tracks worse than
 # sma_condensation_silhouette (docs/trackers.md). Name it in --trackers to run it.
@@ -82,7 +88,8 @@ def make_tracker(
     ``mirror`` ((n, D) poses -> their depth mirrors, ``env.unwrapped.codec.depth_mirror``) is needed only by
     ``sma_condensation_mirrors``. ``error_scale`` multiplies the SMA's error covariance in the trackers
     that carry Kalman filters (``KALMAN_TRACKER_NAMES``: S of the ``sma_condensation`` family, R of
-    ``kalman_ar2``); the others do not use it."""
+    ``kalman_ar2``), on top of ``HYPOTHESIS_ERROR_SCALE`` and ``MEAN_OUTPUT_ERROR_SCALE``; the others
+    do not use it."""
     check_error_scale(error_scale)
     front_end, dynamics = kit.front_end, kit.dynamics
 
@@ -91,7 +98,13 @@ def make_tracker(
 
     if name == "sma_condensation":
         return SwitchingKalmanFilter(
-            front_end, dynamics, None, n_particles=n_particles, name=name, error_scale=error_scale, rng=rng
+            front_end,
+            dynamics,
+            None,
+            n_particles=n_particles,
+            name=name,
+            error_scale=HYPOTHESIS_ERROR_SCALE * error_scale,
+            rng=rng,
         )
     if name in ("sma_condensation_silhouette", "sma_condensation_mirrors"):
         if render is None:
@@ -109,7 +122,7 @@ def make_tracker(
             n_particles=n_particles,
             name=name,
             mirror=mirror,
-            error_scale=error_scale,
+            error_scale=HYPOTHESIS_ERROR_SCALE * error_scale,
             rng=rng,
         )
     if name == "sma_condensation_fused":
@@ -127,7 +140,8 @@ def make_tracker(
         )
         return particle_filter(likelihood, alpha=0.0, reseed_margin=None)
     if name == "kalman_ar2":
-        return KalmanTracker(front_end, dynamics, error_scale * kit.mean_output_covariance, rng=rng)
+        covariance = MEAN_OUTPUT_ERROR_SCALE * error_scale * kit.mean_output_covariance
+        return KalmanTracker(front_end, dynamics, covariance, rng=rng)
     if name == "regressive":
         return RegressiveTracker(front_end, dynamics, kit.regressive, rng=rng)
     if name == "sma_mo":
