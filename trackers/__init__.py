@@ -14,7 +14,8 @@ How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
 - ``base``: ``Estimate`` and the interface (``reset``, ``step``, ``act``), which ``check.check_tracker``
   checks. ``registry`` builds trackers by name from a ``training.TrackerKit`` (cached).
 - Command lines: ``compare`` runs them all on the same episodes and writes the report,
-  ``across_kits`` pools reports, ``mirror`` measures the depth mirror, ``bench`` the speed.
+  ``across_kits`` pools reports, ``mirror`` measures the depth mirror, ``bench`` the speed,
+  ``held_out`` how much more the SMA errs on clips it has not trained on.
 """
 
 from trackers.base import Estimate, Tracker, TrackerBase

@@ -6,7 +6,8 @@
   taken only once the new map has won ``window`` frames in a row. (The thesis waits two or three
   future frames before deciding; an online tracker cannot look ahead, so it delays the switch.)
 - ``KalmanTracker``: ``filterpy.kalman.KalmanFilter`` with the AR(2) dynamics over the stacked
-  state (x_t, x_{t-1}), measuring the SMA's mean output with its training error covariance.
+  state (x_t, x_{t-1}), measuring the SMA's mean output with the error covariance it is given
+  (``trackers.registry``: the training error covariance times ``MEAN_OUTPUT_ERROR_SCALE``).
 - ``RegressiveTracker``: Agarwal and Triggs' eq. 8, x_t = C xp_t + D z_t + e: a ridge regression
   on the dynamical prediction and the frame's features (``train_regressive`` fits it).
 - ``DynamicsOnly``: the dynamics' mean, never looking at an observation, to show drift. It starts
@@ -110,7 +111,8 @@ class KalmanTracker(TrackerBase):
     Args:
         front_end: the SMA (measurements are its mean outputs, as states).
         dynamics: a fitted ``SecondOrderDynamics`` (its ``to_linear()`` gives F, the offset and Q).
-        measurement_covariance: (d, d) R, the mean output's error covariance on training data.
+        measurement_covariance: (d, d) R, the mean output's error covariance (``make_tracker``
+            gives the one on the training pairs times ``MEAN_OUTPUT_ERROR_SCALE``).
         rng: accepted as every tracker does; the filter draws no random numbers.
     """
 
