@@ -578,7 +578,7 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     assert "| `dynamics_only` (sees the truth) |" in report and "tracks best" in report
     assert f"- ran on: {ran_on['cpu']} ({ran_on['cores']} cores" in report
     assert "only the first 10 frames of each episode" in report  # --max-frames 10
-    assert "; the SMA's error covariance x 3" in report  # --error-scale 3
+    assert "; the SMA's error covariances x 3 beyond the default" in report  # --error-scale 3
     winner = report.split("## Winner")[1].splitlines()[2]
     assert "dynamics_only" not in winner
     first, second = sorted(

@@ -249,7 +249,11 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"({meta['kit']['pairs']} pairs at {meta['train_views']} views; kit seed {meta['settings']['seed']})",
         f"- test clips: {', '.join(meta['clips'])}; {meta['views']} viewpoints x {meta['seeds']} seeds; "
         f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles"
-        + ("" if meta.get("error_scale", 1.0) == 1.0 else f"; the SMA's error covariance x {meta['error_scale']:g}")
+        + (
+            ""
+            if meta.get("error_scale", 1.0) == 1.0
+            else f"; the SMA's error covariances x {meta['error_scale']:g} beyond the default"
+        )
         + ("" if meta.get("max_frames") is None else f"; only the first {meta['max_frames']} frames of each episode"),
         f"- ran on: {describe(meta['environment'])}",
         f"- features (shared by all trackers that use them): {meta['features_ms']:.1f} ms per frame, "
@@ -462,7 +466,8 @@ def main(argv: list[str] | None = None) -> dict:
         type=positive_float,
         default=1.0,
         help="multiplies the SMA's error covariance in the trackers with Kalman filters "
-        f"({', '.join(KALMAN_TRACKER_NAMES)}); default 1: as fitted on the training pairs",
+        f"({', '.join(KALMAN_TRACKER_NAMES)}) beyond the default, which is the training pairs' "
+        "errors scaled by the SMA's held-out errors (S x 4, R x 3: trackers.registry); default 1",
     )
     parser.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="worker processes")
     parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
