@@ -118,7 +118,7 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
             n_particles=_worker["n_particles"],
             rng=seed,
             mirror=mirror,
-            error_scale=_worker.get("error_scale", 1.0),
+            error_scale=_worker["error_scale"],
         )
         estimates, seconds = [], []
         for t, observation in enumerate(observations):
@@ -251,7 +251,7 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles"
         + (
             ""
-            if meta.get("error_scale", 1.0) == 1.0
+            if meta["error_scale"] == 1.0
             else f"; the SMA's error covariances x {meta['error_scale']:g} beyond the default"
         )
         + ("" if meta.get("max_frames") is None else f"; only the first {meta['max_frames']} frames of each episode"),

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sma_env.checks import is_number
 from trackers.base import Estimate, TrackerBase
 from trackers.condensation import check_particle_settings, finite_log_weights, particle_estimate
 from trackers.resampling import RESAMPLERS, normalise_log_weights
@@ -29,7 +30,7 @@ from trackers.states import pose_to_state, state_to_pose, wrap_angle
 
 def check_error_scale(error_scale) -> None:
     """A ValueError unless ``error_scale`` (a covariance's multiplier) is a finite number above 0."""
-    if isinstance(error_scale, bool) or not isinstance(error_scale, (int, float, np.integer, np.floating)):
+    if not is_number(error_scale):
         raise ValueError(f"expected error_scale to be a number above 0, got {error_scale!r}")
     if not (np.isfinite(error_scale) and error_scale > 0):
         raise ValueError(f"expected error_scale to be a finite number above 0, got {error_scale}")
