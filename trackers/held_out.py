@@ -30,10 +30,9 @@ from sma_env.cli import folder, positive_int
 from sma_env.dataset import build_dataset
 from sma_env.specs import resolve_clips
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
-from sma_model.maps import output_rank
 from sma_model.ridge import folds
 from trackers.states import pose_to_state, wrap_angle
-from trackers.training import KitSettings, load_or_train_kit
+from trackers.training import KitSettings, kit_model, load_or_train_kit
 
 MAX_POINTS = 4000  # pairs scored per side of each fold (a random subset), as fit_posterior uses
 
@@ -117,15 +116,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"features of {len(features)} pairs: {time.perf_counter() - start:.0f} s", flush=True)
 
     def make_model(train_poses, fold):
-        components = min(settings.components, output_rank(train_poses, keep_outputs=(0, 1)))
-        return SpecializedMappings(
-            settings.maps,
-            settings.hidden,
-            max_iter=settings.max_iter,
-            output_components=components,
-            keep_outputs=(0, 1),
-            rng=settings.seed + fold,
-        )
+        return kit_model(settings, train_poses, settings.seed + fold)
 
     start = time.perf_counter()
     results = held_out_error_ratios(

@@ -112,6 +112,20 @@ def _clip_sequences(clips, frame_rate: float) -> list[np.ndarray]:
     return [codec.encode(clip.rotations, np.zeros(clip.n_frames)) for clip in resolved]
 
 
+def kit_model(settings: KitSettings, poses: np.ndarray, rng) -> SpecializedMappings:
+    """The kit's SMA, unfitted, for the training ``poses``: ``settings``' maps, hidden units and EM
+    iterations, up to ``settings.components`` pose components (fewer where the poses span fewer),
+    the heading pair kept whole. ``train_kit`` fits it; ``trackers.held_out`` refits it on folds."""
+    return SpecializedMappings(
+        settings.maps,
+        settings.hidden,
+        max_iter=settings.max_iter,
+        output_components=min(settings.components, output_rank(poses, keep_outputs=(0, 1))),
+        keep_outputs=(0, 1),
+        rng=rng,
+    )
+
+
 def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> TrackerKit:
     """Train everything from the training ``clips`` (as the env takes them)."""
     check_clustering(settings.cluster_on)  # before minutes of rendering
@@ -124,17 +138,10 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     features = extract(data.silhouettes)
     render_seconds = time.perf_counter() - start
 
-    components = min(settings.components, output_rank(data.poses, keep_outputs=(0, 1)))
+    model = kit_model(settings, data.poses, rng)
+    components = model.output_components
     if components < settings.components:
         print(f"components={settings.components}: the training poses span {components} directions; using {components}")
-    model = SpecializedMappings(
-        settings.maps,
-        settings.hidden,
-        max_iter=settings.max_iter,
-        output_components=components,
-        keep_outputs=(0, 1),
-        rng=rng,
-    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         model.fit(features, data.poses, **cluster_arguments(settings.cluster_on, data))
