@@ -105,6 +105,27 @@ def test_wrap_angle_maps_onto_minus_pi_exclusive_to_pi():
     np.testing.assert_allclose(np.cos(wrapped), np.cos(angles), atol=1e-12)
 
 
+def test_wrap_angle_agrees_with_the_exact_remainder_over_many_turns():
+    """wrap_angle subtracts whole turns and sends what that leaves on or past +-pi the exact way;
+    both must give pi - mod(pi - x, 2 pi), up to rounding, for angles of up to a thousand turns."""
+    rng = np.random.default_rng(0)
+    turns = np.arange(-1000, 1001)
+    angles = np.concatenate(
+        [
+            rng.uniform(-2e3 * np.pi, 2e3 * np.pi, 20_000),
+            rng.uniform(-3 * np.pi, 3 * np.pi, 20_000),
+            np.pi * (2 * turns + 1),  # odd multiples of pi (in floating point a hair to either side)
+            np.nextafter(np.pi * (2 * turns + 1), np.inf),
+            np.nextafter(np.pi * (2 * turns + 1), -np.inf),
+        ]
+    )
+    wrapped = wrap_angle(angles)
+    exact = np.pi - np.mod(np.pi - angles, 2 * np.pi)
+    assert np.all((wrapped > -np.pi) & (wrapped <= np.pi))
+    np.testing.assert_allclose(np.angle(np.exp(1j * (wrapped - exact))), 0.0, atol=2e-12)
+    assert wrap_angle(3 * np.pi).shape == () and float(wrap_angle(-np.pi)) == np.pi
+
+
 def test_pose_and_state_round_trip(walk_states):
     poses = clip_poses(sma_env.builtin_clip("walk"))
     assert walk_states.shape == (len(poses), CODEC.dim - 1)

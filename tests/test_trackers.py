@@ -270,6 +270,57 @@ def _gaussian(means, sds, weights=None):
     return GaussianMixture(means[:, None], np.log(weights), cholesky, 1 / cholesky, np.log(sds))
 
 
+def _random_mixture(rng, n_components=3, dim=4):
+    """A ``GaussianMixture`` over angle states with random means, weights and full covariances."""
+    from trackers.sma import GaussianMixture
+
+    means = wrap_angle(rng.uniform(-np.pi, np.pi, (n_components, dim)))
+    factors = rng.standard_normal((n_components, dim, dim)) * 0.1
+    covariances = factors @ factors.transpose(0, 2, 1) + 0.01 * np.eye(dim)
+    cholesky = np.linalg.cholesky(covariances)
+    log_weights = np.log(rng.dirichlet(np.ones(n_components)))
+    log_dets = np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
+    return GaussianMixture(means, log_weights, cholesky, np.linalg.inv(cholesky), log_dets), covariances
+
+
+def test_the_sma_mixture_density_is_scipys_on_wrapped_residuals():
+    from scipy.stats import multivariate_normal
+
+    rng = np.random.default_rng(4)
+    mixture, covariances = _random_mixture(rng)
+    states = wrap_angle(rng.uniform(-np.pi, np.pi, (50, 4)))
+    expected = np.stack(
+        [
+            multivariate_normal(np.zeros(4), covariance).logpdf(wrap_angle(states - mean))
+            for mean, covariance in zip(mixture.means, covariances, strict=True)
+        ],
+        axis=1,
+    )
+    np.testing.assert_allclose(mixture.component_log_density(states), expected, rtol=1e-10)
+    np.testing.assert_allclose(mixture.component_log_density(states + 2 * np.pi), expected, rtol=1e-10)
+    total = np.logaddexp.reduce(expected + mixture.log_weights[None, :], axis=1)
+    np.testing.assert_allclose(mixture.log_density(states), total, rtol=1e-10)
+
+
+def test_the_sma_mixture_samples_each_component_with_its_weight_and_covariance():
+    """Components far apart on the first angle, so that each draw's component is plain."""
+    rng = np.random.default_rng(5)
+    mixture, covariances = _random_mixture(rng, n_components=2, dim=3)
+    means = mixture.means.copy()
+    means[:, 0] = [-1.5, 1.5]
+    mixture = dataclasses.replace(mixture, means=means)
+    n = 40_000
+    draws = mixture.sample(n, np.random.default_rng(6))
+    assert draws.tobytes() == mixture.sample(n, np.random.default_rng(6)).tobytes()
+    assert np.all((draws > -np.pi) & (draws <= np.pi))
+    for k, side in enumerate((draws[:, 0] < 0, draws[:, 0] >= 0)):
+        share = np.exp(mixture.log_weights[k])
+        assert np.mean(side) == pytest.approx(share, abs=4 * np.sqrt(share * (1 - share) / n))
+        residuals = wrap_angle(draws[side] - means[k])
+        np.testing.assert_allclose(residuals.mean(axis=0), 0.0, atol=0.01)
+        np.testing.assert_allclose(np.cov(residuals.T), covariances[k], atol=0.004)
+
+
 def _linear_gaussian_run(a, q, r, frames=15, seed=3):
     """A simulated 1-D track: its frames (z encoded in the pixels), the Kalman filter's posterior
     means from x_0 ~ N(0, 1) (filterpy), and its last posterior variance."""

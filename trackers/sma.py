@@ -46,15 +46,18 @@ class GaussianMixture:
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """(n, d) states drawn from the mixture."""
         components = rng.choice(len(self.means), size=n, p=np.exp(self.log_weights))
-        noise = np.einsum("nij,nj->ni", self.cholesky[components], rng.standard_normal((n, self.means.shape[1])))
+        noise = rng.standard_normal((n, self.means.shape[1]))
+        for k in np.unique(components):  # one matrix product per component drawn
+            rows = components == k
+            noise[rows] = noise[rows] @ self.cholesky[k].T
         return wrap_angle(self.means[components] + noise)
 
     def component_log_density(self, states: np.ndarray) -> np.ndarray:
         """(n, K) log N(x; mean_k, S_k) of (n, d) states."""
-        residuals = wrap_angle(states[:, None, :] - self.means[None, :, :])  # (n, K, d)
-        whitened = np.einsum("kij,nkj->nki", self.whiteners, residuals)
+        residuals = wrap_angle(states[None, :, :] - self.means[:, None, :])  # (K, n, d)
+        whitened = residuals @ self.whiteners.transpose(0, 2, 1)  # a batched product: BLAS, not einsum's loops
         dim = self.means.shape[1]
-        return -0.5 * np.sum(whitened**2, axis=2) - self.log_dets[None, :] - 0.5 * dim * np.log(2 * np.pi)
+        return (-0.5 * np.sum(whitened**2, axis=2) - self.log_dets[:, None]).T - 0.5 * dim * np.log(2 * np.pi)
 
     def log_density(self, states: np.ndarray) -> np.ndarray:
         """(n,) log q(x) of (n, d) states."""

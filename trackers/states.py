@@ -17,9 +17,18 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
         >>> wrap_angle(np.array([np.pi, -np.pi, 3 * np.pi / 2])).round(4).tolist()
         [3.1416, 3.1416, -1.5708]
     """
-    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), 2 * np.pi)
-    # np.mod can round up to exactly 2 pi for a tiny negative argument
-    return np.where(wrapped <= -np.pi, wrapped + 2 * np.pi, wrapped)
+    angle = np.asarray(angle, dtype=np.float64)
+    # Subtracting the nearest whole number of turns is several times faster than np.mod; whatever
+    # it leaves outside (-pi, pi] (pi plus a hair, -pi itself) goes the exact way instead.
+    wrapped = np.multiply(angle, 0.5 / np.pi, out=np.empty_like(angle))
+    np.rint(wrapped, out=wrapped)
+    np.multiply(wrapped, -2 * np.pi, out=wrapped)
+    np.add(wrapped, angle, out=wrapped)
+    if wrapped.size and (wrapped.max() > np.pi or wrapped.min() <= -np.pi):
+        outside = (wrapped > np.pi) | (wrapped <= -np.pi)
+        exact = np.pi - np.mod(np.pi - angle[outside], 2 * np.pi)
+        wrapped[outside] = np.where(exact <= -np.pi, exact + 2 * np.pi, exact)  # mod can round up to 2 pi
+    return wrapped
 
 
 def pose_to_state(poses: np.ndarray) -> np.ndarray:
