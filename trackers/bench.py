@@ -11,9 +11,9 @@ poses, score their overlap) on the built-in body and, when ../shared/mocap is th
 CMU body. The last line is a JSON object with every figure.
 
 It runs on ``--threads`` BLAS, OpenMP and torch threads (default 1). The filters' matrices are
-small (130 x 130 at most), and on a 2-core machine threaded BLAS costs more than it saves:
-``--threads 2`` makes ``sma_icondensation`` about 2.4 times slower (15.5 frames a second
-against 37.5 in the README's run). Trackers inside a program of your own run at the figures
+small (130 x 130 at most), and on a 2-core machine threads cost more than they save:
+``--threads 2`` made ``sma_icondensation`` about 8 times slower in the README's runs (7.3 frames
+a second against 54.6-59.5). Trackers inside a program of your own run at the figures
 here under ``threadpoolctl.threadpool_limits(1)`` (or with ``OMP_NUM_THREADS=1
 OPENBLAS_NUM_THREADS=1`` set before Python starts); ``trackers.compare`` sets that for its
 workers.
