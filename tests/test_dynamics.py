@@ -124,6 +124,9 @@ def test_wrap_angle_agrees_with_the_exact_remainder_over_many_turns():
     assert np.all((wrapped > -np.pi) & (wrapped <= np.pi))
     np.testing.assert_allclose(np.angle(np.exp(1j * (wrapped - exact))), 0.0, atol=2e-12)
     assert wrap_angle(3 * np.pi).shape == () and float(wrap_angle(-np.pi)) == np.pi
+    with np.errstate(invalid="ignore"):
+        with_nan = wrap_angle(np.array([np.nan, 3 * np.pi, -np.pi, 7.0]))
+    assert np.isnan(with_nan[0]) and np.all((with_nan[1:] > -np.pi) & (with_nan[1:] <= np.pi))
 
 
 def test_pose_and_state_round_trip(walk_states):

@@ -24,7 +24,8 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     np.rint(wrapped, out=wrapped)
     np.multiply(wrapped, -2 * np.pi, out=wrapped)
     np.add(wrapped, angle, out=wrapped)
-    if wrapped.size and (wrapped.max() > np.pi or wrapped.min() <= -np.pi):
+    # fmax and fmin pass over NaN (which stays NaN), so a NaN cannot hide another angle's overflow
+    if wrapped.size and (np.fmax.reduce(wrapped, axis=None) > np.pi or np.fmin.reduce(wrapped, axis=None) <= -np.pi):
         outside = (wrapped > np.pi) | (wrapped <= -np.pi)
         exact = np.pi - np.mod(np.pi - angle[outside], 2 * np.pi)
         wrapped[outside] = np.where(exact <= -np.pi, exact + 2 * np.pi, exact)  # mod can round up to 2 pi
