@@ -361,6 +361,31 @@ class _FrontEnd:
         return self.posterior_of(features[0])
 
 
+def test_a_tracker_runs_on_one_blas_thread_and_gives_the_callers_count_back():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads():
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    seen = []
+
+    class Recording(_GaussianLikelihood):
+        def log_likelihood(self, states):
+            seen.append(blas_threads())
+            return super().log_likelihood(states)
+
+    observations, *_ = _linear_gaussian_run(0.9, 0.2, 0.5, frames=3)
+    pf = ParticleFilter(
+        _FrontEnd(), _LinearDynamics(0.9, 0.2), Recording(0.5), n_particles=50, alpha=0.0, reseed_margin=None, rng=0
+    )
+    with threadpool_limits(limits=2, user_api="blas"):
+        outer = blas_threads()
+        pf.reset(observations[0])
+        pf.step(observations[1])
+        assert blas_threads() == outer
+    assert len(seen) == 2 and all(threads == [1] * len(outer) for threads in seen), (seen, outer)
+
+
 def test_particle_filter_matches_a_kalman_filter_on_a_linear_gaussian_model():
     """A bootstrap filter with linear-Gaussian dynamics and a Gaussian likelihood estimates the
     same posterior mean as the Kalman filter, within a few Monte-Carlo standard errors."""

@@ -11,6 +11,10 @@ that a tracker drops straight into an ``env.step`` loop:
         if terminated:
             break
         action = tracker.act(silhouette)
+
+Every ``reset`` and ``step`` runs with NumPy's BLAS on one thread (``one_blas_thread``) and gives
+the caller's setting back after, so that a tracker inside another program runs as fast as in
+``trackers.compare`` without the program having to limit its threads.
 """
 
 from __future__ import annotations
@@ -19,8 +23,24 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from sma_env.checks import as_generator
+
+_THREADPOOLS: ThreadpoolController | None = None
+
+
+def one_blas_thread():
+    """A context in which NumPy's BLAS runs on one thread, the caller's count restored after.
+
+    A tracker's matrices are small (130 x 130 at most): on a 2-core machine a second BLAS thread
+    made ``sma_icondensation`` 2.5 times slower, and 5 times beside torch's second thread (README,
+    "Speed"). The BLAS libraries are found once, on first use (about 20 microseconds a call after).
+    """
+    global _THREADPOOLS
+    if _THREADPOOLS is None:
+        _THREADPOOLS = ThreadpoolController()
+    return _THREADPOOLS.limit(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True)
@@ -89,7 +109,8 @@ class TrackerBase:
             self.rng = as_generator(seed, "seed")
         observation = _check_observation(observation)
         self._shape = observation.shape
-        self.last = self._reset(observation, info)
+        with one_blas_thread():
+            self.last = self._reset(observation, info)
         return self.last
 
     def step(self, observation: np.ndarray) -> Estimate:
@@ -102,7 +123,8 @@ class TrackerBase:
                 f"expected a silhouette of shape {self._shape}, the size of this episode's first frame, "
                 f"got {observation.shape}"
             )
-        self.last = self._step(observation)
+        with one_blas_thread():
+            self.last = self._step(observation)
         return self.last
 
     def act(self, observation: np.ndarray) -> np.ndarray:
