@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sma_env.checks import as_generator
 from sma_env.cli import folder, positive_int
 from sma_env.dataset import build_dataset
 from sma_env.specs import resolve_clips
@@ -67,7 +68,7 @@ def held_out_error_ratios(
         n_folds: folds of whole groups (at least that many groups are needed).
         rng: seed or generator for the scored subsets.
     """
-    rng = np.random.default_rng(rng)
+    rng = as_generator(rng)
     groups = np.asarray(groups)
     results = []
     for fold, held in enumerate(folds(len(features), n_folds, groups)):
