@@ -33,9 +33,10 @@ _THREADPOOLS: ThreadpoolController | None = None
 def one_blas_thread():
     """A context in which NumPy's BLAS runs on one thread, the caller's count restored after.
 
-    A tracker's matrices are small (130 x 130 at most): on a 2-core machine a second BLAS thread
-    made ``sma_icondensation`` 2.5 times slower, and 5 times beside torch's second thread (README,
-    "Speed"). The BLAS libraries are found once, on first use (about 20 microseconds a call after).
+    A tracker's matrices are small (260 x 260 at most, the Kalman filters' stacked states on the
+    43-joint body): on a 2-core machine a second BLAS thread made ``sma_icondensation`` 2.5 times
+    slower, and 5 times beside torch's second thread (README, "Speed"). The BLAS libraries are
+    found once, on first use (about 20 microseconds a call after).
     """
     global _THREADPOOLS
     if _THREADPOOLS is None:
@@ -57,7 +58,9 @@ class Estimate:
         effective_sample_size: 1 / sum(w^2) before resampling, for particle filters.
         log_likelihood: how well the particles explain the frame: log (1/N) sum_i p(z | x_i), each
             particle counted once (not weighted by its previous weight), where the tracker has it.
-        observed: False when the silhouette was empty (a dropped frame) and the tracker only predicted.
+        observed: False when the tracker only predicted: the silhouette was empty, or too small or
+            speckled to describe (a dropped frame either way), or the tracker never reads one
+            (``dynamics_only`` after its first frame).
         reseeded: True when a particle filter re-drew its particles from the SMA this frame.
     """
 

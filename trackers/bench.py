@@ -11,7 +11,7 @@ poses, score their overlap) on the built-in body and, when ../shared/mocap is th
 CMU body. The last line is a JSON object with every figure.
 
 It runs on ``--threads`` BLAS, OpenMP and torch threads (default 1). The filters' matrices are
-small (130 x 130 at most), and on a 2-core machine threads cost more than they save:
+small (260 x 260 at most), and on a 2-core machine threads cost more than they save:
 ``--threads 2`` made ``sma_icondensation`` about 8 times slower in the README's runs (7.3 frames
 a second against 54.6-59.5), until every tracker's ``reset`` and ``step`` ran with one BLAS
 thread (``trackers.base.one_blas_thread``): with it ``--threads 2`` gives 50.3. Trackers inside

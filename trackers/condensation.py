@@ -122,7 +122,7 @@ class ParticleFilter(TrackerBase):
         reseed_ess: float = 0.0,
         process_noise_scale: float = 1.0,
         proposal: str = "mixture",
-        name: str = "sma_condensation",
+        name: str = "sma_icondensation",
         rng=None,
     ) -> None:
         super().__init__(rng)
