@@ -50,6 +50,7 @@ import time
 import numpy as np
 
 from sma_env import metrics
+from sma_env.cli import positive_float, positive_int, usage_errors
 from sma_env.env import SilhouettePoseEnv
 from sma_env.fast_render import FastSilhouetteRenderer
 from sma_env.specs import resolve_clips
@@ -96,7 +97,7 @@ def _distances(env: SilhouettePoseEnv, geometry: dict, view: int) -> dict[str, n
     }
 
 
-def measure(clips: list[str], views: int, frame_rate: float) -> dict:
+def measure(clips: list, views: int, frame_rate: float) -> dict:
     """The figures for each clip (all viewpoints pooled) and for all clips together."""
     rows, pooled = [], {"iou": [], "next": [], **{key: [] for key in DISTANCES}}
     for clip in resolve_clips(clips, frame_rate, True):
@@ -138,13 +139,13 @@ def summarise(figures: dict[str, list[np.ndarray]]) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_env.ambiguity", description=__doc__.split("\n")[0])
     parser.add_argument("clips", nargs="*", default=["walk"], help="built-in names, .bvh files or folders (walk)")
-    parser.add_argument("--views", type=int, default=8, help="viewpoints on the ring (default 8)")
-    parser.add_argument("--frame-rate", type=float, default=30.0, help="clips' frame rate (default 30)")
+    parser.add_argument("--views", type=positive_int, default=8, help="viewpoints on the ring (default 8)")
+    parser.add_argument("--frame-rate", type=positive_float, default=30.0, help="clips' frame rate (default 30)")
     args = parser.parse_args(argv)
-    if args.views < 1:
-        parser.error(f"expected --views to be a positive count, got {args.views}")
     start = time.perf_counter()
-    result = measure(args.clips, args.views, args.frame_rate)
+    with usage_errors(parser, "clips"):  # before the rendering, which takes a while on many clips
+        clips = resolve_clips(args.clips, args.frame_rate, True)
+    result = measure(clips, args.views, args.frame_rate)
     result["seconds"] = round(time.perf_counter() - start, 1)
     print(
         "clip | frames | mirror IoU: mean | min | next frame's IoU | mirror MPJPE (mm) | MPJPE floor | mirror lost | "

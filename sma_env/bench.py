@@ -34,7 +34,7 @@ import numpy as np
 from sma_env import metrics
 from sma_env.body import matrix_to_quat
 from sma_env.builtin import BUILTIN_NAMES
-from sma_env.cli import positive_int
+from sma_env.cli import positive_float, positive_int, usage_errors
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
 from sma_env.specs import resolve_clips
@@ -272,12 +272,17 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--batch-sizes", type=positive_int, nargs="+", default=[1, 64, 500], help="--renderers: batches"
     )
-    parser.add_argument("--seconds", type=float, default=0.3, help="--renderers: least seconds per timing")
+    parser.add_argument("--seconds", type=positive_float, default=0.3, help="--renderers: least seconds per timing")
     parser.add_argument("--clips", nargs="+", default=None, help="--renderers: agreement clips (default all)")
     parser.add_argument("--views", type=positive_int, default=8, help="--renderers: agreement viewpoints (default 8)")
     parser.add_argument("--frame-step", type=positive_int, default=1, help="--renderers: every n-th frame (default 1)")
-    parser.add_argument("--frame-rate", type=float, default=30.0, help="--renderers: clips' frame rate (30)")
+    parser.add_argument("--frame-rate", type=positive_float, default=30.0, help="--renderers: clips' frame rate (30)")
     args = parser.parse_args(argv)
+    with usage_errors(parser, "--clip"):  # before any timing
+        resolve_clips(args.clip, 30.0)
+    if args.renderers and args.clips is not None:
+        with usage_errors(parser, "--clips"):
+            args.clips = list(resolve_clips(args.clips, args.frame_rate))
     if args.renderers:
         args.rounds = 3 if args.rounds is None else args.rounds
         return main_renderers(args)

@@ -128,6 +128,8 @@ def load_bvh(
         raise ValueError(f"expected frame_rate as a number of frames per second or None, got {frame_rate!r}")
     if name is not None and not (isinstance(name, str) and name):
         raise ValueError(f"expected name as a non-empty string or None (the file's stem), got {name!r}")
+    if not path.exists():
+        raise FileNotFoundError(f"no such file: {where}")
     try:
         text = path.read_bytes().decode("utf-8-sig")  # a byte-order mark, as some Windows editors write, is dropped
     except UnicodeDecodeError as error:

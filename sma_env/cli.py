@@ -1,9 +1,13 @@
-"""argparse types shared by the project's commands: numbers checked where they are parsed, so a
-bad value is a usage error before any rendering or training, not a traceback after it."""
+"""argparse types shared by the project's commands: numbers and paths checked where they are
+parsed, so a bad value is a usage error before any rendering or training, not a traceback after
+it; and ``usage_errors``, which does the same for what only a library call can check (clips).
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -31,9 +35,9 @@ def non_negative_float(text: str) -> float:
 
 
 def positive_float(text: str) -> float:
-    """A finite number above 0 (a scale)."""
-    value = _finite_at_least(text, 0)
-    if value <= 0:
+    """A finite number above 0 (a scale, a frame rate)."""
+    value = _number(text)
+    if not (np.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected a finite number above 0, got {text}")
     return value
 
@@ -45,28 +49,66 @@ def at_least_one(text: str) -> float:
 
 def unit_interval(text: str) -> float:
     """A number in (0, 1] (where annealing ends)."""
-    value = _finite_at_least(text, 0)
+    value = _number(text)
     if not 0 < value <= 1:
         raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text}")
     return value
 
 
-def _finite_at_least(text: str, minimum: float) -> float:
+def _number(text: str) -> float:
     try:
-        value = float(text)
+        return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _finite_at_least(text: str, minimum: float) -> float:
+    value = _number(text)
     if not (np.isfinite(value) and value >= minimum):
         raise argparse.ArgumentTypeError(f"expected a finite number of at least {minimum:g}, got {text}")
     return value
 
 
 def folder(text: str) -> str:
-    """A folder's path: one that exists as a folder, or one not made yet (a cache or report folder)."""
+    """A folder's path: one that exists as a folder, or one that can be made (a cache or report folder)."""
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
+    _check_parents(text)
     return text
+
+
+def output_file(text: str) -> str:
+    """A file to write: not a folder, and not below a file (its folder may be made)."""
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; expected a file name")
+    _check_parents(text)
+    return text
+
+
+def _check_parents(text: str) -> None:
+    """That the nearest of ``text``'s parents that exists is a folder, so that the rest can be made."""
+    for parent in Path(text).parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise argparse.ArgumentTypeError(f"{text}: {parent} is a file, not a folder")
+            return
+
+
+@contextlib.contextmanager
+def usage_errors(parser: argparse.ArgumentParser, what: str | None = None) -> Iterator[None]:
+    """Within it, a ValueError or OSError (a clip that is not there or cannot be read, a folder that
+    cannot be made) ends the command as a usage error, its message prefixed by ``what`` (the
+    option at fault, ``"--clips"`` say): for the checks a command makes before its long work, as
+    ``with usage_errors(parser, "--clips"): clips = resolve_clips(args.clips, 30.0)``.
+    """
+    try:
+        yield
+    except (ValueError, OSError) as error:
+        message = str(error)
+        if isinstance(error, OSError) and error.filename is not None and error.strerror:
+            message = f"{error.filename}: {error.strerror}"  # not "[Errno 2] No such file ...: 'x'"
+        parser.error(f"{what}: {message}" if what else message)
 
 
 def corruption_spec(text: str) -> str | float:

@@ -21,11 +21,12 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sma_env.checks import is_whole
-from sma_env.cli import corruption_spec, folder, positive_int
+from sma_env.cli import corruption_spec, folder, positive_int, usage_errors
 from sma_env.clip import Clip
+from sma_env.corruption import Corruption
 from sma_env.env import SilhouettePoseEnv
 from sma_env.scene import Scene
-from sma_env.specs import ClipSpec
+from sma_env.specs import ClipSpec, clips_pose_layout
 
 _FORMAT = 2  # bump when what is stored changes
 # The modules whose code decides the pairs a set holds (clips enter the key by their contents).
@@ -281,6 +282,10 @@ def main(argv: list[str] | None = None) -> dict:
         "--renderer", choices=("mujoco", "fast"), default="mujoco", help="what draws the silhouettes (default mujoco)"
     )
     args = parser.parse_args(argv)
+    with usage_errors(parser, "clips"):  # before the rendering
+        clips_pose_layout(args.clips or None)
+    with usage_errors(parser, "--corruption"):
+        Corruption.from_spec(args.corruption)
     start = time.perf_counter()
     data = build_dataset(
         args.clips or None,

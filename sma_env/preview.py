@@ -17,8 +17,10 @@ import cv2
 import numpy as np
 
 from sma_env.camera import ring_viewpoints
-from sma_env.cli import corruption_spec, positive_int
+from sma_env.cli import corruption_spec, output_file, positive_int, usage_errors
+from sma_env.corruption import Corruption
 from sma_env.env import SilhouettePoseEnv
+from sma_env.specs import clips_pose_layout
 
 _BORDER = 2
 _LABEL = 14
@@ -56,7 +58,7 @@ def _row(tiles: list[np.ndarray], label: str) -> np.ndarray:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_env.preview", description=__doc__.split("\n")[0])
     parser.add_argument("clip", nargs="?", default="walk", help="a built-in clip name or a .bvh file (default walk)")
-    parser.add_argument("--out", default="sheet.png", help="PNG file to write (default sheet.png)")
+    parser.add_argument("--out", type=output_file, default="sheet.png", help="PNG file to write (default sheet.png)")
     parser.add_argument("--views", type=positive_int, default=8, help="viewpoints (a ring of this many azimuths)")
     parser.add_argument("--frames", type=positive_int, default=8, help="frames per row, evenly spaced")
     parser.add_argument(
@@ -66,16 +68,15 @@ def main(argv: list[str] | None = None) -> dict:
     out = Path(args.out)
     if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         parser.error(f"--out: expected a .png or .jpg file name, got {args.out!r}")
-    try:
+    with usage_errors(parser, "clip"):
+        clips_pose_layout([args.clip])
+    with usage_errors(parser, "--corruption"):
+        Corruption.from_spec(args.corruption)
+    with usage_errors(parser, "--out"):
         out.parent.mkdir(parents=True, exist_ok=True)
-        env = SilhouettePoseEnv(
-            clips=[args.clip],
-            viewpoints=ring_viewpoints(args.views),
-            corruption=args.corruption,
-            render_mode="rgb_array",
-        )
-    except (ValueError, OSError) as error:
-        parser.error(str(error))
+    env = SilhouettePoseEnv(
+        clips=[args.clip], viewpoints=ring_viewpoints(args.views), corruption=args.corruption, render_mode="rgb_array"
+    )
     clip = env.clips[0]
     frames = np.unique(np.round(np.linspace(0, clip.n_frames - 1, args.frames)).astype(int))
     sheet = contact_sheet(env, 0, frames)

@@ -57,6 +57,11 @@ def resolve_clips(
         elif isinstance(spec, str) and spec in BUILTIN_NAMES:
             # By name, the library's own clip: the same seed, so the same motion in every env.
             resolved.append(_builtin_library(float(frame_rate))[spec])
+        elif isinstance(spec, os.PathLike) or (isinstance(spec, str) and ("/" in spec or os.sep in spec)):
+            raise FileNotFoundError(
+                f"no such file or folder: {spec} (expected a .bvh file, a folder of them or a built-in clip name: "
+                f"{', '.join(BUILTIN_NAMES)})"
+            )
         else:
             raise ValueError(
                 f"expected a Clip, a .bvh path, a folder of .bvh files or a built-in clip name "

@@ -409,6 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.features = list(dict.fromkeys(args.features))  # each feature type's fits once
     train_clips, test_clips = protocol_clips(args.protocol)
     if args.seen_fraction:
         try:

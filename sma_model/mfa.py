@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sma_env.cli import non_negative_int, positive_int
+from sma_env.cli import folder, non_negative_int, positive_int, usage_errors
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 
 # (amplitude, first frequency, second frequency, offset) of a [cos(w1 x) - cos(w2 x)] + c.
@@ -208,14 +208,13 @@ def main(argv: list[str] | None = None) -> dict:
         help="EM schemes among annealed, steep and hard (default: annealed steep)",
     )
     parser.add_argument("--max-iter", type=positive_int, default=200, help="EM iterations at most")
-    parser.add_argument("--out", default="report/mfa", help="folder for the plots")
+    parser.add_argument("--out", type=folder, default="report/mfa", help="folder for the plots")
     args = parser.parse_args(argv)
     args.maps, args.hidden = list(dict.fromkeys(args.maps)), list(dict.fromkeys(args.hidden))  # each cell once
+    args.schemes = list(dict.fromkeys(args.schemes))  # each scheme's restarts once
     out = Path(args.out)
-    try:  # before the fits, not after them
+    with usage_errors(parser, "--out"):  # before the fits, not after them
         out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        parser.error(f"--out: {error}")
     rng = np.random.default_rng(args.seed)
     data = (make_data(750, rng), make_data(750, rng), make_data(750, rng))  # train, test, held out
     settings = dict(n_init=args.n_init, max_iter=args.max_iter, batch_size=750, init="joint")

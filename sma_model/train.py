@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_env import SilhouettePoseEnv, metrics
-from sma_env.cli import folder, non_negative_float, non_negative_int, positive_int
+from sma_env.cli import folder, non_negative_float, non_negative_int, positive_int, usage_errors
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.specs import clips_pose_layout
 from sma_model.features import ShapeContextHistogram, moment_features
@@ -115,16 +115,19 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--cache-dir", type=folder, default=None, help="dataset cache folder (default: sma_env's)")
     parser.add_argument("--out", default="sma.npz", help="model file to write (default sma.npz)")
     args = parser.parse_args(argv)
-    if not Path(args.out).resolve().parent.is_dir():
-        parser.error(f"--out: the folder {Path(args.out).resolve().parent} does not exist")
+    parent = Path(args.out).resolve().parent
+    if parent.is_file():
+        parser.error(f"--out: {parent} is a file, not a folder")
+    if not parent.is_dir():
+        parser.error(f"--out: the folder {parent} does not exist")
     if Path(args.out).is_dir():
         parser.error(f"--out: {args.out} is a folder; expected a model file name such as {Path(args.out) / 'sma.npz'}")
-    try:  # before rendering: clips that cannot be read, or test clips of another skeleton
+    with usage_errors(parser, "clips"):  # before rendering: clips that cannot be read
         train_layout = clips_pose_layout(args.clips or None, "the training clips")
-        if args.test_clips and clips_pose_layout(args.test_clips, "the test clips") != train_layout:
-            parser.error("--test-clips: their skeleton differs from the training clips'; use clips of one skeleton")
-    except (ValueError, OSError) as error:
-        parser.error(str(error))
+    with usage_errors(parser, "--test-clips"):
+        test_layout = clips_pose_layout(args.test_clips, "the test clips") if args.test_clips else train_layout
+    if test_layout != train_layout:
+        parser.error("--test-clips: their skeleton differs from the training clips'; use clips of one skeleton")
     rng = np.random.default_rng(args.seed)
     start = time.perf_counter()
 

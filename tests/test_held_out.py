@@ -44,11 +44,13 @@ def test_held_out_motion_the_map_cannot_extrapolate_to_errs_more():
     assert min(r["nearest_ratio"] for r in results) > 3, results
 
 
-def test_too_few_clips_to_hold_out_is_a_usage_error(capsys, tmp_path):
+def test_too_few_clips_to_hold_out_is_a_usage_error(capsys, tmp_path, other_skeleton_bvh):
     for argv, message in [
+        (["--train-clips", "walk", str(other_skeleton_bvh)], "--train-clips: the training clips must share a skeleton"),
         (["--train-clips", "walk", "run"], "expected --folds from 2 to the number of training clips (2), got 3"),
         (["--folds", "1"], "expected --folds from 2"),
-        (["--train-clips", "moonwalk"], "built-in clip name"),
+        (["--folds", "0"], "expected --folds from 2"),
+        (["--train-clips", "moonwalk"], "--train-clips: expected a Clip, a .bvh path"),
     ]:
         with pytest.raises(SystemExit):
             main([*argv, "--cache-dir", str(tmp_path)])

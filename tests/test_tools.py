@@ -55,3 +55,44 @@ def test_a_cache_folder_that_is_a_file_is_a_usage_error(command, tmp_path, capsy
         importlib.import_module(command).main(["--cache-dir", str(tmp_path / "a file")])
     assert exit_status.value.code == 2
     assert "argument --cache-dir: " + str(tmp_path / "a file") + " is a file, not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "command, argv, message",
+    [
+        ("sma_env.ambiguity", ["moonwalk"], "error: clips: expected a Clip, a .bvh path"),
+        ("sma_env.ambiguity", ["--frame-rate", "0"], "argument --frame-rate: expected a finite number above 0, got 0"),
+        ("sma_env.bench", ["--clip", "no/such.bvh"], "error: --clip: no such file: no/such.bvh"),
+        ("sma_env.bench", ["--renderers", "--seconds", "nan"], "argument --seconds: expected a finite number above 0"),
+        ("sma_env.bench", ["--renderers", "--clips", "walk", "moonwalk"], "error: --clips: expected a Clip"),
+        ("sma_env.dataset", ["no/such/folder"], "error: clips: no such file or folder: no/such/folder"),
+        ("sma_env.dataset", ["walk", "--corruption", "bogus"], "error: --corruption: unknown corruption level"),
+        ("sma_env.preview", ["--corruption", "bogus"], "error: --corruption: unknown corruption level"),
+        ("trackers.bench", ["--frames", "1"], "expected --frames of at least 2, got 1"),
+        ("sma_model.train", ["moonwalk"], "error: clips: expected a Clip, a .bvh path"),
+        ("sma_model.train", ["walk", "--test-clips", "no/such.bvh"], "error: --test-clips: no such file: no/such.bvh"),
+    ],
+)
+def test_bad_input_to_a_command_is_a_usage_error_that_names_the_option(command, argv, message, capsys):
+    import importlib
+
+    with pytest.raises(SystemExit) as exit_status:
+        importlib.import_module(command).main(argv)
+    assert exit_status.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_output_paths_below_a_file_are_usage_errors(tmp_path, capsys):
+    import importlib
+
+    (tmp_path / "a file").write_text("")
+    below = str(tmp_path / "a file" / "out")
+    for command, argv in [
+        ("sma_env.preview", ["--out", below + ".png"]),
+        ("sma_model.mfa", ["--out", below]),
+        ("sma_model.train", ["--out", below + ".npz"]),
+        ("trackers.across_kits", ["a", "b", "--out", below + ".md"]),
+    ]:
+        with pytest.raises(SystemExit) as exit_status:
+            importlib.import_module(command).main(argv)
+        assert exit_status.value.code == 2
+        assert f"{tmp_path / 'a file'} is a file, not a folder" in capsys.readouterr().err, command

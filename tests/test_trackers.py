@@ -691,25 +691,36 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
 def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skeleton_bvh):
     from trackers.compare import main
 
+    (tmp_path / "elsewhere").mkdir()
+    twin = tmp_path / "elsewhere" / other_skeleton_bvh.name  # another file of the same name
+    twin.write_text(other_skeleton_bvh.read_text())
+
     for argv, message in [
-        (["--clips", str(tmp_path / "absent.bvh")], "No such file"),
-        (["--train-clips", "walk", "moonwalk"], "built-in clip name"),
-        (["--corruption", "bogus"], "unknown corruption level"),
+        (["--clips", str(tmp_path / "absent.bvh")], f"--clips: no such file: {tmp_path / 'absent.bvh'}"),
+        (["--clips", str(tmp_path / "absent")], f"--clips: no such file or folder: {tmp_path / 'absent'}"),
+        (["--train-clips", "walk", "moonwalk"], "--train-clips: expected a Clip, a .bvh path"),
+        (["--train-clips", "walk", "run", "walk"], "--train-clips names ['walk'] more than once"),
+        (["--seen-fraction", "0.5", "--clips", "moonwalk"], "--clips: expected a Clip, a .bvh path"),
+        (["--seen-fraction", "0.5", "--clips", str(tmp_path / "absent.bvh")], "--clips: no such file"),
+        (["--corruption", "bogus"], "--corruption: unknown corruption level"),
         (["--max-frames", "1"], "--max-frames of at least 2"),
         (["--clips", str(other_skeleton_bvh)], "the test clips' skeleton (56 pose entries) differs"),
         (["--train-clips", "walk", str(other_skeleton_bvh)], "the training clips must share a skeleton"),
-        (["--clips", "walk", "walk"], "test clips ['walk'] share a name"),
+        (["--clips", "walk", "walk"], "--clips names ['walk'] more than once"),
+        (["--clips", str(other_skeleton_bvh), str(twin), "--train-clips", str(twin)], "['renamed_walk'] share a name"),
         (["--trackers", "sma_mo", "kalman_ar2", "sma_mo"], "--trackers names ['sma_mo'] more than once"),
         (["--error-scale", "0"], "expected a finite number above 0, got 0"),
-        (["--error-scale", "nan"], "expected a finite number of at least 0, got nan"),
+        (["--error-scale", "nan"], "expected a finite number above 0, got nan"),
+        (["--error-scale", "-1"], "expected a finite number above 0, got -1"),
     ]:
         with pytest.raises(SystemExit):
             main([*argv, "--cache-dir", str(tmp_path), "--out", str(tmp_path / "report")])
         assert message in capsys.readouterr().err
     (tmp_path / "a file").write_text("")
-    with pytest.raises(SystemExit):  # an --out that cannot be a folder fails before the episodes, not after
-        main(["--cache-dir", str(tmp_path), "--out", str(tmp_path / "a file")])
-    assert "File exists" in capsys.readouterr().err
+    for out in (tmp_path / "a file", tmp_path / "a file" / "report"):  # fails before the episodes, not after
+        with pytest.raises(SystemExit):
+            main(["--cache-dir", str(tmp_path), "--out", str(out)])
+        assert f"argument --out: {out}" in capsys.readouterr().err
     assert not list(tmp_path.glob("trackers-*"))  # no kit was trained
 
 
@@ -1114,8 +1125,11 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
         ([a, _report(tmp_path / "short", 1, errors, max_frames=30)], "the reports differ in 'max_frames'"),
         ([a, _report(tmp_path / "maps", 1, errors, settings={"views": 4, "maps": 8, "seed": 1})], "more than the seed"),
         ([a, _report(tmp_path / "other", 1, {"sma_condensation": 5.0})], "the reports ran other trackers"),
+        ([a, _report(tmp_path / "scale", 1, errors, error_scale=2.0)], "the reports differ in 'error_scale'"),
+        ([a, _report(tmp_path / "noseed", 1, errors, settings={"views": 4, "maps": 4, "seed": "x"})], "got 'x'"),
         ([a, tmp_path / "absent"], "cannot read the report"),
         ([a, a, "--out", tmp_path / "table.txt"], "expected --out to name a .md file"),
+        ([a, a, "--out", a / "results.json" / "table.md"], "results.json is a file, not a folder"),
     ]:
         with pytest.raises(SystemExit):
             main([str(x) for x in argv])
@@ -1127,6 +1141,21 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
     with pytest.raises(SystemExit):
         main([str(a), str(lacking)])
     message = "the report of kit seed 1: its row for tracker 'sma_condensation' on clip 'walk' lacks 'mpjpe_mm'"
+    assert message in capsys.readouterr().err
+    untold = _report(tmp_path / "untold", 1, errors)
+    report = json.loads((untold / "results.json").read_text())
+    del report["meta"]["trackers"]
+    (untold / "results.json").write_text(json.dumps(report))
+    with pytest.raises(SystemExit):
+        main([str(a), str(untold)])
+    assert "its 'meta' lacks ['trackers']; expected the report trackers.compare writes" in capsys.readouterr().err
+    empty = _report(tmp_path / "empty", 1, errors)
+    report = json.loads((empty / "results.json").read_text())
+    report["rows"][1]["angle_error_deg"] = None
+    (empty / "results.json").write_text(json.dumps(report))
+    with pytest.raises(SystemExit):
+        main([str(a), str(empty)])
+    message = "its row for tracker 'kalman_ar2' on clip 'walk' has angle_error_deg = None; expected a finite number"
     assert message in capsys.readouterr().err
     fewer = _report(tmp_path / "fewer", 1, errors)
     report = json.loads((fewer / "results.json").read_text())

@@ -22,16 +22,21 @@ from pathlib import Path
 
 import numpy as np
 
+from sma_env.checks import is_number, is_whole
+from sma_env.cli import output_file, usage_errors
 from trackers.compare import SEES_TRUTH, tracker_label
 
 POOLED = ("angle_error_deg", "heading_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
 SINCE = {"heading_error_deg": "2026-12-21"}  # when each was added: pooled only where every report has it
-# What must agree between the reports for them to be the same episodes and kits but for the seed.
-# (Reports from before max_frames was recorded lack it and count as whole episodes; their rows'
-# frame counts, compared as well, would tell.)
+# What must agree between the reports for them to be the same episodes and kits but for the seed,
+# and the same trackers' settings. (Reports from before max_frames was recorded lack it and count
+# as whole episodes; their rows' frame counts, compared as well, would tell. Reports from before
+# error_scale was recorded lack it and can be pooled only with each other.)
 SAME_EPISODES = (
-    "train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "max_frames", "corruption", "particles"
+    "train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "max_frames", "corruption", "particles",
+    "error_scale",
 )  # fmt: skip
+NEEDED = ("settings", "trackers")  # what every report's meta must hold
 
 
 def read_report(folder) -> dict:
@@ -47,6 +52,12 @@ def read_report(folder) -> dict:
         raise ValueError(f"{path} is not a report's JSON ({error})") from error
     if not isinstance(report, dict) or not {"meta", "rows"} <= set(report):
         raise ValueError(f"{path} is not a trackers.compare results.json (expected its 'meta' and 'rows')")
+    lacking = [key for key in NEEDED if key not in report["meta"]]
+    if lacking:
+        raise ValueError(f"{path}: its 'meta' lacks {lacking}; expected the report trackers.compare writes")
+    seed = report["meta"]["settings"].get("seed")
+    if not is_whole(seed, 0):
+        raise ValueError(f"{path}: expected the kit's seed as a whole number of 0 or more, got {seed!r}")
     return report
 
 
@@ -98,6 +109,14 @@ def pool(reports: list[dict]) -> dict:
                 f"{metric!r}; expected the rows trackers.compare writes"
             )
         (left_out if lacking else metrics).append(metric)
+        for key, cells in table.items():
+            for k, r in enumerate(cells):
+                value = r.get(metric)
+                if metric in r and not (is_number(value) and np.isfinite(value)):
+                    raise ValueError(
+                        f"the report of kit seed {seeds[k]}: its row for tracker {key[0]!r} on clip {key[1]!r} "
+                        f"has {metric} = {value!r}; expected a finite number"
+                    )
     rows, winners = [], {}
     contestants = [name for name in trackers if name not in SEES_TRUTH]
     for clip in clips:
@@ -183,7 +202,7 @@ def verdict(clip: str, won: dict, n_kits: int) -> str:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m trackers.across_kits", description=__doc__.split("\n\n")[0])
     parser.add_argument("reports", nargs="+", help="report folders (or their results.json), one per kit seed")
-    parser.add_argument("--out", default=None, help="write the table to this .md file as well")
+    parser.add_argument("--out", type=output_file, default=None, help="write the table to this .md file as well")
     args = parser.parse_args(argv)
     if args.out and Path(args.out).suffix != ".md":
         parser.error(f"expected --out to name a .md file, got {args.out!r}")
@@ -195,7 +214,8 @@ def main(argv: list[str] | None = None) -> dict:
     meta = reports[0]["meta"]
     if args.out:
         out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
+        with usage_errors(parser, "--out"):
+            out.parent.mkdir(parents=True, exist_ok=True)
         write_markdown(out, pooled, meta, args.reports)
     for clip, won in pooled["winners"].items():
         print(verdict(clip, won, len(reports)))

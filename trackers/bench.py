@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from sma_env.cli import folder, positive_int
+from sma_env.cli import folder, positive_int, usage_errors
 from sma_env.env import SilhouettePoseEnv
 from sma_env.specs import clips_pose_layout
 from trackers.compare import DEFAULT_TRAIN
@@ -57,12 +57,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--cache-dir", type=folder, default=None)
     parser.add_argument("--threads", type=positive_int, default=1, help="BLAS, OpenMP and torch threads (default 1)")
     args = parser.parse_args(argv)
-    if args.particles < 2 or args.frames < 2:
-        parser.error("expected --particles and --frames of at least 2")
-    try:
+    for option, value in (("--particles", args.particles), ("--frames", args.frames)):
+        if value < 2:
+            parser.error(f"expected {option} of at least 2, got {value}")
+    with usage_errors(parser, "--clip"):
         layout = clips_pose_layout([args.clip])
-    except (ValueError, OSError) as error:
-        parser.error(f"--clip: {error}")
     if layout != clips_pose_layout(DEFAULT_TRAIN):
         parser.error("--clip: the benchmark's kit is trained on the built-in clips; give a clip of their skeleton")
     kit, _ = load_or_train_kit(DEFAULT_TRAIN, KitSettings(), cache_dir=args.cache_dir)

@@ -33,11 +33,12 @@ from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
 from sma_env.ambiguity import mirror_distances
-from sma_env.cli import folder, non_negative_int, positive_float, positive_int
+from sma_env.cli import folder, non_negative_int, positive_float, positive_int, usage_errors
 from sma_env.clip import Clip
+from sma_env.corruption import Corruption
 from sma_env.env import SilhouettePoseEnv
 from sma_env.metrics import SCORES
-from sma_env.specs import clips_pose_layout, split_clips
+from sma_env.specs import clips_pose_layout, resolve_clips, split_clips
 from sma_model.provenance import describe, environment
 from sma_model.train import CLUSTERINGS
 from trackers.registry import DESCRIPTIONS, KALMAN_TRACKER_NAMES, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
@@ -471,7 +472,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="worker processes")
     parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
-    parser.add_argument("--out", default="report", help="report folder (default report/)")
+    parser.add_argument("--out", type=folder, default="report", help="report folder (default report/)")
     args = parser.parse_args(argv)
     known = TRACKER_NAMES + OPTIONAL_TRACKER_NAMES
     unknown = sorted(set(args.trackers) - set(known))
@@ -484,12 +485,18 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"expected --particles of at least 2, got {args.particles}")
     if args.max_frames is not None and args.max_frames < 2:
         parser.error(f"expected --max-frames of at least 2 (the first frame starts a track), got {args.max_frames}")
+    for option, names in (("--train-clips", args.train_clips), ("--clips", args.clips)):
+        if _repeated(names):
+            parser.error(f"{option} names {_repeated(names)} more than once")
     train_clips, test_clips = list(args.train_clips), list(args.clips)
+    # Before the kit's training: a mistyped clip, corruption or folder should not cost minutes first.
+    with usage_errors(parser, "--train-clips"):
+        train_layout = clips_pose_layout(train_clips, "the training clips")
     if args.seen_fraction:
-        try:
+        with usage_errors(parser, "--clips"):
+            test_clips = list(resolve_clips(test_clips, 30.0))  # the env's frame rate, at which they split
+        with usage_errors(parser, "--seen-fraction"):  # not a fraction, or a clip too short to split
             seen, test_clips = split_clips(test_clips, args.seen_fraction)
-        except ValueError as error:  # not a fraction, or a clip too short to split
-            parser.error(f"--seen-fraction: {error}")
         train_clips += seen
     corruption = args.corruption
     if corruption is not None:
@@ -497,19 +504,20 @@ def main(argv: list[str] | None = None) -> dict:
             corruption = float(corruption)
         except ValueError:
             pass
+        with usage_errors(parser, "--corruption"):
+            Corruption.from_spec(corruption)
     start = time.perf_counter()
     env_options = {"clips": test_clips, "viewpoints": args.views, "corruption": corruption}
     out = Path(args.out)
-    try:  # before the kit's training: a mistyped clip, corruption or folder should not cost minutes first
-        train_layout = clips_pose_layout(train_clips, "the training clips")
+    with usage_errors(parser, "--clips"):
         env = SilhouettePoseEnv(**env_options)
+    with usage_errors(parser, "--out"):
         out.mkdir(parents=True, exist_ok=True)
-    except (ValueError, OSError) as error:
-        parser.error(str(error))
     if tuple(env.pose_layout) != train_layout:
         parser.error(
             f"the test clips' skeleton ({len(env.pose_layout)} pose entries) differs from the training clips' "
-            f"({len(train_layout)}); use clips of one skeleton"
+            f"({len(train_layout)}{', named otherwise' if len(train_layout) == len(env.pose_layout) else ''}); "
+            "use clips of one skeleton"
         )
     shared = _repeated([clip.name for clip in env.clips])
     if shared:  # the report is by clip name: two clips of one name would be averaged together

@@ -27,9 +27,9 @@ from collections.abc import Callable
 import numpy as np
 
 from sma_env.checks import as_generator
-from sma_env.cli import folder, positive_int
+from sma_env.cli import folder, usage_errors
 from sma_env.dataset import build_dataset
-from sma_env.specs import resolve_clips
+from sma_env.specs import resolve_clips, shared_skeleton
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.ridge import folds
 from trackers.states import pose_to_state, wrap_angle
@@ -100,14 +100,14 @@ def main(argv: list[str] | None = None) -> dict:
 
     parser = argparse.ArgumentParser(prog="python -m trackers.held_out", description=__doc__.split("\n")[0])
     parser.add_argument("--train-clips", nargs="+", default=DEFAULT_TRAIN, help="built-in names, .bvh files, folders")
-    parser.add_argument("--folds", type=positive_int, default=3, help="folds of whole clips (default 3)")
+    parser.add_argument("--folds", type=int, default=3, help="folds of whole clips, 2 or more (default 3)")
     parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
     args = parser.parse_args(argv)
     settings = KitSettings()
-    try:  # before minutes of training: too few clips to hold out is a usage error
-        n_clips = len(resolve_clips(args.train_clips, 30.0))
-    except (ValueError, OSError) as error:
-        parser.error(str(error))
+    with usage_errors(parser, "--train-clips"):  # before minutes of training
+        clips = resolve_clips(args.train_clips, 30.0)
+        shared_skeleton(clips, "the training clips")
+    n_clips = len(clips)  # too few to hold out is a usage error too
     if not 2 <= args.folds <= n_clips:
         parser.error(f"expected --folds from 2 to the number of training clips ({n_clips}), got {args.folds}")
     kit, _ = load_or_train_kit(args.train_clips, settings, cache_dir=args.cache_dir)

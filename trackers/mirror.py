@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from sma_env import metrics
-from sma_env.cli import folder, positive_int
+from sma_env.cli import folder, positive_int, usage_errors
 from sma_env.env import SilhouettePoseEnv
 from sma_env.specs import clips_pose_layout
 from trackers.compare import DEFAULT_TEST, DEFAULT_TRAIN
@@ -84,11 +84,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--views", type=positive_int, default=8, help="test viewpoints, a ring (default 8)")
     parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
     args = parser.parse_args(argv)
-    try:  # before the kit's training
+    with usage_errors(parser, "--train-clips"):  # before the kit's training
         train_layout = clips_pose_layout(args.train_clips, "the training clips")
+    with usage_errors(parser, "--clips"):
         test_layouts = {clips_pose_layout(clip, "test clips") for clip in args.clips}
-    except (ValueError, OSError) as error:
-        parser.error(str(error))
     if test_layouts != {train_layout}:
         parser.error("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
     start = time.perf_counter()
