@@ -1099,8 +1099,8 @@ def test_across_kits_pools_reports_and_names_who_was_first_on_each_kit(tmp_path,
     assert "no tracker is first on every kit" in printed[0] and _strict_json(printed[-1]) == pooled
     table = (tmp_path / "pooled.md").read_text()
     assert "| `sma_condensation` | 5.75 ± 0.75 | 5.00 - 6.50 | 23.0 ± 3.0 |" in table and "kit seeds 0, 1" in table
-    c = _report(tmp_path / "k2", 2, {"sma_condensation": 5.5, "kalman_ar2": 6.0, "dynamics_only": 1.0})
-    assert main([str(a), str(c)])["winners"]["walk"]["first_on_every_kit"] == "sma_condensation"
+    c = _report(tmp_path / "k2", 2, {"kalman_ar2": 6.0, "sma_condensation": 5.5, "dynamics_only": 1.0})
+    assert main([str(a), str(c)])["winners"]["walk"]["first_on_every_kit"] == "sma_condensation"  # in any order
     # A report from before the heading column: the heading is left out, the rest pooled.
     errors = {"sma_condensation": 5.5, "kalman_ar2": 6.0, "dynamics_only": 1.0}
     old = _report(tmp_path / "old", 3, errors, heading=False)

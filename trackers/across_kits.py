@@ -80,7 +80,7 @@ def pool(reports: list[dict]) -> dict:
         other = {k: v for k, v in meta["settings"].items() if k != "seed"}
         if other != {k: v for k, v in first["settings"].items() if k != "seed"}:
             raise ValueError(f"the reports' kits differ in more than the seed: {first['settings']} against {other}")
-        if meta["trackers"] != first["trackers"]:
+        if sorted(meta["trackers"]) != sorted(first["trackers"]):  # the same trackers, named in any order
             raise ValueError(f"the reports ran other trackers: {first['trackers']} against {meta['trackers']}")
     seeds = [report["meta"]["settings"]["seed"] for report in reports]
     if len(set(seeds)) < len(seeds):
