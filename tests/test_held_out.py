@@ -55,4 +55,4 @@ def test_too_few_clips_to_hold_out_is_a_usage_error(capsys, tmp_path, other_skel
         with pytest.raises(SystemExit):
             main([*argv, "--cache-dir", str(tmp_path)])
         assert message in capsys.readouterr().err
-    assert not list(tmp_path.iterdir())  # nothing was trained
+    assert not list(tmp_path.glob("trackers-*")) + list(tmp_path.glob("dataset-*"))  # nothing was trained

@@ -370,7 +370,7 @@ def test_train_command_usage_errors(tmp_path, capsys, other_skeleton_bvh):
 
     for argv, message in [
         (["walk", "--views", "0"], "argument --views: expected a whole number of at least 1, got 0"),
-        ([str(tmp_path / "absent.bvh")], "No such file"),
+        ([str(tmp_path / "absent.bvh")], "clips: no such file"),
         (["walk", "--out", str(tmp_path / "no" / "sma.npz")], "--out: the folder"),
         (["walk", "--weight-decay", "nan"], "argument --weight-decay: expected a finite number"),
         (["walk", "--out", str(tmp_path)], "is a folder; expected a model file name"),
