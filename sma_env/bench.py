@@ -34,7 +34,7 @@ import numpy as np
 from sma_env import metrics
 from sma_env.body import matrix_to_quat
 from sma_env.builtin import BUILTIN_NAMES
-from sma_env.cli import positive_float, positive_int, usage_errors
+from sma_env.cli import non_negative_float, positive_float, positive_int, usage_errors
 from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
 from sma_env.specs import resolve_clips
@@ -272,17 +272,23 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--batch-sizes", type=positive_int, nargs="+", default=[1, 64, 500], help="--renderers: batches"
     )
-    parser.add_argument("--seconds", type=positive_float, default=0.3, help="--renderers: least seconds per timing")
+    parser.add_argument(
+        "--seconds", type=non_negative_float, default=0.3, help="--renderers: least seconds per timing (0: one call)"
+    )
     parser.add_argument("--clips", nargs="+", default=None, help="--renderers: agreement clips (default all)")
     parser.add_argument("--views", type=positive_int, default=8, help="--renderers: agreement viewpoints (default 8)")
     parser.add_argument("--frame-step", type=positive_int, default=1, help="--renderers: every n-th frame (default 1)")
     parser.add_argument("--frame-rate", type=positive_float, default=30.0, help="--renderers: clips' frame rate (30)")
     args = parser.parse_args(argv)
-    with usage_errors(parser, "--clip"):  # before any timing
-        resolve_clips(args.clip, 30.0)
+    with usage_errors(parser, "--clip"):  # before any timing: a clip the env cannot play
+        SilhouettePoseEnv(clips=[args.clip], renderer="fast").close()
     if args.renderers and args.clips is not None:
         with usage_errors(parser, "--clips"):
             args.clips = list(resolve_clips(args.clips, args.frame_rate))
+        short = [clip.name for clip in args.clips if clip.n_frames < 2]
+        if short:
+            rate = f"{args.frame_rate:g} frames per second"
+            parser.error(f"--clips: expected clips of at least 2 frames at {rate}; {short} have fewer")
     if args.renderers:
         args.rounds = 3 if args.rounds is None else args.rounds
         return main_renderers(args)

@@ -26,7 +26,7 @@ from sma_env.clip import Clip
 from sma_env.corruption import Corruption
 from sma_env.env import SilhouettePoseEnv
 from sma_env.scene import Scene
-from sma_env.specs import ClipSpec, clips_pose_layout
+from sma_env.specs import ClipSpec
 
 _FORMAT = 2  # bump when what is stored changes
 # The modules whose code decides the pairs a set holds (clips enter the key by their contents).
@@ -282,10 +282,10 @@ def main(argv: list[str] | None = None) -> dict:
         "--renderer", choices=("mujoco", "fast"), default="mujoco", help="what draws the silhouettes (default mujoco)"
     )
     args = parser.parse_args(argv)
-    with usage_errors(parser, "clips"):  # before the rendering
-        clips_pose_layout(args.clips or None)
     with usage_errors(parser, "--corruption"):
         Corruption.from_spec(args.corruption)
+    with usage_errors(parser, "clips"):  # before the rendering: clips the env cannot play
+        SilhouettePoseEnv(clips=args.clips or None, renderer="fast").close()
     start = time.perf_counter()
     data = build_dataset(
         args.clips or None,

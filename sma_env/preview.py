@@ -20,7 +20,6 @@ from sma_env.camera import ring_viewpoints
 from sma_env.cli import corruption_spec, output_file, positive_int, usage_errors
 from sma_env.corruption import Corruption
 from sma_env.env import SilhouettePoseEnv
-from sma_env.specs import clips_pose_layout
 
 _BORDER = 2
 _LABEL = 14
@@ -68,15 +67,17 @@ def main(argv: list[str] | None = None) -> dict:
     out = Path(args.out)
     if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         parser.error(f"--out: expected a .png or .jpg file name, got {args.out!r}")
-    with usage_errors(parser, "clip"):
-        clips_pose_layout([args.clip])
     with usage_errors(parser, "--corruption"):
         Corruption.from_spec(args.corruption)
     with usage_errors(parser, "--out"):
         out.parent.mkdir(parents=True, exist_ok=True)
-    env = SilhouettePoseEnv(
-        clips=[args.clip], viewpoints=ring_viewpoints(args.views), corruption=args.corruption, render_mode="rgb_array"
-    )
+    with usage_errors(parser, "clip"):  # one the env cannot play: not there, unreadable, too short
+        env = SilhouettePoseEnv(
+            clips=[args.clip],
+            viewpoints=ring_viewpoints(args.views),
+            corruption=args.corruption,
+            render_mode="rgb_array",
+        )
     clip = env.clips[0]
     frames = np.unique(np.round(np.linspace(0, clip.n_frames - 1, args.frames)).astype(int))
     sheet = contact_sheet(env, 0, frames)

@@ -63,7 +63,7 @@ def test_a_cache_folder_that_is_a_file_is_a_usage_error(command, tmp_path, capsy
         ("sma_env.ambiguity", ["moonwalk"], "error: clips: expected a Clip, a .bvh path"),
         ("sma_env.ambiguity", ["--frame-rate", "0"], "argument --frame-rate: expected a finite number above 0, got 0"),
         ("sma_env.bench", ["--clip", "no/such.bvh"], "error: --clip: no such file: no/such.bvh"),
-        ("sma_env.bench", ["--renderers", "--seconds", "nan"], "argument --seconds: expected a finite number above 0"),
+        ("sma_env.bench", ["--renderers", "--seconds", "nan"], "--seconds: expected a finite number of at least 0"),
         ("sma_env.bench", ["--renderers", "--clips", "walk", "moonwalk"], "error: --clips: expected a Clip"),
         ("sma_env.dataset", ["no/such/folder"], "error: clips: no such file or folder: no/such/folder"),
         ("sma_env.dataset", ["walk", "--corruption", "bogus"], "error: --corruption: unknown corruption level"),
@@ -96,3 +96,22 @@ def test_output_paths_below_a_file_are_usage_errors(tmp_path, capsys):
             importlib.import_module(command).main(argv)
         assert exit_status.value.code == 2
         assert f"{tmp_path / 'a file'} is a file, not a folder" in capsys.readouterr().err, command
+
+
+def test_a_clip_too_short_for_the_env_is_a_usage_error(tmp_path, capsys):
+    import importlib
+
+    from sma_env.builtin import builtin_clip
+    from sma_env.bvh import save_bvh
+
+    short = tmp_path / "short.bvh"
+    save_bvh(builtin_clip("walk").resampled(120).split(3)[0], short)  # one frame at 30 fps: not one step
+    for command, argv in [
+        ("sma_env.preview", [str(short), "--out", str(tmp_path / "s.png")]),
+        ("sma_env.dataset", [str(short), "--cache-dir", str(tmp_path)]),
+        ("sma_env.bench", ["--clip", str(short)]),
+        ("sma_env.bench", ["--renderers", "--clips", str(short)]),
+    ]:
+        with pytest.raises(SystemExit) as exit_status:
+            importlib.import_module(command).main(argv)
+        assert exit_status.value.code == 2 and "at least 2 frames" in capsys.readouterr().err, command

@@ -1125,7 +1125,13 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
         ([a, _report(tmp_path / "short", 1, errors, max_frames=30)], "the reports differ in 'max_frames'"),
         ([a, _report(tmp_path / "maps", 1, errors, settings={"views": 4, "maps": 8, "seed": 1})], "more than the seed"),
         ([a, _report(tmp_path / "other", 1, {"sma_condensation": 5.0})], "the reports ran other trackers"),
-        ([a, _report(tmp_path / "scale", 1, errors, error_scale=2.0)], "the reports differ in 'error_scale'"),
+        (
+            [
+                _report(tmp_path / "x1", 1, errors, error_scale=1.0),
+                _report(tmp_path / "x2", 2, errors, error_scale=2.0),
+            ],
+            "the reports differ in 'error_scale': 1.0 against 2.0",
+        ),
         ([a, _report(tmp_path / "noseed", 1, errors, settings={"views": 4, "maps": 4, "seed": "x"})], "got 'x'"),
         ([a, tmp_path / "absent"], "cannot read the report"),
         ([a, a, "--out", tmp_path / "table.txt"], "expected --out to name a .md file"),

@@ -29,9 +29,12 @@ from trackers.compare import SEES_TRUTH, tracker_label
 POOLED = ("angle_error_deg", "heading_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
 SINCE = {"heading_error_deg": "2026-12-21"}  # when each was added: pooled only where every report has it
 # What must agree between the reports for them to be the same episodes and kits but for the seed,
-# and the same trackers' settings. (Reports from before max_frames was recorded lack it and count
-# as whole episodes; their rows' frame counts, compared as well, would tell. Reports from before
-# error_scale was recorded lack it and can be pooled only with each other.)
+# and the same multiplier of the SMA's error covariances (--error-scale). (Reports from before
+# max_frames was recorded lack it and count as whole episodes; their rows' frame counts, compared
+# as well, would tell. Reports from before error_scale was recorded lack it and pool only with each
+# other. What the reports cannot tell is the code that wrote them: reports of 2026-12-22 record
+# error_scale 1.0 with the SMA's covariances as trained, those since 2026-12-23 the same 1.0 on top
+# of the held-out scaling; pool reports of one version of the code.)
 SAME_EPISODES = (
     "train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "max_frames", "corruption", "particles",
     "error_scale",
