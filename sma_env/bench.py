@@ -280,20 +280,19 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--frame-step", type=positive_int, default=1, help="--renderers: every n-th frame (default 1)")
     parser.add_argument("--frame-rate", type=positive_float, default=30.0, help="--renderers: clips' frame rate (30)")
     args = parser.parse_args(argv)
-    with usage_errors(parser, "--clip"):  # before any timing: a clip the env cannot play
-        SilhouettePoseEnv(clips=[args.clip], renderer="fast").close()
-    if args.renderers and args.clips is not None:
-        with usage_errors(parser, "--clips"):
-            args.clips = list(resolve_clips(args.clips, args.frame_rate))
-        short = [clip.name for clip in args.clips if clip.n_frames < 2]
-        if short:
-            rate = f"{args.frame_rate:g} frames per second"
-            parser.error(f"--clips: expected clips of at least 2 frames at {rate}; {short} have fewer")
     if args.renderers:
+        with usage_errors(parser, "--clip"):  # before any timing: a clip the env cannot play
+            SilhouettePoseEnv(clips=[args.clip], renderer="fast").close()
+        if args.clips is not None:
+            with usage_errors(parser, "--clips"):  # the env per skeleton that the agreement builds
+                args.clips = list(resolve_clips(args.clips, args.frame_rate))
+                for group in _skeleton_groups(args.clips):
+                    SilhouettePoseEnv(clips=group, frame_rate=args.frame_rate, renderer="fast").close()
         args.rounds = 3 if args.rounds is None else args.rounds
         return main_renderers(args)
     args.rounds = 5 if args.rounds is None else args.rounds
-    env = SilhouettePoseEnv(clips=[args.clip])
+    with usage_errors(parser, "--clip"):
+        env = SilhouettePoseEnv(clips=[args.clip])
     env.reset(seed=0)
     env.step(env.reset(seed=0)[1]["pose"].astype(np.float32))  # warm up: make the GL context
     env_rounds, bare_rounds = [], []

@@ -191,8 +191,8 @@ def train_regressive(
 
     The inputs are dynamical predictions from the true previous two frames, perturbed (as the
     paper does) so the regressor learns to correct a prediction that is off: Gaussian noise of
-    3 times the dynamics' process noise (its covariance times 9), plus extra spread along the trajectory's tangent
-    (the velocity, times a standard normal). ``groups`` labels each sequence (its clip, say) for
+    3 times the dynamics' process noise (its covariance times 9), plus extra spread along the
+    trajectory's tangent (the velocity, times a standard normal). ``groups`` labels each sequence (its clip, say) for
     the cross-validation's folds, which then hold whole groups with every perturbed copy of their
     frames; None: contiguous blocks of the stacked pairs.
     """

@@ -478,16 +478,14 @@ def main(argv: list[str] | None = None) -> dict:
     unknown = sorted(set(args.trackers) - set(known))
     if unknown:
         parser.error(f"unknown trackers {unknown}; expected names among {list(known)}")
-    twice = _repeated(args.trackers)
-    if twice:
-        parser.error(f"--trackers names {twice} more than once")
+    for option, names in (("--trackers", args.trackers), ("--train-clips", args.train_clips), ("--clips", args.clips)):
+        twice = _repeated(names)
+        if twice:
+            parser.error(f"{option} names {twice} more than once")
     if args.particles < 2:
         parser.error(f"expected --particles of at least 2, got {args.particles}")
     if args.max_frames is not None and args.max_frames < 2:
         parser.error(f"expected --max-frames of at least 2 (the first frame starts a track), got {args.max_frames}")
-    for option, names in (("--train-clips", args.train_clips), ("--clips", args.clips)):
-        if _repeated(names):
-            parser.error(f"{option} names {_repeated(names)} more than once")
     train_clips, test_clips = list(args.train_clips), list(args.clips)
     # Before the kit's training: a mistyped clip, corruption or folder should not cost minutes first.
     with usage_errors(parser, "--train-clips"):

@@ -1,8 +1,8 @@
 """Everything the trackers learn from training clips, in one ``TrackerKit``, cached on disk.
 
 ``train_kit(clips, settings)`` renders (pose, silhouette) pairs of the training clips at
-``settings.views`` viewpoints (``sma_env.dataset``), fits the shape-context codebook, the SMA and its learned
-feedback (``sma_model``), the SMA's posterior over states (``SMAFrontEnd.fit_posterior``), the
+``settings.views`` viewpoints (``sma_env.dataset``), fits the shape-context codebook, the SMA and
+its learned feedback (``sma_model``), the SMA's posterior over states (``SMAFrontEnd.fit_posterior``), the
 AR(2) dynamics on the clips' poses at the env's frame rate, the mean
 output's error covariance (the Kalman filter's R), a ridge regressor from features to pose (the
 paper's linear regressor, the centre of the discriminative likelihood) and the regressive
