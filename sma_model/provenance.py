@@ -1,4 +1,5 @@
-"""What a measurement ran on: the packages that compute the figures, the CPU and the thread counts.
+"""What a measurement ran on: the project's code, the packages that compute the figures, the CPU
+and the thread counts.
 
 ``trackers.compare`` puts this in its report and ``sma_model.benchmark`` in its JSON line, so that
 a figure can be traced to the machine and the library versions that gave it. On one machine with
@@ -7,10 +8,13 @@ the same on every CPU: NumPy's OpenBLAS picks its kernels by the CPU it finds, a
 machine forcing its Haswell kernels (``OPENBLAS_CORETYPE=Haswell``) moves the hypotheses of a
 small SMA fitted with the same seed by up to 2e-4 (their mean size is 0.65). EM carries such
 differences on to another model (docs/trackers.md, "Kits: what the trackers learn, cached").
+The project's own code is named by a digest of its syntax (``code_digest``), so that two reports
+can be told apart when the code that wrote them differs, whatever the git history says.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import platform
 from importlib import metadata
@@ -21,8 +25,30 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_info
 
+from sma_env.dataset import code_of
+
 # The distributions whose code computes the figures (rendering, features, learning, filtering).
 PACKAGES = ("numpy", "scipy", "torch", "mujoco", "opencv-python-headless", "gymnasium", "filterpy")
+PROJECT_PACKAGES = ("sma_env", "sma_model", "trackers")  # this distribution's, digested by code_digest
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def code_digest(root: Path = ROOT) -> str:
+    """Twelve hex digits of a SHA-256 over every module of ``PROJECT_PACKAGES`` below ``root``: its
+    path and its syntax tree without docstrings (``sma_env.dataset.code_of``), so that a change to
+    what any module computes changes it and a change to a comment, a docstring or the layout does
+    not. About a second on this project's machine.
+
+    Example:
+        >>> code_digest() == code_digest()
+        True
+    """
+    digest = hashlib.sha256()
+    for package in PROJECT_PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            digest.update(path.relative_to(root).as_posix().encode())
+            digest.update(code_of(path.read_text(encoding="utf-8")))
+    return digest.hexdigest()[:12]
 
 
 def cpu_model() -> str:
@@ -37,9 +63,9 @@ def cpu_model() -> str:
 
 
 def environment() -> dict[str, Any]:
-    """The Python, each of ``PACKAGES``' installed version (None if missing), the CPU, its
-    cores, torch's CPU capability (the widest instruction set its kernels use) and thread count,
-    and NumPy's BLAS with the CPU kernels it chose.
+    """The project's ``code_digest``, the Python, each of ``PACKAGES``' installed version (None
+    if missing), the CPU, its cores, torch's CPU capability (the widest instruction set its
+    kernels use) and thread count, and NumPy's BLAS with the CPU kernels it chose.
 
     Example:
         >>> import numpy as np
@@ -59,6 +85,7 @@ def environment() -> dict[str, Any]:
         if lib["user_api"] == "blas" and lib["filepath"].startswith(numpy_dir)
     ]
     return {
+        "code": code_digest(),
         "python": platform.python_version(),
         "packages": versions,
         "cpu": cpu_model(),
@@ -75,5 +102,5 @@ def describe(env: dict[str, Any]) -> str:
     return (
         f"{env['cpu']} ({env['cores']} cores; torch kernels {env['torch_cpu_capability']}), Python {env['python']}, "
         f"torch {packages['torch']}, NumPy {packages['numpy']} ({env['numpy_blas']}), MuJoCo {packages['mujoco']}, "
-        f"OpenCV {packages['opencv-python-headless']}"
+        f"OpenCV {packages['opencv-python-headless']}; project code {env.get('code', 'unrecorded')}"
     )

@@ -3,7 +3,7 @@ import platform
 import numpy as np
 import torch
 
-from sma_model.provenance import PACKAGES, describe, environment
+from sma_model.provenance import PACKAGES, PROJECT_PACKAGES, code_digest, describe, environment
 
 
 def test_the_environment_names_what_is_installed_and_the_machine():
@@ -15,6 +15,25 @@ def test_the_environment_names_what_is_installed_and_the_machine():
     assert env["cpu"] and env["numpy_blas"] != "not found"
     line = describe(env)
     assert env["cpu"] in line and f"NumPy {np.__version__}" in line and "MuJoCo " in line
+    assert env["code"] == code_digest() and f"project code {env['code']}" in line
+
+
+def test_the_code_digest_follows_the_code_not_its_comments_or_docstrings(tmp_path):
+    for package in PROJECT_PACKAGES:
+        (tmp_path / package).mkdir()
+        (tmp_path / package / "__init__.py").write_text('"""A package."""\n')
+    module = tmp_path / "trackers" / "filter.py"
+    module.write_text('def gain(x):\n    """Twice x."""\n    return 2 * x\n')
+    first = code_digest(tmp_path)
+    module.write_text('def gain(x):\n    """Two times x, reworded."""\n\n    return 2*x  # doubled\n')
+    assert code_digest(tmp_path) == first
+    module.write_text('def gain(x):\n    """Twice x."""\n    return 3 * x\n')
+    assert code_digest(tmp_path) != first
+    module.write_text('def gain(x):\n    """Twice x."""\n    return 2 * x\n')
+    assert code_digest(tmp_path) == first
+    module.rename(tmp_path / "sma_model" / "filter.py")  # the same code in another module is other code
+    assert code_digest(tmp_path) != first
+    assert len(first) == 12 and int(first, 16) >= 0
 
 
 def test_a_missing_package_is_none_not_an_error(monkeypatch):

@@ -1113,6 +1113,26 @@ def test_across_kits_pools_reports_and_names_who_was_first_on_each_kit(tmp_path,
     assert "heading_error_deg left out: some reports predate it (written before 2026-12-21)" in table
 
 
+def test_across_kits_pools_the_reports_of_other_code_only_when_told(tmp_path, capsys):
+    from trackers.across_kits import main
+
+    errors = {"sma_condensation": 5.0, "kalman_ar2": 6.0}
+    a = _report(tmp_path / "a", 0, errors, environment={"code": "0123456789ab"})
+    b = _report(tmp_path / "b", 1, errors, environment={"code": "ba9876543210"})
+    old = _report(tmp_path / "old", 2, errors)  # written before the code was recorded
+    for other, named in [(b, "0123456789ab, ba9876543210"), (old, "0123456789ab, unrecorded")]:
+        with pytest.raises(SystemExit):
+            main([str(a), str(other)])
+        assert f"the reports were written by different code ({named};" in capsys.readouterr().err
+    pooled = main([str(a), str(b), str(old), "--any-code", "--out", str(tmp_path / "mixed.md")])
+    assert pooled["codes"] == ["0123456789ab", "ba9876543210", None]
+    line = "- project code: differs between the reports (0123456789ab, ba9876543210, unrecorded), pooled with"
+    assert f"{line} --any-code" in (tmp_path / "mixed.md").read_text()
+    same = _report(tmp_path / "same", 1, errors, environment={"code": "0123456789ab"})
+    main([str(a), str(same), "--out", str(tmp_path / "same.md")])
+    assert "- project code: 0123456789ab (every report)" in (tmp_path / "same.md").read_text()
+
+
 def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, capsys):
     from trackers.across_kits import main
 

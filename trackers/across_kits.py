@@ -11,7 +11,8 @@ accident of that kit. This command reads the ``results.json`` of several ``track
 runs that played the same episodes with kits of different seeds, and writes, per test clip, each
 tracker's mean over kits, the standard deviation over kits (ddof 0, of the per-kit means), its
 range, and the tracker's rank on each kit; then which tracker was first on every kit, if one was.
-The last line printed is the JSON summary.
+The reports must have been written by the same code (the digest in each report's header);
+``--any-code`` pools others and the table says so. The last line printed is the JSON summary.
 """
 
 from __future__ import annotations
@@ -32,9 +33,10 @@ SINCE = {"heading_error_deg": "2026-12-21"}  # when each was added: pooled only 
 # and the same multiplier of the SMA's error covariances (--error-scale). (Reports from before
 # max_frames was recorded lack it and count as whole episodes; their rows' frame counts, compared
 # as well, would tell. Reports from before error_scale was recorded lack it and pool only with each
-# other. What the reports cannot tell is the code that wrote them: reports of 2026-12-22 record
-# error_scale 1.0 with the SMA's covariances as trained, those since 2026-12-23 the same 1.0 on top
-# of the held-out scaling; pool reports of one version of the code.)
+# other.) The code that wrote them must agree too (meta.environment.code, sma_model.provenance's
+# code_digest, recorded since 2026-12-24), unless --any-code says otherwise: reports of 2026-12-22
+# record error_scale 1.0 with the SMA's covariances as trained, those of 2026-12-23 the same 1.0 on
+# top of the held-out scaling, and only the code tells them apart.
 SAME_EPISODES = (
     "train_clips", "train_views", "clips", "seen_fraction", "views", "seeds", "max_frames", "corruption", "particles",
     "error_scale",
@@ -64,16 +66,32 @@ def read_report(folder) -> dict:
     return report
 
 
-def pool(reports: list[dict]) -> dict:
+def code_of_report(report: dict) -> str | None:
+    """The digest of the code that wrote a report (``sma_model.provenance.code_digest``), or None
+    for a report written before it was recorded."""
+    return report["meta"].get("environment", {}).get("code")
+
+
+def pool(reports: list[dict], any_code: bool = False) -> dict:
     """Per (tracker, clip), the ``POOLED`` figures over the reports' kits, and the winners. A
     figure of ``SINCE`` that some report lacks (one written before it was added) is left out.
+    ``any_code`` pools reports written by different code (or by code that did not record its
+    digest); the result's ``codes`` lists each report's.
 
     Raises:
-        ValueError: fewer than two reports, reports of other episodes or kit settings, two of one
-            kit seed, different trackers, or a row without one of the other figures.
+        ValueError: fewer than two reports, reports of other episodes or kit settings, of
+            different code (unless ``any_code``), two of one kit seed, different trackers, or a
+            row without one of the other figures.
     """
     if len(reports) < 2:
         raise ValueError(f"expected at least two reports to pool, got {len(reports)}")
+    codes = [code_of_report(report) for report in reports]
+    if len(set(codes)) > 1 and not any_code:
+        named = ", ".join("unrecorded" if code is None else code for code in codes)
+        raise ValueError(
+            f"the reports were written by different code ({named}; a report's header names it): rerun them "
+            "with one version of the code, or pass --any-code to pool them anyway"
+        )
     first = reports[0]["meta"]
     for report in reports[1:]:
         meta = report["meta"]
@@ -145,7 +163,7 @@ def pool(reports: list[dict]) -> dict:
         best_mean = min(mine, key=lambda r: r["angle_error_deg"])["tracker"]
         always = firsts[0] if len(set(firsts)) == 1 else None
         winners[clip] = {"best_mean": best_mean, "first_on_every_kit": always, "first_per_kit": firsts}
-    return {"kit_seeds": seeds, "rows": rows, "winners": winners, "left_out": left_out}
+    return {"kit_seeds": seeds, "codes": codes, "rows": rows, "winners": winners, "left_out": left_out}
 
 
 def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> None:
@@ -157,6 +175,7 @@ def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> 
         f"corruption: {meta['corruption'] or 'none'}",
         "- each figure: the mean over kits of each kit's mean; ± is the standard deviation over kits (ddof 0); "
         "ranks: the tracker's place by angle error on each kit, in the order of the seeds",
+        code_line(pooled["codes"]),
     ]
     lines += [
         f"- {metric} left out: some reports predate it (written before {SINCE[metric]})"
@@ -191,6 +210,14 @@ def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> 
     path.write_text("\n".join(lines))
 
 
+def code_line(codes: list[str | None]) -> str:
+    """The markdown line that names the code that wrote the reports."""
+    named = ["unrecorded" if code is None else code for code in codes]
+    if len(set(named)) == 1:
+        return f"- project code: {named[0]} (every report)"
+    return f"- project code: differs between the reports ({', '.join(named)}), pooled with --any-code"
+
+
 def verdict(clip: str, won: dict, n_kits: int) -> str:
     if won["first_on_every_kit"]:
         return f"**{clip}**: `{won['first_on_every_kit']}` is first on every one of the {n_kits} kits."
@@ -206,12 +233,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m trackers.across_kits", description=__doc__.split("\n\n")[0])
     parser.add_argument("reports", nargs="+", help="report folders (or their results.json), one per kit seed")
     parser.add_argument("--out", type=output_file, default=None, help="write the table to this .md file as well")
+    parser.add_argument(
+        "--any-code", action="store_true", help="pool reports written by different versions of the code"
+    )
     args = parser.parse_args(argv)
     if args.out and Path(args.out).suffix != ".md":
         parser.error(f"expected --out to name a .md file, got {args.out!r}")
     try:
         reports = [read_report(folder) for folder in args.reports]
-        pooled = pool(reports)
+        pooled = pool(reports, args.any_code)
     except ValueError as error:
         parser.error(str(error))
     meta = reports[0]["meta"]
