@@ -261,6 +261,10 @@ def main_renderers(args: argparse.Namespace) -> dict:
     return figures
 
 
+# The options of the renderer comparison; the env timing has --steps, and both --clip and --rounds.
+RENDERER_OPTIONS = ("--batch-sizes", "--seconds", "--clips", "--views", "--frame-step", "--frame-rate")
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_env.bench", description=__doc__.split("\n")[0])
     parser.add_argument("--clip", default="walk", help="a built-in clip name or a .bvh file (default walk)")
@@ -280,6 +284,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--frame-step", type=positive_int, default=1, help="--renderers: every n-th frame (default 1)")
     parser.add_argument("--frame-rate", type=positive_float, default=30.0, help="--renderers: clips' frame rate (30)")
     args = parser.parse_args(argv)
+    other_mode = ("--steps",) if args.renderers else RENDERER_OPTIONS
+    for option in other_mode:
+        dest = option[2:].replace("-", "_")
+        if getattr(args, dest) != parser.get_default(dest):
+            parser.error(f"{option} applies only {'without' if args.renderers else 'with'} --renderers")
     if args.renderers:
         with usage_errors(parser, "--clip"):  # before any timing: a clip the env cannot play
             SilhouettePoseEnv(clips=[args.clip], renderer="fast").close()
