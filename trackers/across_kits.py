@@ -69,7 +69,8 @@ def read_report(folder) -> dict:
 def code_of_report(report: dict) -> str | None:
     """The digest of the code that wrote a report (``sma_model.provenance.code_digest``), or None
     for a report written before it was recorded."""
-    return report["meta"].get("environment", {}).get("code")
+    environment = report["meta"].get("environment")
+    return str(environment["code"]) if isinstance(environment, dict) and "code" in environment else None
 
 
 def pool(reports: list[dict], any_code: bool = False) -> dict:
