@@ -1,16 +1,20 @@
 """argparse types shared by the project's commands: numbers and paths checked where they are
 parsed, so a bad value is a usage error before any rendering or training, not a traceback after
-it; and ``usage_errors``, which does the same for what only a library call can check (clips).
+it; ``usage_errors``, which does the same for what only a library call can check (clips); and
+``distinct_clips``, which refuses training clips that name one file twice.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
+
+from sma_env.clip import Clip
+from sma_env.specs import ClipSpec, resolve_clips
 
 
 def positive_int(text: str) -> int:
@@ -124,3 +128,29 @@ def _whole(text: str) -> int:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+
+
+def distinct_clips(specs: ClipSpec | Sequence[ClipSpec] | None, what: str) -> tuple[Clip, ...]:
+    """``specs`` resolved as the env takes them (at 30 fps), with a ValueError if two of them are
+    one file or one built-in clip (a folder given beside a file in it, say, or one file by two
+    paths), which training would weigh twice. Clips made in memory, without a source, are not
+    compared.
+
+    Example:
+        >>> [clip.name for clip in distinct_clips(["walk", "run"], "the training clips")]
+        ['walk', 'run']
+        >>> distinct_clips(["walk", "run", "walk"], "the training clips")
+        Traceback (most recent call last):
+        ...
+        ValueError: the training clips name ['builtin:walk'] more than once
+    """
+    clips = resolve_clips(specs, 30.0)
+    sources = [
+        clip.source if clip.source.startswith("builtin:") else str(Path(clip.source).resolve())
+        for clip in clips
+        if clip.source
+    ]
+    twice = sorted({source for source in sources if sources.count(source) > 1})
+    if twice:
+        raise ValueError(f"{what} name {twice} more than once")
+    return clips

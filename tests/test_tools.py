@@ -101,6 +101,29 @@ def test_output_paths_below_a_file_are_usage_errors(tmp_path, capsys):
         assert f"{tmp_path / 'a file'} is a file, not a folder" in capsys.readouterr().err, command
 
 
+def test_training_clips_that_name_one_clip_twice_are_a_usage_error(tmp_path, capsys):
+    import importlib
+
+    from sma_env.builtin import builtin_clip
+    from sma_env.bvh import save_bvh
+
+    (tmp_path / "clips").mkdir()
+    save_bvh(builtin_clip("walk"), tmp_path / "clips" / "walk.bvh")
+    save_bvh(builtin_clip("run"), tmp_path / "clips" / "run.bvh")
+    twice = str((tmp_path / "clips" / "walk.bvh").resolve())
+    by_folder = [str(tmp_path / "clips"), str(tmp_path / "clips" / ".." / "clips" / "walk.bvh")]
+    for command, argv, named in [
+        ("trackers.compare", ["--train-clips", "walk", "run", "walk"], "builtin:walk"),
+        ("trackers.compare", ["--train-clips", *by_folder], twice),  # a folder and a file in it
+        ("trackers.held_out", ["--train-clips", *by_folder], twice),
+        ("trackers.mirror", ["--train-clips", "run", "run", "--clips", "walk"], "builtin:run"),
+    ]:
+        with pytest.raises(SystemExit) as exit_status:
+            importlib.import_module(command).main(argv)
+        message = f"error: --train-clips: the training clips name [{named!r}] more than once"
+        assert exit_status.value.code == 2 and message in capsys.readouterr().err, command
+
+
 def test_a_clip_too_short_for_the_env_is_a_usage_error(tmp_path, capsys):
     import importlib
 

@@ -699,7 +699,7 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skel
         (["--clips", str(tmp_path / "absent.bvh")], f"--clips: no such file: {tmp_path / 'absent.bvh'}"),
         (["--clips", str(tmp_path / "absent")], f"--clips: no such file or folder: {tmp_path / 'absent'}"),
         (["--train-clips", "walk", "moonwalk"], "--train-clips: expected a Clip, a .bvh path"),
-        (["--train-clips", "walk", "run", "walk"], "--train-clips names ['walk'] more than once"),
+        (["--train-clips", "walk", "run", "walk"], "training clips name ['builtin:walk'] more than once"),
         (["--seen-fraction", "0.5", "--clips", "moonwalk"], "--clips: expected a Clip, a .bvh path"),
         (["--seen-fraction", "0.5", "--clips", str(tmp_path / "absent.bvh")], "--clips: no such file"),
         (["--corruption", "bogus"], "--corruption: unknown corruption level"),

@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
 from sma_env.ambiguity import mirror_distances
-from sma_env.cli import folder, non_negative_int, positive_float, positive_int, usage_errors
+from sma_env.cli import distinct_clips, folder, non_negative_int, positive_float, positive_int, usage_errors
 from sma_env.clip import Clip
 from sma_env.corruption import Corruption
 from sma_env.env import SilhouettePoseEnv
@@ -478,7 +478,7 @@ def main(argv: list[str] | None = None) -> dict:
     unknown = sorted(set(args.trackers) - set(known))
     if unknown:
         parser.error(f"unknown trackers {unknown}; expected names among {list(known)}")
-    for option, names in (("--trackers", args.trackers), ("--train-clips", args.train_clips), ("--clips", args.clips)):
+    for option, names in (("--trackers", args.trackers), ("--clips", args.clips)):
         twice = _repeated(names)
         if twice:
             parser.error(f"{option} names {twice} more than once")
@@ -489,7 +489,7 @@ def main(argv: list[str] | None = None) -> dict:
     train_clips, test_clips = list(args.train_clips), list(args.clips)
     # Before the kit's training: a mistyped clip, corruption or folder should not cost minutes first.
     with usage_errors(parser, "--train-clips"):
-        train_layout = clips_pose_layout(train_clips, "the training clips")
+        train_layout = clips_pose_layout(distinct_clips(train_clips, "the training clips"), "the training clips")
     if args.seen_fraction:
         with usage_errors(parser, "--clips"):
             test_clips = list(resolve_clips(test_clips, 30.0))  # the env's frame rate, at which they split

@@ -27,9 +27,9 @@ from collections.abc import Callable
 import numpy as np
 
 from sma_env.checks import as_generator
-from sma_env.cli import folder, usage_errors
+from sma_env.cli import distinct_clips, folder, usage_errors
 from sma_env.dataset import build_dataset
-from sma_env.specs import resolve_clips, shared_skeleton
+from sma_env.specs import shared_skeleton
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.ridge import folds
 from trackers.states import pose_to_state, wrap_angle
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     settings = KitSettings()
     with usage_errors(parser, "--train-clips"):  # before minutes of training
-        clips = resolve_clips(args.train_clips, 30.0)
+        clips = distinct_clips(args.train_clips, "the training clips")
         shared_skeleton(clips, "the training clips")
     n_clips = len(clips)  # too few to hold out is a usage error too
     if not 2 <= args.folds <= n_clips:
