@@ -78,11 +78,13 @@ def environment() -> dict[str, Any]:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = None
-    numpy_dir = str(Path(np.__file__).parent)
+    # NumPy's own BLAS: below numpy/ or beside it in numpy.libs/, hence a prefix of the path. Both
+    # paths resolved, since the library's is real and NumPy's may run through a linked venv.
+    numpy_dir = str(Path(np.__file__).resolve().parent)
     blas = [
         f"{lib['internal_api']} {lib['version']}, {lib.get('architecture') or 'unreported'} kernels"
         for lib in threadpool_info()
-        if lib["user_api"] == "blas" and lib["filepath"].startswith(numpy_dir)
+        if lib["user_api"] == "blas" and str(Path(lib["filepath"]).resolve()).startswith(numpy_dir)
     ]
     return {
         "code": code_digest(),

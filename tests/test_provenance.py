@@ -1,4 +1,5 @@
 import platform
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -41,3 +42,16 @@ def test_a_missing_package_is_none_not_an_error(monkeypatch):
 
     monkeypatch.setattr(provenance, "PACKAGES", (*PACKAGES, "no-such-distribution-here"))
     assert provenance.environment()["packages"]["no-such-distribution-here"] is None
+
+
+def test_numpy_blas_is_found_through_a_linked_environment(tmp_path, monkeypatch):
+    import types
+
+    import sma_model.provenance as provenance
+
+    found = provenance.environment()["numpy_blas"]
+    site = tmp_path / "linked-site-packages"
+    site.symlink_to(Path(np.__file__).resolve().parent.parent)  # as a venv linked from elsewhere reads it
+    linked = types.SimpleNamespace(__file__=str(site / "numpy" / "__init__.py"))
+    monkeypatch.setattr(provenance, "np", linked)
+    assert provenance.environment()["numpy_blas"] == found != "not found"
