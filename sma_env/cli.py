@@ -130,6 +130,11 @@ def _whole(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
 
 
+def repeated(names: Sequence[str]) -> list[str]:
+    """The names that occur more than once, sorted (for "named more than once" checks)."""
+    return sorted({name for name in names if names.count(name) > 1})
+
+
 def distinct_clips(specs: ClipSpec | Sequence[ClipSpec] | None, what: str) -> tuple[Clip, ...]:
     """``specs`` resolved as the env takes them (at 30 fps), with a ValueError if two of them are
     one file or one built-in clip (a folder given beside a file in it, say, or one file by two
@@ -150,7 +155,7 @@ def distinct_clips(specs: ClipSpec | Sequence[ClipSpec] | None, what: str) -> tu
         for clip in clips
         if clip.source
     ]
-    twice = sorted({source for source in sources if sources.count(source) > 1})
+    twice = repeated(sources)
     if twice:
         raise ValueError(f"{what} name {twice} more than once")
     return clips

@@ -58,7 +58,7 @@ from scipy.spatial import cKDTree
 from sma_env import SilhouettePoseEnv, metrics
 from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
-from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int, unit_interval
+from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int, unit_interval, usage_errors
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.specs import split_clips
 from sma_model.deep import ACTIVATIONS, DeepRegressor
@@ -412,10 +412,8 @@ def main(argv: list[str] | None = None) -> dict:
     args.features = list(dict.fromkeys(args.features))  # each feature type's fits once
     train_clips, test_clips = protocol_clips(args.protocol)
     if args.seen_fraction:
-        try:
+        with usage_errors(parser, "--seen-fraction"):  # not a fraction, or a clip too short to split
             seen, test_clips = split_clips(test_clips, args.seen_fraction)
-        except ValueError as error:  # not a fraction, or a clip too short to split
-            parser.error(f"--seen-fraction: {error}")
         train_clips = [*train_clips, *seen]
     train = build_dataset(train_clips, 32, max_frames_per_clip=args.frames_per_clip)
     test = build_dataset(test_clips, 8)

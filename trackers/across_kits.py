@@ -88,10 +88,9 @@ def pool(reports: list[dict], any_code: bool = False) -> dict:
         raise ValueError(f"expected at least two reports to pool, got {len(reports)}")
     codes = [code_of_report(report) for report in reports]
     if len(set(codes)) > 1 and not any_code:
-        named = ", ".join("unrecorded" if code is None else code for code in codes)
         raise ValueError(
-            f"the reports were written by different code ({named}; a report's header names it): rerun them "
-            "with one version of the code, or pass --any-code to pool them anyway"
+            f"the reports were written by different code ({', '.join(_code_names(codes))}; a report's header "
+            "names it): rerun them with one version of the code, or pass --any-code to pool them anyway"
         )
     first = reports[0]["meta"]
     for report in reports[1:]:
@@ -211,9 +210,14 @@ def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> 
     path.write_text("\n".join(lines))
 
 
+def _code_names(codes: list[str | None]) -> list[str]:
+    """Each report's code as the messages name it: its digest, or "unrecorded"."""
+    return ["unrecorded" if code is None else code for code in codes]
+
+
 def code_line(codes: list[str | None]) -> str:
     """The markdown line that names the code that wrote the reports."""
-    named = ["unrecorded" if code is None else code for code in codes]
+    named = _code_names(codes)
     if len(set(named)) == 1:
         return f"- project code: {named[0]} (every report)"
     return f"- project code: differs between the reports ({', '.join(named)}), pooled with --any-code"
@@ -240,11 +244,9 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.out and Path(args.out).suffix != ".md":
         parser.error(f"expected --out to name a .md file, got {args.out!r}")
-    try:
+    with usage_errors(parser):
         reports = [read_report(folder) for folder in args.reports]
         pooled = pool(reports, args.any_code)
-    except ValueError as error:
-        parser.error(str(error))
     meta = reports[0]["meta"]
     if args.out:
         out = Path(args.out)

@@ -33,7 +33,15 @@ from tqdm.auto import tqdm
 
 from sma_env import BUILTIN_NAMES
 from sma_env.ambiguity import mirror_distances
-from sma_env.cli import distinct_clips, folder, non_negative_int, positive_float, positive_int, usage_errors
+from sma_env.cli import (
+    distinct_clips,
+    folder,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    repeated,
+    usage_errors,
+)
 from sma_env.clip import Clip
 from sma_env.corruption import Corruption
 from sma_env.env import SilhouettePoseEnv
@@ -409,11 +417,6 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
 # -- the command ---------------------------------------------------------------------------------
 
 
-def _repeated(names: list[str]) -> list[str]:
-    """The names that occur more than once, sorted."""
-    return sorted({name for name in names if names.count(name) > 1})
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m trackers.compare", description=__doc__.split("\n")[0])
     parser.add_argument("--train-clips", nargs="+", default=DEFAULT_TRAIN, help="built-in names, .bvh files, folders")
@@ -479,7 +482,7 @@ def main(argv: list[str] | None = None) -> dict:
     if unknown:
         parser.error(f"unknown trackers {unknown}; expected names among {list(known)}")
     for option, names in (("--trackers", args.trackers), ("--clips", args.clips)):
-        twice = _repeated(names)
+        twice = repeated(names)
         if twice:
             parser.error(f"{option} names {twice} more than once")
     if args.particles < 2:
@@ -517,7 +520,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"({len(train_layout)}{', named otherwise' if len(train_layout) == len(env.pose_layout) else ''}); "
             "use clips of one skeleton"
         )
-    shared = _repeated([clip.name for clip in env.clips])
+    shared = repeated([clip.name for clip in env.clips])
     if shared:  # the report is by clip name: two clips of one name would be averaged together
         parser.error(f"test clips {shared} share a name; rename one of the files")
     settings = KitSettings(
