@@ -1,7 +1,7 @@
 """argparse types shared by the project's commands: numbers and paths checked where they are
 parsed, so a bad value is a usage error before any rendering or training, not a traceback after
 it; ``usage_errors``, which does the same for what only a library call can check (clips); and
-``distinct_clips``, which refuses training clips that name one file twice.
+``distinct_clips``, which refuses clips that name one file twice.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sma_env.checks import is_whole
-from sma_env.cli import corruption_spec, folder, positive_int, usage_errors
+from sma_env.cli import corruption_spec, distinct_clips, folder, positive_int, usage_errors
 from sma_env.clip import Clip
 from sma_env.corruption import Corruption
 from sma_env.env import SilhouettePoseEnv
@@ -284,8 +284,8 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     with usage_errors(parser, "--corruption"):
         Corruption.from_spec(args.corruption)
-    with usage_errors(parser, "clips"):  # before the rendering: clips the env cannot play
-        SilhouettePoseEnv(clips=args.clips or None, renderer="fast").close()
+    with usage_errors(parser, "clips"):  # before the rendering: clips the env cannot play, or one clip twice
+        SilhouettePoseEnv(clips=distinct_clips(args.clips or None, "the clips"), renderer="fast").close()
     start = time.perf_counter()
     data = build_dataset(
         args.clips or None,

@@ -22,7 +22,15 @@ from pathlib import Path
 import numpy as np
 
 from sma_env import SilhouettePoseEnv, metrics
-from sma_env.cli import folder, non_negative_float, non_negative_int, positive_int, usage_errors
+from sma_env.cli import (
+    distinct_clips,
+    folder,
+    non_negative_float,
+    non_negative_int,
+    output_file,
+    positive_int,
+    usage_errors,
+)
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.specs import clips_pose_layout
 from sma_model.features import ShapeContextHistogram, moment_features
@@ -113,31 +121,30 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--cache-dir", type=folder, default=None, help="dataset cache folder (default: sma_env's)")
-    parser.add_argument("--out", default="sma.npz", help="model file to write (default sma.npz)")
+    parser.add_argument(
+        "--out", type=output_file, default="sma.npz", help="model file to write; its folder is made (default sma.npz)"
+    )
     args = parser.parse_args(argv)
-    parent = Path(args.out).resolve().parent
-    if parent.is_file():
-        parser.error(f"--out: {parent} is a file, not a folder")
-    if not parent.is_dir():
-        parser.error(f"--out: the folder {parent} does not exist")
-    if Path(args.out).is_dir():
-        parser.error(f"--out: {args.out} is a folder; expected a model file name such as {Path(args.out) / 'sma.npz'}")
-    with usage_errors(parser, "clips"):  # before rendering: clips that cannot be read
-        train_layout = clips_pose_layout(args.clips or None, "the training clips")
+    with usage_errors(parser, "clips"):  # before rendering: clips that cannot be read, or one clip twice
+        train_layout = clips_pose_layout(distinct_clips(args.clips or None, "the training clips"), "the training clips")
     with usage_errors(parser, "--test-clips"):
-        test_layout = clips_pose_layout(args.test_clips, "the test clips") if args.test_clips else train_layout
+        test_layout = (
+            clips_pose_layout(distinct_clips(args.test_clips, "the test clips"), "the test clips")
+            if args.test_clips
+            else train_layout
+        )
     if test_layout != train_layout:
         parser.error("--test-clips: their skeleton differs from the training clips'; use clips of one skeleton")
+    with usage_errors(parser, "--out"):  # before the long work: a folder that cannot be made
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
     start = time.perf_counter()
 
-    try:
+    with usage_errors(parser):  # what only the rendering finds, such as a clip too short for one step
         train = build_dataset(
             args.clips or None, args.views, max_frames_per_clip=args.frames_per_clip, cache_dir=args.cache_dir
         )
         test = build_dataset(args.test_clips, args.test_views, cache_dir=args.cache_dir) if args.test_clips else None
-    except (ValueError, FileNotFoundError) as error:  # clips that cannot be found or read
-        parser.error(str(error))
     if test is not None:
         train_rows, test_rows = np.arange(len(train)), np.arange(len(test))
     else:

@@ -352,7 +352,7 @@ def test_train_command_end_to_end(tmp_path, capsys, monkeypatch):
 
     features_of = train.fit_features
     monkeypatch.setattr(train, "fit_features", fit_features)
-    out = tmp_path / "sma.npz"
+    out = tmp_path / "models" / "sma.npz"  # a folder --out makes
     argv = ["walk", "squat", "--views", "4", "--frames-per-clip", "20", "--features", "moments", "--maps", "3"]
     argv += ["--cluster-on", "markers"]  # EM starts from clusters of the joints' image positions
     summary = train.main([*argv, "--hidden", "5", "--max-iter", "20", "--cache-dir", str(tmp_path), "--out", str(out)])
@@ -371,9 +371,8 @@ def test_train_command_usage_errors(tmp_path, capsys, other_skeleton_bvh):
     for argv, message in [
         (["walk", "--views", "0"], "argument --views: expected a whole number of at least 1, got 0"),
         ([str(tmp_path / "absent.bvh")], "clips: no such file"),
-        (["walk", "--out", str(tmp_path / "no" / "sma.npz")], "--out: the folder"),
         (["walk", "--weight-decay", "nan"], "argument --weight-decay: expected a finite number"),
-        (["walk", "--out", str(tmp_path)], "is a folder; expected a model file name"),
+        (["walk", "--out", str(tmp_path)], f"argument --out: {tmp_path} is a folder; expected a file name"),
         (["walk", "--test-clips", str(other_skeleton_bvh)], "--test-clips: their skeleton differs"),
         (["walk", str(other_skeleton_bvh)], "must share a skeleton"),
         (["walk", "--views", "1", "--frames-per-clip", "1"], "no training pairs are left"),

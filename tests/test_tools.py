@@ -113,15 +113,19 @@ def test_training_clips_that_name_one_clip_twice_are_a_usage_error(tmp_path, cap
     save_bvh(builtin_clip("run"), tmp_path / "clips" / "run.bvh")
     twice = str((tmp_path / "clips" / "walk.bvh").resolve())
     by_folder = [str(tmp_path / "clips"), str(tmp_path / "clips" / ".." / "clips" / "walk.bvh")]
-    for command, argv, named in [
-        ("trackers.compare", ["--train-clips", "walk", "run", "walk"], "builtin:walk"),
-        ("trackers.compare", ["--train-clips", *by_folder], twice),  # a folder and a file in it
-        ("trackers.held_out", ["--train-clips", *by_folder], twice),
-        ("trackers.mirror", ["--train-clips", "run", "run", "--clips", "walk"], "builtin:run"),
+    training = "--train-clips: the training clips"
+    for command, argv, named, where in [
+        ("trackers.compare", ["--train-clips", "walk", "run", "walk"], "builtin:walk", training),
+        ("trackers.compare", ["--train-clips", *by_folder], twice, training),  # a folder and a file in it
+        ("trackers.held_out", ["--train-clips", *by_folder], twice, training),
+        ("trackers.mirror", ["--train-clips", "run", "run", "--clips", "walk"], "builtin:run", training),
+        ("sma_model.train", by_folder, twice, "clips: the training clips"),
+        ("sma_model.train", ["run", "--test-clips", "walk", "walk"], "builtin:walk", "--test-clips: the test clips"),
+        ("sma_env.dataset", by_folder, twice, "clips: the clips"),
     ]:
         with pytest.raises(SystemExit) as exit_status:
             importlib.import_module(command).main(argv)
-        message = f"error: --train-clips: the training clips name [{named!r}] more than once"
+        message = f"error: {where} name [{named!r}] more than once"
         assert exit_status.value.code == 2 and message in capsys.readouterr().err, command
 
 
