@@ -20,17 +20,25 @@ class FirstSystem(SpecializedMappings):
     One E-step (the clustering, hard) and one winner-take-all M-step: each map is fit by L-BFGS,
     for up to ``max_iter`` iterations, to the points of its own cluster only; priors and
     covariances follow from the same hard assignment; ``weight_decay`` adds its penalty to that
-    fit as it does to EM's M-steps. A baseline, and what EM starts from with
-    ``init="outputs"``; further EM iterations can only raise its likelihood (sec. 4.2.7).
+    fit as it does to EM's M-steps, each map's weighted by its cluster's share of the points. A
+    baseline, and what EM starts from with ``init="outputs"``; further EM iterations can only
+    raise its likelihood (sec. 4.2.7).
     Takes ``SpecializedMappings``' arguments (and ``fit``'s ``cluster_on``, which it clusters instead
-    of the outputs); ``init`` is always ``"outputs"``.
+    of the outputs); ``init`` is always ``"outputs"`` and ``case`` 2.
     """
+
+    def _check_parameters(self) -> None:
+        super()._check_parameters()
+        if self.case != 2:
+            raise ValueError(f"the first system fits MLP maps (case 2), got case={self.case!r}")
 
     def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator, clustered=None) -> _Run:
         # fit's cluster_on, when given: the thesis clusters the joints' image positions
         data, what = (y, "outputs") if clustered is None else (clustered, "cluster_on rows")
         _, labels, _, _ = kmeans(data, self.n_maps, rng, what=what)
         responsibilities = np.eye(self.n_maps)[labels]
+        # each map's decay weighted by its cluster's share of the points, as in EM's M-step
+        map_decay = torch.from_numpy(responsibilities.mean(0))
         generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
         maps = BatchedMaps(self.n_maps, x.shape[1], self.n_hidden, y.shape[1], generator, self.init_scale)
         optimiser = torch.optim.LBFGS(maps.parameters(), lr=1.0, max_iter=self.max_iter, line_search_fn="strong_wolfe")
@@ -40,7 +48,7 @@ class FirstSystem(SpecializedMappings):
             optimiser.zero_grad()
             loss = (weights.T * ((yt[None] - maps(xt)) ** 2).sum(-1)).sum() / len(x)
             if self.weight_decay:
-                loss = loss + self.weight_decay * maps.weight_penalty()
+                loss = loss + self.weight_decay * maps.weight_penalty(map_decay)
             loss.backward()
             return loss
 

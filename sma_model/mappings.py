@@ -204,8 +204,10 @@ class SpecializedMappings:
             raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
         if not (np.isfinite(self.init_scale) and self.init_scale > 0):
             raise ValueError(f"init_scale must be finite and positive, got {self.init_scale!r}")
-        if not (np.isfinite(self.min_covar) and self.min_covar >= 0):
-            raise ValueError(f"min_covar must be finite and zero or positive, got {self.min_covar!r}")
+        if not (np.isfinite(self.min_covar) and self.min_covar > 0):
+            # zero would leave a covariance singular: EM's first one (the maps start at no error),
+            # and any of a map that owns no point
+            raise ValueError(f"min_covar must be finite and above 0, got {self.min_covar!r}")
         if not (np.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol must be finite and zero or positive, got {self.tol!r}")
         kept = np.asarray(self.keep_outputs).reshape(-1)

@@ -85,8 +85,11 @@ def test_bad_hyperparameters():
     for decay in (-1, np.inf):
         with pytest.raises(ValueError, match="weight_decay must be a finite number, zero or positive"):
             SpecializedMappings(2, weight_decay=decay).fit(np.zeros((10, 1)), np.zeros((10, 1)))
-    with pytest.raises(ValueError, match="min_covar must be finite"):
-        SpecializedMappings(2, min_covar=float("nan")).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    for floor in (float("nan"), 0.0):  # zero: EM's first covariances would be singular
+        with pytest.raises(ValueError, match="min_covar must be finite and above 0"):
+            SpecializedMappings(2, min_covar=floor).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match=r"the first system fits MLP maps \(case 2\), got case=1"):
+        FirstSystem(2, case=1).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="tol must be finite"):
         SpecializedMappings(2, tol=float("nan")).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="keep_outputs must name each output once"):
@@ -552,6 +555,24 @@ def test_reconstruct_is_the_projection_onto_the_kept_components():
         reduced.reconstruct(outputs[:, :3])
     with pytest.raises(RuntimeError, match="not fitted"):
         SpecializedMappings(1, 2).reconstruct(outputs)
+
+
+def test_the_first_system_weighs_each_maps_decay_by_its_clusters_share():
+    """Two clusters of one function, a tenth of the points in one: with each map's decay weighted
+    by its share, as in EM's M-step, each map is held back against its own points alike and both
+    fit about as well (unweighted, the small cluster's map was shrunk nine times as hard: 0.42
+    against 0.14 RMSE)."""
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (400, 2))
+    y = np.column_stack([np.sin(2 * x[:, 0]) + x[:, 1], x[:, 0] * x[:, 1]])
+    group = np.zeros((400, 1))
+    group[:40] = 10.0
+    model = FirstSystem(2, 5, max_iter=200, weight_decay=0.01, rng=0).fit(x, y, cluster_on=group)
+    small = int(np.argmin(model.priors_))
+    hypotheses = model.hypotheses(x)
+    rmse_small = np.sqrt(np.mean((hypotheses[:40, small] - y[:40]) ** 2))
+    rmse_large = np.sqrt(np.mean((hypotheses[40:, 1 - small] - y[40:]) ** 2))
+    assert np.allclose(np.sort(model.priors_), [0.1, 0.9], atol=0.02) and rmse_small < 1.5 * rmse_large
 
 
 def test_cluster_on_sets_the_groups_the_first_system_and_em_start_from():
