@@ -469,6 +469,36 @@ def test_both_proposals_reseed_when_the_effective_sample_size_collapses():
             assert pf.frames_reseeded == 3 * reseeded
 
 
+def test_a_nan_likelihood_neither_hides_a_lost_track_nor_makes_the_frame_total_nan():
+    """A plug-in likelihood that gives one particle NaN: that particle counts as impossible, and
+    the filter still sees that its particles, far from the frame, lost the track."""
+
+    class OneNaN(_GaussianLikelihood):
+        def log_likelihood(self, states):
+            values = super().log_likelihood(states)
+            if len(states) > 1:  # a particle's, not the SMA's one hypothesis
+                values[np.argmin(states[:, 0])] = np.nan
+            return values
+
+    frame = np.full((2, 2), 138, np.uint8)  # z = 0.52
+    for likelihood in (_GaussianLikelihood(0.01), OneNaN(0.01)):
+        pf = ParticleFilter(
+            _FrontEnd(lambda z: _gaussian([z], [0.05])),
+            _LinearDynamics(1.0, 0.01),
+            likelihood,
+            n_particles=50,
+            alpha=0.1,
+            reseed_margin=10.0,
+            rng=0,
+        )
+        pf.reset(frame)
+        pf.states = np.full((50, 1), -2.0)  # the track is far from the frame
+        pf.previous = pf.states.copy()
+        estimate = pf.step(frame)
+        assert estimate.reseeded, type(likelihood).__name__
+        assert np.isfinite(estimate.log_likelihood) and abs(estimate.state[0] - 0.52) < 0.1
+
+
 def test_a_process_noise_scale_below_one_is_refused():
     with pytest.raises(ValueError, match="process noise scale of at least 1"):
         ParticleFilter(_FrontEnd(), _LinearDynamics(0.9, 0.2), _GaussianLikelihood(0.5), process_noise_scale=0.5)
@@ -1007,6 +1037,24 @@ def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_s
         np.testing.assert_allclose(run["angle_error_deg"], expected, atol=1e-9)
         np.testing.assert_array_equal(run["angle_error_deg"], again["trackers"][name]["angle_error_deg"])
     assert not np.array_equal(first["trackers"]["sma_mo"]["poses"], other["trackers"]["sma_mo"]["poses"])
+
+
+def test_fitting_the_posterior_again_forgets_the_last_frames_mixture(kit, env):
+    observation, info = env.reset(seed=0)
+    features, poses = [], []
+    for _ in range(30):
+        features.append(kit.front_end.features(observation))
+        poses.append(info["pose"])
+        observation, _, _, _, info = env.step(info["pose"])
+    features, poses = np.array(features), np.array(poses)
+    front_end, fresh = copy.deepcopy(kit.front_end), copy.deepcopy(kit.front_end)
+    front_end.fit_posterior(features, poses, rng=0)
+    before = front_end.posterior(features[0])
+    front_end.fit_posterior(features, poses, min_variance=1.0, rng=0)
+    fresh.fit_posterior(features, poses, min_variance=1.0, rng=0)
+    after = front_end.posterior(features[0])
+    assert not np.allclose(after.cholesky, before.cholesky)
+    np.testing.assert_array_equal(after.cholesky, fresh.posterior(features[0]).cholesky)
 
 
 def test_the_posterior_mixture_density_is_scipys():

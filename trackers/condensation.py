@@ -153,7 +153,7 @@ class ParticleFilter(TrackerBase):
         self.previous = self.states.copy()  # start at rest (docs/trackers.md, "Starting at rest")
         log_likelihood = np.zeros(self.n_particles)
         if observed and self.likelihood is not None:
-            log_likelihood = self.likelihood.log_likelihood(self.states)
+            log_likelihood = log_likelihood_of(self.likelihood, self.states)
         self.log_weights = finite_log_weights(log_likelihood)
         return self._finish(log_likelihood if observed else None, observed, reseeded=True)
 
@@ -197,7 +197,7 @@ class ParticleFilter(TrackerBase):
         if not observed:
             self.log_weights = normalise_log_weights(finite_log_weights(log_weights))
             return self._finish(None, observed=False, reseeded=False)
-        log_likelihood = self.likelihood.log_likelihood(proposed)
+        log_likelihood = log_likelihood_of(self.likelihood, proposed)
         self.log_weights = finite_log_weights(log_weights + log_likelihood)
         if self._lost(posterior, log_likelihood, from_sma):
             return self._reseed(posterior)
@@ -242,7 +242,7 @@ class ParticleFilter(TrackerBase):
         self.previous, self.states = self.states, wrap_angle(proposed)
         log_likelihood = log_predictive.copy()
         if self.likelihood is not None:
-            log_likelihood += self.likelihood.log_likelihood(self.states)
+            log_likelihood += log_likelihood_of(self.likelihood, self.states)
         self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
         if self._collapsed() or self._fused_lost(posterior, log_predictive):
             return self._reseed(posterior)
@@ -256,7 +256,7 @@ class ParticleFilter(TrackerBase):
         self.previous = self.states.copy()
         log_likelihood = np.zeros(self.n_particles)
         if self.likelihood is not None:
-            log_likelihood = self.likelihood.log_likelihood(self.states)
+            log_likelihood = log_likelihood_of(self.likelihood, self.states)
         self.log_weights = finite_log_weights(log_likelihood)
         return self._finish(log_likelihood, observed=True, reseeded=True)
 
@@ -296,7 +296,7 @@ class ParticleFilter(TrackerBase):
             return True
         if self.reseed_margin is None or from_sma.all():
             return False
-        best_hypothesis = float(np.max(self.likelihood.log_likelihood(posterior.means)))
+        best_hypothesis = float(np.max(log_likelihood_of(self.likelihood, posterior.means)))
         return float(np.max(log_likelihood[~from_sma])) < best_hypothesis - self.reseed_margin
 
     def _collapsed(self) -> bool:
@@ -349,7 +349,18 @@ class ScaledNoise:
 
 def finite_log_weights(log_weights: np.ndarray) -> np.ndarray:
     """Log-weights with NaN and +inf made impossible (-inf) and an all-impossible set made uniform."""
-    log_weights = np.where(np.isnan(log_weights) | (log_weights == np.inf), -np.inf, log_weights)
+    log_weights = _invalid_as_impossible(log_weights)
     if not np.isfinite(log_weights).any():
         return np.zeros_like(log_weights)
     return log_weights
+
+
+def log_likelihood_of(likelihood, states: np.ndarray) -> np.ndarray:
+    """``likelihood.log_likelihood(states)`` with NaN and +inf, which no density gives (a plug-in's
+    failure), made impossible (-inf): one bad value then neither turns the frame's total into NaN
+    nor hides a lost track from the re-seeding test, whose maximum it would poison."""
+    return _invalid_as_impossible(np.asarray(likelihood.log_likelihood(states), dtype=float))
+
+
+def _invalid_as_impossible(values: np.ndarray) -> np.ndarray:
+    return np.where(np.isnan(values) | (values == np.inf), -np.inf, values)

@@ -23,7 +23,7 @@ import numpy as np
 
 from sma_env.checks import is_number
 from trackers.base import Estimate, TrackerBase
-from trackers.condensation import check_particle_settings, finite_log_weights, particle_estimate
+from trackers.condensation import check_particle_settings, finite_log_weights, log_likelihood_of, particle_estimate
 from trackers.resampling import RESAMPLERS, normalise_log_weights
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
 
@@ -89,7 +89,7 @@ class SwitchingKalmanFilter(TrackerBase):
         self.covariance = np.block([[self._S, self._S], [self._S, self._S]]) + 1e-9 * np.eye(2 * d)
         log_likelihood = np.zeros(n)
         if observed and self.likelihood is not None:
-            log_likelihood = self.likelihood.log_likelihood(self.means[:, :d])
+            log_likelihood = log_likelihood_of(self.likelihood, self.means[:, :d])
         self.log_weights = finite_log_weights(log_likelihood)
         return self._finish(log_likelihood if observed else None, observed)
 
@@ -121,7 +121,7 @@ class SwitchingKalmanFilter(TrackerBase):
         self.covariance = 0.5 * (self.covariance + self.covariance.T)
         log_likelihood = log_predictive
         if self.likelihood is not None:
-            log_likelihood = log_likelihood + self.likelihood.log_likelihood(self.means[:, :d])
+            log_likelihood = log_likelihood + log_likelihood_of(self.likelihood, self.means[:, :d])
         self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
         return self._finish(log_likelihood, observed=True)
 

@@ -203,6 +203,7 @@ class SMAFrontEnd:
             scores.append(float(np.mean(np.logaddexp.reduce(log_weights + component, axis=1))))
         self.temperature_ = float(grid[int(np.argmax(scores))])
         self.temperature_scores_ = np.asarray(scores)
+        self._last_posterior = None  # a mixture of the old fit is stale
         return self
 
     def _log_weights(self, costs: np.ndarray, temperature: float) -> np.ndarray:
