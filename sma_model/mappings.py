@@ -98,7 +98,7 @@ class SpecializedMappings:
         weight_decay: L2 penalty on the maps' weights (not biases) added to the partial M-step's
             loss, the responsibility-weighted whitened squared error per point (0: none); each
             map's penalty is weighted by its prior lambda_k, as its share of that loss is.
-        min_covar: added to each covariance's diagonal (in standardised units).
+        min_covar: added to each covariance's diagonal (in standardised units; above 0).
         optimizer: ``"lbfgs"`` (with a strong Wolfe line search) or ``"adam"`` for the maps.
         output_components: learn in the span of this many principal components of the
             (standardised) outputs, as the thesis does for body pose; None keeps every output.
