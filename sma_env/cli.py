@@ -1,7 +1,8 @@
 """argparse types shared by the project's commands: numbers and paths checked where they are
 parsed, so a bad value is a usage error before any rendering or training, not a traceback after
-it; ``usage_errors``, which does the same for what only a library call can check (clips); and
-``distinct_clips``, which refuses clips that name one file twice.
+it; ``usage_errors``, which does the same for what only a library call can check (clips);
+``distinct_clips``, which refuses clips that name one file twice; and ``held_out_clips``, which
+refuses test clips that are training clips too.
 """
 
 from __future__ import annotations
@@ -150,12 +151,31 @@ def distinct_clips(specs: ClipSpec | Sequence[ClipSpec] | None, what: str) -> tu
         ValueError: the training clips name ['builtin:walk'] more than once
     """
     clips = resolve_clips(specs, 30.0)
-    sources = [
-        clip.source if clip.source.startswith("builtin:") else str(Path(clip.source).resolve())
-        for clip in clips
-        if clip.source
-    ]
-    twice = repeated(sources)
+    twice = repeated([_source(clip) for clip in clips if clip.source])
     if twice:
         raise ValueError(f"{what} name {twice} more than once")
     return clips
+
+
+def held_out_clips(specs: ClipSpec | Sequence[ClipSpec] | None, training: Sequence[Clip]) -> tuple[Clip, ...]:
+    """The test clips ``specs``, resolved and checked as ``distinct_clips`` does, with a ValueError
+    if one of them is also one of the ``training`` clips: a score on motion the training has seen
+    all of would read as one on new motion.
+
+    Example:
+        >>> held_out_clips(["run"], distinct_clips(["walk", "run"], "the training clips"))
+        Traceback (most recent call last):
+        ...
+        ValueError: the test clips ['builtin:run'] are training clips too; test on clips held out of training
+    """
+    clips = distinct_clips(specs, "the test clips")
+    seen = {_source(clip) for clip in training if clip.source}
+    both = [_source(clip) for clip in clips if clip.source and _source(clip) in seen]
+    if both:
+        raise ValueError(f"the test clips {both} are training clips too; test on clips held out of training")
+    return clips
+
+
+def _source(clip: Clip) -> str:
+    """Where a clip came from, one string per file (its resolved path) or built-in clip."""
+    return clip.source if clip.source.startswith("builtin:") else str(Path(clip.source).resolve())

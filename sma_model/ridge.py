@@ -1,11 +1,12 @@
 """Ridge regression with the regulariser chosen by cross-validation: Agarwal and Triggs' linear
 regressor x = A f(z) + e with f(z) = z, the static baseline the SMA is measured against.
 
-Inputs are standardised, the intercept is not penalised, and alpha is picked by K-fold
-cross-validation over contiguous blocks (neighbouring frames are nearly copies of each other, so
-shuffled folds would choose too little regularisation), or over whole groups when ``fit`` is
-given them (a pair's clip, so that held-out pairs are new motions, as test clips are). The
-trackers build on it (``trackers.regression``).
+Inputs are standardised (each cross-validation fold by its own training rows), the intercept is
+not penalised, and alpha is picked by K-fold cross-validation over contiguous blocks
+(neighbouring frames are nearly copies of each other, so shuffled folds would choose too little
+regularisation), or over whole groups when ``fit`` is given them (a pair's clip, so that
+held-out pairs are new motions, as test clips are). The trackers build on it
+(``trackers.regression``).
 """
 
 from __future__ import annotations
@@ -38,6 +39,11 @@ def ridge_path(inputs: np.ndarray, targets: np.ndarray, alphas) -> list[tuple[np
 def solve_ridge(inputs: np.ndarray, targets: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """Weights (F, D) and intercept (D,) minimising ||X W + b - Y||^2 + alpha ||W||^2."""
     return ridge_path(inputs, targets, (alpha,))[0]
+
+
+def standardiser(inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each column's mean and standard deviation (a constant column's scale is 1e-12, not 0)."""
+    return inputs.mean(axis=0), inputs.std(axis=0) + 1e-12
 
 
 def groups_or_blocks(labels: np.ndarray, n_folds: int = N_FOLDS) -> np.ndarray | None:
@@ -107,26 +113,30 @@ class RidgeRegressor:
             raise ValueError(f"expected at least {2 * n_folds} training pairs, got {len(inputs)}")
         if not len(self.alphas) or not all(np.isfinite(a) and a > 0 for a in self.alphas):
             raise ValueError(f"expected one or more positive finite alphas, got {self.alphas}")
-        self.input_mean_, self.input_scale_ = inputs.mean(axis=0), inputs.std(axis=0) + 1e-12
-        x = (inputs - self.input_mean_) / self.input_scale_
-        # Each fold's solutions are kept (alphas x F x D), not its predictions (alphas x n x D,
-        # hundreds of MB at the benchmark's 54k pairs): the chosen alpha's are recomputed.
+        # Each fold is standardised by its own training rows' statistics, so that the held-out
+        # rows' inputs shape nothing the fold is scored with. Each fold's solutions are kept
+        # (alphas x F x D), not its predictions (alphas x n x D, hundreds of MB at the benchmark's
+        # 54k pairs): the chosen alpha's are recomputed.
         squared = np.zeros(len(self.alphas))
         solved = []
-        for fold in folds(len(x), n_folds, groups):
-            train = np.setdiff1d(np.arange(len(x)), fold)
-            path = ridge_path(x[train], targets[train], self.alphas)
+        for fold in folds(len(inputs), n_folds, groups):
+            train = np.setdiff1d(np.arange(len(inputs)), fold)
+            mean, scale = standardiser(inputs[train])
+            x_fold = (inputs[fold] - mean) / scale
+            path = ridge_path((inputs[train] - mean) / scale, targets[train], self.alphas)
             for i, (weights, intercept) in enumerate(path):
-                squared[i] += np.sum((x[fold] @ weights + intercept - targets[fold]) ** 2)
-            solved.append((fold, path))
+                squared[i] += np.sum((x_fold @ weights + intercept - targets[fold]) ** 2)
+            solved.append((fold, x_fold, path))
         errors = squared / targets.size
         best = int(np.argmin(errors))
         self.alpha_, self.cv_errors_ = float(self.alphas[best]), errors
         held_out = np.empty_like(targets)
-        for fold, path in solved:
+        for fold, x_fold, path in solved:
             weights, intercept = path[best]
-            held_out[fold] = x[fold] @ weights + intercept
+            held_out[fold] = x_fold @ weights + intercept
         self._held_out_fitted(targets, held_out)
+        self.input_mean_, self.input_scale_ = standardiser(inputs)
+        x = (inputs - self.input_mean_) / self.input_scale_
         self.weights_, self.intercept_ = solve_ridge(x, targets, self.alpha_)
         return self
 

@@ -25,6 +25,7 @@ from sma_env import SilhouettePoseEnv, metrics
 from sma_env.cli import (
     distinct_clips,
     folder,
+    held_out_clips,
     non_negative_float,
     non_negative_int,
     output_file,
@@ -126,10 +127,11 @@ def main(argv: list[str] | None = None) -> dict:
     )
     args = parser.parse_args(argv)
     with usage_errors(parser, "clips"):  # before rendering: clips that cannot be read, or one clip twice
-        train_layout = clips_pose_layout(distinct_clips(args.clips or None, "the training clips"), "the training clips")
-    with usage_errors(parser, "--test-clips"):
+        training = distinct_clips(args.clips or None, "the training clips")
+        train_layout = clips_pose_layout(training, "the training clips")
+    with usage_errors(parser, "--test-clips"):  # the same, or a training clip among them
         test_layout = (
-            clips_pose_layout(distinct_clips(args.test_clips, "the test clips"), "the test clips")
+            clips_pose_layout(held_out_clips(args.test_clips, training), "the test clips")
             if args.test_clips
             else train_layout
         )

@@ -65,20 +65,28 @@ def test_grouped_folds_hold_out_whole_groups_and_see_through_near_copies():
 
 def test_the_pose_regressors_error_covariance_is_that_of_its_held_out_errors():
     """The discriminative likelihood's covariance: the chosen alpha's held-out residuals in the
-    angle state (the heading pair as one angle, wrapped), not the errors on pairs the fit saw."""
+    angle state (the heading pair as one angle, wrapped), not the errors on pairs the fit saw.
+    Each fold is standardised by its own training rows, so a held-out group whose inputs spread
+    five times wider than the rest's changes nothing its fold is fitted with."""
     rng = np.random.default_rng(1)
     inputs = rng.normal(size=(120, 4))
+    inputs[:24] *= 5.0  # the first fold's two groups
     heading = rng.uniform(-np.pi, np.pi, 120)
     angles = inputs @ rng.normal(0, 0.3, (4, 2)) + rng.normal(0, 0.2, (120, 2))
     poses = np.column_stack([np.cos(heading), np.sin(heading), angles])
     groups = np.arange(120) // 12
-    fitted = RidgePoseRegressor(alphas=(1e-2, 1.0, 1e2)).fit(inputs, poses, groups=groups)
-    x = (inputs - fitted.input_mean_) / fitted.input_scale_
-    predictions = np.empty_like(poses)
+    alphas = (1e-2, 1.0, 1e2)
+    fitted = RidgePoseRegressor(alphas=alphas).fit(inputs, poses, groups=groups)
+    predictions = np.empty((len(alphas), *poses.shape))
     for fold in folds(120, 5, groups):
         train = np.setdiff1d(np.arange(120), fold)
-        weights, intercept = solve_ridge(x[train], poses[train], fitted.alpha_)
-        predictions[fold] = x[fold] @ weights + intercept
-    residuals = wrap_angle(pose_to_state(poses) - pose_to_state(predictions))
+        mean, scale = inputs[train].mean(axis=0), inputs[train].std(axis=0)
+        for i, alpha in enumerate(alphas):
+            weights, intercept = solve_ridge((inputs[train] - mean) / scale, poses[train], alpha)
+            predictions[i, fold] = (inputs[fold] - mean) / scale @ weights + intercept
+    np.testing.assert_allclose(fitted.cv_errors_, ((predictions - poses) ** 2).mean(axis=(1, 2)))
+    chosen = predictions[alphas.index(fitted.alpha_)]
+    residuals = wrap_angle(pose_to_state(poses) - pose_to_state(chosen))
     np.testing.assert_allclose(fitted.error_covariance_, residuals.T @ residuals / 120 + 1e-6 * np.eye(3))
+    np.testing.assert_allclose(fitted.input_mean_, inputs.mean(axis=0))  # the final fit: every pair
     assert fitted.predict_state(inputs[0]).shape == (3,)

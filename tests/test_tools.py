@@ -129,6 +129,27 @@ def test_training_clips_that_name_one_clip_twice_are_a_usage_error(tmp_path, cap
         assert exit_status.value.code == 2 and message in capsys.readouterr().err, command
 
 
+def test_test_clips_that_are_training_clips_are_a_usage_error(tmp_path, capsys):
+    """A score on clips the training has seen whole would read as one on new motion."""
+    import importlib
+
+    from sma_env.builtin import builtin_clip
+    from sma_env.bvh import save_bvh
+
+    save_bvh(builtin_clip("walk"), tmp_path / "walk.bvh")
+    same_file = [str(tmp_path / "walk.bvh"), f"{tmp_path}/./walk.bvh"]  # one file by two paths
+    resolved = str((tmp_path / "walk.bvh").resolve())
+    for command, argv, named, where in [
+        ("trackers.compare", ["--train-clips", "walk", "run", "--clips", "run"], "builtin:run", "--clips"),
+        ("trackers.mirror", ["--train-clips", same_file[0], "run", "--clips", same_file[1]], resolved, "--clips"),
+        ("sma_model.train", ["walk", "run", "--test-clips", "walk"], "builtin:walk", "--test-clips"),
+    ]:
+        with pytest.raises(SystemExit) as exit_status:
+            importlib.import_module(command).main(argv)
+        message = f"error: {where}: the test clips [{named!r}] are training clips too"
+        assert exit_status.value.code == 2 and message in capsys.readouterr().err, command
+
+
 def test_a_clip_too_short_for_the_env_is_a_usage_error(tmp_path, capsys):
     import importlib
 

@@ -661,21 +661,25 @@ def test_the_kit_summary_writes_constant_velocity_dynamics_as_strict_json():
 
 
 def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, capsys):
-    """The main job end to end, on the session's small kit (found in its cache, not retrained)."""
+    """The main job end to end, on the session's small kit (found in its cache, not retrained), on a
+    clip it was not trained on."""
     from trackers.compare import main
 
     _, folder = kit_and_folder
     names = ["sma_condensation", "kalman_ar2", "sma_mo", "dynamics_only"]
     small = ["--train-views", "4", "--maps", "4", "--hidden", "8", "--components", "10", "--max-iter", "15"]
     summary = main(
-        ["--train-clips", "walk", "run", *small, "--clips", "walk", "--views", "2", "--seeds", "1"]
+        ["--train-clips", "walk", "run", *small, "--clips", "walk_circle", "--views", "2", "--seeds", "1"]
         + ["--trackers", *names, "--particles", "20", "--max-frames", "10", "--workers", "1"]
-        + ["--error-scale", "3", "--cache-dir", str(folder.parent), "--out", str(tmp_path / "report")]
+        + ["--error-scale", "3", "--corruption", "none", "--cache-dir", str(folder.parent)]
+        + ["--out", str(tmp_path / "report")]
     )
     printed = capsys.readouterr().out.strip().splitlines()
     assert f"cached in {folder}" in printed[0]  # the kit was loaded, not trained again
     assert _strict_json(printed[-1]) == summary
-    ran_on = _strict_json((tmp_path / "report" / "results.json").read_text())["meta"]["environment"]
+    meta = _strict_json((tmp_path / "report" / "results.json").read_text())["meta"]
+    assert meta["corruption"] is None  # "none" is recorded as no corruption, as the default is
+    ran_on = meta["environment"]
     assert ran_on["packages"]["numpy"] == np.__version__ and ran_on["cores"] == os.cpu_count()
     assert [row["tracker"] for row in summary["rows"]] == names
     for row in summary["rows"]:
@@ -685,6 +689,8 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     assert f"- ran on: {ran_on['cpu']} ({ran_on['cores']} cores" in report
     assert "only the first 10 frames of each episode" in report  # --max-frames 10
     assert "; the SMA's error covariances x 3 beyond the default" in report  # --error-scale 3
+    assert "corruption: none;" in report and "one seed, so no spread over seeds" in report
+    assert "±" not in report  # one seed: no standard deviation to show
     winner = report.split("## Winner")[1].splitlines()[2]
     assert "dynamics_only" not in winner
     first, second = sorted(
@@ -706,9 +712,9 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
             assert row["angle_error_deg"] == pytest.approx(angle.mean())
             assert row["lost_pct"] == pytest.approx(100 * np.mean((angle > 30) | (mpjpe > 150)))
     # The depth-mirror floor: half what the env scores the mirrors of the frames the episodes played.
-    floor = _strict_json((tmp_path / "report" / "results.json").read_text())["meta"]["mirror_floors"]["walk"]
+    floor = _strict_json((tmp_path / "report" / "results.json").read_text())["meta"]["mirror_floors"]["walk_circle"]
     assert f"Depth-mirror floor: {floor['angle_error_deg']:.2f} degrees" in report
-    env = SilhouettePoseEnv(clips=["walk"], viewpoints=2, renderer="fast")
+    env = SilhouettePoseEnv(clips=["walk_circle"], viewpoints=2, renderer="fast")
     scores = []
     for view in range(2):
         mirrored = env.codec.depth_mirror(env.frame_geometry(0, view)["poses"][:10])
@@ -724,6 +730,9 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skel
     (tmp_path / "elsewhere").mkdir()
     twin = tmp_path / "elsewhere" / other_skeleton_bvh.name  # another file of the same name
     twin.write_text(other_skeleton_bvh.read_text())
+    (tmp_path / "third").mkdir()
+    third = tmp_path / "third" / other_skeleton_bvh.name  # a third file of the same name, to train on
+    third.write_text(other_skeleton_bvh.read_text())
 
     for argv, message in [
         (["--clips", str(tmp_path / "absent.bvh")], f"--clips: no such file: {tmp_path / 'absent.bvh'}"),
@@ -737,7 +746,10 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skel
         (["--clips", str(other_skeleton_bvh)], "the test clips' skeleton (56 pose entries) differs"),
         (["--train-clips", "walk", str(other_skeleton_bvh)], "the training clips must share a skeleton"),
         (["--clips", "walk", "walk"], "--clips names ['walk'] more than once"),
-        (["--clips", str(other_skeleton_bvh), str(twin), "--train-clips", str(twin)], "['renamed_walk'] share a name"),
+        (["--clips", str(other_skeleton_bvh), str(twin), "--train-clips", str(third)], "['renamed_walk'] share a name"),
+        (["--clips", "run"], "--clips: the test clips ['builtin:run'] are training clips too"),  # run trains the kit
+        (["--train-clips", "walk", "run", "--clips", "walk", "--seen-fraction", "0.5"], "are training clips too"),
+        (["--clips", str(twin), "--train-clips", str(twin)], f"the test clips [{str(twin)!r}] are training clips"),
         (["--trackers", "sma_mo", "kalman_ar2", "sma_mo"], "--trackers names ['sma_mo'] more than once"),
         (["--error-scale", "0"], "expected a finite number above 0, got 0"),
         (["--error-scale", "nan"], "expected a finite number above 0, got nan"),
@@ -1215,6 +1227,15 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
     with pytest.raises(SystemExit):
         main([str(a), str(lacking)])
     message = "the report of kit seed 1: its row for tracker 'sma_condensation' on clip 'walk' lacks 'mpjpe_mm'"
+    assert message in capsys.readouterr().err
+    rowless = [_report(tmp_path / f"rowless{k}", k, errors) for k in range(2)]
+    for folder in rowless:  # a row of a tracker the header names taken out of both reports
+        report = json.loads((folder / "results.json").read_text())
+        del report["rows"][1]
+        (folder / "results.json").write_text(json.dumps(report))
+    with pytest.raises(SystemExit):
+        main([str(folder) for folder in rowless])
+    message = "the report of kit seed 0 has no row for tracker 'kalman_ar2' on clip 'walk', which its header says"
     assert message in capsys.readouterr().err
     untold = _report(tmp_path / "untold", 1, errors)
     report = json.loads((untold / "results.json").read_text())

@@ -108,6 +108,12 @@ def pool(reports: list[dict], any_code: bool = False) -> dict:
         raise ValueError(f"kit seeds {seeds} repeat: a kit counted twice would understate the spread")
     trackers, clips = first["trackers"], sorted({row["clip"] for row in reports[0]["rows"]})
     table = {(r["tracker"], r["clip"]): [] for r in reports[0]["rows"]}
+    missing = sorted({(name, clip) for name in trackers for clip in clips} - set(table))
+    if missing:
+        raise ValueError(
+            f"the report of kit seed {seeds[0]} has no row for tracker {missing[0][0]!r} on clip {missing[0][1]!r}, "
+            "which its header says it ran; expected the rows trackers.compare writes"
+        )
     for report in reports:
         by_key = {(r["tracker"], r["clip"]): r for r in report["rows"]}
         if set(by_key) != set(table):

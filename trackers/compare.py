@@ -36,6 +36,7 @@ from sma_env.ambiguity import mirror_distances
 from sma_env.cli import (
     distinct_clips,
     folder,
+    held_out_clips,
     non_negative_int,
     positive_float,
     positive_int,
@@ -237,8 +238,10 @@ def write_episodes(path: Path, episodes: list[dict], names: list[str]) -> None:
     np.savez_compressed(path, **arrays)
 
 
-def _cell(row: dict, metric: str, digits: int) -> str:
-    return f"{row[metric]:.{digits}f} ± {row[metric + '_std']:.{digits}f}"
+def _cell(row: dict, metric: str, digits: int, spread: bool = True) -> str:
+    """A figure, with its standard deviation over seeds where there are several seeds to spread."""
+    mean = f"{row[metric]:.{digits}f}"
+    return f"{mean} ± {row[metric + '_std']:.{digits}f}" if spread else mean
 
 
 def _clip_label(spec) -> str:
@@ -252,6 +255,7 @@ def tracker_label(name: str) -> str:
 
 
 def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
+    spread = meta["seeds"] > 1
     lines = ["# Tracker comparison", ""]
     lines += [
         f"- training clips: {', '.join(meta['train_clips'])} "
@@ -271,13 +275,18 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         "recover: mean length of the lost stretches that end before the episode does; "
         "ends lost: the episodes still lost at their last frame, whose last stretch that mean leaves out",
         "- angle error: each frame's mean over the scored angles (the env's eq. 6); RMS: each frame's "
-        "root mean square over them; each figure shown with ± is averaged over the frames of a seed's episodes, and ± "
-        "is the standard deviation of those per-seed means over seeds (ddof 0)"
+        "root mean square over them; "
         + (
-            ""
-            if meta["corruption"]
-            else "; without corruption every seed sees the same frames, so the seeds vary "
-            "only the trackers' own random draws, and a tracker that draws none shows ± 0"
+            "each figure shown with ± is averaged over the frames of a seed's episodes, and ± "
+            "is the standard deviation of those per-seed means over seeds (ddof 0)"
+            + (
+                ""
+                if meta["corruption"]
+                else "; without corruption every seed sees the same frames, so the seeds vary "
+                "only the trackers' own random draws, and a tracker that draws none shows ± 0"
+            )
+            if spread
+            else "each figure is averaged over the frames of the episodes; one seed, so no spread over seeds"
         ),
         "- ms/frame and re-seeds leave out each episode's first frame; re-seeds is the total over all "
         "episodes; `episodes.npz` beside this file holds every episode's per-frame figures",
@@ -312,10 +321,10 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         for r in mine:
             recover = "-" if r["frames_to_recover"] is None else f"{r['frames_to_recover']:.1f}"
             lines.append(
-                f"| {tracker_label(r['tracker'])} | {_cell(r, 'angle_error_deg', 2)} | "
-                f"{_cell(r, 'angle_rms_deg', 2)} | {_cell(r, 'heading_error_deg', 1)} | "
-                f"{_cell(r, 'mpjpe_mm', 0)} | {_cell(r, 'mpjpe_mirror_mm', 0)} | "
-                f"{_cell(r, 'marker_error_pct_height', 2)} | {r['lost_pct']:.1f} | "
+                f"| {tracker_label(r['tracker'])} | {_cell(r, 'angle_error_deg', 2, spread)} | "
+                f"{_cell(r, 'angle_rms_deg', 2, spread)} | {_cell(r, 'heading_error_deg', 1, spread)} | "
+                f"{_cell(r, 'mpjpe_mm', 0, spread)} | {_cell(r, 'mpjpe_mirror_mm', 0, spread)} | "
+                f"{_cell(r, 'marker_error_pct_height', 2, spread)} | {r['lost_pct']:.1f} | "
                 f"{recover} | {r['episodes_ending_lost']} / {r['episodes']} | {r['ms_per_frame']:.1f} | "
                 f"{r['reseeded_frames']} |"
             )
@@ -492,7 +501,10 @@ def main(argv: list[str] | None = None) -> dict:
     train_clips, test_clips = list(args.train_clips), list(args.clips)
     # Before the kit's training: a mistyped clip, corruption or folder should not cost minutes first.
     with usage_errors(parser, "--train-clips"):
-        train_layout = clips_pose_layout(distinct_clips(train_clips, "the training clips"), "the training clips")
+        training = distinct_clips(train_clips, "the training clips")
+        train_layout = clips_pose_layout(training, "the training clips")
+    with usage_errors(parser, "--clips"):  # with --seen-fraction too: training then sees all of such a clip
+        held_out_clips(test_clips, training)
     if args.seen_fraction:
         with usage_errors(parser, "--clips"):
             test_clips = list(resolve_clips(test_clips, 30.0))  # the env's frame rate, at which they split
@@ -506,7 +518,8 @@ def main(argv: list[str] | None = None) -> dict:
         except ValueError:
             pass
         with usage_errors(parser, "--corruption"):
-            Corruption.from_spec(corruption)
+            if Corruption.from_spec(corruption) == Corruption():  # "none" or 0: recorded as no corruption
+                corruption = None
     start = time.perf_counter()
     env_options = {"clips": test_clips, "viewpoints": args.views, "corruption": corruption}
     out = Path(args.out)

@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from sma_env import metrics
-from sma_env.cli import distinct_clips, folder, positive_int, usage_errors
+from sma_env.cli import distinct_clips, folder, held_out_clips, positive_int, usage_errors
 from sma_env.env import SilhouettePoseEnv
 from sma_env.specs import clips_pose_layout
 from trackers.compare import DEFAULT_TEST, DEFAULT_TRAIN
@@ -85,9 +85,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
     args = parser.parse_args(argv)
     with usage_errors(parser, "--train-clips"):  # before the kit's training
-        train_layout = clips_pose_layout(distinct_clips(args.train_clips, "the training clips"), "the training clips")
+        training = distinct_clips(args.train_clips, "the training clips")
+        train_layout = clips_pose_layout(training, "the training clips")
     with usage_errors(parser, "--clips"):
-        test_layouts = {clips_pose_layout(clip, "test clips") for clip in args.clips}
+        test_layouts = {clips_pose_layout(clip, "test clips") for clip in held_out_clips(args.clips, training)}
     if test_layouts != {train_layout}:
         parser.error("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
     start = time.perf_counter()
