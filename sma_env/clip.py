@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sma_env.checks import is_number
-from sma_env.skeleton import Skeleton, _frozen
+from sma_env.skeleton import Skeleton, _frozen, nearest_writing
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,7 +123,9 @@ def _slerp_euler(
     w1 = np.where(small, t, np.sin(t * theta) / sin_theta)
     q = w0[:, None] * q0 + w1[:, None] * q1
     out = Rotation.from_quat(q).as_matrix().reshape(len(lower), n_joints, 3, 3)
-    euler = skeleton.euler_from_matrices(out)
+    # Each frame written as its source frame is (matrices give the writing whose middle angle lies
+    # in [-90, 90], a knee bent past 90 degrees the other), so a continuous motion stays so.
+    euler = nearest_writing(skeleton.euler_from_matrices(out), rotations[lower])
     # Where no interpolation happened, keep the source angles exactly (no round trip).
     exact = alpha == 0
     euler[exact] = rotations[lower[exact]]

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sma_env.checks import is_number
-from sma_env.skeleton import Skeleton, mirror_partners
+from sma_env.skeleton import Skeleton, mirror_partners, nearest_writing
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -64,6 +64,10 @@ class PoseCodec:
         self.dim = len(self.names)
         self.scored_angles = np.concatenate([[True], np.repeat(skeleton.major_joints, 3)])
         self._partners = mirror_partners(skeleton.names)  # for depth_mirror
+        # and how mirroring in X turns each joint's Euler angles: those about Y and Z change sign
+        self._mirror_signs = np.array(
+            [[1.0 if axis == "X" else -1.0 for axis in order] for order in skeleton.rotation_orders]
+        )
 
     def encode(self, rotations_deg: np.ndarray, bearing: np.ndarray) -> np.ndarray:
         """Pose vectors from Euler angles.
@@ -177,6 +181,11 @@ class PoseCodec:
             ],
             axis=1,
         )
+        # Each joint written as its twin's angles mirror to (S R S turns the angles about Y and Z
+        # to their negatives), not as the matrices happen to convert: a twin's knee bent past 90
+        # degrees is the same knee, not one written the other way (``other_writing``).
+        twin = np.degrees(poses[:, 2:].reshape(len(poses), self.skeleton.n_joints, 3))[:, self._partners]
+        rotations[:, 1:] = nearest_writing(rotations[:, 1:], twin[:, 1:] * self._mirror_signs[1:])
         return self.encode(rotations, np.zeros(len(poses)))
 
     def angles(self, poses: np.ndarray) -> np.ndarray:

@@ -66,6 +66,43 @@ def mirror_partners(names: tuple[str, ...] | list[str]) -> np.ndarray:
     return partners
 
 
+def other_writing(angles_deg: np.ndarray) -> np.ndarray:
+    """(..., 3) the other Euler triples of the same rotations, in degrees wrapped to [-180, 180).
+
+    Every rotation order here has three distinct axes, and for those (a, b, c) and
+    (a + 180, 180 - b, c + 180) are one rotation. Converting from matrices (scipy, and the
+    programs that write BVH files) picks the triple whose middle angle lies in [-90, 90], so a
+    knee that bends past 90 degrees about its middle axis jumps from (0, 89, 0) to about
+    (180, 89, 180): the same motion, written otherwise.
+
+    Example:
+        >>> other_writing(np.array([-165.0, 85.0, 165.0])).tolist()
+        [15.0, 95.0, -15.0]
+    """
+    other = np.array(angles_deg, dtype=np.float64) + [180.0, 0.0, 180.0]
+    other[..., 1] = 180.0 - other[..., 1]
+    return _wrap_degrees(other)
+
+
+def nearest_writing(angles_deg: np.ndarray, reference_deg: np.ndarray) -> np.ndarray:
+    """(..., 3) each Euler triple of ``angles_deg`` as whichever of its two writings
+    (``other_writing``) is nearer the triple of ``reference_deg`` in the same place, by the sum of
+    wrapped absolute differences; a triple kept is kept exactly."""
+    angles = np.array(angles_deg, dtype=np.float64)
+    other = other_writing(angles)
+    swap = _writing_distance(other, reference_deg) < _writing_distance(angles, reference_deg)
+    angles[swap] = other[swap]
+    return angles
+
+
+def _wrap_degrees(angles: np.ndarray) -> np.ndarray:
+    return np.mod(angles + 180.0, 360.0) - 180.0
+
+
+def _writing_distance(angles: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    return np.abs(_wrap_degrees(angles - reference)).sum(axis=-1)
+
+
 # Joints whose rotations no silhouette can show and no score counts: fingers, eyes, toes.
 _MINOR_JOINT = re.compile(r"(thumb|index|mid|ring|pinky|finger|eye|toe|hand_end|site)", flags=re.IGNORECASE)
 

@@ -153,3 +153,19 @@ def test_the_mirror_pose_scores_zero_up_to_the_mirror_only():
     scores = env.score(env.codec.depth_mirror(info["pose"])[0], 20)
     assert scores["mpjpe_mirror_mm"] < 1e-6 and scores["mpjpe_mm"] > 100
     env.close()
+
+
+def test_the_mirror_writes_each_joint_as_its_twins_angles_mirror():
+    """A knee bent past 90 degrees mirrors to the other knee bent alike, written as its twin is
+    (the angles about Y and Z negated), not as matrices convert it, (180, 180 - bend, 180)."""
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=1, renderer="fast")
+    codec = env.codec
+    pose = env.frame_geometry(0, 0)["poses"][0].copy()
+    left, right = codec.skeleton.index("left_knee"), codec.skeleton.index("right_knee")
+    order = codec.skeleton.rotation_orders[left]
+    bent = {"X": 100.0, "Y": 4.0, "Z": -6.0}  # degrees about each axis
+    pose[2 + 3 * left : 5 + 3 * left] = np.radians([bent[axis] for axis in order])
+    mirrored = codec.depth_mirror(pose)[0]
+    expected = [bent[axis] * (1 if axis == "X" else -1) for axis in codec.skeleton.rotation_orders[right]]
+    np.testing.assert_allclose(np.degrees(mirrored[2 + 3 * right : 5 + 3 * right]), expected, atol=1e-9)
+    env.close()

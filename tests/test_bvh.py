@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap, two_joint_skeleton
+from scipy.spatial.transform import Rotation
 
 from sma_env.bvh import frame_rate_from_frame_time, load_bvh, save_bvh
 from sma_env.clip import Clip
@@ -272,3 +273,26 @@ def test_resampling_takes_the_short_way_round():
     rotations[:, 1, 0] = [-89.0, -91.0]
     middle = Clip("turn", skeleton, np.zeros((2, 3)), rotations, 10).resampled(20).rotations[1]
     np.testing.assert_allclose(middle[1], [-90.0, 0.0, 0.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("order", ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"])
+def test_the_other_writing_of_euler_angles_is_the_same_rotation(order):
+    from sma_env.skeleton import other_writing
+
+    angles = np.random.default_rng(0).uniform(-180, 180, (200, 3))
+    matrices = Rotation.from_euler(order, angles, degrees=True).as_matrix()
+    np.testing.assert_allclose(Rotation.from_euler(order, other_writing(angles), degrees=True).as_matrix(), matrices)
+    np.testing.assert_allclose(np.cos(np.radians(other_writing(other_writing(angles)) - angles)), 1.0)
+
+
+def test_resampling_writes_each_frame_as_its_source_frames_are():
+    """Between source frames the angles come from matrices, which write a knee bent past 90
+    degrees the other way, (180, 180 - bend, 180); at 25 fps the built-in run's knees (to about
+    105 degrees) and the jump's shoulders (to about -150) must not jump between writings."""
+    from sma_env.builtin import builtin_clip
+
+    for name in ("run", "jump"):
+        clip = builtin_clip(name)
+        source_steps = np.abs(np.diff(clip.rotations, axis=0)).max()
+        slower = clip.resampled(25.0).rotations
+        assert np.abs(np.diff(slower, axis=0)).max() < 1.5 * source_steps, name
