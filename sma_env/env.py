@@ -48,7 +48,9 @@ class SilhouettePoseEnv(gym.Env):
         corruption: a ``Corruption``, a preset name (``"mild"``, ``"moderate"``, ``"severe"``),
             a level in [0, 1], or a dict of its fields.
         stature: body height in metres.
-        render_mode: None or ``"rgb_array"`` (a shaded view with the latest estimate as a ghost).
+        render_mode: None or ``"rgb_array"``: a shaded view of the frame the latest estimate was
+            scored against (the observation before the latest), that estimate drawn on it as a
+            ghost; before the first step, the first frame alone.
         drop_reference_frame: drop the leading frames of BVH files that no performer makes (CMU's
             T-pose reference frame and the converter's blend from it; see ``load_bvh``).
         renderer: what draws the silhouettes: ``"mujoco"`` (``mujoco.Renderer``, the reference)
@@ -138,6 +140,7 @@ class SilhouettePoseEnv(gym.Env):
         self.action_space = spaces.Box(low, -low, dtype=np.float32)
         self._episode: dict[str, Any] | None = None
         self._ghost_pose: np.ndarray | None = None
+        self._ghost_frame: int | None = None  # the frame the ghost's estimate was scored against
 
     def _start_episode(self, clip_index: int, view_index: int) -> None:
         self._episode = {**self.scene.geometry(clip_index, view_index), "frame": 0}
@@ -155,12 +158,15 @@ class SilhouettePoseEnv(gym.Env):
         clip_index = self._choose("clip", options.get("clip"), [c.name for c in self.clips])
         view_index = self._choose("view", options.get("view"), None)
         start = options.get("frame", 0)
-        last = self.clips[clip_index].n_frames - 1  # (from the last frame, step says the episode has ended)
+        last = self.clips[clip_index].n_frames - 2  # an episode steps at least once: to the clip's last frame
         if not _is_index(start, last + 1):
-            raise ValueError(f"expected options['frame'] to be a frame index in [0, {last}], got {start!r}")
+            raise ValueError(
+                f"expected options['frame'] to be a frame index in [0, {last}] (a frame with one after it), "
+                f"got {start!r}"
+            )
         self._start_episode(clip_index, view_index)  # only once the options are known to be good
         self._episode["frame"] = int(start)
-        self._ghost_pose = None
+        self._ghost_pose = self._ghost_frame = None
         return self._observe(first=True), self._truth_info()
 
     def step(self, action):
@@ -171,7 +177,7 @@ class SilhouettePoseEnv(gym.Env):
         if t >= len(episode["poses"]) - 1:  # the last frame was returned with terminated=True
             raise RuntimeError("the episode has terminated (the clip ended); call reset()")
         scores = self.score(action, t)
-        self._ghost_pose = np.array(action, dtype=np.float64)
+        self._ghost_pose, self._ghost_frame = np.array(action, dtype=np.float64), t
         episode["frame"] = t + 1
         observation = self._observe()
         info = {**self._truth_info(), **scores}
@@ -183,7 +189,9 @@ class SilhouettePoseEnv(gym.Env):
             return None
         if self._episode is None:
             raise RuntimeError("call reset() before render()")
-        return self.scene.shaded(self._episode, self._episode["frame"], self._ghost_pose)
+        # The frame the latest estimate was scored against, so the ghost and the body are one frame.
+        frame = self._episode["frame"] if self._ghost_frame is None else self._ghost_frame
+        return self.scene.shaded(self._episode, frame, self._ghost_pose)
 
     def close(self):
         self.scene.close()
@@ -251,6 +259,8 @@ class SilhouettePoseEnv(gym.Env):
             frames = np.arange(n_frames)
         else:
             frames = np.asarray(frames)
+            if frames.shape == (0,):  # an empty list is no frames, whatever NumPy makes its dtype
+                frames = frames.astype(np.int64)
             if frames.dtype == bool or not np.issubdtype(frames.dtype, np.integer):
                 raise ValueError(
                     f"expected integer frame indices, got dtype {frames.dtype} (for a boolean mask m, "

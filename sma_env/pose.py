@@ -29,6 +29,11 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return np.mod(np.asarray(angle) + np.pi, 2 * np.pi) - np.pi
 
 
+def _all_numbers(values) -> bool:
+    """Whether every entry of a nested list or array is a number (not text, None or a list)."""
+    return all(is_number(v) for v in np.asarray(values, dtype=object).ravel())
+
+
 def rotation_about_y(angle: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotations about BVH's vertical axis (Y) by ``angle`` radians."""
     angle = np.asarray(angle, dtype=np.float64)
@@ -111,6 +116,8 @@ class PoseCodec:
                 raise ValueError("complex numbers have no place in a pose")
             if np.asarray(poses).dtype == bool:
                 raise ValueError("booleans are not angles")
+            if np.asarray(poses).dtype.kind in "USO" and not _all_numbers(poses):
+                raise ValueError("text and other objects are not angles")
             array = np.asarray(poses, dtype=np.float64)
         except (TypeError, ValueError) as error:  # text, None, ragged lists, complex numbers
             raise ValueError(

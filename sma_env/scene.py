@@ -225,7 +225,7 @@ class Scene:
 
     def shaded(self, geometry: dict[str, Any], t: int, estimate: np.ndarray | None) -> np.ndarray:
         """MuJoCo's shaded view (3H, 3W, 3) uint8 of frame ``t``, with pose vector ``estimate``
-        (D,) as a ghost beside the body (out of sight under the floor when None). Needs
+        (D,) as a ghost over the body, at its root (out of sight under the floor when None). Needs
         ``ghost=True``."""
         if self._ghost_qpos_index is None:
             raise RuntimeError("this scene was built without a ghost body: build it with ghost=True")

@@ -8,16 +8,17 @@ from __future__ import annotations
 
 import functools
 import os
-from collections.abc import Iterable, Sequence
+import warnings
+from collections.abc import Iterable, Mapping, Sequence, Set
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sma_env.builtin import BUILTIN_NAMES, builtin_clips
-from sma_env.bvh import load_bvh
+from sma_env.bvh import MAX_FILE_RATE, MIN_FILE_RATE, load_bvh
 from sma_env.camera import Viewpoint, ring_and_elevation_viewpoints, ring_viewpoints, sphere_viewpoints
-from sma_env.checks import is_whole
+from sma_env.checks import is_number, is_whole
 from sma_env.clip import Clip
 from sma_env.pose import PoseCodec
 from sma_env.skeleton import Skeleton
@@ -31,8 +32,16 @@ def resolve_clips(
     """Clips from Clip objects, BVH paths, folders of BVH files or built-in names, at ``frame_rate``.
 
     BVH files are read with their reference frame dropped (CMU's conversions start with one)
-    unless ``drop_reference_frame`` is False.
+    unless ``drop_reference_frame`` is False. A built-in name is the built-in clip even where a
+    file or folder of that name is in the current folder (a warning says so; ``./run`` names it).
     """
+    if not (is_number(frame_rate) and MIN_FILE_RATE <= frame_rate <= MAX_FILE_RATE):
+        raise ValueError(
+            f"expected frame_rate as a number of frames per second from {MIN_FILE_RATE:g} to {MAX_FILE_RATE:g}, "
+            f"got {frame_rate!r}"
+        )
+    if not isinstance(drop_reference_frame, (bool, np.bool_)):
+        raise ValueError(f"expected drop_reference_frame as True or False, got {drop_reference_frame!r}")
     if clips is None:
         return tuple(builtin_clips(frame_rate=frame_rate))
     if isinstance(clips, (Clip, str, os.PathLike)):
@@ -45,6 +54,15 @@ def resolve_clips(
     for spec in clips:
         if isinstance(spec, Clip):
             resolved.append(spec.resampled(frame_rate))
+        elif isinstance(spec, str) and spec in BUILTIN_NAMES:
+            if Path(spec).exists():
+                warnings.warn(
+                    f"{spec!r} names the built-in clip; to read the file or folder {spec!r} here, write ./{spec}",
+                    UserWarning,
+                    stacklevel=2,
+                )
+            # By name, the library's own clip: the same seed, so the same motion in every env.
+            resolved.append(_builtin_library(float(frame_rate))[spec])
         elif isinstance(spec, (str, os.PathLike)) and Path(spec).is_dir():
             files = sorted(f for f in Path(spec).iterdir() if f.suffix.lower() == ".bvh" and f.is_file())
             if not files:
@@ -54,9 +72,6 @@ def resolve_clips(
             )
         elif isinstance(spec, (str, os.PathLike)) and (str(spec).lower().endswith(".bvh") or Path(spec).is_file()):
             resolved.append(load_bvh(spec, frame_rate=frame_rate, drop_reference_frame=drop_reference_frame))
-        elif isinstance(spec, str) and spec in BUILTIN_NAMES:
-            # By name, the library's own clip: the same seed, so the same motion in every env.
-            resolved.append(_builtin_library(float(frame_rate))[spec])
         elif isinstance(spec, os.PathLike) or (isinstance(spec, str) and ("/" in spec or os.sep in spec)):
             raise FileNotFoundError(
                 f"no such file or folder: {spec} (expected a .bvh file, a folder of them or a built-in clip name: "
@@ -142,13 +157,15 @@ def resolve_viewpoints(viewpoints: Any) -> tuple[Viewpoint, ...]:
         raise ValueError(
             f"expected viewpoints as a whole number (a ring), 'sphere', 'elevations' or a list, got {viewpoints!r}"
         )
+    if isinstance(viewpoints, (Mapping, Set)):  # no order to take the views in, or only keys
+        raise ValueError(f"expected viewpoints as a list, got a {type(viewpoints).__name__}: {viewpoints!r}")
     resolved = []
     for view in viewpoints:
         if isinstance(view, Viewpoint):
             resolved.append(view)
-        elif np.ndim(view) == 0:
+        elif is_number(view):
             resolved.append(Viewpoint(float(view)))
-        elif np.shape(view) == (2,):
+        elif not isinstance(view, str) and np.shape(view) == (2,) and all(is_number(v) for v in view):
             resolved.append(Viewpoint(float(view[0]), float(view[1])))
         else:
             raise ValueError(f"expected a viewpoint as an azimuth or (azimuth, elevation) in degrees, got {view!r}")

@@ -124,6 +124,10 @@ def test_rgb_array_draws_the_ghost(walk_env):
         drawn.append(walk_env.render().astype(int))
     assert drawn[0].shape == (384, 192, 3)
     assert np.abs(drawn[1] - drawn[0]).sum() > 0
+    # The ghost is drawn on the frame its estimate was scored against, not on the next one.
+    env = walk_env.unwrapped
+    np.testing.assert_array_equal(drawn[1], env.scene.shaded(env._episode, 0, estimate))
+    assert np.abs(env.scene.shaded(env._episode, 1, estimate) - drawn[1]).sum() > 0
 
 
 @pytest.mark.parametrize(
@@ -136,8 +140,10 @@ def test_rgb_array_draws_the_ghost(walk_env):
         ("walk", r"expected the action as numbers of shape \(56,\).*got str 'walk'"),
         ([[0.0] * 56, [0.0]], r"expected the action as numbers of shape \(56,\)"),
         (np.ones(56, dtype=bool), r"expected the action as numbers.*booleans are not angles"),
+        (["0.5"] * 56, r"expected the action as numbers.*text and other objects are not angles"),
+        ([None] * 56, r"expected the action as numbers.*text and other objects are not angles"),
     ],
-    ids=["nan", "inf", "short", "batched", "text", "ragged", "bool"],
+    ids=["nan", "inf", "short", "batched", "text", "ragged", "bool", "numeric text", "none"],
 )
 def test_bad_actions_raise(walk_env, action, match):
     walk_env.reset(seed=0)
@@ -227,6 +233,30 @@ def test_bad_configuration_raises():
             SilhouettePoseEnv(clips=["walk"], stature=stature)
     with pytest.raises(TypeError, match="stature as a number of metres"):
         SilhouettePoseEnv(clips=["walk"], stature="1.7")
+    for rate in (True, "30", 0.5, 1e6, float("nan")):  # built-in clips are checked as files are
+        with pytest.raises(ValueError, match="expected frame_rate as a number of frames per second from 1 to 2000"):
+            SilhouettePoseEnv(clips=["walk"], frame_rate=rate)
+    with pytest.raises(ValueError, match="expected drop_reference_frame as True or False, got 'no'"):
+        SilhouettePoseEnv(clips=["walk"], drop_reference_frame="no")
+    for views in ([True], ["90"], [(0.0, "30")]):
+        with pytest.raises(ValueError, match="expected a viewpoint as an azimuth or"):
+            SilhouettePoseEnv(clips=["walk"], viewpoints=views)
+    with pytest.raises(ValueError, match="expected viewpoints as a list, got a dict"):
+        SilhouettePoseEnv(clips=["walk"], viewpoints={0: 1})
+
+
+def test_a_built_in_name_is_the_built_in_clip_even_beside_a_folder_of_that_name(tmp_path, monkeypatch):
+    from sma_env.bvh import save_bvh
+
+    (tmp_path / "run").mkdir()
+    save_bvh(builtin_clip("walk"), tmp_path / "run" / "walk.bvh")
+    monkeypatch.chdir(tmp_path)
+    with pytest.warns(
+        UserWarning, match="'run' names the built-in clip; to read the file or folder 'run' here, write ./run"
+    ):
+        env = SilhouettePoseEnv(clips=["run"], viewpoints=1)
+    assert env.clips[0].source == "builtin:run"
+    assert SilhouettePoseEnv(clips=["./run"], viewpoints=1).clips[0].name == "walk"  # the folder's file
     with pytest.raises(ValueError, match="target_height must be a finite"):
         SilhouettePoseEnv(clips=["walk"], camera={"target_height": float("nan")})
     with pytest.raises(ValueError, match="expected viewpoints as a whole number"):
@@ -236,8 +266,8 @@ def test_bad_configuration_raises():
 def test_a_failed_reset_leaves_the_episode_as_it_was(walk_env):
     _, info = walk_env.reset(seed=0, options={"clip": "walk", "view": 1})
     _, _, _, _, info = walk_env.step(info["pose"])
-    last = walk_env.unwrapped.clips[0].n_frames - 1
-    with pytest.raises(ValueError, match=rf"frame index in \[0, {last}\]"):
+    last = walk_env.unwrapped.clips[0].n_frames - 2  # the last frame an episode can step from
+    with pytest.raises(ValueError, match=rf"frame index in \[0, {last}\] \(a frame with one after it\)"):
         walk_env.reset(options={"clip": "walk", "view": 2, "frame": last + 1})
     _, _, _, _, after = walk_env.step(info["pose"])  # the old episode goes on, from view 1
     assert after["frame"] == info["frame"] + 1 and after["camera"]["view"] == 1 and after["angle_error_deg"] == 0.0
@@ -245,6 +275,11 @@ def test_a_failed_reset_leaves_the_episode_as_it_was(walk_env):
         walk_env.unwrapped.score(info["pose"], walk_env.unwrapped.clips[0].n_frames)
     with pytest.raises(ValueError, match="integer frame indices"):
         walk_env.unwrapped.render_frames(0, 0, np.arange(10) > 5)
+    assert walk_env.unwrapped.render_frames(0, 0, [])["silhouettes"].shape == (0, *walk_env.observation_space.shape)
+    # From the last frame it accepts, an episode steps once, to the clip's end.
+    _, info = walk_env.reset(options={"clip": "walk", "view": 2, "frame": last})
+    *_, terminated, truncated, _ = walk_env.step(info["pose"])
+    assert terminated and not truncated
 
 
 def test_the_image_does_not_turn_over_the_pole():
