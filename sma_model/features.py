@@ -64,6 +64,11 @@ def as_silhouette_batch(silhouettes: Any) -> np.ndarray:
         array = array[None]
     elif array.ndim != 3:
         raise ValueError(f"expected one silhouette (H, W) or a batch (N, H, W), got an array of shape {array.shape}")
+    elif array.shape[-1] in (3, 4):  # no silhouette is 3 or 4 pixels wide; a colour image's channels are
+        raise ValueError(
+            f"expected one silhouette (H, W) or a batch (N, H, W), got shape {array.shape}, which reads as "
+            "a colour image (H, W, channels); pass one channel, or a mask of the image"
+        )
     if 0 in array.shape:
         raise ValueError(f"expected at least one silhouette with H, W >= 1, got an array of shape {array.shape}")
     invalid = (array != 0) & (array != 255)

@@ -193,6 +193,8 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         if name not in contents:
             raise ValueError(f"{path}: the field {name!r} is missing")
         try:
+            if np.iscomplexobj(contents[name]):
+                raise ValueError("complex numbers")
             array = np.asarray(contents[name], dtype=np.float64)
         except (TypeError, ValueError) as error:
             raise ValueError(f"{path}: the field {name!r} does not hold numbers ({error})") from None
@@ -202,6 +204,11 @@ def load_model(path: str | os.PathLike) -> SavedModel:
             raise ValueError(f"{path}: the field {name!r} holds NaN or infinity")
         return array
 
+    def whole(value, name: str) -> int:
+        if not is_whole(value, 1):
+            raise ValueError(f"{name} = {value!r}: expected a whole number of at least 1")
+        return int(value)
+
     def scale(name: str, size: int) -> np.ndarray:
         array = field(name, (size,))
         if not np.all(array > 0):
@@ -210,14 +217,16 @@ def load_model(path: str | os.PathLike) -> SavedModel:
 
     def positive_definite(name: str, shape: tuple[int, ...]) -> np.ndarray:
         array = field(name, shape)
-        if not np.all(np.linalg.eigvalsh(0.5 * (array + np.swapaxes(array, -1, -2))) > 0):
+        if not np.allclose(array, np.swapaxes(array, -1, -2), rtol=1e-9, atol=1e-12):
+            raise ValueError(f"{path}: the field {name!r} holds a matrix that is not symmetric")
+        if not np.all(np.linalg.eigvalsh(array) > 0):
             raise ValueError(f"{path}: the field {name!r} holds a matrix that is not positive definite")
         return array
 
     try:
         params = header["hyperparameters"]
-        m, hidden = int(params["n_maps"]), int(params["n_hidden"])
-        d_in, d_out = int(header["n_inputs"]), int(header["n_outputs"])
+        m, hidden = whole(params["n_maps"], "n_maps"), whole(params["n_hidden"], "n_hidden")
+        d_in, d_out = whole(header["n_inputs"], "n_inputs"), whole(header["n_outputs"], "n_outputs")
         model = SpecializedMappings(**{name: params[name] for name in _HYPERPARAMETERS if name in params})
         model._check_parameters()
         k = (

@@ -393,3 +393,14 @@ def test_shape_context_bins_against_a_brute_force_count():
             sector = int((np.arctan2(offsets[i, j, 1], offsets[i, j, 0]) + np.pi) // (2 * np.pi / 12)) % 12
             expected[i, ring * 12 + sector] += 1 / 29
     np.testing.assert_allclose(contexts, expected, atol=1e-6)
+
+
+def test_a_colour_image_is_not_read_as_a_batch_of_narrow_silhouettes():
+    from sma_model.features import moment_features
+
+    mask = np.zeros((99, 41), np.uint8)
+    mask[20:80, 10:30] = 255
+    colour = np.repeat(mask[:, :, None], 3, axis=2)  # (H, W, 3): would read as 99 silhouettes 41 x 3
+    with pytest.raises(ValueError, match=r"shape \(99, 41, 3\), which reads as a colour image"):
+        moment_features(colour)
+    assert moment_features(mask).shape == (1, 17)

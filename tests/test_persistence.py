@@ -95,6 +95,17 @@ def test_files_that_are_not_models(saved, tmp_path):
     bad = np.array([[[1.0]], [[-1.0]]])
     with pytest.raises(ValueError, match="not positive definite"):
         load_model(_rewrite(path, tmp_path / "covariances.npz", change={"covariances": bad}))
+    skew = {"feedback/noise_covariance": np.array([[1.0, 5.0], [-5.0, 1.0]])}  # its symmetric part is the identity
+    with pytest.raises(ValueError, match="'feedback/noise_covariance' holds a matrix that is not symmetric"):
+        load_model(_rewrite(path, tmp_path / "skew.npz", change=skew))
+    with pytest.raises(ValueError, match="'priors' does not hold numbers \\(complex numbers\\)"):
+        load_model(_rewrite(path, tmp_path / "complex.npz", change={"priors": np.array([0.5 + 1j, 0.5])}))
+    for count in (2.7, "2", True):
+        with np.load(path, allow_pickle=False) as stored:
+            header = json.loads(str(stored["header"]))
+        header["n_inputs"] = count
+        with pytest.raises(ValueError, match=f"n_inputs = {count!r}: expected a whole number of at least 1"):
+            load_model(_rewrite(path, tmp_path / "count.npz", header=header))
 
 
 def test_a_failed_save_leaves_the_old_file(saved, tmp_path):
