@@ -4,12 +4,16 @@ The Kalman filters of ``sma_condensation`` and ``kalman_ar2`` weigh the SMA's ou
 covariances fitted on the training pairs: S from the residuals of the hypothesis nearest the truth,
 R from the mean output's. On motion the SMA has not seen its errors are larger, so those
 covariances alone make the filters trust it too much. This tool measures by how much, from the
-training clips only: it trains the kit's SMA again with a third of the clips held out (grouped
-folds, ``sma_model.ridge.folds``), and divides each fold model's mean squared error on the held-out
-clips by that on its own training pairs, for the nearest hypothesis and for the mean output.
-``trackers.registry`` multiplies S and R by these ratios, rounded (``HYPOTHESIS_ERROR_SCALE``,
-``MEAN_OUTPUT_ERROR_SCALE``). The mean output is chosen by the kit's feedback, which was fitted on
-every training pose.
+training clips only: it trains the kit's SMA again with a fold of the clips held out (``--folds``
+of them, a third of the clips each by default; grouped folds, ``sma_model.ridge.folds``), and
+divides each fold model's mean squared error on the held-out clips by that on its own training
+pairs, for the nearest hypothesis and for the mean output; the pooled ratio is the mean over
+folds. ``trackers.registry`` multiplies S and R by these ratios, rounded
+(``HYPOTHESIS_ERROR_SCALE``, ``MEAN_OUTPUT_ERROR_SCALE``). Two parts of the kit are not refitted
+per fold, so the held-out clips are not quite new to them: the feedback that chooses the mean
+output, fitted on every training pose, and the shape-context codebook the features are drawn
+against, fitted on every training silhouette (without their poses). If anything, both make the
+held-out errors, and so the ratios, smaller than fully new clips would.
 
     python -m trackers.held_out [--train-clips ...] [--folds 3]
 
