@@ -244,6 +244,22 @@ def _cell(row: dict, metric: str, digits: int, spread: bool = True) -> str:
     return f"{mean} ± {row[metric + '_std']:.{digits}f}" if spread else mean
 
 
+def _averaging(spread: bool, corruption) -> str:
+    """How the report's figures are averaged, and what their ± is."""
+    if not spread:
+        return "each figure is averaged over the frames of the episodes; one seed, so no spread over seeds"
+    text = (
+        "each figure shown with ± is averaged over the frames of a seed's episodes, and ± "
+        "is the standard deviation of those per-seed means over seeds (ddof 0)"
+    )
+    if not corruption:
+        text += (
+            "; without corruption every seed sees the same frames, so the seeds vary "
+            "only the trackers' own random draws, and a tracker that draws none shows ± 0"
+        )
+    return text
+
+
 def _clip_label(spec) -> str:
     """A clip spec as the report names it: a path or name as given, a Clip object by its name."""
     return spec.name if isinstance(spec, Clip) else str(spec)
@@ -275,19 +291,7 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         "recover: mean length of the lost stretches that end before the episode does; "
         "ends lost: the episodes still lost at their last frame, whose last stretch that mean leaves out",
         "- angle error: each frame's mean over the scored angles (the env's eq. 6); RMS: each frame's "
-        "root mean square over them; "
-        + (
-            "each figure shown with ± is averaged over the frames of a seed's episodes, and ± "
-            "is the standard deviation of those per-seed means over seeds (ddof 0)"
-            + (
-                ""
-                if meta["corruption"]
-                else "; without corruption every seed sees the same frames, so the seeds vary "
-                "only the trackers' own random draws, and a tracker that draws none shows ± 0"
-            )
-            if spread
-            else "each figure is averaged over the frames of the episodes; one seed, so no spread over seeds"
-        ),
+        f"root mean square over them; {_averaging(spread, meta['corruption'])}",
         "- ms/frame and re-seeds leave out each episode's first frame; re-seeds is the total over all "
         "episodes; `episodes.npz` beside this file holds every episode's per-frame figures",
         "- MPJPE up to the mirror: against the nearer of the truth and its depth mirror (front for back, "
