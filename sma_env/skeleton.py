@@ -70,10 +70,10 @@ def other_writing(angles_deg: np.ndarray) -> np.ndarray:
     """(..., 3) the other Euler triples of the same rotations, in degrees wrapped to [-180, 180).
 
     Every rotation order here has three distinct axes, and for those (a, b, c) and
-    (a + 180, 180 - b, c + 180) are one rotation. Converting from matrices (scipy, and the
-    programs that write BVH files) picks the triple whose middle angle lies in [-90, 90], so a
-    knee that bends past 90 degrees about its middle axis jumps from (0, 89, 0) to about
-    (180, 89, 180): the same motion, written otherwise.
+    (a + 180, 180 - b, c + 180) are one rotation. Converting from matrices (scipy, and by the look
+    of its files the converter that wrote CMU's BVH) picks the triple whose middle angle lies in
+    [-90, 90], so a knee that bends on past 90 degrees about its middle axis goes from (0, 89, 0)
+    to (180, 89, 180), which is (0, 91, 0) written otherwise.
 
     Example:
         >>> other_writing(np.array([-165.0, 85.0, 165.0])).tolist()
