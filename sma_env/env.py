@@ -50,7 +50,7 @@ class SilhouettePoseEnv(gym.Env):
         stature: body height in metres.
         render_mode: None or ``"rgb_array"``: a shaded view of the frame the latest estimate was
             scored against (the observation before the latest), that estimate drawn on it as a
-            ghost; before the first step, the first frame alone.
+            ghost; before the first step, the episode's first frame alone.
         drop_reference_frame: drop the leading frames of BVH files that no performer makes (CMU's
             T-pose reference frame and the converter's blend from it; see ``load_bvh``).
         renderer: what draws the silhouettes: ``"mujoco"`` (``mujoco.Renderer``, the reference)
@@ -158,12 +158,10 @@ class SilhouettePoseEnv(gym.Env):
         clip_index = self._choose("clip", options.get("clip"), [c.name for c in self.clips])
         view_index = self._choose("view", options.get("view"), None)
         start = options.get("frame", 0)
-        last = self.clips[clip_index].n_frames - 2  # an episode steps at least once: to the clip's last frame
+        # The last frame can be shown (``sma_env.preview`` does) but not stepped from: step raises.
+        last = self.clips[clip_index].n_frames - 1
         if not _is_index(start, last + 1):
-            raise ValueError(
-                f"expected options['frame'] to be a frame index in [0, {last}] (a frame with one after it), "
-                f"got {start!r}"
-            )
+            raise ValueError(f"expected options['frame'] to be a frame index in [0, {last}], got {start!r}")
         self._start_episode(clip_index, view_index)  # only once the options are known to be good
         self._episode["frame"] = int(start)
         self._ghost_pose = self._ghost_frame = None

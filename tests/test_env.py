@@ -266,8 +266,8 @@ def test_a_built_in_name_is_the_built_in_clip_even_beside_a_folder_of_that_name(
 def test_a_failed_reset_leaves_the_episode_as_it_was(walk_env):
     _, info = walk_env.reset(seed=0, options={"clip": "walk", "view": 1})
     _, _, _, _, info = walk_env.step(info["pose"])
-    last = walk_env.unwrapped.clips[0].n_frames - 2  # the last frame an episode can step from
-    with pytest.raises(ValueError, match=rf"frame index in \[0, {last}\] \(a frame with one after it\)"):
+    last = walk_env.unwrapped.clips[0].n_frames - 1
+    with pytest.raises(ValueError, match=rf"frame index in \[0, {last}\]"):
         walk_env.reset(options={"clip": "walk", "view": 2, "frame": last + 1})
     _, _, _, _, after = walk_env.step(info["pose"])  # the old episode goes on, from view 1
     assert after["frame"] == info["frame"] + 1 and after["camera"]["view"] == 1 and after["angle_error_deg"] == 0.0
@@ -276,10 +276,14 @@ def test_a_failed_reset_leaves_the_episode_as_it_was(walk_env):
     with pytest.raises(ValueError, match="integer frame indices"):
         walk_env.unwrapped.render_frames(0, 0, np.arange(10) > 5)
     assert walk_env.unwrapped.render_frames(0, 0, [])["silhouettes"].shape == (0, *walk_env.observation_space.shape)
-    # From the last frame it accepts, an episode steps once, to the clip's end.
-    _, info = walk_env.reset(options={"clip": "walk", "view": 2, "frame": last})
+    # From the frame before the last, an episode steps once, to the clip's end; the last frame
+    # can be shown, not stepped from.
+    _, info = walk_env.reset(options={"clip": "walk", "view": 2, "frame": last - 1})
     *_, terminated, truncated, _ = walk_env.step(info["pose"])
     assert terminated and not truncated
+    _, info = walk_env.reset(options={"clip": "walk", "view": 2, "frame": last})
+    with pytest.raises(RuntimeError, match="the episode has terminated"):
+        walk_env.step(info["pose"])
 
 
 def test_the_image_does_not_turn_over_the_pole():
