@@ -112,13 +112,14 @@ class PoseCodec:
             ValueError: wrong shape, a non-finite entry, or a (cos, sin) heading pair of zero length.
         """
         try:
-            if np.iscomplexobj(np.asarray(poses)):
+            raw = np.asarray(poses)  # once: a list is converted here, an array taken as it is
+            if np.iscomplexobj(raw):
                 raise ValueError("complex numbers have no place in a pose")
-            if np.asarray(poses).dtype == bool:
+            if raw.dtype == bool:
                 raise ValueError("booleans are not angles")
-            if np.asarray(poses).dtype.kind in "USO" and not _all_numbers(poses):
+            if raw.dtype.kind in "USO" and not _all_numbers(raw):
                 raise ValueError("text and other objects are not angles")
-            array = np.asarray(poses, dtype=np.float64)
+            array = np.asarray(raw, dtype=np.float64)
         except (TypeError, ValueError) as error:  # text, None, ragged lists, complex numbers
             raise ValueError(
                 f"expected the {what} as numbers of shape ({self.dim},) in the layout env.unwrapped.pose_layout, "
