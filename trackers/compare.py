@@ -522,7 +522,7 @@ def main(argv: list[str] | None = None) -> dict:
         except ValueError:
             pass
         with usage_errors(parser, "--corruption"):
-            if Corruption.from_spec(corruption) == Corruption():  # "none" or 0: recorded as no corruption
+            if Corruption.from_spec(corruption).is_identity:  # "none" or 0: recorded as no corruption
                 corruption = None
     start = time.perf_counter()
     env_options = {"clips": test_clips, "viewpoints": args.views, "corruption": corruption}
