@@ -38,7 +38,8 @@ much better there does not generalise to the test motions. ``--em-max-iter``, ``
 as the thesis' schedule does); ``--cluster-on markers`` starts the
 SMA's EM and the first system from clusters of the joints' image positions, as the thesis does,
 instead of clusters of the poses. ``--feedback-hidden`` sizes the learned feedback (25, the
-thesis' choice).
+thesis' choice). ``--sc-bandwidth-scale`` sets the shape-context codebook's voting bandwidth
+(``ShapeContextHistogram``'s ``bandwidth_scale``; 1 by default).
 ``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them (the
 population std, ddof 0).
 The last line is a JSON object with every figure.
@@ -58,7 +59,15 @@ from scipy.spatial import cKDTree
 from sma_env import SilhouettePoseEnv, metrics
 from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
-from sma_env.cli import at_least_one, non_negative_float, non_negative_int, positive_int, unit_interval, usage_errors
+from sma_env.cli import (
+    at_least_one,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    unit_interval,
+    usage_errors,
+)
 from sma_env.dataset import PoseDataset, build_dataset
 from sma_env.specs import split_clips
 from sma_model.deep import ACTIVATIONS, DeepRegressor
@@ -169,7 +178,7 @@ def run_features(
     kind: str, train: PoseDataset, test: PoseDataset, env: SilhouettePoseEnv, rng, args, test_env=None
 ) -> dict:
     start = time.perf_counter()
-    extract, _ = fit_features(kind, train.silhouettes, rng)
+    extract, _ = fit_features(kind, train.silhouettes, rng, bandwidth_scale=args.sc_bandwidth_scale)
     x_train, x_test = extract(train.silhouettes), extract(test.silhouettes)
     feature_seconds = time.perf_counter() - start
     y = train.poses
@@ -380,6 +389,12 @@ def build_parser() -> argparse.ArgumentParser:
         "the thesis, the joints' image positions, which part bodies facing the camera from bodies facing away",
     )
     parser.add_argument(
+        "--sc-bandwidth-scale",
+        type=positive_float,
+        default=1.0,
+        help="the shape contexts' voting bandwidth, in mean distances between neighbouring centres (1)",
+    )
+    parser.add_argument(
         "--feedback-hidden", type=positive_int, default=25, help="hidden units of the learned feedback (the thesis: 25)"
     )
     parser.add_argument(
@@ -433,6 +448,7 @@ def main(argv: list[str] | None = None) -> dict:
         "seen_fraction": args.seen_fraction,
         "cluster_on": args.cluster_on,
         "feedback_hidden": args.feedback_hidden,
+        "sc_bandwidth_scale": args.sc_bandwidth_scale,
         "train_pairs": len(train),
         "test_pairs": len(test),
         "features": {},

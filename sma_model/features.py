@@ -349,7 +349,10 @@ class ShapeContextHistogram:
     ``n_neighbours`` nearest centres with a Gaussian posterior of equal priors and common variance
     ``bandwidth_**2`` (w_k proportional to exp(-|c - m_k|^2 / (2 bandwidth_^2)), normalised over
     those neighbours) and sums the votes into a histogram that is normalised to sum to 1.
-    ``bandwidth_`` is the mean distance from each centre to its nearest other centre.
+    ``bandwidth_`` is ``bandwidth_scale`` times the mean distance from each centre to its nearest
+    other centre. At the default scale of 1 the Gaussian is nearly flat over the 5 nearest centres
+    of the paper's setting, so the cut at ``n_neighbours`` shapes the vote more than the Gaussian
+    does; a smaller scale sharpens it.
 
     Args:
         n_points: edge points per silhouette (about 400-500 in the paper, for 64 x 128 pixels).
@@ -360,6 +363,8 @@ class ShapeContextHistogram:
         max_fit_contexts: most contexts k-means is run on.
         r_inner: radial bin range start, as a fraction of the mean pairwise point distance.
         r_outer: context radius, as a fraction of the mean pairwise point distance.
+        bandwidth_scale: the voting Gaussian's standard deviation, in units of the mean distance
+            between neighbouring centres; a positive finite number.
         rng: None, an int seed or a np.random.Generator; converted by ``np.random.default_rng`` in
             ``fit`` (so an int seed gives the same codebook every fit, a Generator advances).
 
@@ -379,9 +384,9 @@ class ShapeContextHistogram:
         ((6, 8), True)
     """
 
-    _STATE_VERSION = 1
+    _STATE_VERSION = 2  # 2 added bandwidth_scale; a version-1 state was fitted at scale 1
     _INTEGER_HYPERPARAMETERS = ("n_points", "n_angular", "n_radial", "n_centres", "n_neighbours", "max_fit_contexts")
-    _REAL_HYPERPARAMETERS = ("r_inner", "r_outer")
+    _REAL_HYPERPARAMETERS = ("r_inner", "r_outer", "bandwidth_scale")
 
     def __init__(
         self,
@@ -393,6 +398,7 @@ class ShapeContextHistogram:
         max_fit_contexts: int = 50_000,
         r_inner: float = 0.05,
         r_outer: float = 0.75,
+        bandwidth_scale: float = 1.0,
         rng: None | int | np.random.Generator = None,
     ) -> None:
         self.n_points = n_points
@@ -403,6 +409,7 @@ class ShapeContextHistogram:
         self.max_fit_contexts = max_fit_contexts
         self.r_inner = r_inner
         self.r_outer = r_outer
+        self.bandwidth_scale = bandwidth_scale
         self.rng = rng
 
     def _validate_hyperparameters(self) -> None:
@@ -415,6 +422,9 @@ class ShapeContextHistogram:
             raise ValueError(f"expected n_neighbours <= n_centres={n_centres}, got n_neighbours={n_neighbours}")
         _check_int("max_fit_contexts", self.max_fit_contexts, n_centres)
         _check_radii(self.r_inner, self.r_outer)
+        scale = self.bandwidth_scale
+        if not is_number(scale) or not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"expected bandwidth_scale to be a finite positive number, got {scale!r}")
 
     def _contexts(self, silhouettes: np.ndarray) -> np.ndarray:
         return shape_contexts(
@@ -457,7 +467,8 @@ class ShapeContextHistogram:
         between = squared_distances(codebook, codebook, (codebook * codebook).sum(axis=1))
         np.fill_diagonal(between, np.inf)
         self.codebook_ = codebook
-        self.bandwidth_ = float(np.sqrt(between.min(axis=1)).mean())  # > 0: the centres are distinct
+        spacing = float(np.sqrt(between.min(axis=1)).mean())  # > 0: the centres are distinct
+        self.bandwidth_ = float(self.bandwidth_scale) * spacing
         self.n_iter_ = n_iter
         return self
 
@@ -531,13 +542,12 @@ class ShapeContextHistogram:
     def from_state(cls, state: dict[str, Any]) -> ShapeContextHistogram:
         """A fitted model from ``get_state()``'s dict (numbers may come back as 0-d arrays).
 
+        A version-1 state (before ``bandwidth_scale``) loads with ``bandwidth_scale`` 1, the scale it
+        was fitted at.
+
         Raises:
-            ValueError: a missing key, another state version, or values of the wrong shape or range.
+            ValueError: a missing key, an unknown state version, or values of the wrong shape or range.
         """
-        expected = ("state_version", *cls._INTEGER_HYPERPARAMETERS, *cls._REAL_HYPERPARAMETERS, "codebook", "bandwidth")
-        missing = [key for key in expected if key not in state]
-        if missing:
-            raise ValueError(f"expected a ShapeContextHistogram state with keys {list(expected)}, missing {missing}")
 
         def integer(key: str) -> int:
             value = np.asarray(state[key])
@@ -551,11 +561,20 @@ class ShapeContextHistogram:
                 raise ValueError(f"expected state[{key!r}] to be a number, got {state[key]!r}")
             return float(value)
 
-        if integer("state_version") != cls._STATE_VERSION:
+        if "state_version" not in state:
+            raise ValueError("expected a ShapeContextHistogram state with a 'state_version' key")
+        version = integer("state_version")
+        if version not in (1, cls._STATE_VERSION):
             raise ValueError(
-                f"expected state_version {cls._STATE_VERSION}, got {integer('state_version')}: "
+                f"expected state_version 1 or {cls._STATE_VERSION}, got {version}: "
                 "the state was written by another version of sma_model"
             )
+        if version == 1:
+            state = {**state, "bandwidth_scale": 1.0}
+        expected = ("state_version", *cls._INTEGER_HYPERPARAMETERS, *cls._REAL_HYPERPARAMETERS, "codebook", "bandwidth")
+        missing = [key for key in expected if key not in state]
+        if missing:
+            raise ValueError(f"expected a ShapeContextHistogram state with keys {list(expected)}, missing {missing}")
         model = cls(
             **{name: integer(name) for name in cls._INTEGER_HYPERPARAMETERS},
             **{name: real(name) for name in cls._REAL_HYPERPARAMETERS},

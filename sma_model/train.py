@@ -44,13 +44,16 @@ FEATURE_KINDS = ("shape_context", "moments")
 CLUSTERINGS = ("outputs", "markers")  # what EM's initial clustering groups: the poses, or image_markers
 
 
-def fit_features(kind: str, silhouettes: np.ndarray, rng: np.random.Generator, fit_size: int = 2000):
-    """A fitted feature extractor: (transform function, codebook or None)."""
+def fit_features(
+    kind: str, silhouettes: np.ndarray, rng: np.random.Generator, fit_size: int = 2000, bandwidth_scale: float = 1.0
+):
+    """A fitted feature extractor: (transform function, codebook or None). ``bandwidth_scale`` is the
+    shape-context codebook's (``ShapeContextHistogram``)."""
     if kind == "moments":
         return moment_features, None
     if kind == "shape_context":
         chosen = rng.choice(len(silhouettes), size=min(fit_size, len(silhouettes)), replace=False)
-        codebook = ShapeContextHistogram(rng=rng).fit(silhouettes[np.sort(chosen)])
+        codebook = ShapeContextHistogram(bandwidth_scale=bandwidth_scale, rng=rng).fit(silhouettes[np.sort(chosen)])
         return codebook.transform, codebook
     raise ValueError(f"expected features in {FEATURE_KINDS}, got {kind!r}")
 

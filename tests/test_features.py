@@ -305,12 +305,43 @@ def test_state_round_trip(walk, codebook):
     assert restored.bandwidth_ == codebook.bandwidth_ and restored.n_neighbours == codebook.n_neighbours
 
 
+def test_version_1_state_loads_at_bandwidth_scale_1(walk, codebook):
+    """A state written before bandwidth_scale existed was fitted at scale 1 and transforms as it did."""
+    old = {key: value for key, value in codebook.get_state().items() if key != "bandwidth_scale"}
+    restored = ShapeContextHistogram.from_state({**old, "state_version": 1})
+    assert restored.bandwidth_scale == 1.0 and restored.bandwidth_ == codebook.bandwidth_
+    np.testing.assert_array_equal(restored.transform(walk[0]), codebook.transform(walk[0]))
+
+
+def test_bandwidth_scale_sharpens_the_votes(walk):
+    """The scale multiplies the fitted bandwidth (the codebook is the same draw); a smaller one puts
+    more of each context's vote on its nearest centre, so the histograms are more peaked."""
+    training = walk[1][::4]
+    wide, sharp = small_model(7).fit(training), small_model(7)
+    sharp.bandwidth_scale = 0.25
+    sharp.fit(training)
+    np.testing.assert_array_equal(sharp.codebook_, wide.codebook_)
+    assert sharp.bandwidth_ == pytest.approx(0.25 * wide.bandwidth_, rel=1e-12)
+    # the sum of squares of a histogram is 1 over its effective number of bins
+    assert np.all(np.square(sharp.transform(walk[0])).sum(axis=1) > np.square(wide.transform(walk[0])).sum(axis=1))
+
+
+@pytest.mark.parametrize("scale", [0, -0.5, float("nan"), float("inf"), "1", True])
+def test_bad_bandwidth_scale_raises(walk, scale):
+    with pytest.raises(ValueError, match="expected bandwidth_scale to be a finite positive number"):
+        ShapeContextHistogram(bandwidth_scale=scale).fit(walk[1][::4])
+
+
 def test_bad_state_raises(codebook):
     state = codebook.get_state()
     with pytest.raises(ValueError, match=r"missing \['bandwidth'\]"):
         ShapeContextHistogram.from_state({key: value for key, value in state.items() if key != "bandwidth"})
-    with pytest.raises(ValueError, match="expected state_version 1, got 2"):
-        ShapeContextHistogram.from_state({**state, "state_version": 2})
+    with pytest.raises(ValueError, match="expected state_version 1 or 2, got 3"):
+        ShapeContextHistogram.from_state({**state, "state_version": 3})
+    with pytest.raises(ValueError, match=r"missing \['bandwidth_scale'\]"):
+        ShapeContextHistogram.from_state({key: value for key, value in state.items() if key != "bandwidth_scale"})
+    with pytest.raises(ValueError, match="expected bandwidth_scale to be a finite positive number, got -1.0"):
+        ShapeContextHistogram.from_state({**state, "bandwidth_scale": -1.0})
     with pytest.raises(ValueError, match=r"expected state\['codebook'\] of shape \(100, 60\).*\(100, 59\)"):
         ShapeContextHistogram.from_state({**state, "codebook": state["codebook"][:, 1:]})
     with pytest.raises(ValueError, match=r"expected state\['n_points'\] to be an integer"):
