@@ -73,6 +73,31 @@ def test_check_tracker_catches_a_tracker_that_claims_to_observe_an_empty_frame(k
         check_tracker(tracker, env, n_steps=3)
 
 
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda e: {"best_pose": np.full_like(e.best_pose, np.nan)}, "expected a finite best_pose"),
+        (lambda e: {"log_likelihood": float("nan")}, "log_likelihood nan is not finite"),
+        (lambda e: {"covariance": np.eye(3)}, r"covariance, got shape \(3, 3\)"),
+        (
+            lambda e: {"particles": np.where(np.arange(len(e.particles))[:, None] == 0, np.nan, e.particles)},
+            "expected finite",
+        ),
+        (lambda e: {"effective_sample_size": 1.0 + 0.5 * (e.effective_sample_size - 1.0)}, "is not 1 / sum"),
+    ],  # fmt: skip
+    ids=["best_pose", "log_likelihood", "covariance", "particles", "ess"],
+)
+def test_check_tracker_catches_an_estimate_with_a_bad_extra(kit, env, damage, message):
+    class Damaged(ParticleFilter):
+        def _step(self, observation):
+            estimate = super()._step(observation)
+            return dataclasses.replace(estimate, **damage(estimate))
+
+    tracker = Damaged(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=0)
+    with pytest.raises(AssertionError, match=message):
+        check_tracker(tracker, env, n_steps=2)
+
+
 def test_dynamics_only_checks_the_truth_it_starts_from(kit, env):
     observation, info = env.reset(seed=0)
     tracker = _tracker("dynamics_only", kit, env)
@@ -497,6 +522,65 @@ def test_a_nan_likelihood_neither_hides_a_lost_track_nor_makes_the_frame_total_n
         estimate = pf.step(frame)
         assert estimate.reseeded, type(likelihood).__name__
         assert np.isfinite(estimate.log_likelihood) and abs(estimate.state[0] - 0.52) < 0.1
+
+
+class _RejectsOnOdd(_GaussianLikelihood):
+    """N(z; x, r), except that a frame of odd first pixel is one it rejects outright (-inf everywhere)."""
+
+    def observe(self, observation, features):
+        self.odd = bool(observation[0, 0] % 2)
+        return super().observe(observation, features)
+
+    def log_likelihood(self, states):
+        return np.full(len(states), -np.inf) if self.odd else super().log_likelihood(states)
+
+
+def test_a_frame_the_likelihood_rejects_outright_keeps_the_weights_and_is_not_observed():
+    """When every particle's (and every SMA hypothesis') log-likelihood is -inf the frame cannot
+    tell the particles apart: the weights the track had are kept (not made uniform) and the frame
+    is marked unobserved, with no log-likelihood. With alpha 0 the dynamics' draws carry their
+    weights unchanged; the fused proposal's and the switching filter's predict only."""
+    from trackers.dynamics import LinearTransition
+    from trackers.rbpf import SwitchingKalmanFilter
+
+    good, rejected = np.full((2, 2), 138, np.uint8), np.full((2, 2), 139, np.uint8)
+    front_end = _FrontEnd(lambda z: _gaussian([z, z + 0.5], [0.3, 0.3]))
+    front_end.state_cholesky_ = np.full((2, 1, 1), 0.3)
+    front_end.mean_features_ = np.zeros(1)
+
+    class Dynamics(_LinearDynamics):
+        noise_covariance_ = np.full((1, 1), 0.2)
+
+        def to_linear(self):
+            F = np.array([[self.a, 0.0], [1.0, 0.0]])
+            return LinearTransition(F=F, offset=np.zeros(2), Q=np.diag([self.q, 0.0]))
+
+    trackers = {
+        "mixture, alpha 0": ParticleFilter(front_end, Dynamics(0.9, 0.2), _RejectsOnOdd(0.5), n_particles=40,
+                                           alpha=0.0, reseed_margin=None, resample_threshold=0.0, rng=0),
+        "mixture, alpha 0.1": ParticleFilter(front_end, Dynamics(0.9, 0.2), _RejectsOnOdd(0.5), n_particles=40,
+                                             alpha=0.1, resample_threshold=0.0, rng=0),
+        "fused": ParticleFilter(front_end, Dynamics(0.9, 0.2), _RejectsOnOdd(0.5), n_particles=40,
+                                proposal="fused", resample_threshold=0.0, rng=0),
+        "switching": SwitchingKalmanFilter(front_end, Dynamics(0.9, 0.2), _RejectsOnOdd(0.5), n_particles=40,
+                                           resample_threshold=0.0, rng=0),
+    }  # fmt: skip
+    for name, tracker in trackers.items():
+        front_end.started = False
+        tracker.reset(good)
+        before = tracker.step(good).weights
+        assert np.ptp(before) > 0, name  # weights that a uniform reset would visibly lose
+        estimate = tracker.step(rejected)
+        assert not estimate.observed and estimate.log_likelihood is None and not estimate.reseeded, name
+        assert np.all(np.isfinite(estimate.state)) and np.all(np.isfinite(estimate.weights)), name
+        if name != "mixture, alpha 0.1":  # its SMA draws are re-weighted by the importance correction
+            np.testing.assert_allclose(estimate.weights, before, rtol=1e-12, err_msg=name)
+        assert tracker.step(good).observed, name
+    # a first frame rejected outright: uniform weights, unobserved
+    front_end.started = False
+    estimate = trackers["mixture, alpha 0.1"].reset(rejected)
+    assert not estimate.observed and estimate.log_likelihood is None
+    np.testing.assert_allclose(estimate.weights, 1 / 40)
 
 
 def test_a_process_noise_scale_below_one_is_refused():

@@ -18,19 +18,31 @@ def _check_estimate(estimate, env, where: str) -> None:
         raise AssertionError(f"{where}: the pose's heading pair (cos h, sin h) is zero")
     if not np.all(np.isfinite(estimate.state)) or estimate.state.shape != (dim - 1,):
         raise AssertionError(f"{where}: expected a finite state of shape ({dim - 1},), got {np.shape(estimate.state)}")
-    if estimate.covariance is not None and not np.all(np.isfinite(estimate.covariance)):
-        raise AssertionError(f"{where}: the covariance is not finite")
+    if estimate.covariance is not None:
+        covariance = np.asarray(estimate.covariance)
+        if covariance.shape != (dim - 1, dim - 1) or not np.all(np.isfinite(covariance)):
+            raise AssertionError(
+                f"{where}: expected a finite ({dim - 1}, {dim - 1}) covariance, got shape {covariance.shape}"
+            )
+    if estimate.best_pose is not None:
+        best = np.asarray(estimate.best_pose)
+        if best.shape != (dim,) or not np.all(np.isfinite(best)):
+            raise AssertionError(f"{where}: expected a finite best_pose of shape ({dim},), got shape {best.shape}")
+    if estimate.log_likelihood is not None and not np.isfinite(estimate.log_likelihood):
+        raise AssertionError(f"{where}: log_likelihood {estimate.log_likelihood!r} is not finite (None if unknown)")
     if estimate.particles is not None:
-        weights = np.asarray(estimate.weights)
-        if estimate.particles.ndim != 2 or estimate.particles.shape[1] != dim - 1:
-            raise AssertionError(f"{where}: expected (N, {dim - 1}) particles, got {estimate.particles.shape}")
-        if weights.shape != (len(estimate.particles),) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
-            raise AssertionError(f"{where}: expected {len(estimate.particles)} finite non-negative weights")
+        particles, weights = np.asarray(estimate.particles), np.asarray(estimate.weights)
+        if particles.ndim != 2 or particles.shape[1] != dim - 1 or not np.all(np.isfinite(particles)):
+            raise AssertionError(f"{where}: expected finite (N, {dim - 1}) particles, got shape {particles.shape}")
+        if weights.shape != (len(particles),) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
+            raise AssertionError(f"{where}: expected {len(particles)} finite non-negative weights")
         if abs(weights.sum() - 1.0) > 1e-9:
             raise AssertionError(f"{where}: the weights sum to {weights.sum()!r}, not 1")
         ess = estimate.effective_sample_size
         if ess is None or not 1.0 - 1e-9 <= ess <= len(weights) + 1e-9:
             raise AssertionError(f"{where}: effective sample size {ess!r} is outside [1, N]")
+        if not np.isclose(ess, 1.0 / np.sum(weights**2), rtol=1e-9):
+            raise AssertionError(f"{where}: effective sample size {ess!r} is not 1 / sum(w^2) of its weights")
 
 
 def _check_unobserved(estimate, where: str) -> None:
@@ -69,8 +81,10 @@ def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> 
 def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     """Check that ``tracker`` keeps the tracker contract on ``env`` (raises AssertionError if not).
 
-    Checks: ``reset`` and ``step`` return ``Estimate``s with finite poses in the env's layout (and,
-    for particle filters, weights summing to one and an effective sample size in [1, N]); ``act``
+    Checks: ``reset`` and ``step`` return ``Estimate``s with finite poses in the env's layout, and
+    finite extras where they have them (a (d, d) covariance, the best pose, the log-likelihood; for
+    particle filters finite particles, weights summing to one and an effective sample size in
+    [1, N] that is 1 / sum(w^2) of them); ``act``
     returns a float32 action the env accepts; an empty silhouette (first or later) leaves
     everything finite, the estimate marked unobserved and without a log-likelihood; the same seed
     gives the same estimates; and ``reset`` really resets (a second run after it repeats the first).

@@ -17,12 +17,15 @@ size falls below ``resample_threshold`` N. Two proposals:
   130-angle state, where almost no draw from the dynamics lands where the SMA points, this is
   what lets the SMA steer every particle.
 
-Re-seeding: when the particles explain the frame worse, by more than ``reseed_margin`` nats, than
-the SMA's best hypothesis (``"mixture"``) or a typical draw from its posterior (``"fused"``, whose
+Re-seeding: when the best particle the dynamics carried explains the frame worse, by more than
+``reseed_margin`` nats, than the SMA's best hypothesis (``"mixture"``), or the best particle's
+predictive likelihood is that far below a typical draw from the SMA's posterior (``"fused"``, whose
 weight is a density over the whole state), or the effective sample size has collapsed to
 ``reseed_ess``, every particle is re-drawn from the SMA's posterior. A frame whose silhouette is
 empty or tiny (a dropped frame) is not observed: the particles move by the dynamics and keep their
-weights. Weights stay finite whatever comes in.
+weights. So is a frame on which the likelihood (a plug-in's) rejects every particle, and every SMA
+hypothesis, with log-likelihood -inf: it cannot tell them apart. Weights stay finite whatever
+comes in.
 """
 
 from __future__ import annotations
@@ -154,7 +157,8 @@ class ParticleFilter(TrackerBase):
         log_likelihood = np.zeros(self.n_particles)
         if observed and self.likelihood is not None:
             log_likelihood = log_likelihood_of(self.likelihood, self.states)
-        self.log_weights = finite_log_weights(log_likelihood)
+            observed = not rejects_all(log_likelihood)
+        self.log_weights = finite_log_weights(log_likelihood if observed else np.zeros(self.n_particles))
         return self._finish(log_likelihood if observed else None, observed, reseeded=True)
 
     def _observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
@@ -201,6 +205,9 @@ class ParticleFilter(TrackerBase):
         self.log_weights = finite_log_weights(log_weights + log_likelihood)
         if self._lost(posterior, log_likelihood, from_sma):
             return self._reseed(posterior)
+        if rejects_all(log_weights + log_likelihood):  # and every SMA hypothesis: the frame tells nothing
+            self.log_weights = normalise_log_weights(finite_log_weights(log_weights))
+            return self._finish(None, observed=False, reseeded=False)
         return self._finish(log_likelihood, observed=True, reseeded=False)
 
     def _step_fused(self, observation: np.ndarray) -> Estimate:
@@ -243,6 +250,8 @@ class ParticleFilter(TrackerBase):
         log_likelihood = log_predictive.copy()
         if self.likelihood is not None:
             log_likelihood += log_likelihood_of(self.likelihood, self.states)
+        if rejects_all(self.log_weights + log_likelihood):  # the particles moved, the weights stay
+            return self._finish(None, observed=False, reseeded=False)
         self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
         if self._collapsed() or self._fused_lost(posterior, log_predictive):
             return self._reseed(posterior)
@@ -257,8 +266,9 @@ class ParticleFilter(TrackerBase):
         log_likelihood = np.zeros(self.n_particles)
         if self.likelihood is not None:
             log_likelihood = log_likelihood_of(self.likelihood, self.states)
-        self.log_weights = finite_log_weights(log_likelihood)
-        return self._finish(log_likelihood, observed=True, reseeded=True)
+        observed = not rejects_all(log_likelihood)
+        self.log_weights = finite_log_weights(log_likelihood if observed else np.zeros(self.n_particles))
+        return self._finish(log_likelihood if observed else None, observed=observed, reseeded=True)
 
     def _fused_lost(self, posterior, log_predictive: np.ndarray) -> bool:
         """The fused track is lost when its best particle's predictive likelihood is below, by
@@ -345,6 +355,12 @@ class ScaledNoise:
         mean = self.dynamics.predict(prev, prev2)
         unscaled = wrap_angle(mean + wrap_angle(states - mean) / np.sqrt(self.scale))
         return self.dynamics.log_density(unscaled, prev, prev2) - 0.5 * states.shape[1] * np.log(self.scale)
+
+
+def rejects_all(log_weights: np.ndarray) -> bool:
+    """Whether no particle keeps a finite log-weight: the likelihood (a plug-in's) rejects every
+    one, so the frame cannot tell them apart and is treated as unobserved, the weights kept."""
+    return not np.isfinite(log_weights).any()
 
 
 def finite_log_weights(log_weights: np.ndarray) -> np.ndarray:

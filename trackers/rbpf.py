@@ -14,7 +14,8 @@ Per frame, for particle j with predicted mean m_j and shared predicted covarianc
 
 This is SMA-seeded Condensation where the dynamics' uncertainty, velocity included, is carried
 exactly instead of by a cloud of 500 points in a 260-dimensional state. The estimate is the
-weighted circular mean of the particles' x_t. Empty frames only predict.
+weighted circular mean of the particles' x_t. Empty frames only predict, as do frames on which
+the extra likelihood rejects every particle (log-likelihood -inf).
 """
 
 from __future__ import annotations
@@ -23,7 +24,13 @@ import numpy as np
 
 from sma_env.checks import is_number
 from trackers.base import Estimate, TrackerBase
-from trackers.condensation import check_particle_settings, finite_log_weights, log_likelihood_of, particle_estimate
+from trackers.condensation import (
+    check_particle_settings,
+    finite_log_weights,
+    log_likelihood_of,
+    particle_estimate,
+    rejects_all,
+)
 from trackers.resampling import RESAMPLERS, normalise_log_weights
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
 
@@ -90,7 +97,8 @@ class SwitchingKalmanFilter(TrackerBase):
         log_likelihood = np.zeros(n)
         if observed and self.likelihood is not None:
             log_likelihood = log_likelihood_of(self.likelihood, self.means[:, :d])
-        self.log_weights = finite_log_weights(log_likelihood)
+            observed = not rejects_all(log_likelihood)
+        self.log_weights = finite_log_weights(log_likelihood if observed else np.zeros(n))
         return self._finish(log_likelihood if observed else None, observed)
 
     def _step(self, observation):
@@ -116,12 +124,14 @@ class SwitchingKalmanFilter(TrackerBase):
         choice = np.minimum(choice, probabilities.shape[1] - 1)
         # G = P H^T (H P H^T + S)^-1; m += G r; P = (I - G H) P
         gain = np.linalg.solve(innovation, self.covariance[:d, :]).T  # (2d, d)
-        self.means = self._wrapped(self.means + residuals[np.arange(len(choice)), choice] @ gain.T)
-        self.covariance = self.covariance - gain @ self.covariance[:d, :]
-        self.covariance = 0.5 * (self.covariance + self.covariance.T)
+        means = self._wrapped(self.means + residuals[np.arange(len(choice)), choice] @ gain.T)
         log_likelihood = log_predictive
         if self.likelihood is not None:
-            log_likelihood = log_likelihood + log_likelihood_of(self.likelihood, self.means[:, :d])
+            log_likelihood = log_likelihood + log_likelihood_of(self.likelihood, means[:, :d])
+        if rejects_all(self.log_weights + log_likelihood):  # the likelihood rejects every particle: predict only
+            return self._finish(None, observed=False)
+        covariance = self.covariance - gain @ self.covariance[:d, :]
+        self.means, self.covariance = means, 0.5 * (covariance + covariance.T)
         self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
         return self._finish(log_likelihood, observed=True)
 
