@@ -84,7 +84,7 @@ def test_check_tracker_catches_a_tracker_that_claims_to_observe_an_empty_frame(k
             "expected finite",
         ),
         (lambda e: {"effective_sample_size": 1.0 + 0.5 * (e.effective_sample_size - 1.0)}, "is not 1 / sum"),
-    ],  # fmt: skip
+    ],
     ids=["best_pose", "log_likelihood", "covariance", "particles", "ess"],
 )
 def test_check_tracker_catches_an_estimate_with_a_bad_extra(kit, env, damage, message):
