@@ -4,6 +4,7 @@ import copy
 import dataclasses
 import json
 import os
+import warnings
 
 import numpy as np
 import pytest
@@ -166,6 +167,19 @@ def test_bad_tracker_arguments_raise(kit):
     for bad in ("2", True, None):
         with pytest.raises(ValueError, match="error_scale to be a number above 0"):
             make_tracker("kalman_ar2", kit, error_scale=bad)
+    for keyword, bad in [("reseed_margin", float("nan")), ("reseed_margin", -1.0), ("reseed_ess", float("nan"))]:
+        with pytest.raises(ValueError, match=f"expected {keyword} to be"):
+            ParticleFilter(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), **{keyword: bad})
+    from trackers.baselines import KalmanTracker
+
+    d = len(kit.dynamics.to_linear().F) // 2
+    for bad, message in [
+        (np.eye(3), rf"finite \({d}, {d}\) measurement covariance, got shape \(3, 3\)"),
+        (-np.eye(d), "positive definite"),
+        (np.eye(d) + np.triu(np.full((d, d), 0.1), 1), "symmetric"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            KalmanTracker(kit.front_end, kit.dynamics, bad)
 
 
 def test_error_scale_multiplies_the_kalman_filters_measurement_covariance(kit):
@@ -581,6 +595,19 @@ def test_a_frame_the_likelihood_rejects_outright_keeps_the_weights_and_is_not_ob
     estimate = trackers["mixture, alpha 0.1"].reset(rejected)
     assert not estimate.observed and estimate.log_likelihood is None
     np.testing.assert_allclose(estimate.weights, 1 / 40)
+
+
+def test_every_particle_from_the_sma_steps_without_a_warning():
+    """alpha = 1 leaves the dynamics out of the mixture proposal: log(1 - alpha) is -inf, not a
+    divide-by-zero warning on every frame, and the weights are the likelihood times prior over q."""
+    frame = np.full((2, 2), 138, np.uint8)
+    pf = ParticleFilter(_FrontEnd(lambda z: _gaussian([z], [0.3])), _LinearDynamics(0.9, 0.2), _GaussianLikelihood(0.5),
+                        n_particles=20, alpha=1.0, rng=0)  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pf.reset(frame)
+        estimates = [pf.step(frame) for _ in range(3)]
+    assert all(np.all(np.isfinite(e.weights)) and e.observed for e in estimates)
 
 
 def test_a_process_noise_scale_below_one_is_refused():
@@ -1356,6 +1383,8 @@ def test_the_discriminative_likelihood_refuses_a_covariance_it_cannot_invert():
         RegressorLikelihood(lambda features: features, np.full((2, 2), np.nan))
     with pytest.raises(ValueError, match=r"square \(d, d\) covariance"):
         RegressorLikelihood(lambda features: features, np.eye(2)[:1])
+    with pytest.raises(ValueError, match="expected a symmetric covariance"):
+        RegressorLikelihood(lambda features: features, np.array([[1.0, 0.9], [0.0, 1.0]]))
 
 
 def test_the_kit_refuses_an_unknown_clustering():

@@ -160,8 +160,3 @@ def _check_observation(observation: np.ndarray) -> np.ndarray:
             f"got a minimum of {observation.min()}"
         )
     return np.where(observation > 0, 255, 0).astype(np.uint8)  # a bool, float or other integer mask
-
-
-def is_empty(observation: np.ndarray) -> bool:
-    """True when a silhouette has no foreground (a dropped frame)."""
-    return not np.any(observation)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sma_env.checks import is_number
 from trackers.base import Estimate, TrackerBase
 from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
 from trackers.states import state_to_pose, wrap_angle
@@ -134,6 +135,10 @@ class ParticleFilter(TrackerBase):
             raise ValueError(f"expected alpha in [0, 1], got {alpha!r}")
         if proposal not in ("mixture", "fused"):
             raise ValueError(f"expected proposal 'mixture' or 'fused', got {proposal!r}")
+        if reseed_margin is not None and not (is_number(reseed_margin) and 0 <= reseed_margin < np.inf):
+            raise ValueError(f"expected reseed_margin to be None or a finite number >= 0, got {reseed_margin!r}")
+        if not (is_number(reseed_ess) and 0 <= reseed_ess < np.inf):
+            raise ValueError(f"expected reseed_ess to be a finite number >= 0, got {reseed_ess!r}")
         if likelihood is None and proposal != "fused":
             raise ValueError("a 'mixture' proposal needs a likelihood; only proposal='fused' can do without one")
         if process_noise_scale != 1.0:
@@ -187,7 +192,8 @@ class ParticleFilter(TrackerBase):
             log_prior = self.dynamics.log_density(proposed, self.states, self.previous)
             log_sma = posterior.log_density(proposed)
             # w *= p(x | x_{t-1}, x_{t-2}) / (alpha q(x | z) + (1 - alpha) p(x | x_{t-1}, x_{t-2}))
-            log_mix = np.logaddexp(np.log(self.alpha) + log_sma, np.log1p(-self.alpha) + log_prior)
+            with np.errstate(divide="ignore"):  # alpha = 1: no dynamics term, log(0) = -inf
+                log_mix = np.logaddexp(np.log(self.alpha) + log_sma, np.log1p(-self.alpha) + log_prior)
             log_weights += log_prior - log_mix
         # An SMA draw keeps its parent's velocity. This is an approximation: its weight is that of
         # the pair (x, the parent's x_{t-1}), but keeping that x_{t-1} would give it the jump from

@@ -60,8 +60,9 @@ class LinearTransition:
     """The dynamics as a linear Gaussian model of the stacked state s_t = [x_t, x_{t-1}] (2d,).
 
     ``s_t = F s_{t-1} + offset + w``, ``w ~ N(0, Q)``: filterpy's ``KalmanFilter`` runs it with
-    ``kf.F = F``, ``kf.Q = Q``, ``kf.B = offset[:, None]`` and ``kf.predict(u=1)``. It holds for
-    angles away from the wrap at +-pi (a Kalman filter does not wrap).
+    ``kf.F = F``, ``kf.Q = Q``, ``kf.B = offset[:, None]`` and ``kf.predict(u=1)``. It agrees with
+    ``predict`` while every angle of x_{t-1} is within pi of the mean pose (``predict`` wraps
+    x_{t-1} - mu, this form cannot; a Kalman filter does not wrap).
 
     Attributes:
         F: (2d, 2d) the companion matrix [[2(I + A) + B, -(I + A)], [I, 0]].

@@ -4,17 +4,20 @@ Each is told the frame once (``observe(observation, features)``, False when it c
 frame) and then scores any number of particle states (``log_likelihood(states) -> (n,)``):
 
 - ``FeatureLikelihood``: a Gaussian in feature space through the SMA's feedback function,
-  log p = -(z - zeta(x))^T Sigma_zeta^-1 (z - zeta(x)) / 2T.
+  log p = -(z - zeta(x))^T Sigma_zeta^-1 (z - zeta(x)) / 2T + const.
 - ``SilhouetteLikelihood``: renders every particle (one batched call) and scores its overlap with
   the observed silhouette, log p = -(1 - IoU) / T, after shifting the rendering vertically so its
   centroid row meets the observation's (the renderer stands the pose at its rest height; the
   camera follows the body across the floor, so only the root's height differs).
 - ``RegressorLikelihood``: Agarwal and Triggs' discriminative Gaussian (their sec. 5.2), centred
-  on a regressor's output for the frame, log p = log N(x; r(z), S), S learned on training data.
+  on a regressor's output for the frame, log p = log N(x; r(z), S) / T + const, S learned on
+  training data.
 
 T is a temperature (1 leaves the Gaussian as it is): a 100-D Gaussian whose errors are not
 really independent is far too sure of itself, and a particle filter needs weights that do not
-all collapse onto one particle.
+all collapse onto one particle. Each log-likelihood leaves out its constant (the Gaussians'
+-log |2 pi S| / 2): the weights and the re-seeding test do not depend on it, and
+``Estimate.log_likelihood`` is log (1/N) sum_i p(z | x_i) up to it.
 """
 
 from __future__ import annotations
@@ -121,7 +124,7 @@ class SilhouetteLikelihood:
 
 
 class RegressorLikelihood:
-    """N(x; r(z), S)^(1/T): a Gaussian centred on a regressor's estimate for the frame.
+    """N(x; r(z), S)^(1/T), up to a constant: a Gaussian centred on a regressor's estimate for the frame.
 
     Args:
         regress: (F,) features -> (d,) state, e.g. ``RidgePoseRegressor.predict_state``.
@@ -137,6 +140,8 @@ class RegressorLikelihood:
             raise ValueError(f"expected a square (d, d) covariance, got shape {covariance.shape}")
         if not np.isfinite(covariance).all():
             raise ValueError("expected a finite covariance, got NaN or infinity")
+        if not np.allclose(covariance, covariance.T, rtol=1e-9, atol=1e-12):
+            raise ValueError("expected a symmetric covariance (its Cholesky factor reads only the lower triangle)")
         self._whitener = np.linalg.inv(np.linalg.cholesky(covariance))
         self._centre: np.ndarray | None = None
 

@@ -3,8 +3,9 @@
 Every resampler has the signature ``name(weights, rng, n=None) -> indices``: ``weights`` (N,)
 normalised particle weights, ``rng`` a ``np.random.Generator``, ``n`` the number of children
 (default N), ``indices`` (n,) int64 parents, one per child. All four are unbiased: particle i's
-expected number of children is exactly ``n * weights[i]``. They differ in variance: systematic
-(one uniform draw) < stratified (one per stratum) < residual < multinomial (n independent draws).
+expected number of children is exactly ``n * weights[i]``. They differ in variance, typically
+systematic (one uniform draw) < stratified (one per stratum) < residual < multinomial (n
+independent draws); only stratified <= multinomial and residual <= multinomial hold always.
 ``RESAMPLERS`` looks them up by name. Weights are kept as log-weights elsewhere;
 ``normalise_log_weights`` and ``effective_sample_size`` work on those without leaving the log
 domain until the end.
