@@ -37,11 +37,18 @@ class Feedback(Protocol):
 
 
 def residual_covariance(residuals: np.ndarray, min_variance: float = 1e-8) -> np.ndarray:
-    """(F, F) covariance of (n, F) residuals, with a floor on the diagonal so it inverts."""
+    """(F, F) Sigma_zeta from (n, F) residuals x - zeta(h): their mean outer product, with a floor
+    on the diagonal so it inverts.
+
+    The noise model is N(x; zeta(h), Sigma_zeta), zero-mean, so this is the second moment about
+    zero, not a covariance about the residuals' mean: a steady offset between zeta's features and
+    the observed ones (a rendering that differs from the observations by a dilation, say) is error
+    the model must allow for, not something to subtract.
+    """
     residuals = np.asarray(residuals, dtype=np.float64)
     if residuals.ndim != 2 or len(residuals) < 2:
         raise ValueError(f"expected at least 2 residual rows to estimate a covariance, got shape {residuals.shape}")
-    covariance = np.cov(residuals, rowvar=False).reshape(residuals.shape[1], residuals.shape[1])
+    covariance = residuals.T @ residuals / len(residuals)
     floor = max(min_variance, 1e-6 * float(np.mean(np.diag(covariance))))
     return covariance + floor * np.eye(len(covariance))
 

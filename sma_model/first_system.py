@@ -31,6 +31,11 @@ class FirstSystem(SpecializedMappings):
         super()._check_parameters()
         if self.case != 2:
             raise ValueError(f"the first system fits MLP maps (case 2), got case={self.case!r}")
+        if self.init != "outputs" or self.optimizer != "lbfgs":
+            raise ValueError(
+                "the first system clusters the outputs (init='outputs') and fits by L-BFGS (optimizer='lbfgs'), "
+                f"got init={self.init!r}, optimizer={self.optimizer!r}"
+            )
 
     def _fit_once(self, x, y, x_held, y_held, rng: np.random.Generator, clustered=None) -> _Run:
         # fit's cluster_on, when given: the thesis clusters the joints' image positions

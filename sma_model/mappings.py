@@ -109,7 +109,8 @@ class SpecializedMappings:
         rng: seed or generator; the same seed gives the same model.
 
     Attributes (after ``fit``):
-        priors_: (M,) lambda_k. covariances_: (M, d, d) Sigma_k in standardised output units.
+        priors_: (M,) lambda_k. covariances_: (M, k, k) Sigma_k in the maps' own output space:
+            the standardised outputs (k = d) or, with ``output_components``, their k components.
         log_likelihood_history_: training log-likelihood (mean per point) per iteration.
         validation_history_: the same on the held-out points. n_iter_, converged_.
         best_iteration_: the iteration whose parameters are kept: after annealing, the best
@@ -173,11 +174,21 @@ class SpecializedMappings:
         check_whole_settings(
             self, ("n_maps", "n_hidden", "max_iter", "m_step_iters", "batch_size", "patience", "n_init")
         )
-        numbers = ("temperature", "temperature_decay", "final_temperature", "tol", "validation_fraction", "init_scale")
+        numbers = (
+            "temperature",
+            "temperature_decay",
+            "final_temperature",
+            "tol",
+            "validation_fraction",
+            "init_scale",
+            "learning_rate",
+        )
         for name in numbers:
             value = getattr(self, name)
             if not is_number(value):
                 raise ValueError(f"{name} must be a number, got {value!r}")
+        if not (np.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise ValueError(f"learning_rate must be a finite number above 0, got {self.learning_rate}")
         if not (np.isfinite(self.final_temperature) and 0 < self.final_temperature <= 1):
             raise ValueError(f"final_temperature must be in (0, 1], got {self.final_temperature}")
         if not (np.isfinite(self.temperature) and self.temperature >= 1):
@@ -215,6 +226,11 @@ class SpecializedMappings:
             raise ValueError(f"keep_outputs must be output indices (whole numbers), got {self.keep_outputs}")
         if len(np.unique(kept)) != len(kept):
             raise ValueError(f"keep_outputs must name each output once, got {self.keep_outputs}")
+        if len(kept) and self.output_components is None:
+            raise ValueError(
+                f"keep_outputs={self.keep_outputs} keeps outputs beside output_components, which is None "
+                "(every output is kept whole): set output_components or leave keep_outputs empty"
+            )
 
     def fit(
         self,
@@ -270,6 +286,8 @@ class SpecializedMappings:
         self.output_scaler_ = Standardiser.fit(outputs)
         x, y = self.input_scaler_.forward(inputs), self.output_scaler_.forward(outputs)
         self.output_basis_ = None  # (k, d_out) rows spanning the outputs the maps learn
+        if hasattr(self, "explained_variance_ratio_"):  # a refit without components has none
+            del self.explained_variance_ratio_
         if self.output_components is not None:
             self.output_basis_, self.explained_variance_ratio_ = output_basis(
                 y, self.output_components, self.keep_outputs
@@ -293,8 +311,14 @@ class SpecializedMappings:
         for _ in range(self.n_init):
             run = fit_once(x, y, x_held, y_held, rng, clustered)
             score = run.training_score if self.selection == "training" else run.score
+            score = score if np.isfinite(score) else -np.inf  # a diverged run never beats one that did not
             if best is None or score > best_score:
-                best, best_score = run, score  # the first run is kept even if its score is NaN
+                best, best_score = run, score
+        if best_score == -np.inf:
+            raise FloatingPointError(
+                f"EM diverged in every one of the {self.n_init} restart(s): no finite log-likelihood; "
+                "try a larger min_covar or, with optimizer='adam', a smaller learning_rate"
+            )
         self._maps = best.maps
         self.priors_ = best.priors
         self.covariances_ = best.covariances
@@ -373,6 +397,7 @@ class SpecializedMappings:
                 annealed_at = iteration if annealed_at is None else annealed_at
                 # Keep the parameters with the best held-out likelihood seen since annealing ended.
                 score = validation[-1] if validation else history[-1]
+                score = score if np.isfinite(score) else -np.inf  # diverged parameters are never kept
                 if best is None or score > best["score"]:
                     best = {
                         "score": score,
@@ -589,9 +614,11 @@ class SpecializedMappings:
         """The map chosen without feedback (eq. 3.45): argmax_k log lambda_k - log|Sigma_k| / 2.
 
         That is the map whose term lambda_k N(h; phi_k(x), Sigma_k) peaks highest: the sharpest
-        and most probable. The thesis rewrites it as argmin_k log|Sigma_k| / lambda_k (eq. 3.46),
-        which agrees only while every log|Sigma_k| is positive; in standardised units they are
-        negative and the ratio would prefer the least probable map.
+        and most probable. The thesis writes the score without the 1/2 (eq. 3.45) and then as a
+        ratio, argmin_k log|Sigma_k| / lambda_k (eq. 3.46), which is not the same choice in
+        general (with log|Sigma| = (0.1, 2) and lambda = (0.1, 0.9) the ratio picks map 0, the
+        difference map 1) and, with negative log-determinants (standardised units), prefers the
+        least probable map; this follows the density.
         """
         self._check_fitted()
         _, log_det = np.linalg.slogdet(self.covariances_)

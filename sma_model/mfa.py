@@ -15,7 +15,7 @@ Score: the test RMSE of the best of the M hypotheses at each test point, i.e. wh
 feedback function would pick. Table 6.1 does not say which prediction its RMSE is of; there is no
 feedback function in this task, and its log-likelihoods (about 1.9 nats per point for M = 7,
 W = 7) fit maps whose errors are of the size of its RMSE. Its "Var(test)" column exceeds the
-square of its RMSE in five cells, which a variance of per-point errors cannot do if the RMSE is
+square of its RMSE in 13 of its 16 cells, which a variance of per-point errors cannot do if the RMSE is
 a root mean square; so its "RMSE" may be a mean of per-point absolute errors. We print the mean
 absolute error and its variance too (``test_mae``, ``test_abs_var``); our RMSE, never below our
 mean absolute error, is the harder one to bring under the thesis' figure.

@@ -14,14 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import time
-import warnings
 
 import numpy as np
 
 from sma_env.cli import non_negative_int, positive_int
 from sma_env.dataset import build_dataset
 from sma_model.feedback import LearnedFeedback
-from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.mappings import SpecializedMappings
 from sma_model.train import fit_features
 
 
@@ -40,11 +39,7 @@ def main(argv: list[str] | None = None) -> dict:
     feature_seconds = time.perf_counter() - start
 
     start = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConvergenceWarning)
-        model = SpecializedMappings(15, 15, output_components=20, keep_outputs=(0, 1), rng=rng).fit(
-            features, data.poses
-        )
+    model = SpecializedMappings(15, 15, output_components=20, keep_outputs=(0, 1), rng=rng).fit(features, data.poses)
     train_seconds = time.perf_counter() - start
     start = time.perf_counter()
     feedback = LearnedFeedback(rng=rng).fit(data.poses, features)
@@ -59,7 +54,7 @@ def main(argv: list[str] | None = None) -> dict:
         "maps": 15,
         "hidden": 15,
         "em_iterations": model.n_iter_,
-        "converged": not caught,
+        "converged": bool(model.converged_),
         "train_seconds": round(train_seconds, 1),
         "target_train_seconds": 120,
         "feedback_train_seconds": round(feedback_seconds, 1),

@@ -168,6 +168,18 @@ def test_feedback_errors():
     assert residual_covariance(np.zeros((5, 2)))[0, 0] > 0  # a floor keeps it invertible
 
 
+def test_the_feedback_noise_keeps_a_steady_offset():
+    """Sigma_zeta is the residuals' second moment about zero: the model N(x; zeta(h), Sigma_zeta)
+    has no offset term, so residuals 0.5 off with spread 0.05 must cost about one unit each, not
+    a hundred."""
+    rng = np.random.default_rng(0)
+    residuals = 0.5 + 0.05 * rng.standard_normal((4000, 2))
+    covariance = residual_covariance(residuals)
+    np.testing.assert_allclose(np.diag(covariance), 0.25 + 0.0025, rtol=0.01)
+    costs = np.einsum("ni,ij,nj->n", residuals, np.linalg.inv(covariance), residuals)
+    assert costs.mean() == pytest.approx(2.0, rel=0.02)  # chi-squared, 2 degrees of freedom
+
+
 def test_rendered_feedback_through_the_env():
     """zeta*(true pose) reproduces the observed Hu moments: the rendered feedback's residuals are
     small next to the spread of the features over a clip (under 0.006 against spreads of 0.04 and

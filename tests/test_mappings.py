@@ -1,5 +1,6 @@
 """The SMA's EM on small synthetic problems (the thesis-scale checks are benchmarks)."""
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -94,6 +95,14 @@ def test_bad_hyperparameters():
         SpecializedMappings(2, tol=float("nan")).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="keep_outputs must name each output once"):
         SpecializedMappings(2, output_components=1, keep_outputs=(0, 0)).fit(np.zeros((10, 1)), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match=r"keep_outputs=\(7,\) keeps outputs beside output_components, which is None"):
+        SpecializedMappings(2, keep_outputs=(7,)).fit(np.zeros((10, 1)), np.zeros((10, 3)))
+    for rate in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="learning_rate must be a finite number above 0"):
+            SpecializedMappings(2, optimizer="adam", learning_rate=rate).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    for settings in ({"init": "joint"}, {"optimizer": "adam"}):
+        with pytest.raises(ValueError, match="the first system clusters the outputs"):
+            FirstSystem(2, **settings).fit(np.zeros((10, 1)), np.zeros((10, 1)))
 
 
 def test_output_components_the_outputs_cannot_give_raise():
@@ -117,6 +126,40 @@ def test_the_first_system_chooses_its_restart_on_held_out_points():
     assert model.validation_history_[0] == pytest.approx(model.log_likelihood(x[150:], y[150:]))
     linear = SpecializedMappings(2, case=1, n_init=2, rng=0).fit(x[:150], y[:150], validation=(x[150:], y[150:]))
     assert linear.validation_history_[0] == pytest.approx(linear.log_likelihood(x[150:], y[150:]))
+
+
+def test_a_diverged_restart_never_wins_and_all_diverged_is_an_error():
+    """A restart whose score is NaN (diverged) must not block the later ones, as NaN > x never is;
+    when every restart diverges, fit says so instead of returning NaN parameters."""
+    x, y = _two_lines(200, np.random.default_rng(8))
+
+    class Diverges(SpecializedMappings):
+        def __init__(self, *args, diverged=(0,), **kwargs):
+            super().__init__(*args, **kwargs)
+            self.diverged, self.runs = diverged, []
+
+        def _fit_once(self, *args):
+            run = super()._fit_once(*args)
+            self.runs.append(run)
+            return dataclasses.replace(run, score=np.nan) if len(self.runs) - 1 in self.diverged else run
+
+    settings = {"m_step_iters": 5, "max_iter": 30, "n_init": 3, "rng": 0}
+    model = Diverges(2, 3, **settings).fit(x, y)
+    best = max(model.runs[1:], key=lambda run: run.score)  # the first diverged
+    np.testing.assert_array_equal(model.priors_, best.priors)
+    assert not np.array_equal(model.priors_, model.runs[0].priors)
+    with pytest.raises(FloatingPointError, match="EM diverged in every one of the 3 restart"):
+        Diverges(2, 3, diverged=(0, 1, 2), **settings).fit(x, y)
+
+
+def test_a_refit_without_components_forgets_the_explained_variance():
+    x, y = _two_lines(200, np.random.default_rng(5))
+    outputs = np.column_stack([y, 2 * y - 1])
+    model = SpecializedMappings(2, 3, m_step_iters=5, max_iter=25, output_components=1, rng=0).fit(x, outputs)
+    assert model.explained_variance_ratio_.shape == (1,)
+    model.output_components = None
+    model.fit(x, outputs)
+    assert model.output_basis_ is None and not hasattr(model, "explained_variance_ratio_")
 
 
 def test_constant_outputs_cannot_seed_the_maps():
