@@ -85,7 +85,12 @@ class SpecializedMappings:
             does at low temperatures (sec. 3.6).
         tol: stop when the training log-likelihood changes by less than this fraction,
             averaged over the last ``patience`` iterations (the thesis: 0.5 %).
-        patience: iterations averaged by both stopping rules (the thesis: 10).
+        patience: iterations averaged by both stopping rules (the thesis: 10). The held-out rule
+            stops when the last ``patience`` held-out log-likelihoods average below the
+            ``patience`` before them: a smoothed reading of the thesis' "average change negative
+            over the last ten iterations" (which compares the last value with the one ten
+            before), so it can stop no sooner than 2 ``patience`` iterations after annealing ends.
+            Both rules look only at the iterations since annealing ended.
         validation_fraction: held-out share for the second stopping rule (0 disables it).
         init: ``"outputs"`` (cluster the outputs, as the thesis' first system), ``"joint"``
             (cluster inputs and outputs together) or ``"random"`` responsibilities.
@@ -429,7 +434,7 @@ class SpecializedMappings:
         """Case (1): exact EM for a Gaussian mixture over z = (x, y), then its linear conditionals."""
         z, d_in = np.hstack([x, y]), x.shape[1]
         responsibilities = self._initial_responsibilities(x, y, rng, clustered)
-        history, converged = [], False
+        history, converged, annealed_at = [], False, None
         for iteration in range(self.max_iter):
             totals = responsibilities.sum(axis=0) + 1e-12
             means = responsibilities.T @ z / totals[:, None]  # (M, p)
@@ -439,9 +444,11 @@ class SpecializedMappings:
             log_joint = log_joint_of(z, centres, priors, covariances)
             history.append(mean_log_likelihood(log_joint))
             responsibilities, temperature = self._anneal(log_joint, iteration)
-            if temperature == self.final_temperature and self._should_stop(history, []):
-                converged = True
-                break
+            if temperature == self.final_temperature:
+                annealed_at = iteration if annealed_at is None else annealed_at
+                if self._should_stop(history[annealed_at:], []):  # as case (2): since annealing ended
+                    converged = True
+                    break
         # p(y | x, k) = N(mu_y + S_yx S_xx^-1 (x - mu_x), S_yy - S_yx S_xx^-1 S_xy).
         s_xx, s_yx, s_yy = covariances[:, :d_in, :d_in], covariances[:, d_in:, :d_in], covariances[:, d_in:, d_in:]
         gain = np.linalg.solve(s_xx, s_yx.transpose(0, 2, 1)).transpose(0, 2, 1)  # (M, d_out, d_in)

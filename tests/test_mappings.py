@@ -342,6 +342,16 @@ def test_case_1_exact_em_never_lowers_the_likelihood():
     assert history[-1] > history[0] + 0.1
 
 
+def test_case_1_stops_on_the_iterations_since_annealing_ended():
+    """As in case (2), the training rule averages only the iterations at the final temperature, so
+    the annealing's own changes neither trigger nor hold back the stop: it comes at least
+    ``patience`` + 1 iterations after annealing ends."""
+    x, y = _two_lines(400, np.random.default_rng(2))
+    model = SpecializedMappings(3, case=1, temperature=4.0, temperature_decay=0.8, tol=0.05, rng=0).fit(x, y)
+    annealed = int(np.ceil(np.log(1 / 4.0) / np.log(0.8)))  # the first iteration at T = 1
+    assert model.converged_ and model.n_iter_ >= annealed + model.patience + 1
+
+
 def test_case_1_recovers_a_piecewise_linear_map():
     """y = 2x + 1 left of 0 and 1 - x right of it: each mixture component takes one piece."""
     x = np.random.default_rng(3).uniform(-1, 1, 600)
