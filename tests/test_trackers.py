@@ -1180,6 +1180,19 @@ def test_fitting_the_posterior_again_forgets_the_last_frames_mixture(kit, env):
     np.testing.assert_array_equal(after.cholesky, fresh.posterior(features[0]).cholesky)
 
 
+def test_the_posterior_fit_refuses_settings_that_would_break_it(kit):
+    features, poses = np.zeros((4, kit.front_end.model.n_inputs_)), np.zeros((4, kit.front_end.model.n_outputs_))
+    front_end = copy.deepcopy(kit.front_end)
+    for settings, message in [
+        ({"shrinkage": 0.0}, "shrinkage to be a finite number above 0, got 0.0"),
+        ({"min_variance": float("nan")}, "min_variance to be a finite number above 0"),
+        ({"max_points": 1}, "max_points to be a whole number of at least 2, got 1"),
+        ({"max_points": 2.5}, "max_points to be a whole number"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            front_end.fit_posterior(features, poses, **settings)
+
+
 def test_the_posterior_mixture_density_is_scipys():
     from scipy.stats import multivariate_normal
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sma_env.checks import as_generator
+from sma_env.checks import as_generator, is_number, is_whole
 from sma_model.features import UndescribableSilhouette, as_silhouette_batch
 from sma_model.feedback import feedback_costs, noise_whitener
 from trackers.states import pose_to_state, wrap_angle
@@ -167,6 +167,12 @@ class SMAFrontEnd:
                 f"expected (n, F) features and (n, D) poses with the same n >= 2, "
                 f"got {features.shape} and {poses.shape}"
             )
+        for name, value in (("shrinkage", shrinkage), ("min_variance", min_variance)):
+            # shrinkage 0 would leave a map that owns no training pair with the covariance 0 / 0
+            if not (is_number(value) and 0 < value < np.inf):
+                raise ValueError(f"expected {name} to be a finite number above 0, got {value!r}")
+        if not is_whole(max_points, 2):
+            raise ValueError(f"expected max_points to be a whole number of at least 2, got {max_points!r}")
         rng = as_generator(rng)
         if len(poses) > max_points:
             rows = np.sort(rng.choice(len(poses), size=max_points, replace=False))
