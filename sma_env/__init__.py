@@ -11,7 +11,7 @@ How the pieces connect:
   as cos/sin, then Euler angles), ``metrics`` scores it, ``corruption`` damages silhouettes.
 - ``env.SilhouettePoseEnv`` (``sma_env/SilhouettePose-v0``) plays episodes and scores them;
   ``specs`` resolves the clips and viewpoints a user names; ``dataset`` builds cached training sets.
-- Tools: ``preview``, ``bench`` and ``ambiguity`` (the depth mirror) are command lines, ``cli``
+- Tools: ``preview``, ``bench``, ``ambiguity`` (the depth mirror) and ``dataset`` are command lines, ``cli``
   their argument types, ``checks`` the argument checks every package shares.
 
 ``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and registers the env.
