@@ -97,8 +97,10 @@ class LearnedFeedback:
         weight_decay: L2 penalty on the weights (standardised units).
         rng: seed or generator for the initial weights.
 
-    Attributes (after ``fit``): ``noise_covariance_`` (F, F) Sigma_zeta in feature units,
-    ``n_features_``, ``n_poses_``.
+    Attributes (after ``fit``): ``noise_covariance_`` (F, F) Sigma_zeta in feature units, from
+    the residuals on the pairs the network was fitted to (so somewhat smaller than its error on
+    pairs it has not seen: the mean output's choice does not depend on Sigma_zeta's scale, the
+    sample set's weights do), ``n_features_``, ``n_poses_``.
 
     Example:
         >>> rng = np.random.default_rng(0)
