@@ -144,7 +144,9 @@ def test_a_diverged_restart_never_wins_and_all_diverged_is_an_error():
             return dataclasses.replace(run, score=np.nan) if len(self.runs) - 1 in self.diverged else run
 
     settings = {"m_step_iters": 5, "max_iter": 30, "n_init": 3, "rng": 0}
-    model = Diverges(2, 3, **settings).fit(x, y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # short fits: only the choice among them matters
+        model = Diverges(2, 3, **settings).fit(x, y)
     best = max(model.runs[1:], key=lambda run: run.score)  # the first diverged
     np.testing.assert_array_equal(model.priors_, best.priors)
     assert not np.array_equal(model.priors_, model.runs[0].priors)
@@ -155,10 +157,13 @@ def test_a_diverged_restart_never_wins_and_all_diverged_is_an_error():
 def test_a_refit_without_components_forgets_the_explained_variance():
     x, y = _two_lines(200, np.random.default_rng(5))
     outputs = np.column_stack([y, 2 * y - 1])
-    model = SpecializedMappings(2, 3, m_step_iters=5, max_iter=25, output_components=1, rng=0).fit(x, outputs)
-    assert model.explained_variance_ratio_.shape == (1,)
-    model.output_components = None
-    model.fit(x, outputs)
+    model = SpecializedMappings(2, 3, m_step_iters=5, max_iter=25, output_components=1, rng=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # short fits: only the attributes matter
+        model.fit(x, outputs)
+        assert model.explained_variance_ratio_.shape == (1,)
+        model.output_components = None
+        model.fit(x, outputs)
     assert model.output_basis_ is None and not hasattr(model, "explained_variance_ratio_")
 
 
