@@ -19,6 +19,24 @@ def is_whole(value: Any, minimum: int | None = None) -> bool:
     return whole and (minimum is None or value >= minimum)
 
 
+def covariance_and_cholesky(matrix: Any, what: str, dim: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(matrix as float64, its lower Cholesky factor), or a ValueError naming ``what`` unless the
+    matrix is square (``dim`` x ``dim`` when given), finite, symmetric (the factor reads only the
+    lower triangle, so an asymmetric one would pass for another) and positive definite."""
+    array = np.asarray(matrix, dtype=np.float64)
+    if array.ndim != 2 or array.shape[0] != array.shape[1] or (dim is not None and array.shape[0] != dim):
+        size = "square (d, d)" if dim is None else f"({dim}, {dim})"
+        raise ValueError(f"expected a finite {size} {what}, got shape {array.shape}")
+    if not np.isfinite(array).all():
+        raise ValueError(f"expected a finite {what}, got NaN or infinity")
+    if not np.allclose(array, array.T, rtol=1e-9, atol=1e-12):
+        raise ValueError(f"expected a symmetric {what}")
+    try:
+        return array, np.linalg.cholesky(array)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"expected a positive definite {what}") from None
+
+
 def as_generator(rng: Any, name: str = "rng") -> np.random.Generator:
     """``np.random.default_rng(rng)`` for what SPEC 7 allows, with an error naming ``name`` otherwise.
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from sma_env.checks import covariance_and_cholesky
 from trackers.base import Estimate, TrackerBase
 from trackers.regression import RidgePoseRegressor
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
@@ -121,17 +122,8 @@ class KalmanTracker(TrackerBase):
     def __init__(self, front_end, dynamics, measurement_covariance: np.ndarray, rng=None) -> None:
         super().__init__(rng)
         self.front_end, self.dynamics = front_end, dynamics
-        d = len(dynamics.to_linear().F) // 2
-        covariance = np.asarray(measurement_covariance, dtype=np.float64)
-        if covariance.shape != (d, d) or not np.all(np.isfinite(covariance)):
-            raise ValueError(f"expected a finite ({d}, {d}) measurement covariance, got shape {covariance.shape}")
-        if not np.allclose(covariance, covariance.T, rtol=1e-9, atol=1e-12):
-            raise ValueError("expected a symmetric measurement covariance")
-        try:
-            np.linalg.cholesky(covariance)
-        except np.linalg.LinAlgError:
-            raise ValueError("expected a positive definite measurement covariance") from None
-        self.measurement_covariance = covariance
+        d = len(dynamics.to_linear().F) // 2  # the state's size, to check R against
+        self.measurement_covariance, _ = covariance_and_cholesky(measurement_covariance, "measurement covariance", d)
 
     def _reset(self, observation, info):
         linear = self.dynamics.to_linear()

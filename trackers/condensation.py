@@ -163,7 +163,7 @@ class ParticleFilter(TrackerBase):
         if observed and self.likelihood is not None:
             log_likelihood = log_likelihood_of(self.likelihood, self.states)
             observed = not rejects_all(log_likelihood)
-        self.log_weights = finite_log_weights(log_likelihood if observed else np.zeros(self.n_particles))
+        self.log_weights = finite_log_weights(log_likelihood)  # uniform when it rejects them all
         return self._finish(log_likelihood if observed else None, observed, reseeded=True)
 
     def _observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
@@ -208,10 +208,11 @@ class ParticleFilter(TrackerBase):
             self.log_weights = normalise_log_weights(finite_log_weights(log_weights))
             return self._finish(None, observed=False, reseeded=False)
         log_likelihood = log_likelihood_of(self.likelihood, proposed)
-        self.log_weights = finite_log_weights(log_weights + log_likelihood)
+        combined = log_weights + log_likelihood
+        self.log_weights = finite_log_weights(combined)
         if self._lost(posterior, log_likelihood, from_sma):
             return self._reseed(posterior)
-        if rejects_all(log_weights + log_likelihood):  # and every SMA hypothesis: the frame tells nothing
+        if rejects_all(combined):  # and every SMA hypothesis: the frame tells nothing
             self.log_weights = normalise_log_weights(finite_log_weights(log_weights))
             return self._finish(None, observed=False, reseeded=False)
         return self._finish(log_likelihood, observed=True, reseeded=False)
@@ -256,9 +257,10 @@ class ParticleFilter(TrackerBase):
         log_likelihood = log_predictive.copy()
         if self.likelihood is not None:
             log_likelihood += log_likelihood_of(self.likelihood, self.states)
-        if rejects_all(self.log_weights + log_likelihood):  # the particles moved, the weights stay
+        combined = self.log_weights + log_likelihood
+        if rejects_all(combined):  # the particles moved, the weights stay
             return self._finish(None, observed=False, reseeded=False)
-        self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
+        self.log_weights = finite_log_weights(combined)
         if self._collapsed() or self._fused_lost(posterior, log_predictive):
             return self._reseed(posterior)
         return self._finish(log_likelihood, observed=True, reseeded=False)
@@ -273,7 +275,7 @@ class ParticleFilter(TrackerBase):
         if self.likelihood is not None:
             log_likelihood = log_likelihood_of(self.likelihood, self.states)
         observed = not rejects_all(log_likelihood)
-        self.log_weights = finite_log_weights(log_likelihood if observed else np.zeros(self.n_particles))
+        self.log_weights = finite_log_weights(log_likelihood)  # uniform when it rejects them all
         return self._finish(log_likelihood if observed else None, observed=observed, reseeded=True)
 
     def _fused_lost(self, posterior, log_predictive: np.ndarray) -> bool:

@@ -27,6 +27,7 @@ from typing import Protocol
 
 import numpy as np
 
+from sma_env.checks import covariance_and_cholesky
 from trackers.states import state_to_pose, wrap_angle
 
 
@@ -135,14 +136,8 @@ class RegressorLikelihood:
     def __init__(self, regress: Callable[[np.ndarray], np.ndarray], covariance: np.ndarray, temperature: float = 1.0):
         self.regress = regress
         self.temperature = _check_temperature(temperature)
-        covariance = np.asarray(covariance, dtype=np.float64)
-        if covariance.ndim != 2 or covariance.shape[0] != covariance.shape[1]:
-            raise ValueError(f"expected a square (d, d) covariance, got shape {covariance.shape}")
-        if not np.isfinite(covariance).all():
-            raise ValueError("expected a finite covariance, got NaN or infinity")
-        if not np.allclose(covariance, covariance.T, rtol=1e-9, atol=1e-12):
-            raise ValueError("expected a symmetric covariance (its Cholesky factor reads only the lower triangle)")
-        self._whitener = np.linalg.inv(np.linalg.cholesky(covariance))
+        _, cholesky = covariance_and_cholesky(covariance, "covariance")
+        self._whitener = np.linalg.inv(cholesky)
         self._centre: np.ndarray | None = None
 
     def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:

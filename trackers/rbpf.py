@@ -98,7 +98,7 @@ class SwitchingKalmanFilter(TrackerBase):
         if observed and self.likelihood is not None:
             log_likelihood = log_likelihood_of(self.likelihood, self.means[:, :d])
             observed = not rejects_all(log_likelihood)
-        self.log_weights = finite_log_weights(log_likelihood if observed else np.zeros(n))
+        self.log_weights = finite_log_weights(log_likelihood)  # uniform when it rejects them all
         return self._finish(log_likelihood if observed else None, observed)
 
     def _step(self, observation):
@@ -128,11 +128,12 @@ class SwitchingKalmanFilter(TrackerBase):
         log_likelihood = log_predictive
         if self.likelihood is not None:
             log_likelihood = log_likelihood + log_likelihood_of(self.likelihood, means[:, :d])
-        if rejects_all(self.log_weights + log_likelihood):  # the likelihood rejects every particle: predict only
+        combined = self.log_weights + log_likelihood
+        if rejects_all(combined):  # the likelihood rejects every particle: predict only
             return self._finish(None, observed=False)
         covariance = self.covariance - gain @ self.covariance[:d, :]
         self.means, self.covariance = means, 0.5 * (covariance + covariance.T)
-        self.log_weights = finite_log_weights(self.log_weights + log_likelihood)
+        self.log_weights = finite_log_weights(combined)
         return self._finish(log_likelihood, observed=True)
 
     def _hypotheses(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
