@@ -1,5 +1,5 @@
-"""Type predicates and checks shared by the argument checks of all three packages: a bool is never a number here,
-so that ``True`` is not taken for 1 (Python's ``bool`` is an ``int``)."""
+"""Type predicates and checks shared by the argument checks of all three packages: a bool is
+never a number here, so that ``True`` is not taken for 1 (Python's ``bool`` is an ``int``)."""
 
 from __future__ import annotations
 
