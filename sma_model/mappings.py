@@ -187,6 +187,8 @@ class SpecializedMappings:
             "validation_fraction",
             "init_scale",
             "learning_rate",
+            "weight_decay",
+            "min_covar",
         )
         for name in numbers:
             value = getattr(self, name)
@@ -202,9 +204,7 @@ class SpecializedMappings:
             raise ValueError(f"temperature_decay must be in (0, 1], got {self.temperature_decay}")
         if not 0 <= self.validation_fraction < 1:
             raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
-        if self.output_components is not None and (
-            not isinstance(self.output_components, (int, np.integer)) or self.output_components < 1
-        ):
+        if self.output_components is not None and not is_whole(self.output_components, 1):
             raise ValueError(
                 f"output_components must be a positive whole number or None, got {self.output_components!r}"
             )

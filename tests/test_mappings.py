@@ -77,6 +77,12 @@ def test_bad_hyperparameters():
         SpecializedMappings(True).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="temperature must be a number"):
         SpecializedMappings(2, temperature="10").fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    for name in ("weight_decay", "min_covar"):  # True passed for 1, a string failed inside NumPy
+        for value in (True, "0.1"):
+            with pytest.raises(ValueError, match=f"{name} must be a number"):
+                SpecializedMappings(2, **{name: value}).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+    with pytest.raises(ValueError, match="output_components must be a positive whole number or None, got True"):
+        SpecializedMappings(2, output_components=True).fit(np.zeros((10, 1)), np.zeros((10, 3)))
     with pytest.raises(ValueError, match="keep_outputs must be output indices"):
         SpecializedMappings(2, output_components=1, keep_outputs=(0.5,)).fit(np.zeros((10, 1)), np.zeros((10, 3)))
     with pytest.raises(ValueError, match="validation must be a pair"):
