@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sma_env.checks import is_whole
+from sma_env.checks import covariance_and_cholesky, is_whole
 from sma_model.features import ShapeContextHistogram, moment_features
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import SpecializedMappings
@@ -217,10 +217,12 @@ def load_model(path: str | os.PathLike) -> SavedModel:
 
     def positive_definite(name: str, shape: tuple[int, ...]) -> np.ndarray:
         array = field(name, shape)
-        if not np.allclose(array, np.swapaxes(array, -1, -2), rtol=1e-9, atol=1e-12):
-            raise ValueError(f"{path}: the field {name!r} holds a matrix that is not symmetric")
-        if not np.all(np.linalg.eigvalsh(array) > 0):
-            raise ValueError(f"{path}: the field {name!r} holds a matrix that is not positive definite")
+        for index, matrix in enumerate(array.reshape(-1, *shape[-2:])):
+            try:
+                covariance_and_cholesky(matrix, "covariance")
+            except ValueError as error:
+                where = f"matrix {index} of " if array.ndim > 2 else ""
+                raise ValueError(f"{path}: {where}the field {name!r}: {error}") from None
         return array
 
     try:

@@ -93,10 +93,10 @@ def test_files_that_are_not_models(saved, tmp_path):
     with pytest.raises(ValueError, match="'priors' does not hold numbers"):
         load_model(_rewrite(path, tmp_path / "text.npz", change={"priors": np.array(["a", "b"])}))
     bad = np.array([[[1.0]], [[-1.0]]])
-    with pytest.raises(ValueError, match="not positive definite"):
+    with pytest.raises(ValueError, match="matrix 1 of the field 'covariances': expected a positive definite"):
         load_model(_rewrite(path, tmp_path / "covariances.npz", change={"covariances": bad}))
     skew = {"feedback/noise_covariance": np.array([[1.0, 5.0], [-5.0, 1.0]])}  # its symmetric part is the identity
-    with pytest.raises(ValueError, match="'feedback/noise_covariance' holds a matrix that is not symmetric"):
+    with pytest.raises(ValueError, match="the field 'feedback/noise_covariance': expected a symmetric covariance"):
         load_model(_rewrite(path, tmp_path / "skew.npz", change=skew))
     with pytest.raises(ValueError, match="'priors' does not hold numbers \\(complex numbers\\)"):
         load_model(_rewrite(path, tmp_path / "complex.npz", change={"priors": np.array([0.5 + 1j, 0.5])}))
@@ -151,7 +151,7 @@ def test_scales_and_noise_that_cannot_be_used_are_refused(saved, tmp_path):
     for name, value, match in (
         ("input_scale", np.zeros(model.n_inputs_), "'input_scale' holds a scale that is not positive"),
         ("feedback/feature_scale", -np.ones(2), "'feedback/feature_scale' holds a scale that is not positive"),
-        ("feedback/noise_covariance", -np.eye(2), "'feedback/noise_covariance' holds a matrix that is not positive"),
+        ("feedback/noise_covariance", -np.eye(2), "'feedback/noise_covariance': expected a positive definite"),
     ):
         with pytest.raises(ValueError, match=match):
             load_model(_rewrite(path, tmp_path / "bad.npz", change={name: value}))
