@@ -19,8 +19,8 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.spatial.transform import Rotation
 from scipy.special import ndtr
 
-from sma_env.checks import as_generator
-from sma_env.clip import Clip
+from sma_env.checks import as_generator, is_number
+from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip
 from sma_env.humanoid import (
     ANATOMICAL_AXES,
     ARM_JOINTS,
@@ -389,10 +389,7 @@ def _grounded_root(skeleton: Skeleton, rotations: np.ndarray, lift: np.ndarray, 
 
 def _check(name: str, value: float, low: float, high: float, expected: str) -> float:
     """``value`` as a float, or a ValueError saying what ``name`` should have been."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = float("nan")
+    number = float(value) if is_number(value) else float("nan")  # not True for 1, nor the text "1"
     if not (np.isfinite(number) and low <= number <= high):
         raise ValueError(f"{name} must be {expected}, got {value!r}")
     return number
@@ -448,7 +445,13 @@ def make_clip(
     inf = float("inf")
     duration = style.duration if duration is None else duration
     duration = _check("duration", duration, 1e-9, inf, "a positive number of seconds")
-    frame_rate = _check("frame_rate", frame_rate, 1e-9, inf, "a positive number of frames per second")
+    frame_rate = _check(
+        "frame_rate",
+        frame_rate,
+        MIN_FRAME_RATE,
+        MAX_FRAME_RATE,
+        f"a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}",
+    )
     speed = _check("speed", speed, 1e-9, inf, "a positive multiple of the natural tempo (1 = natural)")
     amplitude = _check("amplitude", amplitude, 0, 2, "between 0 and 2 (1 = natural)")
     arm_swing = _check("arm_swing", arm_swing, 0, 2, "between 0 and 2 (1 = natural)")

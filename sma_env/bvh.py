@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_env.checks import is_number
-from sma_env.clip import Clip
+from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip
 from sma_env.skeleton import Skeleton
 
 _ROTATIONS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
@@ -25,7 +25,6 @@ _POSITIONS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
 # Faster than any joint of a real performer (a fast kick reaches about 1000 degrees per second).
 BLEND_SPEED = 1200.0
 _MAX_BLEND_SECONDS = 0.1
-MIN_FILE_RATE, MAX_FILE_RATE = 1.0, 2000.0  # frames per second a file may declare (motion capture: 30 to 480)
 
 
 class _Tokens:
@@ -110,7 +109,8 @@ def load_bvh(
         The clip, with the file's lengths (skeleton units) and Euler angles in degrees.
 
     Raises:
-        ValueError: the file is malformed; the message names the file, line and expectation.
+        ValueError: the file is malformed, or the path is a folder; the message names the file,
+            line and expectation.
         FileNotFoundError: there is no such file.
 
     Example:
@@ -124,12 +124,17 @@ def load_bvh(
     """
     path = Path(path)
     where = str(path)
-    if frame_rate is not None and not is_number(frame_rate):
-        raise ValueError(f"expected frame_rate as a number of frames per second or None, got {frame_rate!r}")
+    if frame_rate is not None and not (is_number(frame_rate) and MIN_FRAME_RATE <= frame_rate <= MAX_FRAME_RATE):
+        raise ValueError(
+            f"expected frame_rate as a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
+            f"or None, got {frame_rate!r}"
+        )
     if name is not None and not (isinstance(name, str) and name):
         raise ValueError(f"expected name as a non-empty string or None (the file's stem), got {name!r}")
     if not path.exists():
         raise FileNotFoundError(f"no such file: {where}")
+    if not path.is_file():
+        raise ValueError(f"{where} is a folder (or not a file): expected a .bvh file (the env's clips take folders)")
     try:
         text = path.read_bytes().decode("utf-8-sig")  # a byte-order mark, as some Windows editors write, is dropped
     except UnicodeDecodeError as error:
@@ -259,9 +264,11 @@ def frame_rate_from_frame_time(text: str) -> float:
 
     Files round the frame time: CMU's 120 fps is written 0.00833333, which read literally is
     120.0000048 fps, and resampling that to 30 fps blends every frame with the next and loses the
-    last one. Where the written value carries five or more significant digits and a whole number
-    of frames per second has a frame time that rounds to it, that whole rate is the file's;
-    otherwise the rate is 1 / frame time.
+    last one. Where the written value is rounded to within a 1e-4 part of itself (five
+    significant digits, or four from a leading 5 up) and a whole number of frames per second has
+    a frame time that rounds to it, that whole rate is the file's. Otherwise the rate is the
+    shortest decimal (up to 12 digits) whose reciprocal is the frame time, so that ``save_bvh``'s
+    ``1 / 29.97`` reads back as 29.97; failing that, 1 / frame time.
 
     Example:
         >>> frame_rate_from_frame_time("0.00833333"), round(frame_rate_from_frame_time("0.0333667"), 4)
@@ -272,7 +279,8 @@ def frame_rate_from_frame_time(text: str) -> float:
     rate = round(1.0 / frame_time)
     if rate >= 1 and half_unit <= 1e-4 * frame_time and abs(1.0 / rate - frame_time) <= half_unit * (1 + 1e-9):
         return float(rate)
-    return 1.0 / frame_time
+    short = float(f"{1.0 / frame_time:.12g}")
+    return short if 1.0 / short == frame_time else 1.0 / frame_time
 
 
 def _parse_motion(
@@ -287,10 +295,10 @@ def _parse_motion(
     frame_time, frame_time_text = _header_value(where, lines, motion_line + 2, "Frame Time:")
     if not (np.isfinite(frame_time) and frame_time > 0 and np.isfinite(1.0 / frame_time)):
         raise ValueError(f"{where}, line {motion_line + 3}: expected a positive Frame Time, got {frame_time:g}")
-    if not MIN_FILE_RATE <= 1.0 / frame_time <= MAX_FILE_RATE:
+    if not MIN_FRAME_RATE <= 1.0 / frame_time <= MAX_FRAME_RATE:
         raise ValueError(
-            f"{where}, line {motion_line + 3}: expected a Frame Time in seconds per frame, from "
-            f"1/{MAX_FILE_RATE:g} to 1/{MIN_FILE_RATE:g} ({MIN_FILE_RATE:g} to {MAX_FILE_RATE:g} frames per second), "
+            f"{where}, line {motion_line + 3}: expected a Frame Time in seconds per frame, from 1/{MAX_FRAME_RATE:g} "
+            f"to 1/{MIN_FRAME_RATE:g} ({MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g} frames per second), "
             f"got {frame_time_text.strip()} ({1.0 / frame_time:.4g} frames per second; milliseconds?)"
         )
     first = motion_line + 3

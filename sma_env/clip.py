@@ -7,8 +7,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sma_env.checks import is_number
+from sma_env.checks import is_number, is_whole
 from sma_env.skeleton import Skeleton, _frozen, nearest_writing
+
+MIN_FRAME_RATE, MAX_FRAME_RATE = 1.0, 2000.0  # frames per second a clip may have (motion capture: 30 to 480)
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,6 +35,13 @@ class Clip:
     source: str = ""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.skeleton, Skeleton):
+            raise ValueError(f"Clip {self.name!r}: expected a sma_env.Skeleton, got {type(self.skeleton).__name__}")
+        if not (is_number(self.frame_rate) and MIN_FRAME_RATE <= self.frame_rate <= MAX_FRAME_RATE):
+            raise ValueError(
+                f"Clip {self.name!r}: expected frame_rate as a number of frames per second from {MIN_FRAME_RATE:g} "
+                f"to {MAX_FRAME_RATE:g}, got {self.frame_rate!r}"
+            )
         root = _frozen(np.asarray(self.root_positions, dtype=np.float64))
         rotations = _frozen(np.asarray(self.rotations, dtype=np.float64))
         n_joints = self.skeleton.n_joints
@@ -45,8 +54,6 @@ class Clip:
             )
         if not (np.all(np.isfinite(root)) and np.all(np.isfinite(rotations))):
             raise ValueError(f"Clip {self.name!r}: positions and rotations must be finite")
-        if not (np.isfinite(self.frame_rate) and self.frame_rate > 0):
-            raise ValueError(f"Clip {self.name!r}: frame_rate must be positive, got {self.frame_rate}")
         object.__setattr__(self, "root_positions", root)
         object.__setattr__(self, "rotations", rotations)
         object.__setattr__(self, "frame_rate", float(self.frame_rate))
@@ -68,6 +75,8 @@ class Clip:
 
     def slice(self, start: int = 0, stop: int | None = None) -> Clip:
         """Frames ``start:stop`` as a new clip."""
+        if not (is_whole(start) and (stop is None or is_whole(stop))):
+            raise ValueError(f"Clip {self.name!r}: expected whole-number frame indices, got [{start!r}:{stop!r}]")
         root = self.root_positions[start:stop]
         if len(root) == 0:
             raise ValueError(f"Clip {self.name!r}: frames [{start}:{stop}] select nothing")
@@ -75,7 +84,7 @@ class Clip:
 
     def split(self, at: int) -> tuple[Clip, Clip]:
         """Frames ``[:at]`` and ``[at:]`` as two clips named ``name[:at]`` and ``name[at:]``."""
-        if not 0 < at < self.n_frames:
+        if not (is_whole(at) and 0 < at < self.n_frames):
             raise ValueError(f"Clip {self.name!r}: expected a split inside its {self.n_frames} frames, got {at}")
         return (
             replace(self.slice(0, at), name=f"{self.name}[:{at}]"),
@@ -87,10 +96,11 @@ class Clip:
 
         The last output frame is the last time on the new grid that does not pass the clip's end.
         """
-        if not is_number(frame_rate):
-            raise ValueError(f"frame_rate must be a number of frames per second, got {frame_rate!r}")
-        if not (np.isfinite(frame_rate) and frame_rate > 0):
-            raise ValueError(f"frame_rate must be positive, got {frame_rate}")
+        if not (is_number(frame_rate) and MIN_FRAME_RATE <= frame_rate <= MAX_FRAME_RATE):
+            raise ValueError(
+                f"frame_rate must be a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
+                f"got {frame_rate!r}"
+            )
         if frame_rate == self.frame_rate:
             return self
         n_out = int(np.floor(self.duration * frame_rate + 1e-9)) + 1

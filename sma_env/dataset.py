@@ -84,6 +84,8 @@ class PoseDataset:
     def subset(self, rows: np.ndarray) -> PoseDataset:
         """The pairs at ``rows`` (indices or a boolean mask), with the same viewpoints and names."""
         rows = np.asarray(rows)
+        if rows.shape == (0,):  # np.asarray([]) is float64
+            rows = rows.astype(np.int64)
         if rows.dtype == bool and rows.shape != (len(self),):
             raise ValueError(f"expected a boolean mask of {len(self)} entries, got shape {rows.shape}")
         if rows.dtype != bool and not np.issubdtype(rows.dtype, np.integer):

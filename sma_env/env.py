@@ -155,8 +155,8 @@ class SilhouettePoseEnv(gym.Env):
         unknown = set(options) - {"clip", "view", "frame"}
         if unknown:
             raise ValueError(f"expected reset options 'clip', 'view' and 'frame' only, got {sorted(unknown)}")
-        clip_index = self._choose("clip", options.get("clip"), [c.name for c in self.clips])
-        view_index = self._choose("view", options.get("view"), None)
+        clip_index = self._choose("clip", options.get("clip"), [c.name for c in self.clips], option=True)
+        view_index = self._choose("view", options.get("view"), None, option=True)
         start = options.get("frame", 0)
         # The last frame can be shown (``sma_env.preview`` does) but not stepped from: step raises.
         last = self.clips[clip_index].n_frames - 1
@@ -305,7 +305,9 @@ class SilhouettePoseEnv(gym.Env):
 
     # -- internals -------------------------------------------------------------------------------
 
-    def _choose(self, what: str, requested: Any, names: list[str] | None) -> int:
+    def _choose(self, what: str, requested: Any, names: list[str] | None, option: bool = False) -> int:
+        """The index of clip or view ``requested`` (an index, a clip's name, or None for a random
+        one); ``option`` says it came in ``reset``'s options, which the error then names."""
         count = len(self.clips) if what == "clip" else len(self.viewpoints)
         if requested is None:
             return int(self.np_random.integers(count))
@@ -315,7 +317,9 @@ class SilhouettePoseEnv(gym.Env):
             return names.index(requested)
         if _is_index(requested, count):
             return int(requested)
-        raise ValueError(f"expected options[{what!r}] to be an index in [0, {count}) or a name, got {requested!r}")
+        label = f"options[{what!r}]" if option else what
+        kind = "an index in [0, {count}) or a name" if names is not None else "an index in [0, {count})"
+        raise ValueError(f"expected {label} to be {kind.format(count=count)}, got {requested!r}")
 
     def _observe(self, first: bool = False) -> np.ndarray:
         """The silhouette of the episode's current frame, corrupted; ``first`` (at ``reset``) warns

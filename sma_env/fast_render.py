@@ -95,8 +95,8 @@ class FastSilhouetteRenderer:
                 ``sma_env.metrics.depth_mirror`` of its joints.
 
         Raises:
-            ValueError: mismatched shapes, a camera of another image size, or a capsule that is
-                not wholly in front of its camera.
+            ValueError: mismatched shapes, NaN or infinity, a camera of another image size, or a
+                capsule that is not wholly in front of its camera.
         """
         root_positions, local_matrices = self._check_poses(root_positions, local_matrices)
         n = len(root_positions)
@@ -135,6 +135,8 @@ class FastSilhouetteRenderer:
                 f"expected local rotations of shape ({len(root_positions)}, {n_joints}, 3, 3) for "
                 f"{len(root_positions)} root positions and {n_joints} joints, got {local_matrices.shape}"
             )
+        if not (np.isfinite(root_positions).all() and np.isfinite(local_matrices).all()):
+            raise ValueError("expected finite root positions and local rotations, got NaN or infinity")
         return root_positions, local_matrices
 
     def _camera_arrays(self, cameras, n: int) -> tuple[np.ndarray, np.ndarray, float]:
@@ -194,8 +196,8 @@ def rasterise_capsules(ends: np.ndarray, radii: np.ndarray, height: int, width: 
         (n, H, W) uint8, 0 or 255.
 
     Raises:
-        ValueError: wrongly shaped input, or a capsule not wholly in front of the camera (an end's
-            depth within its radius, or behind).
+        ValueError: wrongly shaped or non-finite input, or a capsule not wholly in front of the
+            camera (an end's depth within its radius, or behind).
     """
     ends = np.asarray(ends, dtype=np.float64)
     if ends.ndim != 4 or ends.shape[2:] != (2, 3):
@@ -207,6 +209,8 @@ def rasterise_capsules(ends: np.ndarray, radii: np.ndarray, height: int, width: 
         raise ValueError(
             f"expected radii of shape (K,) or (n, K) for ends {ends.shape}, got {np.shape(radii)}"
         ) from None
+    if not (np.isfinite(ends).all() and np.isfinite(radii).all()):
+        raise ValueError("expected finite capsule ends and radii, got NaN or infinity")
     # x, y and depth (3, 2, n, K) of both ends of every capsule, each a contiguous array: the ray
     # of pixel (u, v) on the image plane is (u, v, 1).
     points = np.ascontiguousarray(ends.transpose(3, 2, 0, 1)) * np.array([1.0, 1.0, -1.0])[:, None, None, None]

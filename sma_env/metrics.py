@@ -47,6 +47,14 @@ def wrapped_difference_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarra
     return np.mod(np.degrees(estimate - truth) + 180.0, 360.0) - 180.0
 
 
+def _angle_pair(estimate, truth) -> tuple[np.ndarray, np.ndarray]:
+    """``_finite_pair`` for two (..., A) angle arrays with A >= 1 (the mean of none is NaN)."""
+    estimate, truth = _finite_pair(estimate, truth, "(..., A) angle")
+    if estimate.ndim < 1 or not estimate.shape[-1]:
+        raise ValueError(f"expected two (..., A) angle arrays of one shape, A >= 1, got shape {estimate.shape}")
+    return estimate, truth
+
+
 def _masked(difference: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     if mask is None:
         return difference
@@ -75,11 +83,13 @@ def angle_error_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | 
         >>> float(angle_error_deg(np.radians([179.0, 10.0]), np.radians([-179.0, 0.0])))
         6.0
     """
+    estimate, truth = _angle_pair(estimate, truth)
     return np.mean(np.abs(_masked(wrapped_difference_deg(estimate, truth), mask)), axis=-1)
 
 
 def angle_rms_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Root mean square wrapped angle error, degrees; arguments as ``angle_error_deg``."""
+    estimate, truth = _angle_pair(estimate, truth)
     return np.sqrt(np.mean(_masked(wrapped_difference_deg(estimate, truth), mask) ** 2, axis=-1))
 
 
@@ -91,7 +101,7 @@ def heading_error_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
         >>> float(heading_error_deg(np.radians([[170.0, 1.0]]), np.radians([[-170.0, 0.0]]))[0])
         20.0
     """
-    estimate, truth = _finite_pair(estimate, truth, "(..., A) angle")
+    estimate, truth = _angle_pair(estimate, truth)
     return np.abs(wrapped_difference_deg(estimate[..., 0], truth[..., 0]))
 
 
@@ -123,9 +133,20 @@ def marker_error_pct_height(estimate: np.ndarray, truth: np.ndarray, height_px: 
         (...,) float64.
     """
     estimate, truth = _finite_pair(estimate, truth, "(..., K, 2) marker")
-    if estimate.shape[-1:] != (2,):
-        raise ValueError(f"expected two (..., K, 2) arrays of one shape, got {estimate.shape} and {truth.shape}")
+    if estimate.ndim < 2 or estimate.shape[-1:] != (2,) or not estimate.shape[-2]:
+        raise ValueError(
+            f"expected two (..., K, 2) arrays of one shape, K >= 1, got {estimate.shape} and {truth.shape}"
+        )
     height = np.asarray(height_px, dtype=np.float64)
+    lead = estimate.shape[:-2]
+    try:
+        fits = height.ndim <= len(lead) and np.broadcast_shapes(height.shape, lead) == lead
+    except ValueError:  # shapes that do not broadcast at all
+        fits = False
+    if not fits:
+        raise ValueError(
+            f"expected the body height as a scalar or of shape {lead} (one per estimate), got {height.shape}"
+        )
     if not np.all(np.isfinite(height) & (height > 0)):
         raise ValueError(f"expected a finite, positive body height in pixels, got {height_px}")
     return 100.0 * np.mean(np.linalg.norm(estimate - truth, axis=-1), axis=-1) / height

@@ -129,6 +129,14 @@ class Scene:
         local = self.skeleton.local_matrices(clip.rotations)
         positions = self._world_kinematics(local, root)[:, self.markers]
         depth = np.array([-(r - c.position) @ c.rotation[:, 2] for c, r in zip(cameras, root)])
+        joint_depth = np.stack([-(p - c.position) @ c.rotation[:, 2] for c, p in zip(cameras, positions)])
+        if joint_depth.min() <= 0:  # its projection, and so the marker error, would mean nothing
+            frame = int(np.argmin(joint_depth.min(axis=1)))
+            raise ValueError(
+                f"clip {clip.name!r} from view {view_index}: a scored joint is {-joint_depth.min():.3f} m behind the "
+                f"camera plane on frame {frame}; expected the whole body in front of the camera: move the camera "
+                f"back (CameraConfig.distance, now {self.camera_config.distance:g} m)"
+            )
         return {
             "clip": clip_index,
             "view": view_index,

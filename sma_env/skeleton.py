@@ -152,7 +152,7 @@ class Skeleton:
         for order in orders:
             if sorted(order) != ["X", "Y", "Z"]:
                 raise ValueError(f"rotation order must be a permutation of 'XYZ', got {order!r}")
-        if end_parents.shape != (len(end_offsets),) or np.any(end_parents >= n):
+        if end_parents.shape != (len(end_offsets),) or np.any(end_parents >= n) or np.any(end_parents < 0):
             raise ValueError("Skeleton end_parents must name one joint per end site")
         if not np.all(np.isfinite(offsets)) or not np.all(np.isfinite(end_offsets)):
             raise ValueError("Skeleton offsets must be finite")

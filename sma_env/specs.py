@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 
 from sma_env.builtin import BUILTIN_NAMES, builtin_clips
-from sma_env.bvh import MAX_FILE_RATE, MIN_FILE_RATE, load_bvh
+from sma_env.bvh import load_bvh
 from sma_env.camera import Viewpoint, ring_and_elevation_viewpoints, ring_viewpoints, sphere_viewpoints
 from sma_env.checks import is_number, is_whole
-from sma_env.clip import Clip
+from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip
 from sma_env.pose import PoseCodec
 from sma_env.skeleton import Skeleton
 
@@ -35,9 +35,9 @@ def resolve_clips(
     unless ``drop_reference_frame`` is False. A built-in name is the built-in clip even where a
     file or folder of that name is in the current folder (a warning says so; ``./run`` names it).
     """
-    if not (is_number(frame_rate) and MIN_FILE_RATE <= frame_rate <= MAX_FILE_RATE):
+    if not (is_number(frame_rate) and MIN_FRAME_RATE <= frame_rate <= MAX_FRAME_RATE):
         raise ValueError(
-            f"expected frame_rate as a number of frames per second from {MIN_FILE_RATE:g} to {MAX_FILE_RATE:g}, "
+            f"expected frame_rate as a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
             f"got {frame_rate!r}"
         )
     if not isinstance(drop_reference_frame, (bool, np.bool_)):
@@ -84,6 +84,13 @@ def resolve_clips(
             )
     if not resolved:
         raise ValueError("expected at least one clip, got an empty list")
+    names = [clip.name for clip in resolved]
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:  # a clip is chosen, reported and grouped by its name
+        raise ValueError(
+            f"expected clips of distinct names, got {repeated} more than once: name them apart "
+            "(sma_env.load_bvh(path, name=...), or dataclasses.replace(clip, name=...))"
+        )
     return tuple(resolved)
 
 

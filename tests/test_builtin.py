@@ -313,7 +313,9 @@ def test_unknown_names_are_rejected_with_the_known_ones():
     "params, match",
     [
         ({"duration": -1.0}, r"duration must be a positive number of seconds, got -1"),
-        ({"frame_rate": 0.0}, r"frame_rate must be a positive number of frames per second"),
+        ({"frame_rate": 0.0}, r"frame_rate must be a number of frames per second from 1 to 2000"),
+        ({"frame_rate": True}, r"frame_rate must be a number of frames per second from 1 to 2000, got True"),
+        ({"duration": "2"}, r"duration must be a positive number of seconds, got '2'"),
         ({"speed": -0.5}, r"speed must be a positive multiple of the natural tempo"),
         ({"amplitude": 3.0}, r"amplitude must be between 0 and 2"),
         ({"arm_swing": -0.1}, r"arm_swing must be between 0 and 2"),
@@ -326,6 +328,8 @@ def test_unknown_names_are_rejected_with_the_known_ones():
     ids=[
         "duration",
         "frame-rate",
+        "frame-rate-bool",
+        "duration-text",
         "speed",
         "amplitude",
         "arm-swing",

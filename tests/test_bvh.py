@@ -3,6 +3,7 @@ import pytest
 from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap, two_joint_skeleton
 from scipy.spatial.transform import Rotation
 
+from sma_env.builtin import make_clip
 from sma_env.bvh import frame_rate_from_frame_time, load_bvh, save_bvh
 from sma_env.clip import Clip
 from sma_env.skeleton import Skeleton
@@ -87,6 +88,12 @@ def test_a_rounded_frame_time_reads_as_the_whole_rate_it_rounds():
     assert frame_rate_from_frame_time("0.0083333300") == pytest.approx(120.0000048)  # more digits than 1/120 has
     # Too few digits to tell a rounding from an exact value: 0.03 is 33.3 fps, not 33.
     assert frame_rate_from_frame_time("0.03") == pytest.approx(100 / 3)
+
+
+def test_a_rate_that_is_not_whole_reads_back_exactly(tmp_path):
+    clip = make_clip("walk", duration=0.5, frame_rate=29.97, rng=0)
+    save_bvh(clip, tmp_path / "ntsc.bvh")
+    assert load_bvh(tmp_path / "ntsc.bvh").frame_rate == 29.97  # was 29.969999999999995
 
 
 @needs_mocap
@@ -241,8 +248,8 @@ def test_only_frames_no_performer_makes_are_dropped(tmp_path):
 
 def test_bad_arguments(tmp_path):
     path = _write(tmp_path, GOOD)
-    for rate in ("30", True):
-        with pytest.raises(ValueError, match="expected frame_rate as a number of frames per second or None"):
+    for rate in ("30", True, 1e6):
+        with pytest.raises(ValueError, match="expected frame_rate as a number of frames per second from 1 to 2000"):
             load_bvh(path, frame_rate=rate)
     clip = load_bvh(path)
     with pytest.raises(ValueError, match="frame_rate must be a number of frames per second"):
@@ -261,9 +268,11 @@ def test_a_folder_takes_every_bvh_whatever_the_suffix_case(tmp_path):
     assert [clip.name for clip in resolve_clips(tmp_path, 30.0)] == ["a", "b", "c"]
 
 
-def test_missing_file():
+def test_missing_file(tmp_path):
     with pytest.raises(FileNotFoundError):
         load_bvh("no/such/file.bvh")
+    with pytest.raises(ValueError, match="is a folder .*expected a .bvh file"):  # was IsADirectoryError
+        load_bvh(tmp_path)
 
 
 def test_resampling_takes_the_short_way_round():

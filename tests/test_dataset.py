@@ -37,6 +37,7 @@ def test_a_subset_keeps_each_chosen_pair_whole(tmp_path):
         data.subset(np.ones(5, dtype=bool))
     with pytest.raises(ValueError, match="row indices"):
         data.subset(np.array([0.5]))
+    assert len(data.subset([])) == 0  # np.asarray([]) is float64
 
 
 def test_cache_is_keyed_by_inputs(tmp_path):

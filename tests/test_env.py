@@ -222,6 +222,8 @@ def test_bad_configuration_raises():
             SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"view": view})
     with pytest.raises(ValueError, match="clip name among"):
         SilhouettePoseEnv(clips=["walk"], viewpoints=2).reset(options={"clip": "run"})
+    with pytest.raises(ValueError, match=r"expected view to be an index in \[0, 2\), got -1$"):  # no options here
+        SilhouettePoseEnv(clips=["walk"], viewpoints=2).render_poses(np.eye(1, 56), -1)
     with pytest.raises(ValueError, match="at least 2 frames"):
         SilhouettePoseEnv(clips=[builtin_clip("walk").slice(0, 1)], viewpoints=1)
     with pytest.raises(ValueError, match="finite viewpoint azimuth"):
@@ -403,6 +405,13 @@ def test_a_camera_that_sees_none_of_the_body_is_warned_of():
     with pytest.warns(UserWarning, match="the camera sees none of the body on the episode's first frame"):
         observation, _ = env.reset(seed=0)
     assert not observation.any()
+    env.close()
+
+
+def test_a_camera_inside_the_body_is_refused():
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=2, camera={"distance": 0.15})
+    with pytest.raises(ValueError, match=r"behind the camera plane on frame \d+.*CameraConfig.distance, now 0.15 m"):
+        env.reset(seed=0)  # it projected joints to 1e8 pixels and scored markers 62,545 % off
     env.close()
 
 

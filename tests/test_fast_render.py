@@ -196,6 +196,11 @@ def test_bad_input_raises(renderer, fast_env):
         renderer.silhouettes(root, rest, [_camera()] * 3)
     with pytest.raises(ValueError, match="wholly in front of the camera"):
         renderer.silhouettes(root, rest, _camera(distance=0.1))
+    for bad_root, bad_rest in ((root + [np.nan, 0, 0], rest), (root, rest * np.inf)):  # an IndexError from a cast
+        with pytest.raises(ValueError, match="expected finite root positions and local rotations"):
+            renderer.silhouettes(bad_root, bad_rest, _camera())
+    with pytest.raises(ValueError, match="expected finite capsule ends and radii"):
+        rasterise_capsules(np.full((1, 1, 2, 3), np.nan), [0.1], 128, 64, 200.0)
     with pytest.raises(ValueError, match=r"expected capsule ends of shape \(n, K, 2, 3\), got \(2, 3\)"):
         rasterise_capsules(np.zeros((2, 3)), [0.1], 128, 64, 200.0)
     with pytest.raises(ValueError, match=r"expected radii of shape \(K,\) or \(n, K\)"):

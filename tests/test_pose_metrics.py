@@ -125,6 +125,9 @@ def test_angle_error_is_eq6_with_wrap_around():
     np.testing.assert_allclose(metrics.angle_error_deg(estimate, truth, mask=[1, 1, 0]), [6.0])
     with pytest.raises(ValueError, match="K >= 1"):
         metrics.mpjpe_mm(np.zeros((0, 3)), np.zeros((0, 3)))
+    for score in (metrics.angle_error_deg, metrics.angle_rms_deg, metrics.heading_error_deg):  # NaN, IndexError
+        with pytest.raises(ValueError, match="A >= 1"):
+            score(np.zeros((2, 0)), np.zeros((2, 0)))
 
 
 def test_position_errors():
@@ -139,6 +142,12 @@ def test_position_errors():
         metrics.marker_error_pct_height(truth[..., :2], truth[..., :2], 0.0)
     with pytest.raises(ValueError, match="positive body height"):
         metrics.marker_error_pct_height(truth[..., :2], truth[..., :2], np.inf)
+    np.testing.assert_allclose(metrics.marker_error_pct_height(estimate[..., :2], truth[..., :2], [1.0, 2.0]), [0, 0.5])
+    for height in (np.ones((2, 1)), np.ones(3)):  # the first broadcast to a (2, 2) score
+        with pytest.raises(ValueError, match=r"body height as a scalar or of shape \(2,\)"):
+            metrics.marker_error_pct_height(estimate[..., :2], truth[..., :2], height)
+    with pytest.raises(ValueError, match="K >= 1"):
+        metrics.marker_error_pct_height(np.zeros((2, 0, 2)), np.zeros((2, 0, 2)), 50.0)
 
 
 @pytest.mark.parametrize(

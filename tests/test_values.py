@@ -19,6 +19,7 @@ from sma_env.specs import resolve_clips, resolve_viewpoints
         (dict(rotation_orders=("ZXY", "ZZY")), "permutation of 'XYZ'"),
         (dict(offsets=[[0, 0, 0], [0, np.nan, 0]]), "offsets must be finite"),
         (dict(end_parents=[5]), "end_parents must name one joint"),
+        (dict(end_parents=[-1]), "end_parents must name one joint"),  # it hung from the last joint
     ],
 )
 def test_bad_skeletons(change, match):
@@ -60,15 +61,22 @@ def test_bad_clips():
         Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 3, 3)), 30)
     with pytest.raises(ValueError, match="must be finite"):
         Clip("c", skeleton, np.full((2, 3), np.inf), np.zeros((2, 2, 3)), 30)
-    with pytest.raises(ValueError, match="frame_rate must be positive"):
-        Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 2, 3)), 0)
+    for rate in (0, True, "30", 1e6):  # True passed for 1 fps; 1e6 turned 2 frames into 33,334 on resampling
+        with pytest.raises(ValueError, match="expected frame_rate as a number of frames per second from 1 to 2000"):
+            Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 2, 3)), rate)
+    with pytest.raises(ValueError, match="expected a sma_env.Skeleton, got NoneType"):
+        Clip("c", None, np.zeros((2, 3)), np.zeros((2, 2, 3)), 30)
     clip = Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 2, 3)), 30)
     with pytest.raises(ValueError, match="select nothing"):
         clip.slice(5)
-    with pytest.raises(ValueError, match="frame_rate must be positive"):
-        clip.resampled(-1)
-    with pytest.raises(ValueError, match="a split inside its 2 frames, got 2"):
-        clip.split(2)
+    with pytest.raises(ValueError, match=r"expected whole-number frame indices, got \[0.5:None\]"):
+        clip.slice(0.5)
+    for rate in (-1, 1e6):
+        with pytest.raises(ValueError, match="frame_rate must be a number of frames per second from 1 to 2000"):
+            clip.resampled(rate)
+    for at in (2, 1.5):
+        with pytest.raises(ValueError, match=f"a split inside its 2 frames, got {at}"):
+            clip.split(at)
 
 
 def test_a_split_clip_is_its_two_parts_renamed():
@@ -126,6 +134,10 @@ def test_viewpoints_and_camera():
         (lambda: SilhouettePoseEnv(clips=42), "expected clips as a Clip, a BVH path"),
         (lambda: SilhouettePoseEnv(clips=["walk"], camera="far"), "expected camera as a CameraConfig or a dict"),
         (lambda: SilhouettePoseEnv(clips=["walk"], camera={"distance": "4"}), "camera distance must be a number"),
+        (  # options={"clip": "walk"} chose the first, info["clip"] could not tell them apart
+            lambda: resolve_clips(["walk", builtin_clip("run").resampled(30), builtin_clip("walk")], 30),
+            r"expected clips of distinct names, got \['walk'\] more than once",
+        ),
     ],
 )
 def test_bad_configuration(call, match):
