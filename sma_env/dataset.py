@@ -2,8 +2,9 @@
 
 As in the thesis: every chosen frame of every clip is rendered from every viewpoint (1,000
 frames x 32 views = 32,000 pairs). A built set is cached on disk as a plain ``.npz`` (read
-without pickle) under a name that hashes every input (the clips' contents, the settings and the
-code of ``RENDERING_MODULES``, docstrings and comments left out), so asking again costs a file read.
+without pickle) under a name that hashes every input (the clips' contents, the settings, the versions of MuJoCo
+and NumPy and the code of ``RENDERING_MODULES``, docstrings and comments left out), so asking again
+costs a file read. ``dataset_key`` gives that name without rendering.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -153,24 +155,16 @@ def build_dataset(
         >>> data.silhouettes.shape, data.poses.shape[0]
         ((40, 128, 64), 40)
     """
-    if not is_whole(frame_step, 1):
-        raise ValueError(f"frame_step must be a positive whole number, got {frame_step!r}")
-    if max_frames_per_clip is not None and not is_whole(max_frames_per_clip, 1):
-        raise ValueError(f"max_frames_per_clip must be a positive whole number or None, got {max_frames_per_clip!r}")
-    if rng is not None and not is_whole(rng, 0):
-        # A Generator's state is not in its repr, so it could not key the cache.
-        raise TypeError(f"rng must be a non-negative whole-number seed or None, got {rng!r}")
-    rng = None if rng is None else int(rng)  # np.int64(3) and 3 are one seed, with one key
-    env = SilhouettePoseEnv(clips=clips, viewpoints=viewpoints, renderer=renderer, **env_kwargs)
+    env, selections, rng, key = _prepare(clips, viewpoints, frame_step, max_frames_per_clip, rng, renderer, env_kwargs)
     scene = env.scene  # what draws the pairs; the set, and its key, are read from it, not from the env
-    selections = [_select_frames(clip.n_frames, frame_step, max_frames_per_clip) for clip in scene.clips]
     cache = default_cache_dir() if cache_dir is None else (Path(cache_dir) if cache_dir else None)
     if rng is None and not scene.corruption.is_identity:
         cache = None  # unseeded corruption: each call draws anew, and the cache must not freeze one draw
     path = None
     if cache is not None:
-        path = cache / f"dataset-{_cache_key(scene, selections, rng, env_kwargs)}.npz"
+        path = cache / f"dataset-{key}.npz"
         if path.exists():
+            env.close()
             return PoseDataset.load(path)
     generator = np.random.default_rng(rng)
     parts: dict[str, list[np.ndarray]] = {
@@ -196,6 +190,41 @@ def build_dataset(
         dataset.save(partial)
         partial.replace(path)
     return dataset
+
+
+def dataset_key(
+    clips: ClipSpec | list[ClipSpec] | None = None,
+    viewpoints: Any = None,
+    *,
+    frame_step: int = 1,
+    max_frames_per_clip: int | None = None,
+    rng: int | None = 0,
+    renderer: str = "mujoco",
+    **env_kwargs: Any,
+) -> str:
+    """The name (20 hex digits) ``build_dataset`` with these arguments caches its set under,
+    without rendering: the env's defaults are in it, so a key made from it (a tracker kit's) changes
+    when they do."""
+    env, *_, key = _prepare(clips, viewpoints, frame_step, max_frames_per_clip, rng, renderer, env_kwargs)
+    env.close()
+    return key
+
+
+def _prepare(
+    clips, viewpoints, frame_step, max_frames_per_clip, rng, renderer, env_kwargs
+) -> tuple[SilhouettePoseEnv, list[np.ndarray], int | None, str]:
+    """``build_dataset``'s checked arguments: the env, each clip's frames, the seed and the cache key."""
+    if not is_whole(frame_step, 1):
+        raise ValueError(f"frame_step must be a positive whole number, got {frame_step!r}")
+    if max_frames_per_clip is not None and not is_whole(max_frames_per_clip, 1):
+        raise ValueError(f"max_frames_per_clip must be a positive whole number or None, got {max_frames_per_clip!r}")
+    if rng is not None and not is_whole(rng, 0):
+        # A Generator's state is not in its repr, so it could not key the cache.
+        raise TypeError(f"rng must be a non-negative whole-number seed or None, got {rng!r}")
+    rng = None if rng is None else int(rng)  # np.int64(3) and 3 are one seed, with one key
+    env = SilhouettePoseEnv(clips=clips, viewpoints=viewpoints, renderer=renderer, **env_kwargs)
+    selections = [_select_frames(clip.n_frames, frame_step, max_frames_per_clip) for clip in env.scene.clips]
+    return env, selections, rng, _cache_key(env.scene, selections, rng, env_kwargs)
 
 
 def _select_frames(n_frames: int, step: int, limit: int | None) -> np.ndarray:
@@ -245,6 +274,8 @@ def update_digest_with_sources(digest, modules: tuple[str, ...]) -> None:
 def _cache_key(scene: Scene, selections: list[np.ndarray], rng: int | None, env_kwargs: dict) -> str:
     digest = hashlib.sha256()
     digest.update(f"format={_FORMAT}".encode())
+    # MuJoCo draws the silhouettes and NumPy the fast renderer's, the corruption and the poses
+    digest.update(f"mujoco={mujoco.__version__} numpy={np.__version__}".encode())
     update_digest_with_sources(digest, RENDERING_MODULES)
     for clip, frames in zip(scene.clips, selections):
         update_digest_with_clip(digest, clip)

@@ -62,6 +62,17 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def package_versions() -> dict[str, str | None]:
+    """Each of ``PACKAGES``' installed version, None where it is missing."""
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
 def environment() -> dict[str, Any]:
     """The project's ``code_digest``, the Python, each of ``PACKAGES``' installed version (None
     if missing), the CPU, its cores, torch's CPU capability (the widest instruction set its
@@ -72,12 +83,7 @@ def environment() -> dict[str, Any]:
         >>> environment()["packages"]["numpy"] == np.__version__
         True
     """
-    versions = {}
-    for name in PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = None
+    versions = package_versions()
     # NumPy's own BLAS: below numpy/ or beside it in numpy.libs/, hence a prefix of the path. Both
     # paths resolved, since the library's is real and NumPy's may run through a linked venv.
     numpy_dir = str(Path(np.__file__).resolve().parent)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from conftest import DAZ_WALK, needs_mocap
 
-from sma_env.dataset import PoseDataset, build_dataset
+from sma_env.dataset import PoseDataset, build_dataset, dataset_key
 from sma_env.dataset import main as dataset_main
 
 
@@ -49,6 +49,7 @@ def test_cache_is_keyed_by_inputs(tmp_path):
     np.testing.assert_array_equal(again.silhouettes, first.silhouettes)
     np.testing.assert_array_equal(again.poses, first.poses)
     assert list(tmp_path.glob("dataset-*.npz")) == files and files[0].stat().st_mtime_ns == written  # read, not rebuilt
+    assert files[0].name == f"dataset-{dataset_key(['walk'], 2, max_frames_per_clip=3)}.npz"  # named without rendering
     build_dataset(["walk"], 3, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
     build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False, corruption="mild")
     assert len(list(tmp_path.glob("dataset-*.npz"))) == 3

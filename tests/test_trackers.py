@@ -926,6 +926,20 @@ def test_the_kit_key_follows_the_training_code(tmp_path, monkeypatch):
     assert training.kit_key(["walk"], SMALL) != before
 
 
+def test_the_kit_key_follows_the_envs_defaults(monkeypatch):
+    """The env's defaults (sma_env.env, not among the rendering modules) decide the training pairs'
+    pixels, so a changed default is another kit (it was the same key over other pairs)."""
+    from sma_env import SilhouettePoseEnv
+    from trackers.training import kit_key
+
+    before = kit_key(["walk"], SMALL)
+    defaults = list(SilhouettePoseEnv.__init__.__defaults__)
+    assert defaults[2] == (128, 64)  # image_size, as if sma_env/env.py had been edited
+    defaults[2] = (96, 48)
+    monkeypatch.setattr(SilhouettePoseEnv.__init__, "__defaults__", tuple(defaults))
+    assert kit_key(["walk"], SMALL) != before
+
+
 def test_the_kit_key_follows_the_thread_counts():
     """NumPy's BLAS and torch split sums by thread, so a kit trained with other counts is another kit."""
     from threadpoolctl import threadpool_info, threadpool_limits

@@ -29,6 +29,7 @@ from threadpoolctl import threadpool_info
 from sma_env.dataset import (
     RENDERING_MODULES,
     build_dataset,
+    dataset_key,
     default_cache_dir,
     update_digest_with_clip,
     update_digest_with_sources,
@@ -39,6 +40,7 @@ from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.maps import output_rank
 from sma_model.persistence import load_model, save_model
+from sma_model.provenance import package_versions
 from sma_model.ridge import groups_or_blocks
 from sma_model.train import check_clustering, cluster_arguments, fit_features
 from trackers.baselines import train_regressive
@@ -53,6 +55,7 @@ KIT_FORMAT = 1  # bump when what a kit file holds changes (load_kit refuses othe
 # change to how a kit is trained cannot leave an old kit in the cache under the new code's name
 # (KIT_FORMAT alone relied on remembering to bump it, and once it was not).
 TRAINING_MODULES = (
+    "sma_env.checks",  # as_generator turns every estimator's seed into its stream
     "sma_model.features",
     "sma_model.kmeans",
     "sma_model.maps",
@@ -196,8 +199,9 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 def kit_key(clips, settings: KitSettings) -> str:
     """A hash of the training clips' contents (as the kit trains on them, at 30 frames per second:
     so a change to a built-in motion, to the BVH reader or to resampling gives a new key), the
-    settings, the format, torch's and the BLAS libraries' thread counts and the code of
-    ``RENDERING_MODULES`` and ``TRAINING_MODULES`` (``sma_env.dataset.code_of``)."""
+    training pairs' own cache key (``sma_env.dataset.dataset_key``), the settings, the format,
+    torch's and the BLAS libraries' thread counts, the versions of ``sma_model.provenance.PACKAGES``
+    and the code of ``RENDERING_MODULES`` and ``TRAINING_MODULES`` (``sma_env.dataset.code_of``)."""
     # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
     # (1e-11 here) depend on the counts.
     blas = sorted((lib["internal_api"], lib["num_threads"]) for lib in threadpool_info() if lib["user_api"] == "blas")
@@ -206,6 +210,9 @@ def kit_key(clips, settings: KitSettings) -> str:
         "settings": settings.__dict__,
         "torch_threads": torch.get_num_threads(),
         "blas_threads": blas,
+        "packages": package_versions(),
+        # the pairs' own key: the env's defaults (image size, stature, ...) that draw them are in it
+        "pairs": dataset_key(clips, settings.views, max_frames_per_clip=settings.max_frames_per_clip),
     }
     digest = hashlib.sha256(json.dumps(keyed, sort_keys=True).encode())
     update_digest_with_sources(digest, (*RENDERING_MODULES, *TRAINING_MODULES))
