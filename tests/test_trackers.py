@@ -1176,6 +1176,17 @@ def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_s
     assert not np.array_equal(first["trackers"]["sma_mo"]["poses"], other["trackers"]["sma_mo"]["poses"])
 
 
+def test_each_episode_corrupts_from_a_stream_of_its_own():
+    """The env's seed (which only the corruption draws from) differs per clip and view, and its
+    stream is not the trackers' (they start from the seed itself)."""
+    from trackers.compare import corruption_seed
+
+    seeds = {corruption_seed(seed, clip, view) for seed in range(3) for clip in range(2) for view in range(8)}
+    assert len(seeds) == 48 and corruption_seed(3, 1, 5) == corruption_seed(3, 1, 5)
+    trackers = np.random.default_rng(3).random(4)
+    assert not np.allclose(np.random.default_rng(corruption_seed(3, 0, 0)).random(4), trackers)
+
+
 def test_fitting_the_posterior_again_forgets_the_last_frames_mixture(kit, env):
     observation, info = env.reset(seed=0)
     features, poses = [], []

@@ -7,7 +7,7 @@
 
 Trains (or loads from the cache) what the trackers need on the training clips
 (``trackers.training``), then plays every test clip from every viewpoint once per seed: the
-episode's silhouettes (with the seed's corruption) are rendered once and fed to every tracker,
+episode's silhouettes (with its own corruption, ``corruption_seed``) are rendered once and fed to every tracker,
 so all of them see the same frames. ``--seen-fraction F`` adds the first F of each test clip to
 the training clips and plays only the rest, so that training has seen other cycles of the test
 motions (as in the papers). Episodes run in parallel worker processes. Writes
@@ -93,11 +93,20 @@ def _fast_renderer() -> str:
         return "mujoco"
 
 
+def corruption_seed(seed: int, clip: int, view: int) -> int:
+    """The env's seed for episode (``clip``, ``view``, ``seed``), which only its corruption draws
+    from: a stream of its own for every episode, apart from the trackers', which start from ``seed``
+    (before 2026-12-24 the env took ``seed`` too, so the damage drew the trackers' numbers and was
+    the same at every clip and view of a seed)."""
+    return int(np.random.SeedSequence([seed, clip, view]).generate_state(1)[0])
+
+
 def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dict:
     """Every tracker on one (clip, view, seed) episode: per-frame scores, times and sample sizes."""
     clip, view, seed = job
     env, kit = _worker["env"], _worker["kit"]
-    observation, info = env.reset(seed=seed, options={"clip": clip, "view": view, "frame": 0})
+    options = {"clip": clip, "view": view, "frame": 0}
+    observation, info = env.reset(seed=corruption_seed(seed, clip, view), options=options)
     observations, infos = [observation], [info]
     terminated = False
     while not terminated and (max_frames is None or len(observations) < max_frames):
