@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from sma_env.clip import Clip
-from sma_env.specs import ClipSpec, resolve_clips
+from sma_env.specs import ClipSpec, check_distinct_names, resolve_clips
 
 
 def positive_int(text: str) -> int:
@@ -139,8 +139,8 @@ def repeated(names: Sequence[str]) -> list[str]:
 def distinct_clips(specs: ClipSpec | Sequence[ClipSpec] | None, what: str) -> tuple[Clip, ...]:
     """``specs`` resolved as the env takes them (at 30 fps), with a ValueError if two of them are
     one file or one built-in clip (a folder given beside a file in it, say, or one file by two
-    paths), which training would weigh twice. Clips made in memory, without a source, are not
-    compared.
+    paths), which training would weigh twice, or if two of them share a name (two files of one
+    stem), which the env refuses. Clips made in memory, without a source, are compared by name only.
 
     Example:
         >>> [clip.name for clip in distinct_clips(["walk", "run"], "the training clips")]
@@ -154,6 +154,7 @@ def distinct_clips(specs: ClipSpec | Sequence[ClipSpec] | None, what: str) -> tu
     twice = repeated([_source(clip) for clip in clips if clip.source])
     if twice:
         raise ValueError(f"{what} name {twice} more than once")
+    check_distinct_names(clips, what.removeprefix("the "))  # two files of one name, which the env refuses
     return clips
 
 

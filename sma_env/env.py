@@ -25,7 +25,7 @@ from sma_env.camera import CameraConfig
 from sma_env.checks import is_number, is_whole
 from sma_env.corruption import Corruption
 from sma_env.scene import Scene, check_renderer
-from sma_env.specs import ClipSpec, resolve_clips, resolve_viewpoints, shared_skeleton
+from sma_env.specs import ClipSpec, check_distinct_names, resolve_clips, resolve_viewpoints, shared_skeleton
 
 MAX_IMAGE_SIDE = 2048  # pixels: the offscreen framebuffer, 3 times larger for the shaded view, must fit GL's limits
 
@@ -103,6 +103,7 @@ class SilhouettePoseEnv(gym.Env):
         self.renderer = renderer
         self.metadata = {**self.metadata, "render_fps": frame_rate}
         self.clips = resolve_clips(clips, frame_rate, drop_reference_frame)
+        check_distinct_names(self.clips)
         skeleton = shared_skeleton(self.clips)
         short = [clip.name for clip in self.clips if clip.n_frames < 2]
         if short:

@@ -84,14 +84,19 @@ def resolve_clips(
             )
     if not resolved:
         raise ValueError("expected at least one clip, got an empty list")
-    names = [clip.name for clip in resolved]
+    return tuple(resolved)
+
+
+def check_distinct_names(clips: Sequence[Clip], what: str = "clips") -> None:
+    """A ValueError unless the ``clips``' names differ: an env chooses, reports and groups a clip
+    by its name, so of two of one name it would only ever pick the first."""
+    names = [clip.name for clip in clips]
     repeated = sorted({name for name in names if names.count(name) > 1})
-    if repeated:  # a clip is chosen, reported and grouped by its name
+    if repeated:
         raise ValueError(
-            f"expected clips of distinct names, got {repeated} more than once: name them apart "
+            f"expected {what} of distinct names, got {repeated} more than once: name them apart "
             "(sma_env.load_bvh(path, name=...), or dataclasses.replace(clip, name=...))"
         )
-    return tuple(resolved)
 
 
 def split_clips(

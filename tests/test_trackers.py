@@ -15,7 +15,7 @@ from trackers import check_tracker
 from trackers.base import Estimate
 from trackers.condensation import ParticleFilter, circular_mean
 from trackers.likelihoods import FeatureLikelihood, SilhouetteLikelihood
-from trackers.registry import OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
+from trackers.registry import OPTIONAL_TRACKER_NAMES, PARTICLE_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
 from trackers.training import KitSettings, load_kit, load_or_train_kit, save_kit
 
@@ -52,6 +52,15 @@ def _tracker(name, kit, env, n_particles=60, rng=0):
 @pytest.mark.parametrize("name", TRACKER_NAMES + OPTIONAL_TRACKER_NAMES, ids=TRACKER_NAMES + OPTIONAL_TRACKER_NAMES)
 def test_check_tracker_passes_for_every_tracker(name, kit, env):
     check_tracker(_tracker(name, kit, env), env, n_steps=4)
+
+
+def test_the_particle_trackers_are_the_ones_with_particles(kit, env):
+    """compare refuses --particles without one of PARTICLE_TRACKER_NAMES, so the list must be right."""
+    observation, info = env.reset(seed=0)
+    for name in TRACKER_NAMES + OPTIONAL_TRACKER_NAMES:
+        particles = _tracker(name, kit, env, n_particles=7).reset(observation, info, seed=0).particles
+        assert (name in PARTICLE_TRACKER_NAMES) == (particles is not None), name
+        assert particles is None or len(particles) == 7, name
 
 
 def test_check_tracker_catches_a_tracker_that_ignores_its_seed(kit, env):
@@ -807,7 +816,7 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     first, second = sorted(
         (r for r in summary["rows"] if r["tracker"] != "dynamics_only"), key=lambda r: r["angle_error_deg"]
     )[:2]
-    margin = second["angle_error_deg"] - first["angle_error_deg"]
+    margin = round(second["angle_error_deg"], 2) - round(first["angle_error_deg"], 2)  # as the table shows them
     assert f"`{first['tracker']}` tracks best" in winner and f"next `{second['tracker']}`" in winner
     assert f"{margin:.2f} behind" in winner
     for plot in ("error_by_frame.png", "error_by_view.png", "ess_by_frame.png", "strip.png"):
@@ -857,7 +866,10 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skel
         (["--clips", str(other_skeleton_bvh)], "the test clips' skeleton (56 pose entries) differs"),
         (["--train-clips", "walk", str(other_skeleton_bvh)], "the training clips must share a skeleton"),
         (["--clips", "walk", "walk"], "--clips names ['walk'] more than once"),
-        (["--clips", str(other_skeleton_bvh), str(twin), "--train-clips", str(third)], "['renamed_walk'] share a name"),
+        (
+            ["--clips", str(other_skeleton_bvh), str(twin), "--train-clips", str(third)],
+            "test clips of distinct names, got ['renamed_walk']",
+        ),
         (["--clips", "run"], "--clips: the test clips ['builtin:run'] are training clips too"),  # run trains the kit
         (["--train-clips", "walk", "run", "--clips", "walk", "--seen-fraction", "0.5"], "are training clips too"),
         (["--clips", str(twin), "--train-clips", str(twin)], f"the test clips [{str(twin)!r}] are training clips"),
@@ -865,6 +877,8 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skel
         (["--error-scale", "0"], "expected a finite number above 0, got 0"),
         (["--error-scale", "nan"], "expected a finite number above 0, got nan"),
         (["--error-scale", "-1"], "expected a finite number above 0, got -1"),
+        (["--trackers", "sma_mo", "--error-scale", "2"], "--error-scale scales the trackers"),  # recorded, unused
+        (["--trackers", "kalman_ar2", "--particles", "100"], "--particles sets the trackers"),
     ]:
         with pytest.raises(SystemExit):
             main([*argv, "--cache-dir", str(tmp_path), "--out", str(tmp_path / "report")])
@@ -952,6 +966,29 @@ def test_the_kit_key_follows_the_thread_counts():
     with threadpool_limits(limits=other, user_api="blas"):
         assert kit_key(["walk"], SMALL) != before
     assert kit_key(["walk"], SMALL) == before
+
+
+def test_the_front_end_describes_each_frame_of_an_episode_once(kit, env):
+    """compare fills the cache with every frame, then runs the trackers one after another over
+    them: with a one-frame cache each tracker described every frame again."""
+    front_end = copy.deepcopy(kit.front_end)
+    described = []
+
+    def counting(batch):
+        described.append(batch[0].tobytes())
+        return kit.front_end.extract(batch)
+
+    front_end.extract = counting
+    observation, info = env.reset(seed=0)
+    frames = [observation] + [env.step(info["pose"])[0] for _ in range(5)]
+    first = [front_end.features(frame) for frame in frames]
+    again = [front_end.features(frame) for frame in frames]
+    assert len(described) == 6 and all(a is b for a, b in zip(first, again))
+    front_end.FEATURE_CACHE_FRAMES = 3  # the oldest is forgotten first
+    front_end.clear_cache()
+    for frame in frames + frames[-3:]:
+        front_end.features(frame)
+    assert len(described) == 12  # the last three were still remembered
 
 
 def test_mirrored_hypotheses_hold_both_sides(kit, env):
@@ -1176,6 +1213,24 @@ def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_s
     assert not np.array_equal(first["trackers"]["sma_mo"]["poses"], other["trackers"]["sma_mo"]["poses"])
 
 
+def test_the_winner_sentence_says_ties_and_margins_within_the_spread():
+    from trackers.compare import winner_sentence
+
+    def row(name, angle, std=0.1):
+        return {"tracker": name, "angle_error_deg": angle, "angle_error_deg_std": std, "mpjpe_mm": 100.0}
+
+    # Level to two decimals: a tie, whichever is named first (it went to the first named)
+    for order in ([row("a", 5.001), row("b", 5.004), row("c", 6.0)], [row("b", 5.004), row("a", 5.001)]):
+        assert winner_sentence(order, True).startswith("`a` and `b` tie for best (5.00 degrees")
+    assert "next `c` at 6.00, 1.00 behind;" in winner_sentence([row("a", 5.001), row("b", 5.004), row("c", 6.0)], True)
+    # The margin from the printed figures (5.01 - 5.00, where the unrounded one printed 0.00)
+    close = [row("a", 5.004, std=2.0), row("b", 5.006)]
+    assert "next `b` at 5.01, 0.01 behind, within the spread over seeds;" in winner_sentence(close, True)
+    assert "within the spread" not in winner_sentence(close, False)  # one seed: no spread to compare with
+    assert "within the spread" not in winner_sentence([row("a", 5.0), row("b", 6.0)], True)
+    assert winner_sentence([row("dynamics_only", 1.0)], True).startswith("no tracker competes")
+
+
 def test_each_episode_corrupts_from_a_stream_of_its_own():
     """The env's seed (which only the corruption draws from) differs per clip and view, and its
     stream is not the trackers' (they start from the seed itself)."""
@@ -1185,6 +1240,27 @@ def test_each_episode_corrupts_from_a_stream_of_its_own():
     assert len(seeds) == 48 and corruption_seed(3, 1, 5) == corruption_seed(3, 1, 5)
     trackers = np.random.default_rng(3).random(4)
     assert not np.allclose(np.random.default_rng(corruption_seed(3, 0, 0)).random(4), trackers)
+
+
+def test_an_episode_names_the_tracker_whose_pose_cannot_be_scored(kit_and_folder, monkeypatch):
+    """A tracker that answers NaN stops the comparison with an error that says which tracker and
+    episode (it was the env's message alone, from inside a worker)."""
+    from trackers import compare
+    from trackers.baselines import PerFrameSMA
+
+    class Diverging(PerFrameSMA):
+        def _step(self, observation, first=False):
+            estimate = super()._step(observation, first)
+            return estimate if first else dataclasses.replace(estimate, pose=np.full_like(estimate.pose, np.nan))
+
+    _, folder = kit_and_folder
+    compare._start_worker(str(folder), {"clips": ["walk"], "viewpoints": 2}, ["sma_mo"], 20)
+    monkeypatch.setattr(compare, "make_tracker", lambda name, kit, **_: Diverging(kit.front_end, "mo", rng=0))
+    try:
+        with pytest.raises(ValueError, match=r"^sma_mo on 'walk', view 1, seed 3, frame 1: expected"):
+            compare.run_episode((0, 1, 3), 4)
+    finally:
+        compare._worker.clear()
 
 
 def test_fitting_the_posterior_again_forgets_the_last_frames_mixture(kit, env):
@@ -1365,6 +1441,10 @@ def test_across_kits_refuses_reports_that_are_not_the_same_episodes(tmp_path, ca
         ([a, tmp_path / "absent"], "cannot read the report"),
         ([a, a, "--out", tmp_path / "table.txt"], "expected --out to name a .md file"),
         ([a, a, "--out", a / "results.json" / "table.md"], "results.json is a file, not a folder"),
+        (  # an IndexError before
+            [_report(tmp_path / f"truth{k}", k, {"dynamics_only": 9.0}) for k in range(2)],
+            "the reports' trackers ['dynamics_only'] all see the truth, so none competes",
+        ),
     ]:
         with pytest.raises(SystemExit):
             main([str(x) for x in argv])

@@ -135,7 +135,7 @@ def test_viewpoints_and_camera():
         (lambda: SilhouettePoseEnv(clips=["walk"], camera="far"), "expected camera as a CameraConfig or a dict"),
         (lambda: SilhouettePoseEnv(clips=["walk"], camera={"distance": "4"}), "camera distance must be a number"),
         (  # options={"clip": "walk"} chose the first, info["clip"] could not tell them apart
-            lambda: resolve_clips(["walk", builtin_clip("run").resampled(30), builtin_clip("walk")], 30),
+            lambda: SilhouettePoseEnv(clips=["walk", builtin_clip("run"), builtin_clip("walk").resampled(15)]),
             r"expected clips of distinct names, got \['walk'\] more than once",
         ),
     ],

@@ -146,6 +146,11 @@ def pool(reports: list[dict], any_code: bool = False) -> dict:
                     )
     rows, winners = [], {}
     contestants = [name for name in trackers if name not in SEES_TRUTH]
+    if not contestants:
+        raise ValueError(
+            f"the reports' trackers {list(trackers)} all see the truth, so none competes: expected reports "
+            "with at least one tracker that does not"
+        )
     for clip in clips:
         ranks = {name: [] for name in trackers}
         firsts = []

@@ -50,7 +50,14 @@ from sma_env.metrics import SCORES
 from sma_env.specs import clips_pose_layout, resolve_clips, split_clips
 from sma_model.provenance import describe, environment
 from sma_model.train import CLUSTERINGS
-from trackers.registry import DESCRIPTIONS, KALMAN_TRACKER_NAMES, OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
+from trackers.registry import (
+    DESCRIPTIONS,
+    KALMAN_TRACKER_NAMES,
+    OPTIONAL_TRACKER_NAMES,
+    PARTICLE_TRACKER_NAMES,
+    TRACKER_NAMES,
+    make_tracker,
+)
 from trackers.training import KitSettings, load_kit, load_or_train_kit
 
 LOST_ANGLE_DEG, LOST_MPJPE_MM = 30.0, 150.0
@@ -114,7 +121,7 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
         observations.append(observation)
         infos.append(info)
     features_start = time.perf_counter()
-    for observation in observations:  # warm the front end's one-frame cache; timed separately
+    for observation in observations:  # fill the front end's cache, which every tracker reads; timed apart
         kit.front_end.features(observation)
     features_ms = 1000 * (time.perf_counter() - features_start) / len(observations)
 
@@ -141,14 +148,19 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
         )
         estimates, seconds = [], []
         for t, observation in enumerate(observations):
-            kit.front_end.features(observation)  # cached: features are timed once, above
+            kit.front_end.features(observation)  # cached above (again only if the cache forgot it)
             start = time.perf_counter()
             estimate = tracker.reset(observation, infos[0], seed=seed) if t == 0 else tracker.step(observation)
             seconds.append(time.perf_counter() - start)
             estimates.append(estimate)
         scores = {m: [] for m in METRICS}
         for t, estimate in enumerate(estimates):
-            for metric, value in env.score(estimate.pose, t).items():
+            try:
+                scored = env.score(estimate.pose, t)
+            except ValueError as error:  # a NaN pose, say: name the tracker and the episode
+                where = f"{name} on {results['clip']!r}, view {view}, seed {seed}, frame {t}"
+                raise ValueError(f"{where}: {error}") from error
+            for metric, value in scored.items():
                 scores[metric].append(value)
         results["trackers"][name] = {
             **{m: np.asarray(v) for m, v in scores.items()},
@@ -221,7 +233,8 @@ def summarise(episodes: list[dict], names: list[str]) -> list[dict]:
                     reseeded += r["reseeded"]
             for metric in METRICS:
                 row[metric] = float(np.mean(per_seed[metric]))
-                row[f"{metric}_std"] = float(np.std(per_seed[metric]))
+                # one seed has no spread: None (empty in the CSV), not a spread of 0
+                row[f"{metric}_std"] = float(np.std(per_seed[metric])) if len(seeds) > 1 else None
             row["lost_pct"] = 100.0 * lost_total / row["frames"]
             row["frames_to_recover"] = float(np.mean(recover)) if recover else None
             row["episodes_ending_lost"] = ends_lost  # stretches the recovery figure cannot count
@@ -245,6 +258,27 @@ def write_episodes(path: Path, episodes: list[dict], names: list[str]) -> None:
             for figure in (*METRICS, "ms", "ess", "reseeded"):
                 arrays[f"{i}/{name}/{figure}"] = np.asarray(run[figure])
     np.savez_compressed(path, **arrays)
+
+
+def winner_sentence(rows: list[dict], spread: bool) -> str:
+    """Which of one clip's ``rows`` tracks best by mean angle error, and by how much, from the
+    figures as the table prints them (two decimals): trackers level to two decimals tie, and a
+    margin smaller than either one's spread over seeds (where ``spread``) is said to be."""
+    contestants = sorted((r for r in rows if r["tracker"] not in SEES_TRUTH), key=lambda r: r["angle_error_deg"])
+    if not contestants:
+        return "no tracker competes (every one ran is marked 'sees the truth')"
+    shown = [round(r["angle_error_deg"], 2) for r in contestants]
+    level = [r for r, angle in zip(contestants, shown) if angle == shown[0]]
+    best = contestants[0]
+    names = " and ".join(f"`{r['tracker']}`" for r in level)
+    verb = "tie for best" if len(level) > 1 else "tracks best"
+    sentence = f"{names} {verb} ({shown[0]:.2f} degrees mean angle error, {best['mpjpe_mm']:.0f} mm MPJPE"
+    if len(contestants) > len(level):
+        second, margin = contestants[len(level)], shown[len(level)] - shown[0]
+        sentence += f"; next `{second['tracker']}` at {shown[len(level)]:.2f}, {margin:.2f} behind"
+        if spread and margin < max(best["angle_error_deg_std"], second["angle_error_deg_std"]):
+            sentence += ", within the spread over seeds"
+    return sentence + "; trackers marked 'sees the truth' do not compete)"
 
 
 def _cell(row: dict, metric: str, digits: int, spread: bool = True) -> str:
@@ -312,18 +346,7 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
     winners = []
     for clip in sorted({r["clip"] for r in rows}):
         mine = sorted((r for r in rows if r["clip"] == clip), key=lambda r: r["angle_error_deg"])
-        contestants = [r for r in mine if r["tracker"] not in SEES_TRUTH]
-        if contestants:
-            best = contestants[0]
-            runner_up = ""
-            if len(contestants) > 1:  # how far ahead: a margin within the seeds' spread decides little
-                second = contestants[1]
-                margin = second["angle_error_deg"] - best["angle_error_deg"]
-                runner_up = f"; next `{second['tracker']}` at {second['angle_error_deg']:.2f}, {margin:.2f} behind"
-            winners.append(
-                f"**{clip}**: `{best['tracker']}` tracks best ({best['angle_error_deg']:.2f} degrees mean angle error, "
-                f"{best['mpjpe_mm']:.0f} mm MPJPE{runner_up}; trackers marked 'sees the truth' do not compete)"
-            )
+        winners.append(f"**{clip}**: {winner_sentence(mine, spread)}")
         lines += [
             f"## {clip}",
             "",
@@ -509,6 +532,13 @@ def main(argv: list[str] | None = None) -> dict:
             parser.error(f"{option} names {twice} more than once")
     if args.particles < 2:
         parser.error(f"expected --particles of at least 2, got {args.particles}")
+    # Settings no tracker named would use: the report would record them as if they had mattered
+    if args.error_scale != 1.0 and not set(args.trackers) & set(KALMAN_TRACKER_NAMES):
+        parser.error(f"--error-scale scales the trackers {list(KALMAN_TRACKER_NAMES)}, and --trackers names none")
+    if args.particles != 500 and not set(args.trackers) & set(PARTICLE_TRACKER_NAMES):
+        parser.error(f"--particles sets the trackers {list(PARTICLE_TRACKER_NAMES)}, and --trackers names none")
+    if args.workers > (os.cpu_count() or 1):
+        print(f"--workers {args.workers} is more than the {os.cpu_count()} cores: ms/frame will count waiting")
     if args.max_frames is not None and args.max_frames < 2:
         parser.error(f"expected --max-frames of at least 2 (the first frame starts a track), got {args.max_frames}")
     train_clips, test_clips = list(args.train_clips), list(args.clips)
@@ -546,9 +576,6 @@ def main(argv: list[str] | None = None) -> dict:
             f"({len(train_layout)}{', named otherwise' if len(train_layout) == len(env.pose_layout) else ''}); "
             "use clips of one skeleton"
         )
-    shared = repeated([clip.name for clip in env.clips])
-    if shared:  # the report is by clip name: two clips of one name would be averaged together
-        parser.error(f"test clips {shared} share a name; rename one of the files")
     settings = KitSettings(
         views=args.train_views,
         maps=args.maps,
@@ -566,17 +593,26 @@ def main(argv: list[str] | None = None) -> dict:
     names = list(args.trackers)
     # Each worker does small linear algebra on one core: threaded BLAS or OpenMP in every worker
     # would oversubscribe the cores (the workers read these when they import numpy and torch).
-    for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(variable, "1")
+    # One of each, whatever the caller's environment says; the caller's is restored afterwards.
+    threads = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    before = {variable: os.environ.get(variable) for variable in threads}
+    os.environ.update(dict.fromkeys(threads, "1"))
     context = multiprocessing.get_context("spawn")  # GL contexts do not survive fork
-    with ProcessPoolExecutor(
-        args.workers,
-        mp_context=context,
-        initializer=_start_worker,
-        initargs=(str(kit_folder), env_options, names, args.particles, args.error_scale),
-    ) as pool:
-        futures = [pool.submit(run_episode, job, args.max_frames) for job in jobs]
-        episodes = [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
+    try:
+        with ProcessPoolExecutor(
+            args.workers,
+            mp_context=context,
+            initializer=_start_worker,
+            initargs=(str(kit_folder), env_options, names, args.particles, args.error_scale),
+        ) as pool:
+            futures = [pool.submit(run_episode, job, args.max_frames) for job in jobs]
+            episodes = [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
+    finally:
+        for variable, value in before.items():
+            if value is None:
+                os.environ.pop(variable, None)
+            else:
+                os.environ[variable] = value
     rows = summarise(episodes, names)
     meta = {
         "train_clips": [_clip_label(c) for c in train_clips],

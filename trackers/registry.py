@@ -1,8 +1,9 @@
 """The trackers by name, built from a trained ``TrackerKit``.
 
 ``make_tracker(name, kit, render=None, n_particles=500, rng=None, mirror=None, error_scale=1.0)``; ``TRACKER_NAMES``
-lists the trackers a comparison runs by default, in the order reports show them, and
-``OPTIONAL_TRACKER_NAMES`` the ones it runs when named. ``render`` ((n, D) poses -> (n, H, W)
+lists the trackers a comparison runs by default, in the order its CSV and JSON list them
+(``results.md`` sorts each clip's rows by angle error), and ``OPTIONAL_TRACKER_NAMES`` the ones it
+runs when named. ``render`` ((n, D) poses -> (n, H, W)
 silhouettes, such as a ``SilhouettePoseEnv(renderer="fast").render_poses``) is needed only by the
 silhouette likelihood.
 """
@@ -48,6 +49,17 @@ KALMAN_TRACKER_NAMES = ("sma_condensation", "sma_condensation_silhouette", "sma_
 # scaled by them.
 HYPOTHESIS_ERROR_SCALE = 4.0  # S: the hypothesis nearest the truth
 MEAN_OUTPUT_ERROR_SCALE = 3.0  # R: the mean output
+
+# The trackers that carry particles, whose number make_tracker's n_particles sets.
+PARTICLE_TRACKER_NAMES = (
+    "sma_condensation",
+    "sma_condensation_silhouette",
+    "sma_condensation_mirrors",
+    "sma_condensation_fused",
+    "sma_icondensation",
+    "condensation",
+    "condensation_discriminative",
+)
 
 # Built and measured, but not run by default: on the held-out CMU walk it tracks worse than
 # sma_condensation_silhouette (docs/trackers.md). Name it in --trackers to run it.

@@ -73,16 +73,19 @@ class SMAFrontEnd:
         extract: (n, H, W) uint8 silhouettes -> (n, F) features (the codebook's ``transform``).
         codebook: the fitted ``ShapeContextHistogram`` behind ``extract``, if any (kept for saving).
 
-    ``features`` remembers the last silhouette it described, so trackers that share a front end
-    on the same frame compute its features once.
+    ``features`` remembers the last ``FEATURE_CACHE_FRAMES`` silhouettes it described (the
+    oldest forgotten first), so trackers that share a front end on the same episode compute each
+    frame's features once.
     """
+
+    FEATURE_CACHE_FRAMES = 512  # a CMU episode at 30 fps is 47-79 frames; each entry about 8 kB
 
     def __init__(self, model, feedback, extract: Callable[[np.ndarray], np.ndarray], codebook=None) -> None:
         self.model = model
         self.feedback = feedback
         self.extract = extract
         self.codebook = codebook
-        self._last: tuple[bytes, np.ndarray | None] | None = None
+        self._described: dict[bytes, np.ndarray | None] = {}  # in the order described
         self._last_posterior: tuple[bytes, GaussianMixture] | None = None
         self._feedback_whitener = noise_whitener(feedback)
 
@@ -107,8 +110,8 @@ class SMAFrontEnd:
             ValueError: a pixel other than 0 or 255 (a uint8 0/1 mask, say), however few there are.
         """
         key = observation.tobytes() + bytes(str(observation.shape), "ascii")
-        if self._last is not None and self._last[0] == key:
-            return self._last[1]
+        if key in self._described:
+            return self._described[key]
         batch = as_silhouette_batch(observation)  # before the count: a small frame of 1s is not a dropped one
         features = None
         if np.count_nonzero(batch) >= MIN_FOREGROUND_PIXELS:
@@ -116,12 +119,15 @@ class SMAFrontEnd:
                 features = np.asarray(self.extract(batch), dtype=np.float64)[0]
             except UndescribableSilhouette:  # speckle: a frame with nothing to measure, as a dropped one
                 features = None
-        self._last = (key, features)
+        if len(self._described) >= self.FEATURE_CACHE_FRAMES:
+            del self._described[next(iter(self._described))]
+        self._described[key] = features
         return features
 
     def clear_cache(self) -> None:
-        """Forget the last silhouette's features and posterior (benchmarks time them afresh)."""
-        self._last = self._last_posterior = None
+        """Forget the silhouettes' features and the last posterior (benchmarks time them afresh)."""
+        self._described.clear()
+        self._last_posterior = None
 
     def hypotheses(self, features: np.ndarray) -> np.ndarray:
         """(M, D) the maps' outputs as pose vectors."""
