@@ -972,6 +972,7 @@ def test_the_front_end_describes_each_frame_of_an_episode_once(kit, env):
     """compare fills the cache with every frame, then runs the trackers one after another over
     them: with a one-frame cache each tracker described every frame again."""
     front_end = copy.deepcopy(kit.front_end)
+    front_end.clear_cache()  # the kit's front end may have described these frames in other tests
     described = []
 
     def counting(batch):
