@@ -17,6 +17,7 @@ too small for a feature raises ValueError naming its index in the batch.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Iterator
 from typing import Any
 
 import cv2
@@ -64,10 +65,10 @@ def as_silhouette_batch(silhouettes: Any) -> np.ndarray:
         array = array[None]
     elif array.ndim != 3:
         raise ValueError(f"expected one silhouette (H, W) or a batch (N, H, W), got an array of shape {array.shape}")
-    elif array.shape[-1] in (3, 4):  # no silhouette is 3 or 4 pixels wide; a colour image's channels are
+    elif array.shape[-1] in (1, 3, 4):  # no silhouette is 1, 3 or 4 pixels wide; an image's channels are
         raise ValueError(
             f"expected one silhouette (H, W) or a batch (N, H, W), got shape {array.shape}, which reads as "
-            "a colour image (H, W, channels); pass one channel, or a mask of the image"
+            "an image with channels (H, W, C); pass one channel without its axis (image[..., 0]), or a mask"
         )
     if 0 in array.shape:
         raise ValueError(f"expected at least one silhouette with H, W >= 1, got an array of shape {array.shape}")
@@ -121,8 +122,11 @@ def hu_moments(silhouettes: np.ndarray) -> np.ndarray:
     s_i = +1 where h_i >= 0 and -1 where h_i < 0; so h_i == 0 gives 30, never inf or NaN.
     Invariant to translation, scale and rotation up to pixel discretisation; h_7 changes sign
     under mirroring. The log scale magnifies rounding near h_i = 0: an invariant that is zero by
-    symmetry (h_5..h_7 of an ellipse) comes out as floating-point noise of either sign, so its
-    f_i lands anywhere in about +-(15 to 30) and does not keep these invariances.
+    symmetry (h_5..h_7 of an ellipse; h_7 of any left-right symmetric silhouette, a body seen
+    from the front, say) comes out as floating-point noise of either sign, so its f_i lands
+    anywhere in about +-(15 to 30) and does not keep these invariances. More generally f_i jumps
+    from about -|f_i| to +|f_i| wherever h_i changes sign, and h_5..h_7 of the env's silhouettes
+    do change sign from frame to frame (at |f_i| of about 4 to 9).
 
     Args:
         silhouettes: (H, W) or (N, H, W) uint8, values 0 or 255; one silhouette counts as N = 1.
@@ -154,7 +158,8 @@ def alt_moments(silhouettes: np.ndarray) -> np.ndarray:
     """The ten Alt moments of each silhouette (Rosales 2002, eq. 4.6).
 
     With (u_i, v_i) the (row, column) of the n foreground pixels, u'_i = (u_i - mean(u)) / std(u)
-    and v'_i = (v_i - mean(v)) / std(v) (population std, so mu_20 = mu_02 = 1 exactly), the moment
+    and v'_i = (v_i - mean(v)) / std(v) (the population std, 1/n, where eq. 4.6 writes 1/(n - 1):
+    the choice that makes the thesis' own mu_20 = mu_02 = 1 exact; the two differ by about 1/n), the moment
     mu_pq = (1/n) sum_i u'_i^p v'_i^q, for (p, q) in ``ALT_MOMENT_ORDERS``: mu11, mu03, mu12, mu21,
     mu30, mu04, mu13, mu22, mu31, mu40. Invariant to translation and to scaling each axis
     separately (up to pixel discretisation); not to rotation.
@@ -241,7 +246,7 @@ def _sample_edge_points(silhouette: np.ndarray, n_points: int, index: int) -> np
     if n_contour_points < MIN_EDGE_POINTS:
         raise UndescribableSilhouette(
             f"silhouette {index} of the batch has an edge of {n_contour_points} contour point(s); expected an edge "
-            f"of at least {MIN_EDGE_POINTS} points (a blob of at least 2 x 2 pixels)"
+            f"of at least {MIN_EDGE_POINTS} points (a blob of at least 2 x 2 pixels, or a line of 3)"
         )
     polylines = [contour.reshape(-1, 2).astype(np.float64) for contour in contours]
     starts = np.concatenate(polylines)
@@ -327,17 +332,32 @@ def shape_contexts(
     Raises:
         ValueError: invalid silhouettes or parameters, or a silhouette too small (its index named).
     """
+    batch, each = _each_silhouettes_contexts(silhouettes, n_points, n_angular, n_radial, r_inner, r_outer)
+    contexts = np.empty((len(batch), n_points, n_radial * n_angular), dtype=np.float32)
+    for index, silhouette_contexts in enumerate(each):
+        contexts[index] = silhouette_contexts
+    return contexts
+
+
+def _each_silhouettes_contexts(
+    silhouettes: np.ndarray, n_points: int, n_angular: int, n_radial: int, r_inner: float, r_outer: float
+) -> tuple[np.ndarray, Iterator[np.ndarray]]:
+    """The checked batch, and ``shape_contexts`` of its silhouettes one at a time: a batch's
+    contexts take 12 times its pixels (96 kB a silhouette at the defaults), too many to hold for a
+    training set."""
     n_points = _check_int("n_points", n_points, 2)
     n_angular = _check_int("n_angular", n_angular, 1)
     n_radial = _check_int("n_radial", n_radial, 1)
     r_inner, r_outer = _check_radii(r_inner, r_outer)
     batch = as_silhouette_batch(silhouettes)
     _check_foreground(batch)
-    contexts = np.empty((len(batch), n_points, n_radial * n_angular), dtype=np.float32)
-    for index, silhouette in enumerate(batch):
-        points = _sample_edge_points(silhouette, n_points, index)
-        contexts[index] = _contexts_of_points(points, n_angular, n_radial, r_inner, r_outer, index)
-    return contexts
+
+    def each() -> Iterator[np.ndarray]:
+        for index, silhouette in enumerate(batch):
+            points = _sample_edge_points(silhouette, n_points, index)
+            yield _contexts_of_points(points, n_angular, n_radial, r_inner, r_outer, index)
+
+    return batch, each()
 
 
 class ShapeContextHistogram:
@@ -494,12 +514,14 @@ class ShapeContextHistogram:
         """
         self._check_fitted()
         self._validate_hyperparameters()
-        contexts = self._contexts(silhouettes)
+        batch, contexts = _each_silhouettes_contexts(
+            silhouettes, self.n_points, self.n_angular, self.n_radial, float(self.r_inner), float(self.r_outer)
+        )
         centres = self.codebook_.astype(np.float32)
         centre_norms = (centres * centres).sum(axis=1)
         inverse_variance = 1.0 / (2.0 * self.bandwidth_**2)
         n_centres, n_neighbours = len(centres), int(self.n_neighbours)
-        histograms = np.empty((len(contexts), n_centres), dtype=np.float64)
+        histograms = np.empty((len(batch), n_centres), dtype=np.float64)
         for index, silhouette_contexts in enumerate(contexts):
             squared = (silhouette_contexts * silhouette_contexts).sum(axis=1)[:, None]
             squared = np.maximum(squared - 2 * (silhouette_contexts @ centres.T) + centre_norms, 0)

@@ -54,8 +54,11 @@ def kmeans(
         whether the centres settled (squared shift below 1e-6 of the points' mean variance).
 
     Raises:
-        ValueError: fewer distinct points than ``n_centres``.
+        ValueError: NaN or infinite points (they ran 300 iterations to NaN centres), or fewer
+            distinct points than ``n_centres``.
     """
+    if not np.isfinite(points).all():
+        raise ValueError(f"expected finite {what}, got NaN or infinity")
     centres = points[_kmeans_plus_plus(points, n_centres, rng, what)].copy()
     point_norms = (points * points).sum(axis=1)
     tolerance = TOL * points.var(axis=0).mean()

@@ -31,7 +31,8 @@ class BatchedMaps(nn.Module):
         init_scale: float = 1.0,
     ):
         super().__init__()
-        # Hidden pre-activations of standardised inputs have standard deviation about 2 * init_scale,
+        # Hidden pre-activations of standardised inputs have standard deviation about sqrt(5) * init_scale
+        # (2 from the weights, 1 from the bias),
         # so a larger init_scale starts with steeper sigmoids whose steps spread over the inputs.
         scale_in, scale_hidden = 2.0 * init_scale / math.sqrt(n_inputs), 1.0 / math.sqrt(n_hidden)
         self.w_in = nn.Parameter(
@@ -132,7 +133,8 @@ def output_basis(standardised: np.ndarray, n_components: int, keep_outputs) -> t
     Returns:
         basis: (len(keep_outputs) + n_components, d_out) float64, the kept outputs' unit rows, then
             the directions; outputs map to ``outputs @ basis.T`` and back by ``values @ basis``.
-        explained_variance_ratio: (n_components,) float64.
+        explained_variance_ratio: (n_components,) float64, each component's share of the variance of
+            the outputs other than the kept ones.
     """
     d_out = standardised.shape[1]
     if n_components > d_out:

@@ -401,6 +401,8 @@ def test_one_kmeans_serves_the_codebook_and_the_maps():
     assert sorted(np.bincount(labels).tolist()) == [50, 50, 50]
     with pytest.raises(ValueError, match="the rows have only 1 distinct values; expected at least n_centres=2"):
         kmeans(np.zeros((5, 2)), 2, rng, what="rows")
+    with pytest.raises(ValueError, match="expected finite rows, got NaN or infinity"):
+        kmeans(np.where(np.arange(10)[:, None] == 3, np.nan, points[:10]), 2, rng, what="rows")
 
 
 def test_shape_context_bins_against_a_brute_force_count():
@@ -432,6 +434,8 @@ def test_a_colour_image_is_not_read_as_a_batch_of_narrow_silhouettes():
     mask = np.zeros((99, 41), np.uint8)
     mask[20:80, 10:30] = 255
     colour = np.repeat(mask[:, :, None], 3, axis=2)  # (H, W, 3): would read as 99 silhouettes 41 x 3
-    with pytest.raises(ValueError, match=r"shape \(99, 41, 3\), which reads as a colour image"):
+    with pytest.raises(ValueError, match=r"shape \(99, 41, 3\), which reads as an image with channels"):
         moment_features(colour)
+    with pytest.raises(ValueError, match=r"shape \(99, 41, 1\), which reads as an image with channels"):
+        moment_features(mask[:, :, None])  # it read as 99 silhouettes one pixel wide
     assert moment_features(mask).shape == (1, 17)
