@@ -319,8 +319,8 @@ class SilhouettePoseEnv(gym.Env):
         if _is_index(requested, count):
             return int(requested)
         label = f"options[{what!r}]" if option else what
-        kind = "an index in [0, {count}) or a name" if names is not None else "an index in [0, {count})"
-        raise ValueError(f"expected {label} to be {kind.format(count=count)}, got {requested!r}")
+        or_name = " or a name" if names is not None else ""
+        raise ValueError(f"expected {label} to be an index in [0, {count}){or_name}, got {requested!r}")
 
     def _observe(self, first: bool = False) -> np.ndarray:
         """The silhouette of the episode's current frame, corrupted; ``first`` (at ``reset``) warns

@@ -7,8 +7,8 @@
 
 Trains (or loads from the cache) what the trackers need on the training clips
 (``trackers.training``), then plays every test clip from every viewpoint once per seed: the
-episode's silhouettes (with its own corruption, ``corruption_seed``) are rendered once and fed to every tracker,
-so all of them see the same frames. ``--seen-fraction F`` adds the first F of each test clip to
+episode's silhouettes (with its own corruption, ``corruption_seed``) are rendered once and fed to
+every tracker, so all of them see the same frames. ``--seen-fraction F`` adds the first F of each test clip to
 the training clips and plays only the rest, so that training has seen other cycles of the test
 motions (as in the papers). Episodes run in parallel worker processes. Writes
 ``results.md`` (the table, and which tracker won), ``results.csv``, ``results.json``,
