@@ -159,10 +159,10 @@ def alt_moments(silhouettes: np.ndarray) -> np.ndarray:
 
     With (u_i, v_i) the (row, column) of the n foreground pixels, u'_i = (u_i - mean(u)) / std(u)
     and v'_i = (v_i - mean(v)) / std(v) (the population std, 1/n, where eq. 4.6 writes 1/(n - 1):
-    the choice that makes the thesis' own mu_20 = mu_02 = 1 exact; the two differ by about 1/n), the moment
-    mu_pq = (1/n) sum_i u'_i^p v'_i^q, for (p, q) in ``ALT_MOMENT_ORDERS``: mu11, mu03, mu12, mu21,
-    mu30, mu04, mu13, mu22, mu31, mu40. Invariant to translation and to scaling each axis
-    separately (up to pixel discretisation); not to rotation.
+    the choice that makes the thesis' own mu_20 = mu_02 = 1 exact; the two differ by about 1/n),
+    the moment mu_pq = (1/n) sum_i u'_i^p v'_i^q, for (p, q) in ``ALT_MOMENT_ORDERS``: mu11, mu03,
+    mu12, mu21, mu30, mu04, mu13, mu22, mu31, mu40. Invariant to translation and to scaling each
+    axis separately (up to pixel discretisation); not to rotation.
 
     Args:
         silhouettes: (H, W) or (N, H, W) uint8, values 0 or 255; one silhouette counts as N = 1.

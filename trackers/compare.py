@@ -8,9 +8,9 @@
 Trains (or loads from the cache) what the trackers need on the training clips
 (``trackers.training``), then plays every test clip from every viewpoint once per seed: the
 episode's silhouettes (with its own corruption, ``corruption_seed``) are rendered once and fed to
-every tracker, so all of them see the same frames. ``--seen-fraction F`` adds the first F of each test clip to
-the training clips and plays only the rest, so that training has seen other cycles of the test
-motions (as in the papers). Episodes run in parallel worker processes. Writes
+every tracker, so all of them see the same frames. ``--seen-fraction F`` adds the first F of each
+test clip to the training clips and plays only the rest, so that training has seen other cycles of
+the test motions (as in the papers). Episodes run in parallel worker processes. Writes
 ``results.md`` (the table, and which tracker won), ``results.csv``, ``results.json``,
 ``episodes.npz`` (every episode's per-frame figures, from which the tables can be recomputed) and
 PNG plots to ``--out``; the last line printed is the JSON summary.
@@ -535,7 +535,7 @@ def main(argv: list[str] | None = None) -> dict:
     # Settings no tracker named would use: the report would record them as if they had mattered
     if args.error_scale != 1.0 and not set(args.trackers) & set(KALMAN_TRACKER_NAMES):
         parser.error(f"--error-scale scales the trackers {list(KALMAN_TRACKER_NAMES)}, and --trackers names none")
-    if args.particles != 500 and not set(args.trackers) & set(PARTICLE_TRACKER_NAMES):
+    if args.particles != parser.get_default("particles") and not set(args.trackers) & set(PARTICLE_TRACKER_NAMES):
         parser.error(f"--particles sets the trackers {list(PARTICLE_TRACKER_NAMES)}, and --trackers names none")
     if args.workers > (os.cpu_count() or 1):
         print(f"--workers {args.workers} is more than the {os.cpu_count()} cores: ms/frame will count waiting")
