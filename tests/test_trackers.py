@@ -1243,6 +1243,29 @@ def test_each_episode_corrupts_from_a_stream_of_its_own():
     assert not np.allclose(np.random.default_rng(corruption_seed(3, 0, 0)).random(4), trackers)
 
 
+def test_each_episode_times_the_features_of_every_frame(kit_and_folder):
+    """The front end remembers frames across episodes, and two seeds' clean episodes of one clip and
+    view are the same frames: each episode must still describe all of them for its features time."""
+    from trackers import compare
+
+    _, folder = kit_and_folder
+    compare._start_worker(str(folder), {"clips": ["walk"], "viewpoints": 2}, ["sma_mo"], 20)
+    front_end = compare._worker["kit"].front_end
+    extract, described = front_end.extract, []
+
+    def counting(batch):
+        described.append(len(batch))
+        return extract(batch)
+
+    front_end.extract = counting
+    try:
+        for seed in (3, 4):
+            compare.run_episode((0, 1, seed), 5)
+    finally:
+        compare._worker.clear()
+    assert len(described) == 10  # 5 frames each; the second episode read them all from the cache before
+
+
 def test_an_episode_names_the_tracker_whose_pose_cannot_be_scored(kit_and_folder, monkeypatch):
     """A tracker that answers NaN stops the comparison with an error that says which tracker and
     episode (it was the env's message alone, from inside a worker)."""

@@ -120,8 +120,11 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
         observation, _, terminated, _, info = env.step(info["pose"].astype(np.float32))
         observations.append(observation)
         infos.append(info)
+    # Every frame described afresh, so that this is the features' time (another seed's episode of
+    # this clip and view may have left the same frames in the cache); every tracker then reads them.
+    kit.front_end.clear_cache()
     features_start = time.perf_counter()
-    for observation in observations:  # fill the front end's cache, which every tracker reads; timed apart
+    for observation in observations:
         kit.front_end.features(observation)
     features_ms = 1000 * (time.perf_counter() - features_start) / len(observations)
 
