@@ -196,7 +196,8 @@ def test_bad_input_raises(renderer, fast_env):
         renderer.silhouettes(root, rest, [_camera()] * 3)
     with pytest.raises(ValueError, match="wholly in front of the camera"):
         renderer.silhouettes(root, rest, _camera(distance=0.1))
-    for bad_root, bad_rest in ((root + [np.nan, 0, 0], rest), (root, rest * np.inf)):  # an IndexError from a cast
+    # each gave an IndexError from a cast
+    for bad_root, bad_rest in ((root + [np.nan, 0, 0], rest), (root, np.full_like(rest, np.inf))):
         with pytest.raises(ValueError, match="expected finite root positions and local rotations"):
             renderer.silhouettes(bad_root, bad_rest, _camera())
     with pytest.raises(ValueError, match="expected finite capsule ends and radii"):
