@@ -16,8 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sma_env.checks import is_number
-from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip
+from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip, is_frame_rate
 from sma_env.skeleton import Skeleton
 
 _ROTATIONS = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
@@ -124,7 +123,7 @@ def load_bvh(
     """
     path = Path(path)
     where = str(path)
-    if frame_rate is not None and not (is_number(frame_rate) and MIN_FRAME_RATE <= frame_rate <= MAX_FRAME_RATE):
+    if frame_rate is not None and not is_frame_rate(frame_rate):
         raise ValueError(
             f"expected frame_rate as a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
             f"or None, got {frame_rate!r}"

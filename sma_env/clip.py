@@ -13,6 +13,11 @@ from sma_env.skeleton import Skeleton, _frozen, nearest_writing
 MIN_FRAME_RATE, MAX_FRAME_RATE = 1.0, 2000.0  # frames per second a clip may have (motion capture: 30 to 480)
 
 
+def is_frame_rate(value) -> bool:
+    """Whether ``value`` is a number (not a bool) of frames per second a clip may have."""
+    return is_number(value) and MIN_FRAME_RATE <= value <= MAX_FRAME_RATE
+
+
 @dataclass(frozen=True, eq=False)
 class Clip:
     """A motion clip: what a BVH file holds, as read-only arrays.
@@ -37,7 +42,7 @@ class Clip:
     def __post_init__(self) -> None:
         if not isinstance(self.skeleton, Skeleton):
             raise ValueError(f"Clip {self.name!r}: expected a sma_env.Skeleton, got {type(self.skeleton).__name__}")
-        if not (is_number(self.frame_rate) and MIN_FRAME_RATE <= self.frame_rate <= MAX_FRAME_RATE):
+        if not is_frame_rate(self.frame_rate):
             raise ValueError(
                 f"Clip {self.name!r}: expected frame_rate as a number of frames per second from {MIN_FRAME_RATE:g} "
                 f"to {MAX_FRAME_RATE:g}, got {self.frame_rate!r}"
@@ -96,7 +101,7 @@ class Clip:
 
         The last output frame is the last time on the new grid that does not pass the clip's end.
         """
-        if not (is_number(frame_rate) and MIN_FRAME_RATE <= frame_rate <= MAX_FRAME_RATE):
+        if not is_frame_rate(frame_rate):
             raise ValueError(
                 f"frame_rate must be a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
                 f"got {frame_rate!r}"

@@ -44,15 +44,19 @@ def _finite_pair(estimate, truth, what: str) -> tuple[np.ndarray, np.ndarray]:
 def wrapped_difference_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Angle differences in degrees, wrapped to [-180, 180): finite inputs in radians, same shape."""
     estimate, truth = _finite_pair(estimate, truth, "(..., A) angle")
-    return np.mod(np.degrees(estimate - truth) + 180.0, 360.0) - 180.0
+    return _wrapped_deg(estimate - truth)
 
 
-def _angle_pair(estimate, truth) -> tuple[np.ndarray, np.ndarray]:
-    """``_finite_pair`` for two (..., A) angle arrays with A >= 1 (the mean of none is NaN)."""
+def _wrapped_deg(difference: np.ndarray) -> np.ndarray:
+    return np.mod(np.degrees(difference) + 180.0, 360.0) - 180.0
+
+
+def _angle_differences(estimate, truth) -> np.ndarray:
+    """``wrapped_difference_deg`` of two (..., A) angle arrays with A >= 1 (the mean of none is NaN)."""
     estimate, truth = _finite_pair(estimate, truth, "(..., A) angle")
     if estimate.ndim < 1 or not estimate.shape[-1]:
         raise ValueError(f"expected two (..., A) angle arrays of one shape, A >= 1, got shape {estimate.shape}")
-    return estimate, truth
+    return _wrapped_deg(estimate - truth)
 
 
 def _masked(difference: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
@@ -83,14 +87,12 @@ def angle_error_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | 
         >>> float(angle_error_deg(np.radians([179.0, 10.0]), np.radians([-179.0, 0.0])))
         6.0
     """
-    estimate, truth = _angle_pair(estimate, truth)
-    return np.mean(np.abs(_masked(wrapped_difference_deg(estimate, truth), mask)), axis=-1)
+    return np.mean(np.abs(_masked(_angle_differences(estimate, truth), mask)), axis=-1)
 
 
 def angle_rms_deg(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Root mean square wrapped angle error, degrees; arguments as ``angle_error_deg``."""
-    estimate, truth = _angle_pair(estimate, truth)
-    return np.sqrt(np.mean(_masked(wrapped_difference_deg(estimate, truth), mask) ** 2, axis=-1))
+    return np.sqrt(np.mean(_masked(_angle_differences(estimate, truth), mask) ** 2, axis=-1))
 
 
 def heading_error_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -101,8 +103,7 @@ def heading_error_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
         >>> float(heading_error_deg(np.radians([[170.0, 1.0]]), np.radians([[-170.0, 0.0]]))[0])
         20.0
     """
-    estimate, truth = _angle_pair(estimate, truth)
-    return np.abs(wrapped_difference_deg(estimate[..., 0], truth[..., 0]))
+    return np.abs(_angle_differences(estimate, truth)[..., 0])
 
 
 def mpjpe_mm(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:

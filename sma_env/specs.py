@@ -19,7 +19,7 @@ from sma_env.builtin import BUILTIN_NAMES, builtin_clips
 from sma_env.bvh import load_bvh
 from sma_env.camera import Viewpoint, ring_and_elevation_viewpoints, ring_viewpoints, sphere_viewpoints
 from sma_env.checks import is_number, is_whole
-from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip
+from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip, is_frame_rate
 from sma_env.pose import PoseCodec
 from sma_env.skeleton import Skeleton
 
@@ -35,7 +35,7 @@ def resolve_clips(
     unless ``drop_reference_frame`` is False. A built-in name is the built-in clip even where a
     file or folder of that name is in the current folder (a warning says so; ``./run`` names it).
     """
-    if not (is_number(frame_rate) and MIN_FRAME_RATE <= frame_rate <= MAX_FRAME_RATE):
+    if not is_frame_rate(frame_rate):
         raise ValueError(
             f"expected frame_rate as a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
             f"got {frame_rate!r}"

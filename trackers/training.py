@@ -205,6 +205,7 @@ def kit_key(clips, settings: KitSettings) -> str:
     # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
     # (1e-11 here) depend on the counts.
     blas = sorted((lib["internal_api"], lib["num_threads"]) for lib in threadpool_info() if lib["user_api"] == "blas")
+    resolved = resolve_clips(clips, 30.0)  # read once: the pairs' key takes them as they are
     keyed = {
         "format": KIT_FORMAT,
         "settings": settings.__dict__,
@@ -212,11 +213,11 @@ def kit_key(clips, settings: KitSettings) -> str:
         "blas_threads": blas,
         "packages": package_versions(),
         # the pairs' own key: the env's defaults (image size, stature, ...) that draw them are in it
-        "pairs": dataset_key(clips, settings.views, max_frames_per_clip=settings.max_frames_per_clip),
+        "pairs": dataset_key(resolved, settings.views, max_frames_per_clip=settings.max_frames_per_clip),
     }
     digest = hashlib.sha256(json.dumps(keyed, sort_keys=True).encode())
     update_digest_with_sources(digest, (*RENDERING_MODULES, *TRAINING_MODULES))
-    for clip in resolve_clips(clips, 30.0):
+    for clip in resolved:
         update_digest_with_clip(digest, clip)
     return digest.hexdigest()[:20]
 
