@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_info
 
+from sma_env.clip import Clip
 from sma_env.dataset import (
     RENDERING_MODULES,
     build_dataset,
@@ -50,6 +51,7 @@ from trackers.sma import SMAFrontEnd
 from trackers.states import pose_to_state, wrap_angle
 
 KIT_FORMAT = 1  # bump when what a kit file holds changes (load_kit refuses other formats)
+KIT_FRAME_RATE = 30.0  # the env's default, at which the pairs are drawn and the dynamics learned
 # The modules whose code decides what a kit learns from its training pairs. Their source, and that
 # of sma_env.dataset.RENDERING_MODULES (which make the pairs), goes into the cache key, so that a
 # change to how a kit is trained cannot leave an old kit in the cache under the new code's name
@@ -108,11 +110,10 @@ def dynamics_summary(dynamics: SecondOrderDynamics) -> dict:
     }
 
 
-def _clip_sequences(clips, frame_rate: float) -> list[np.ndarray]:
+def _clip_sequences(clips: tuple[Clip, ...]) -> list[np.ndarray]:
     """(T, D) pose sequences of each clip, heading relative to a fixed camera bearing."""
-    resolved = resolve_clips(clips, frame_rate)
-    codec = PoseCodec(resolved[0].skeleton)
-    return [codec.encode(clip.rotations, np.zeros(clip.n_frames)) for clip in resolved]
+    codec = PoseCodec(clips[0].skeleton)
+    return [codec.encode(clip.rotations, np.zeros(clip.n_frames)) for clip in clips]
 
 
 def kit_model(settings: KitSettings, poses: np.ndarray, rng) -> SpecializedMappings:
@@ -132,6 +133,7 @@ def kit_model(settings: KitSettings, poses: np.ndarray, rng) -> SpecializedMappi
 def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> TrackerKit:
     """Train everything from the training ``clips`` (as the env takes them)."""
     check_clustering(settings.cluster_on)  # before minutes of rendering
+    clips = resolve_clips(clips, KIT_FRAME_RATE)  # read once: the pairs and the dynamics see one copy
     rng = np.random.default_rng(settings.seed)
     start = time.perf_counter()
     data = build_dataset(
@@ -151,7 +153,7 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     feedback = LearnedFeedback(rng=rng).fit(data.poses, features)
     front_end = SMAFrontEnd(model, feedback, codebook.transform, codebook).fit_posterior(features, data.poses, rng=rng)
 
-    sequences = _clip_sequences(clips, 30.0)
+    sequences = _clip_sequences(clips)
     dynamics = SecondOrderDynamics().fit(sequences)
 
     subset = rng.choice(len(features), size=min(4000, len(features)), replace=False)
@@ -205,7 +207,7 @@ def kit_key(clips, settings: KitSettings) -> str:
     # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
     # (1e-11 here) depend on the counts.
     blas = sorted((lib["internal_api"], lib["num_threads"]) for lib in threadpool_info() if lib["user_api"] == "blas")
-    resolved = resolve_clips(clips, 30.0)  # read once: the pairs' key takes them as they are
+    resolved = resolve_clips(clips, KIT_FRAME_RATE)  # read once: the pairs' key takes them as they are
     keyed = {
         "format": KIT_FORMAT,
         "settings": settings.__dict__,
@@ -300,6 +302,7 @@ def load_kit(folder: Path) -> TrackerKit:
 def load_or_train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> tuple[TrackerKit, Path]:
     """The kit for these clips and settings: from the cache, or trained and then cached."""
     root = Path(cache_dir) if cache_dir else default_cache_dir()
+    clips = resolve_clips(clips, KIT_FRAME_RATE)  # the key and the training read the same copy
     folder = root / f"trackers-{kit_key(clips, settings)}"
     if (folder / "kit.npz").exists():
         try:
