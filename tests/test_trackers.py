@@ -1266,6 +1266,22 @@ def test_each_episode_times_the_features_of_every_frame(kit_and_folder):
     assert len(described) == 10  # 5 frames each; the second episode read them all from the cache before
 
 
+def test_the_features_time_is_a_mean_over_frames_not_over_episodes(kit_and_folder):
+    """Episodes of different lengths: the report's features ms/frame weights each by its frames."""
+    from trackers import compare
+
+    _, folder = kit_and_folder
+    compare._start_worker(str(folder), {"clips": ["walk"], "viewpoints": 2}, ["sma_mo"], 20)
+    try:
+        episodes = [compare.run_episode((0, 0, 0), 2), compare.run_episode((0, 1, 0), 6)]
+    finally:
+        compare._worker.clear()
+    assert [e["frames"] for e in episodes] == [2, 6]
+    ms = [e["features_ms"] for e in episodes]
+    assert compare.features_ms_per_frame(episodes) == pytest.approx((2 * ms[0] + 6 * ms[1]) / 8)
+    assert compare.features_ms_per_frame([{"features_ms": 1.0, "frames": 3}, {"features_ms": 5.0, "frames": 1}]) == 2.0
+
+
 def test_an_episode_names_the_tracker_whose_pose_cannot_be_scored(kit_and_folder, monkeypatch):
     """A tracker that answers NaN stops the comparison with an error that says which tracker and
     episode (it was the env's message alone, from inside a worker)."""

@@ -128,7 +128,8 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
         kit.front_end.features(observation)
     features_ms = 1000 * (time.perf_counter() - features_start) / len(observations)
 
-    results = {"clip": env.clips[clip].name, "view": view, "seed": seed, "features_ms": features_ms, "trackers": {}}
+    results = {"clip": env.clips[clip].name, "view": view, "seed": seed, "trackers": {}}
+    results |= {"features_ms": features_ms, "frames": len(observations)}
     for name in _worker["names"]:
         render, mirror = None, None
         if name in RENDERED:
@@ -245,6 +246,13 @@ def summarise(episodes: list[dict], names: list[str]) -> list[dict]:
             row["reseeded_frames"] = reseeded
             rows.append(row)
     return rows
+
+
+def features_ms_per_frame(episodes: list[dict]) -> float:
+    """The features' mean time per frame over every frame of ``episodes`` (each episode's mean
+    weighted by its frames: a walk of 79 frames counts for more than a run of 47)."""
+    frames = np.array([e["frames"] for e in episodes], dtype=float)
+    return float(np.dot([e["features_ms"] for e in episodes], frames) / frames.sum())
 
 
 def write_episodes(path: Path, episodes: list[dict], names: list[str]) -> None:
@@ -631,7 +639,7 @@ def main(argv: list[str] | None = None) -> dict:
         "trackers": names,
         "kit": kit.summary,
         "settings": asdict(settings),
-        "features_ms": float(np.mean([e["features_ms"] for e in episodes])),
+        "features_ms": features_ms_per_frame(episodes),
         "mirror_floors": floors,
         "environment": environment(),
     }
