@@ -16,6 +16,7 @@ from typing import Self
 import numpy as np
 
 from sma_env.checks import is_whole
+from sma_model.maps import Standardiser
 
 # Wide enough that the choice is inside it: on the trackers' built-in kit (standardised shape
 # contexts, 16,832 pairs) the held-out error is least at 1e5, past an older grid's top of 1e4.
@@ -39,11 +40,6 @@ def ridge_path(inputs: np.ndarray, targets: np.ndarray, alphas) -> list[tuple[np
 def solve_ridge(inputs: np.ndarray, targets: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """Weights (F, D) and intercept (D,) minimising ||X W + b - Y||^2 + alpha ||W||^2."""
     return ridge_path(inputs, targets, (alpha,))[0]
-
-
-def standardiser(inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each column's mean and standard deviation (a constant column's scale is 1e-12, not 0)."""
-    return inputs.mean(axis=0), inputs.std(axis=0) + 1e-12
 
 
 def groups_or_blocks(labels: np.ndarray, n_folds: int = N_FOLDS) -> np.ndarray | None:
@@ -121,9 +117,9 @@ class RidgeRegressor:
         solved = []
         for fold in folds(len(inputs), n_folds, groups):
             train = np.setdiff1d(np.arange(len(inputs)), fold)
-            mean, scale = standardiser(inputs[train])
-            x_fold = (inputs[fold] - mean) / scale
-            path = ridge_path((inputs[train] - mean) / scale, targets[train], self.alphas)
+            standardise = Standardiser.fit(inputs[train]).forward
+            x_fold = standardise(inputs[fold])
+            path = ridge_path(standardise(inputs[train]), targets[train], self.alphas)
             for i, (weights, intercept) in enumerate(path):
                 squared[i] += np.sum((x_fold @ weights + intercept - targets[fold]) ** 2)
             solved.append((fold, x_fold, path))
@@ -135,7 +131,8 @@ class RidgeRegressor:
             weights, intercept = path[best]
             held_out[fold] = x_fold @ weights + intercept
         self._held_out_fitted(targets, held_out)
-        self.input_mean_, self.input_scale_ = standardiser(inputs)
+        standardiser = Standardiser.fit(inputs)  # a constant column's scale is 1
+        self.input_mean_, self.input_scale_ = standardiser.mean, standardiser.scale
         x = (inputs - self.input_mean_) / self.input_scale_
         self.weights_, self.intercept_ = solve_ridge(x, targets, self.alpha_)
         return self

@@ -90,3 +90,17 @@ def test_the_pose_regressors_error_covariance_is_that_of_its_held_out_errors():
     np.testing.assert_allclose(fitted.error_covariance_, residuals.T @ residuals / 120 + 1e-6 * np.eye(3))
     np.testing.assert_allclose(fitted.input_mean_, inputs.mean(axis=0))  # the final fit: every pair
     assert fitted.predict_state(inputs[0]).shape == (3,)
+
+
+def test_a_column_constant_in_training_is_left_unscaled_and_ignored():
+    """A feature that never varies in training gets scale 1 (not 1e-12, which magnified a test
+    value's difference from it a trillion times) and no weight."""
+    rng = np.random.default_rng(0)
+    inputs = rng.normal(size=(200, 5))
+    inputs[:, 2] = 0.3
+    targets = inputs[:, :2] @ rng.normal(size=(2, 3)) + 0.1 * rng.normal(size=(200, 3))
+    ridge = RidgeRegressor().fit(inputs, targets)
+    assert ridge.input_scale_[2] == 1.0 and np.abs(ridge.weights_[2]).max() < 1e-12
+    moved = inputs[:3].copy()
+    moved[:, 2] = 0.8
+    np.testing.assert_allclose(ridge.predict(moved), ridge.predict(inputs[:3]), rtol=0, atol=1e-12)
