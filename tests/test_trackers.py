@@ -123,6 +123,18 @@ def test_step_before_reset_raises(kit, env):
         tracker.step(np.zeros((128, 64), np.uint8))
 
 
+def test_a_failed_reset_leaves_no_track_to_step_on(kit, env):
+    """A reset whose first frame is refused must not leave the previous episode's track running."""
+    tracker = _tracker("sma_mo", kit, env)
+    observation, info = env.reset(seed=0)
+    tracker.reset(observation, info)
+    tracker.step(observation)
+    with pytest.raises(ValueError):
+        tracker.reset(np.ones((96, 48), np.uint8))  # 0/1 pixels, which the features refuse
+    with pytest.raises(RuntimeError, match="before reset"):
+        tracker.step(np.zeros((96, 48), np.uint8))
+
+
 def test_bad_observation_raises(kit, env):
     tracker = _tracker("sma_mo", kit, env)
     with pytest.raises(ValueError, match=r"silhouette of shape \(H, W\)"):

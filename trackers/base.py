@@ -111,9 +111,11 @@ class TrackerBase:
         if seed is not None:
             self.rng = as_generator(seed, "seed")
         observation = _check_observation(observation)
-        self._shape = observation.shape
+        # A reset that fails leaves no track, not the previous episode's (which step would go on with).
+        self.last, self._shape = None, None
         with one_blas_thread():
-            self.last = self._reset(observation, info)
+            estimate = self._reset(observation, info)
+        self.last, self._shape = estimate, observation.shape
         return self.last
 
     def step(self, observation: np.ndarray) -> Estimate:
