@@ -75,12 +75,49 @@ def test_check_tracker_catches_a_tracker_that_ignores_its_seed(kit, env):
 
 def test_check_tracker_catches_a_tracker_that_claims_to_observe_an_empty_frame(kit, env):
     class Claims(ParticleFilter):
-        def reset(self, observation, info=None, *, seed=None):
-            return dataclasses.replace(super().reset(observation, info, seed=seed), observed=True)
+        def _reset(self, observation, info):
+            return dataclasses.replace(super()._reset(observation, info), observed=True)
 
     tracker = Claims(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=0)
     with pytest.raises(AssertionError, match="reset on an empty silhouette: the estimate says observed=True"):
         check_tracker(tracker, env, n_steps=3)
+
+
+def test_check_tracker_compares_the_estimates_themselves_and_what_step_returns(kit, env):
+    """Differences below float32 (which act's actions hid) fail the same-seed check, a step that
+    returns something other than what it keeps fails, and so does too short a check."""
+
+    class Jittery(ParticleFilter):  # weights that differ run to run, far below float32's resolution
+        runs = 0
+
+        def _reset(self, observation, info):
+            Jittery.runs += 1
+            estimate = super()._reset(observation, info)
+            return dataclasses.replace(estimate, pose=estimate.pose + 1e-12 * Jittery.runs)
+
+    class Forgetful(ParticleFilter):
+        def step(self, observation):
+            return dataclasses.replace(super().step(observation))  # a copy, not tracker.last
+
+    make = lambda cls: cls(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=0)  # noqa: E731
+    with pytest.raises(AssertionError, match="the same seed gave different estimates at frame 0"):
+        check_tracker(make(Jittery), env, n_steps=2)
+    with pytest.raises(AssertionError, match="step 1: tracker.last is not the Estimate step returned"):
+        check_tracker(make(Forgetful), env, n_steps=2)
+    with pytest.raises(ValueError, match="n_steps must be a whole number of at least 2"):
+        check_tracker(make(ParticleFilter), env, n_steps=1)
+
+
+def test_check_tracker_asks_for_last_of_a_tracker_without_it(env):
+    class Bare:
+        name = "bare"
+
+        def reset(self, observation, info=None, *, seed=None): ...
+        def step(self, observation): ...
+        def act(self, observation): ...
+
+    with pytest.raises(AssertionError, match="a tracker needs 'last'; Bare has none"):
+        check_tracker(Bare(), env)
 
 
 @pytest.mark.parametrize(

@@ -81,6 +81,7 @@ class Tracker(Protocol):
     """The interface ``trackers.check_tracker`` checks."""
 
     name: str
+    last: Estimate | None  # the latest Estimate (None before the first reset); act returns its pose
 
     def reset(self, observation: np.ndarray, info: dict | None = None, *, seed: int | None = None) -> Estimate: ...
 

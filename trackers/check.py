@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sma_env.checks import is_whole
 from trackers.base import Estimate
 
 
@@ -55,47 +56,79 @@ def _check_unobserved(estimate, where: str) -> None:
         )
 
 
-def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> list[np.ndarray]:
+def _record(estimate) -> tuple[np.ndarray, ...]:
+    """What the same seed must repeat exactly: the float64 pose, and the particles and weights."""
+    extras = [] if estimate.particles is None else [estimate.particles, estimate.weights]
+    return tuple(np.array(a, dtype=np.float64, copy=True) for a in (estimate.pose, *extras))
+
+
+def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> list[tuple[np.ndarray, ...]]:
+    """One episode: ``step`` on even frames (its return value checked) and ``act`` on odd ones."""
     observation, info = env.reset(seed=seed, options={"frame": 0})
-    poses = [np.asarray(tracker.reset(observation, seed=seed).pose).copy()]
-    _check_estimate(tracker.last, env, "reset")
+    estimate = tracker.reset(observation, seed=seed)
+    _check_estimate(estimate, env, "reset")
+    if tracker.last is not estimate:
+        raise AssertionError("reset: tracker.last is not the Estimate reset returned")
+    records = [_record(estimate)]
     for t in range(n_steps):
-        observation, _, terminated, _, _ = env.step(poses[-1].astype(np.float32))
+        observation, _, terminated, _, _ = env.step(np.asarray(estimate.pose, dtype=np.float32))
         if terminated:
+            if blank_at is not None and t <= blank_at:
+                raise AssertionError(
+                    f"the env's clip ended at step {t + 1}, before the empty frame at step {blank_at + 1}: "
+                    "check with a longer clip"
+                )
             break
         blank = blank_at is not None and t == blank_at
         if blank:
             observation = np.zeros_like(observation)
-        action = tracker.act(observation)
-        _check_estimate(tracker.last, env, f"step {t + 1}")
+        where = f"step {t + 1}"
+        if t % 2 == 0:
+            estimate = tracker.step(observation)
+            _check_estimate(estimate, env, where)
+            if tracker.last is not estimate:
+                raise AssertionError(f"{where}: tracker.last is not the Estimate step returned")
+        else:
+            action = tracker.act(observation)
+            estimate = tracker.last
+            _check_estimate(estimate, env, f"{where} (act)")
+            if action.dtype != np.float32 or not env.action_space.shape == action.shape:
+                raise AssertionError(
+                    f"act: expected a float32 action of shape {env.action_space.shape}, "
+                    f"got {action.dtype} {action.shape}"
+                )
+            if not np.array_equal(action, np.asarray(estimate.pose).astype(np.float32)):
+                raise AssertionError(f"{where}: act's action is not tracker.last's pose as float32")
         if blank:
-            _check_unobserved(tracker.last, f"step {t + 1}, an empty silhouette")
-        if action.dtype != np.float32 or not env.action_space.shape == action.shape:
-            raise AssertionError(
-                f"act: expected a float32 action of shape {env.action_space.shape}, got {action.dtype} {action.shape}"
-            )
-        poses.append(action.astype(np.float64))
-    return poses
+            _check_unobserved(estimate, f"{where}, an empty silhouette")
+        records.append(_record(estimate))
+    return records
 
 
 def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     """Check that ``tracker`` keeps the tracker contract on ``env`` (raises AssertionError if not).
 
-    Checks: ``reset`` and ``step`` return ``Estimate``s with finite poses in the env's layout, and
-    finite extras where they have them (a (d, d) covariance, the best pose, the log-likelihood; for
-    particle filters finite particles, weights summing to one and an effective sample size in
-    [1, N] that is 1 / sum(w^2) of them); ``act``
-    returns a float32 action the env accepts; an empty silhouette (first or later) leaves
-    everything finite, the estimate marked unobserved and without a log-likelihood; the same seed
-    gives the same estimates; and ``reset`` really resets (a second run after it repeats the first).
+    Checks: ``reset`` and ``step`` return ``Estimate``s (kept as ``tracker.last``) with finite
+    poses in the env's layout, and finite extras where they have them (a (d, d) covariance, the
+    best pose, the log-likelihood; for particle filters finite particles, weights summing to one
+    and an effective sample size in [1, N] that is 1 / sum(w^2) of them); ``act`` returns
+    ``tracker.last``'s pose as a float32 action the env accepts; an empty silhouette (first or
+    second step) leaves everything finite, the estimate marked unobserved and without a
+    log-likelihood; the same seed gives the same estimates (poses, particles and weights, to the
+    bit); and ``reset`` really resets (a second run after it repeats the first). ``n_steps`` (at
+    least 2) steps are run per episode.
     """
-    for attribute in ("reset", "step", "act", "name"):
+    if not is_whole(n_steps, 2):
+        raise ValueError(f"n_steps must be a whole number of at least 2 (the empty frame is step 2), got {n_steps!r}")
+    for attribute in ("reset", "step", "act", "name", "last"):
         if not hasattr(tracker, attribute):
             raise AssertionError(f"a tracker needs {attribute!r}; {type(tracker).__name__} has none")
     first = _run(tracker, env, seed, n_steps)
     second = _run(tracker, env, seed, n_steps)
+    if len(first) != len(second):
+        raise AssertionError(f"the same seed gave {len(first)} and {len(second)} estimates")
     for t, (a, b) in enumerate(zip(first, second)):
-        if not np.array_equal(a, b):
+        if len(a) != len(b) or not all(np.array_equal(x, y) for x, y in zip(a, b)):
             raise AssertionError(f"the same seed gave different estimates at frame {t}: reset does not fully reset")
     _run(tracker, env, seed + 1, n_steps, blank_at=1)
     # a blank first frame
