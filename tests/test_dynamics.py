@@ -379,6 +379,8 @@ BAD_FITS = {
     "negative tolerance": (SecondOrderDynamics(stability_tolerance=-1.0), lambda walk: [walk], "stability_tolerance"),
     "NaN tolerance": (SecondOrderDynamics(stability_tolerance=np.nan), lambda walk: [walk], "finite stability"),
     "negative threshold": (ConstantVelocityDynamics(outlier_threshold=-1.0), lambda walk: [walk], "outlier_threshold"),
+    "bool threshold": (ConstantVelocityDynamics(outlier_threshold=True), lambda walk: [walk], "outlier_threshold as a"),
+    "bool tolerance": (SecondOrderDynamics(stability_tolerance=True), lambda walk: [walk], "stability_tolerance"),
     "all flips": (ConstantVelocityDynamics(outlier_threshold=1e-9), lambda walk: [walk[:3]], "usable transition"),
 }
 

@@ -211,10 +211,28 @@ def test_speckle_and_a_0_1_mask_are_frames_like_any_other(kit, env):
 
 
 def test_bad_tracker_arguments_raise(kit):
-    with pytest.raises(ValueError, match="alpha in"):
-        ParticleFilter(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), alpha=1.5)
+    for keyword, bad, message in [
+        ("alpha", 1.5, "alpha as a number in"),
+        ("alpha", True, "alpha as a number in"),
+        ("resample_threshold", True, "resample_threshold in"),
+        ("n_particles", 500.0, "n_particles to be a whole number"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            ParticleFilter(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), **{keyword: bad})
     with pytest.raises(ValueError, match="resampler in"):
         ParticleFilter(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), resampler="best")
+    from trackers.baselines import PerFrameSMA, train_regressive
+
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="n_samples as a whole number"):
+            PerFrameSMA(kit.front_end, "ms", n_samples=bad)
+    poses, features = np.zeros((5, len(kit.pose_layout))), np.zeros((5, 3))
+    with pytest.raises(ValueError, match="copies as a whole number"):
+        train_regressive(kit.dynamics, [(poses, features)], np.random.default_rng(0), copies=0)
+    with pytest.raises(
+        ValueError, match="sequence 0: expected T >= 3 poses and a feature row per pose, got 5 poses and 4"
+    ):
+        train_regressive(kit.dynamics, [(poses, features[:4])], np.random.default_rng(0))
     with pytest.raises(ValueError, match="tracker name among"):
         make_tracker("oracle", kit)
     with pytest.raises(ValueError, match="positive finite temperature"):
@@ -607,11 +625,37 @@ class _RejectsOnOdd(_GaussianLikelihood):
         return np.full(len(states), -np.inf) if self.odd else super().log_likelihood(states)
 
 
+def test_the_fused_proposal_weighs_a_frame_its_plug_in_rejects_by_the_sma_alone():
+    """The fused filter draws its particles with the SMA's mixture as a likelihood; when its plug-in
+    rejects every particle, their weights must still carry that term. Parents split evenly at -1
+    and +1, dynamics x_t = x_{t-1} + N(0, 0.5), the SMA saying N(1, 0.3^2): the +1 lineage's share
+    is 1 / (1 + exp(-2 / 0.59)), 0.967 (it stayed 0.5 when the old weights were kept)."""
+
+    class RejectsTheSecond(_GaussianLikelihood):
+        def observe(self, observation, features):
+            self.frames = getattr(self, "frames", 0) + 1
+            return True
+
+        def log_likelihood(self, states):
+            return np.full(len(states), -np.inf if self.frames == 2 else 0.0)
+
+    front_end = _FrontEnd(lambda z: _gaussian([z], [0.3]))
+    pf = ParticleFilter(front_end, _LinearDynamics(1.0, 0.5), RejectsTheSecond(1.0), n_particles=4000,
+                        proposal="fused", reseed_margin=None, resample_threshold=0.0, rng=1)  # fmt: skip
+    pf.reset(np.full((2, 2), 125, np.uint8))
+    pf.states[:2000], pf.states[2000:] = -1.0, 1.0
+    pf.previous = pf.states.copy()
+    estimate = pf.step(np.full((2, 2), 150, np.uint8))  # z = 1
+    assert estimate.observed and not estimate.reseeded
+    assert estimate.weights[2000:].sum() == pytest.approx(1 / (1 + np.exp(-2 / 0.59)), abs=0.01)
+
+
 def test_a_frame_the_likelihood_rejects_outright_keeps_the_weights_and_is_not_observed():
     """When every particle's (and every SMA hypothesis') log-likelihood is -inf the frame cannot
     tell the particles apart: the weights the track had are kept (not made uniform) and the frame
     is marked unobserved, with no log-likelihood. With alpha 0 the dynamics' draws carry their
-    weights unchanged; the fused proposal's and the switching filter's predict only."""
+    weights unchanged; the switching filter predicts only. (The fused proposal weighs such a frame
+    by the SMA alone: the next test.)"""
     from trackers.dynamics import LinearTransition
     from trackers.rbpf import SwitchingKalmanFilter
 
@@ -632,8 +676,6 @@ def test_a_frame_the_likelihood_rejects_outright_keeps_the_weights_and_is_not_ob
                                            alpha=0.0, reseed_margin=None, resample_threshold=0.0, rng=0),
         "mixture, alpha 0.1": ParticleFilter(front_end, Dynamics(0.9, 0.2), _RejectsOnOdd(0.5), n_particles=40,
                                              alpha=0.1, resample_threshold=0.0, rng=0),
-        "fused": ParticleFilter(front_end, Dynamics(0.9, 0.2), _RejectsOnOdd(0.5), n_particles=40,
-                                proposal="fused", resample_threshold=0.0, rng=0),
         "switching": SwitchingKalmanFilter(front_end, Dynamics(0.9, 0.2), _RejectsOnOdd(0.5), n_particles=40,
                                            resample_threshold=0.0, rng=0),
     }  # fmt: skip
@@ -1599,3 +1641,34 @@ def test_the_kit_refuses_an_unknown_clustering():
 
     with pytest.raises(ValueError, match="expected cluster_on 'outputs' or 'markers', got 'poses'"):
         train_kit(["walk"], KitSettings(cluster_on="poses"), progress=False)
+
+
+def test_a_regressor_or_plug_in_that_fails_is_named_not_taken_for_a_dropped_frame():
+    """A NaN or misshapen regressor output, or a likelihood that gives NaN for every particle or the
+    wrong shape, is a ValueError; before, the first made every frame 'unobserved' without a word."""
+    from trackers.condensation import log_likelihood_of
+    from trackers.likelihoods import RegressorLikelihood
+
+    frame = np.full((2, 2), 138, np.uint8)
+    for output, message in [([np.nan, 0.0], "with NaN or infinite"), ([0.0], r"got shape \(1,\)")]:
+        likelihood = RegressorLikelihood(lambda features, output=output: np.array(output), np.eye(2))
+        with pytest.raises(ValueError, match=r"regressor to give a finite \(2,\) state.*" + message):
+            likelihood.observe(frame, np.zeros(3))
+    assert RegressorLikelihood(lambda features: features[:2], np.eye(2)).observe(frame, np.zeros(3))
+    assert not RegressorLikelihood(lambda features: features[:2], np.eye(2)).observe(frame, None)
+
+    class Broken(_GaussianLikelihood):
+        def __init__(self, values):
+            super().__init__(1.0)
+            self.values = values
+
+        def log_likelihood(self, states):
+            return self.values(len(states))
+
+    states = np.zeros((4, 1))
+    with pytest.raises(ValueError, match=r"Broken.log_likelihood gave NaN for every one of 4 states"):
+        log_likelihood_of(Broken(lambda n: np.full(n, np.nan)), states)
+    with pytest.raises(ValueError, match=r"Broken.log_likelihood to give \(4,\) values for 4 states, got \(4, 1\)"):
+        log_likelihood_of(Broken(lambda n: np.zeros((n, 1))), states)
+    one_nan = log_likelihood_of(Broken(lambda n: np.r_[np.nan, np.zeros(n - 1)]), states)
+    np.testing.assert_array_equal(one_nan, [-np.inf, 0, 0, 0])  # one failed particle is made impossible

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from sma_env.checks import covariance_and_cholesky
+from sma_env.checks import covariance_and_cholesky, is_whole
 from trackers.base import Estimate, TrackerBase
 from trackers.regression import RidgePoseRegressor
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
@@ -52,6 +52,8 @@ class PerFrameSMA(TrackerBase):
         super().__init__(rng)
         if method not in ("mo", "ms"):
             raise ValueError(f"expected method 'mo' or 'ms', got {method!r}")
+        if not is_whole(n_samples, 1):
+            raise ValueError(f"expected n_samples as a whole number of at least 1, got {n_samples!r}")
         self.front_end, self.method, self.n_samples = front_end, method, n_samples
         self.name = f"sma_{method}"
 
@@ -200,8 +202,17 @@ def train_regressive(
     """
     if groups is not None and len(groups) != len(sequences):
         raise ValueError(f"expected a group label per sequence, {len(sequences)}, got {len(groups)}")
+    if not is_whole(copies, 1):
+        raise ValueError(f"expected copies as a whole number of at least 1, got {copies!r}")
+    if not sequences:
+        raise ValueError("expected at least one training sequence of (poses, features), got none")
     inputs, targets, sequence_of_pair = [], [], []
     for index, (poses, features) in enumerate(sequences):
+        if len(poses) < 3 or len(features) != len(poses):
+            raise ValueError(
+                f"sequence {index}: expected T >= 3 poses and a feature row per pose, "
+                f"got {len(poses)} poses and {len(features)} feature rows"
+            )
         states = pose_to_state(poses)
         previous, previous2, current = states[1:-1], states[:-2], states[2:]
         predicted = dynamics.predict(previous, previous2)

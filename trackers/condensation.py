@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sma_env.checks import is_number
+from sma_env.checks import is_number, is_whole
 from trackers.base import Estimate, TrackerBase
 from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
 from trackers.states import state_to_pose, wrap_angle
@@ -40,9 +40,9 @@ from trackers.states import state_to_pose, wrap_angle
 
 def check_particle_settings(n_particles: int, resample_threshold: float, resampler: str) -> None:
     """The settings every particle filter shares, checked once at construction."""
-    if not isinstance(n_particles, (int, np.integer)) or n_particles < 2:
+    if not is_whole(n_particles, 2):
         raise ValueError(f"expected n_particles to be a whole number >= 2, got {n_particles!r}")
-    if not 0.0 <= resample_threshold <= 1.0:
+    if not (is_number(resample_threshold) and 0.0 <= resample_threshold <= 1.0):
         raise ValueError(f"expected resample_threshold in [0, 1], got {resample_threshold!r}")
     if resampler not in RESAMPLERS:
         raise ValueError(f"expected resampler in {sorted(RESAMPLERS)}, got {resampler!r}")
@@ -131,8 +131,8 @@ class ParticleFilter(TrackerBase):
     ) -> None:
         super().__init__(rng)
         check_particle_settings(n_particles, resample_threshold, resampler)
-        if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"expected alpha in [0, 1], got {alpha!r}")
+        if not (is_number(alpha) and 0.0 <= alpha <= 1.0):
+            raise ValueError(f"expected alpha as a number in [0, 1], got {alpha!r}")
         if proposal not in ("mixture", "fused"):
             raise ValueError(f"expected proposal 'mixture' or 'fused', got {proposal!r}")
         if reseed_margin is not None and not (is_number(reseed_margin) and 0 <= reseed_margin < np.inf):
@@ -154,6 +154,7 @@ class ParticleFilter(TrackerBase):
 
     def _reset(self, observation: np.ndarray, info: dict | None) -> Estimate:
         self.frames_reseeded = 0
+        self._fused = None  # the dynamics may have been refitted since the last episode
         features = self.front_end.features(observation)
         observed = self._observe(observation, features)
         posterior = self.front_end.posterior(features if features is not None else self.front_end.mean_features_)
@@ -257,8 +258,13 @@ class ParticleFilter(TrackerBase):
         log_likelihood = log_predictive.copy()
         if self.likelihood is not None:
             log_likelihood += log_likelihood_of(self.likelihood, self.states)
+            if rejects_all(self.log_weights + log_likelihood):
+                # The plug-in rejects every particle, so it tells nothing; the particles were drawn
+                # with the SMA's mixture as a likelihood, so they are weighed by it alone, as
+                # without a plug-in (keeping the old weights left that term out of them).
+                log_likelihood = log_predictive.copy()
         combined = self.log_weights + log_likelihood
-        if rejects_all(combined):  # the particles moved, the weights stay
+        if rejects_all(combined):  # the SMA's predictive too: nothing to weigh by
             return self._finish(None, observed=False, reseeded=False)
         self.log_weights = finite_log_weights(combined)
         if self._collapsed() or self._fused_lost(posterior, log_predictive):
@@ -267,7 +273,12 @@ class ParticleFilter(TrackerBase):
 
     def _reseed(self, posterior) -> Estimate:
         """An observed frame on which the track is lost: every particle re-drawn from the SMA's
-        posterior, at rest, and weighed by the filter's likelihood (if it has one)."""
+        posterior, at rest, and weighed by the filter's likelihood (if it has one).
+
+        As on the first frame, this is the SMA's weighted sample set (thesis eq. 3.48: draws from
+        its posterior weighed by p(z | x)), not an importance-corrected draw: the SMA's posterior
+        serves as the prior on these frames, so with the feature likelihood the feedback's cost
+        counts twice (in the mixture's weights and in p(z | x))."""
         self.frames_reseeded += 1
         self.states = posterior.sample(self.n_particles, self.rng)
         self.previous = self.states.copy()
@@ -382,8 +393,18 @@ def finite_log_weights(log_weights: np.ndarray) -> np.ndarray:
 def log_likelihood_of(likelihood, states: np.ndarray) -> np.ndarray:
     """``likelihood.log_likelihood(states)`` with NaN and +inf, which no density gives (a plug-in's
     failure), made impossible (-inf): one bad value then neither turns the frame's total into NaN
-    nor hides a lost track from the re-seeding test, whose maximum it would poison."""
-    return _invalid_as_impossible(np.asarray(likelihood.log_likelihood(states), dtype=float))
+    nor hides a lost track from the re-seeding test, whose maximum it would poison. A result of
+    the wrong shape, or NaN for every state (a likelihood that failed, not one that judged), is a
+    ValueError naming the likelihood."""
+    values = np.asarray(likelihood.log_likelihood(states), dtype=float)
+    name = f"{type(likelihood).__name__}.log_likelihood"
+    if values.shape != (len(states),):
+        raise ValueError(
+            f"expected {name} to give ({len(states)},) values for {len(states)} states, got {values.shape}"
+        )
+    if len(values) and np.isnan(values).all():
+        raise ValueError(f"{name} gave NaN for every one of {len(states)} states")
+    return _invalid_as_impossible(values)
 
 
 def _invalid_as_impossible(values: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from typing import Protocol, Self, runtime_checkable
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from sma_env.checks import is_whole
+from sma_env.checks import is_number, is_whole
 from trackers.states import pose_to_state, state_to_pose, wrap_angle  # noqa: F401 (re-exported)
 
 DEFAULT_ALPHAS = (*np.logspace(-6, 4, 21).tolist(), np.inf)
@@ -301,7 +301,11 @@ class SecondOrderDynamics(_LinearDynamics):
         alphas = _checked_alphas(self.alphas)
         if not is_whole(self.n_folds, 2):
             raise ValueError(f"expected n_folds to be an integer >= 2, got {self.n_folds!r}")
-        if not (np.isfinite(self.stability_tolerance) and self.stability_tolerance >= 0):
+        if not (
+            is_number(self.stability_tolerance)
+            and np.isfinite(self.stability_tolerance)
+            and self.stability_tolerance >= 0
+        ):
             raise ValueError(f"expected a finite stability_tolerance >= 0, got {self.stability_tolerance!r}")
         min_variance = _checked_min_variance(self.min_variance)
         transitions = _Transitions.from_sequences(sequences, self.outlier_threshold, self.n_folds)
@@ -450,8 +454,8 @@ class _Transitions:
                 f"expected a list of (T_i, D) pose sequences, got one array of shape {sequences.shape}; "
                 "wrap it in a list"
             )
-        if outlier_threshold is not None and not outlier_threshold > 0:
-            raise ValueError(f"expected outlier_threshold > 0 (radians) or None, got {outlier_threshold!r}")
+        if outlier_threshold is not None and not (is_number(outlier_threshold) and outlier_threshold > 0):
+            raise ValueError(f"expected outlier_threshold as a number > 0 (radians) or None, got {outlier_threshold!r}")
         sequences = list(sequences)
         if not sequences:
             raise ValueError("expected at least one pose sequence, got none")

@@ -141,8 +141,18 @@ class RegressorLikelihood:
         self._centre: np.ndarray | None = None
 
     def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
-        self._centre = None if features is None else np.asarray(self.regress(features), dtype=np.float64)
-        return self._centre is not None
+        self._centre = None
+        if features is None:
+            return False
+        centre = np.asarray(self.regress(features), dtype=np.float64)
+        dim = len(self._whitener)
+        if centre.shape != (dim,) or not np.all(np.isfinite(centre)):
+            raise ValueError(
+                f"expected the regressor to give a finite ({dim},) state, the covariance's size, "
+                f"got shape {centre.shape}" + ("" if centre.shape != (dim,) else " with NaN or infinite entries")
+            )
+        self._centre = centre
+        return True
 
     def log_likelihood(self, states: np.ndarray) -> np.ndarray:
         whitened = wrap_angle(states - self._centre[None, :]) @ self._whitener.T

@@ -65,6 +65,10 @@ def measure_clip(kit, clip, views: int) -> dict:
             figures["hypotheses"].append(error[2 + np.argmax(overlap[2 : 2 + k])])
             figures["with_mirrors"].append(error[sides[np.argmax(overlap[sides])]])
     env.close()
+    if not figures["chosen"]:
+        raise ValueError(
+            f"no frame of clip {env.clips[0].name!r} has a silhouette to describe, from any of {views} views"
+        )
     row = {f"{key}_mm": float(np.mean(values)) for key, values in figures.items() if key != "truth_beats_mirror"}
     return {
         "clip": env.clips[0].name,

@@ -208,7 +208,13 @@ class SMAFrontEnd:
         means = pose_to_state(hypotheses.reshape(n * n_maps, -1)).reshape(n, n_maps, -1)
         whitened = np.einsum("kij,nkj->nki", self.state_whiteners_, wrap_angle(truth[:, None, :] - means))
         component = -0.5 * np.sum(whitened**2, axis=2) - self.state_log_dets_ - 0.5 * dim * np.log(2 * np.pi)
-        grid = float(np.median(costs)) * np.geomspace(1e-3, 10.0, 17)
+        typical = float(np.median(costs))
+        if not typical > 0:  # the grid would be all zeros, and each weight 0 / 0
+            raise ValueError(
+                "the feedback's costs on the training pairs have median 0 (it reproduces their features "
+                "exactly): no temperature can be calibrated against them"
+            )
+        grid = typical * np.geomspace(1e-3, 10.0, 17)
         scores = []
         for temperature in grid:
             log_weights = self._log_weights(costs, temperature)
