@@ -65,6 +65,12 @@ class _Run:
         return cls(maps, priors, covariances, history, validation, converged, score, history[-1], len(history) - 1)
 
 
+def _is_learned(attribute: str) -> bool:
+    """Whether an attribute of a ``SpecializedMappings`` is learned by ``fit`` (its maps, and every
+    name ending in '_', scikit-learn's convention)."""
+    return attribute == "_maps" or (attribute.endswith("_") and not attribute.startswith("__"))
+
+
 class SpecializedMappings:
     """Specialized maps from features to pose, learned by EM.
 
@@ -91,7 +97,11 @@ class SpecializedMappings:
             over the last ten iterations" (which compares the last value with the one ten
             before), so it can stop no sooner than 2 ``patience`` iterations after annealing ends.
             Both rules look only at the iterations since annealing ended.
-        validation_fraction: held-out share for the second stopping rule (0 disables it).
+        validation_fraction: held-out share for the second stopping rule (0 disables it). The
+            standardisers and the output components are fitted on every point first, the held-out
+            share included, as a preprocessing step before early stopping's split is (the maps
+            never train on the held-out points; ``fit(..., validation=...)`` keeps them apart
+            altogether).
         init: ``"outputs"`` (cluster the outputs, as the thesis' first system), ``"joint"``
             (cluster inputs and outputs together) or ``"random"`` responsibilities.
         n_init: EM restarts, each from its own initial weights and responsibilities.
@@ -202,6 +212,11 @@ class SpecializedMappings:
             raise ValueError(f"temperature must be a finite number of at least 1, got {self.temperature}")
         if not 0 < self.temperature_decay <= 1:
             raise ValueError(f"temperature_decay must be in (0, 1], got {self.temperature_decay}")
+        if self.temperature_decay == 1 and self.temperature > self.final_temperature:
+            raise ValueError(
+                f"temperature_decay=1 never cools temperature={self.temperature} to final_temperature="
+                f"{self.final_temperature}, so annealing could not end: decay below 1, or start at the final one"
+            )
         if not 0 <= self.validation_fraction < 1:
             raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
         if self.output_components is not None and not is_whole(self.output_components, 1):
@@ -226,7 +241,9 @@ class SpecializedMappings:
             raise ValueError(f"min_covar must be finite and above 0, got {self.min_covar!r}")
         if not (np.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol must be finite and zero or positive, got {self.tol!r}")
-        kept = np.asarray(self.keep_outputs).reshape(-1)
+        kept = np.asarray(self.keep_outputs)
+        if kept.ndim != 1:
+            raise ValueError(f"keep_outputs must be a flat sequence of output indices, got {self.keep_outputs!r}")
         if len(kept) and kept.dtype.kind not in "iu":
             raise ValueError(f"keep_outputs must be output indices (whole numbers), got {self.keep_outputs}")
         if len(np.unique(kept)) != len(kept):
@@ -258,7 +275,19 @@ class SpecializedMappings:
                 standardised per column: the thesis clusters the joints' 2D image positions
                 (sec. 4.2.2), which puts a body facing the camera and one facing away in different
                 clusters, as clustering joint angles does not (``sma_model.train.image_markers``).
+
+        A fit that raises leaves the model as it was (a fitted model stays the fitted model).
         """
+        learned = {key: value for key, value in vars(self).items() if _is_learned(key)}
+        try:
+            return self._fit(inputs, outputs, validation, cluster_on)
+        except BaseException:
+            for key in [key for key in vars(self) if _is_learned(key)]:
+                delattr(self, key)
+            vars(self).update(learned)
+            raise
+
+    def _fit(self, inputs, outputs, validation, cluster_on) -> SpecializedMappings:
         self._check_parameters()
         inputs, outputs = as_2d("inputs", inputs), as_2d("outputs", outputs)
         if len(inputs) != len(outputs):
@@ -338,7 +367,7 @@ class SpecializedMappings:
                 f"EM stopped after max_iter={self.max_iter} iterations without meeting its stopping rules; "
                 "raise max_iter or check the data",
                 ConvergenceWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
         return self
 
@@ -613,7 +642,10 @@ class SpecializedMappings:
         n, _, dim = means.shape
         maps = rng.choice(self.n_maps, size=(n, n_samples), p=self.priors_)
         cholesky = np.linalg.cholesky(self.covariances_)  # (M, d, d)
-        noise = np.einsum("nsij,nsj->nsi", cholesky[maps], rng.standard_normal((n, n_samples, dim)))
+        noise = rng.standard_normal((n, n_samples, dim))
+        for k in range(self.n_maps):  # map by map: a factor per draw would be n x S x d x d floats
+            drawn_from = maps == k
+            noise[drawn_from] = noise[drawn_from] @ cholesky[k].T
         drawn = means[np.arange(n)[:, None], maps] + noise
         return self._from_model(drawn), maps
 

@@ -101,6 +101,11 @@ def test_bad_hyperparameters():
         SpecializedMappings(2, tol=float("nan")).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match="keep_outputs must name each output once"):
         SpecializedMappings(2, output_components=1, keep_outputs=(0, 0)).fit(np.zeros((10, 1)), np.zeros((10, 3)))
+    for kept in (0, ((0, 1),)):  # saved, then refused by load_model; the nested one gave a wrong k
+        with pytest.raises(ValueError, match="keep_outputs must be a flat sequence of output indices"):
+            SpecializedMappings(2, output_components=1, keep_outputs=kept).fit(np.zeros((10, 1)), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="temperature_decay=1 never cools temperature=10"):
+        SpecializedMappings(2, temperature=10.0, temperature_decay=1.0).fit(np.zeros((10, 1)), np.zeros((10, 1)))
     with pytest.raises(ValueError, match=r"keep_outputs=\(7,\) keeps outputs beside output_components, which is None"):
         SpecializedMappings(2, keep_outputs=(7,)).fit(np.zeros((10, 1)), np.zeros((10, 3)))
     for rate in (0.0, -0.1, float("nan")):
@@ -109,6 +114,26 @@ def test_bad_hyperparameters():
     for settings in ({"init": "joint"}, {"optimizer": "adam"}):
         with pytest.raises(ValueError, match="the first system clusters the outputs"):
             FirstSystem(2, **settings).fit(np.zeros((10, 1)), np.zeros((10, 1)))
+
+
+def test_a_refit_that_raises_leaves_the_fitted_model_as_it_was():
+    """The scalers and the output basis were replaced before the checks that refuse a refit, so a
+    refused refit left the old maps behind the new data's scalers: other answers, and no error."""
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(100, 3))
+    y = np.column_stack([np.sin(x[:, 0]), x[:, 1], x[:, 2] * x[:, 0], x[:, 1] ** 2])
+    model = SpecializedMappings(2, 3, max_iter=5, output_components=2, rng=0)
+    with pytest.warns(UserWarning, match="max_iter"):
+        model.fit(x, y)
+    before, attributes = model.hypotheses(x[:3]), sorted(vars(model))
+    model.validation_fraction = 0.9
+    with pytest.raises(ValueError, match="validation_fraction=0.9 leaves 3 of the 30 points"):
+        model.fit(100 + 10 * rng.normal(size=(30, 3)), rng.normal(size=(30, 4)))
+    model.validation_fraction, model.output_components = 0.1, 3
+    with pytest.raises(ValueError, match="output_components=3"):
+        model.fit(x, np.column_stack([x[:, 0], x[:, 0], x[:, 1], x[:, 1]]))  # two directions
+    np.testing.assert_array_equal(model.hypotheses(x[:3]), before)
+    assert sorted(vars(model)) == attributes
 
 
 def test_output_components_the_outputs_cannot_give_raise():
