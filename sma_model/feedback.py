@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from sma_env.checks import as_generator
+from sma_env.checks import as_generator, covariance_and_cholesky, is_number
 from sma_model.maps import BatchedMaps, Standardiser, as_2d, check_whole_settings
 
 
@@ -48,6 +48,10 @@ def residual_covariance(residuals: np.ndarray, min_variance: float = 1e-8) -> np
     residuals = np.asarray(residuals, dtype=np.float64)
     if residuals.ndim != 2 or len(residuals) < 2:
         raise ValueError(f"expected at least 2 residual rows to estimate a covariance, got shape {residuals.shape}")
+    if not np.all(np.isfinite(residuals)):
+        raise ValueError(
+            "expected finite residuals (the feedback's features less the observed ones), got NaN or infinity"
+        )
     covariance = residuals.T @ residuals / len(residuals)
     floor = max(min_variance, 1e-6 * float(np.mean(np.diag(covariance))))
     return covariance + floor * np.eye(len(covariance))
@@ -55,8 +59,10 @@ def residual_covariance(residuals: np.ndarray, min_variance: float = 1e-8) -> np
 
 def noise_whitener(feedback: Feedback) -> np.ndarray:
     """(F, F) W = L^-1 for Sigma_zeta = L L^T, so that a residual r costs |W r|^2."""
-    covariance = np.asarray(feedback.noise_covariance_, dtype=np.float64)
-    return np.linalg.inv(np.linalg.cholesky(covariance))
+    if not hasattr(feedback, "noise_covariance_"):
+        raise RuntimeError(f"this {type(feedback).__name__} is not fitted yet: call fit(poses, features) first")
+    _, cholesky = covariance_and_cholesky(feedback.noise_covariance_, "feedback noise covariance")
+    return np.linalg.inv(cholesky)
 
 
 def feedback_costs(
@@ -76,9 +82,10 @@ def feedback_costs(
         raise ValueError("expected finite candidate poses, got NaN or infinity")
     n, count, dim = candidates.shape
     predicted = np.asarray(feedback.transform(candidates.reshape(n * count, dim)), dtype=np.float64)
-    if predicted.shape[-1] != inputs.shape[1]:
+    if predicted.shape != (n * count, inputs.shape[1]):
         raise ValueError(
-            f"the feedback function gives {predicted.shape[-1]} features, the inputs have {inputs.shape[1]}"
+            f"expected the feedback function to give ({n * count}, {inputs.shape[1]}) features for {n * count} "
+            f"candidate poses (the inputs have {inputs.shape[1]}), got shape {predicted.shape}"
         )
     if not np.all(np.isfinite(predicted)):
         raise ValueError("the feedback function gave NaN or infinite features for some candidate poses")
@@ -120,7 +127,7 @@ class LearnedFeedback:
     def fit(self, poses: np.ndarray, features: np.ndarray) -> LearnedFeedback:
         poses, features = _training_pairs(poses, features)
         check_whole_settings(self, ("n_hidden", "max_iter"))
-        if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
+        if not (is_number(self.weight_decay) and np.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
         rng = as_generator(self.rng)
         self.pose_scaler_ = Standardiser.fit(poses)
@@ -175,7 +182,13 @@ class RenderedFeedback:
 
     def fit(self, poses: np.ndarray, features: np.ndarray) -> RenderedFeedback:
         poses, features = _training_pairs(poses, features)
-        self.noise_covariance_ = residual_covariance(features - self.transform(poses))
+        rendered = self.transform(poses)
+        if rendered.shape != features.shape:
+            raise ValueError(
+                f"expected the rendered poses' features to be shaped like the observed ones, {features.shape}, "
+                f"got {rendered.shape}"
+            )
+        self.noise_covariance_ = residual_covariance(features - rendered)
         return self
 
     def transform(self, poses: np.ndarray) -> np.ndarray:

@@ -162,10 +162,34 @@ def test_feedback_errors():
         ({"max_iter": 2.5}, "max_iter must be a positive whole number"),
         ({"weight_decay": float("nan")}, "weight_decay must be a finite number"),
         ({"weight_decay": -1.0}, "weight_decay must be a finite number"),
+        ({"weight_decay": True}, "weight_decay must be a finite number"),
+        ({"weight_decay": "0.1"}, "weight_decay must be a finite number"),
     ):
         with pytest.raises(ValueError, match=match):
             LearnedFeedback(2, **settings).fit(np.zeros((4, 3)), np.zeros((4, 2)))
     assert residual_covariance(np.zeros((5, 2)))[0, 0] > 0  # a floor keeps it invertible
+    with pytest.raises(ValueError, match="expected finite residuals"):
+        residual_covariance(np.array([[0.0, 1.0], [np.nan, 0.0], [1.0, 1.0]]))
+
+
+def test_a_rendered_feedback_that_misbehaves_is_refused_not_scored():
+    """NaN features gave a NaN Sigma_zeta (every cost NaN, the mean output always map 0), a
+    feature count or row count that broadcast gave wrong costs without an error."""
+    poses = np.arange(8.0).reshape(4, 2)
+
+    def rendered(features):
+        return RenderedFeedback(render=lambda poses: poses, features=features)
+
+    with pytest.raises(ValueError, match="expected finite residuals"):
+        rendered(lambda s: np.where(s > 5, np.nan, s)).fit(poses, poses)
+    with pytest.raises(ValueError, match=r"shaped like the observed ones, \(4, 2\), got \(4, 1\)"):
+        rendered(lambda s: s[:, :1]).fit(poses, poses)
+    with pytest.raises(RuntimeError, match="this RenderedFeedback is not fitted yet"):
+        feedback_costs(rendered(lambda s: s), poses, poses[:, None, :])
+    one_row = rendered(lambda s: s).fit(poses, poses + 0.1 * np.arange(8.0).reshape(4, 2) % 3)
+    one_row.features = lambda s: s[:1]  # one row for the whole batch
+    with pytest.raises(ValueError, match=r"give \(8, 2\) features for 8 candidate poses.*got shape \(1, 2\)"):
+        feedback_costs(one_row, poses, np.stack([poses, poses], axis=1))
 
 
 def test_the_feedback_noise_keeps_a_steady_offset():
