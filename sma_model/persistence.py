@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sma_env.checks import covariance_and_cholesky, is_whole
+from sma_env.checks import covariance_and_cholesky, is_number, is_whole
 from sma_model.features import ShapeContextHistogram, moment_features
 from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import SpecializedMappings
@@ -68,6 +68,36 @@ class SavedModel:
         )
 
 
+def _check_settings_match_fit(model: SpecializedMappings) -> None:
+    """The settings a file records (and ``load_model`` rebuilds the model from) must be those the
+    model was fitted with: one changed after ``fit`` wrote a file that could not be read back."""
+    linear = isinstance(model._maps, LinearMaps)
+    weights = model._maps.weight if linear else model._maps.w_in
+    kept = len(np.asarray(model.keep_outputs).reshape(-1))  # a bad value is named below
+    fitted = {
+        "n_maps": len(model.priors_),
+        "case": 1 if linear else 2,
+        "output_components": None if model.output_basis_ is None else len(model.output_basis_) - kept,
+    }
+    if not linear:
+        fitted["n_hidden"] = weights.shape[2]
+    changed = [name for name, value in fitted.items() if getattr(model, name) != value]
+    basis = model.output_basis_
+    try:
+        kept_rows = np.eye(model.n_outputs_)[np.asarray(model.keep_outputs, dtype=np.int64)]
+    except (IndexError, TypeError, ValueError):
+        kept_rows = None
+    if basis is not None and (kept_rows is None or not np.array_equal(basis[: len(kept_rows)], kept_rows)):
+        changed.insert(0, "keep_outputs")
+    if changed:
+        name = changed[0]
+        what = f"{fitted[name]!r}" if name in fitted else "other outputs kept whole"
+        raise ValueError(
+            f"the model's {name} is {getattr(model, name)!r}, but it was fitted with {what}: "
+            "a setting changed after fit; restore it or fit again before saving"
+        )
+
+
 def save_model(
     path: str | os.PathLike,
     model: SpecializedMappings,
@@ -80,9 +110,20 @@ def save_model(
     """Write a fitted model (and its feature codebook, learned feedback, pose layout and
     free-form JSON settings)."""
     model._check_fitted()
+    _check_settings_match_fit(model)
     if feedback is not None:
+        if not isinstance(feedback, LearnedFeedback):
+            raise ValueError(
+                f"only a LearnedFeedback can be saved, got a {type(feedback).__name__} "
+                "(a RenderedFeedback's renderer is code, which a model file never holds)"
+            )
         if not hasattr(feedback, "network_"):
             raise ValueError("the feedback is not fitted: call fit(poses, features) before saving it")
+        if feedback.n_hidden != feedback.network_.w_in.shape[2]:
+            raise ValueError(
+                f"the feedback's n_hidden is {feedback.n_hidden!r}, its network has {feedback.network_.w_in.shape[2]} "
+                "hidden units: a setting changed after fit; restore it or fit again"
+            )
         if feedback.n_poses_ != model.n_outputs_:
             raise ValueError(
                 f"the feedback takes poses of {feedback.n_poses_} entries, the model outputs {model.n_outputs_}"
@@ -241,9 +282,20 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     except (AttributeError, KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{path}: the header lacks or garbles {error}") from error
     model.output_basis_ = field("output_basis", (k, d_out)) if params.get("output_components") else None
+    if model.output_basis_ is not None:
+        basis, kept = model.output_basis_, np.asarray(model.keep_outputs, dtype=np.int64)
+        if np.any(kept >= d_out) or not np.allclose(basis @ basis.T, np.eye(k), atol=1e-8):
+            raise ValueError(f"{path}: the field 'output_basis' is not {k} orthonormal rows of {d_out} outputs")
+        if not np.array_equal(basis[: len(kept)], np.eye(d_out)[kept]):
+            raise ValueError(f"{path}: the field 'output_basis' does not start with the kept outputs' unit rows")
     if model.output_basis_ is not None and "explained_variance_ratio" in contents:  # files before 2026-12-22 lack it
-        model.explained_variance_ratio_ = field("explained_variance_ratio", (None,))
+        ratio = field("explained_variance_ratio", (k - len(model.keep_outputs),))
+        if np.any(ratio < 0) or ratio.sum() > 1 + 1e-9:
+            raise ValueError(f"{path}: the field 'explained_variance_ratio' is not a set of shares of the variance")
+        model.explained_variance_ratio_ = ratio
     kind = header.get("map_kind")
+    if kind != {1: "linear", 2: "mlp"}[model.case]:
+        raise ValueError(f"{path}: the header's map_kind is {kind!r}, which case={model.case} does not fit")
     if kind == "linear":
         maps = LinearMaps(field("weight", (m, d_in, k)), field("bias", (m, 1, k)))
     elif kind == "mlp":
@@ -262,11 +314,11 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     model.input_scaler_ = Standardiser(field("input_mean", (d_in,)), scale("input_scale", d_in))
     model.output_scaler_ = Standardiser(field("output_mean", (d_out,)), scale("output_scale", d_out))
     model.n_inputs_, model.n_outputs_ = d_in, d_out
-    model.n_iter_ = header.get("n_iter")
-    model.best_iteration_ = header.get("best_iteration")
+    model.n_iter_, model.best_iteration_ = header.get("n_iter"), header.get("best_iteration")
     model.converged_ = header.get("converged")
     model.log_likelihood_history_ = header.get("log_likelihood_history", [])
     model.validation_history_ = header.get("validation_history", [])
+    _check_history(path, model)
     features = None
     if header.get("has_features"):
         state = {key.removeprefix("features/"): value for key, value in contents.items() if key.startswith("features/")}
@@ -305,3 +357,18 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     if not isinstance(settings, dict):
         raise ValueError(f"{path}: the header's settings are a {type(settings).__name__}, expected a JSON object")
     return SavedModel(model, features, feedback, layout, settings)
+
+
+def _check_history(path, model: SpecializedMappings) -> None:
+    """The header's record of the fit: whole iteration counts, a bool, lists of numbers."""
+    if not is_whole(model.n_iter_, 0) or not is_whole(model.best_iteration_, 0):
+        raise ValueError(
+            f"{path}: the header's n_iter and best_iteration are {model.n_iter_!r} and {model.best_iteration_!r}, "
+            "expected whole numbers of at least 0"
+        )
+    if not isinstance(model.converged_, bool):
+        raise ValueError(f"{path}: the header's converged is {model.converged_!r}, expected true or false")
+    for name in ("log_likelihood_history", "validation_history"):
+        values = getattr(model, f"{name}_")
+        if not isinstance(values, list) or not all(is_number(v) for v in values):
+            raise ValueError(f"{path}: the header's {name} is {values!r:.60}, expected a list of numbers")

@@ -112,13 +112,8 @@ def test_a_failed_save_leaves_the_old_file(saved, tmp_path):
     path, model, *_ = saved
     target = tmp_path / "kept.npz"
     target.write_bytes(path.read_bytes())
-    keep = model.keep_outputs
-    try:
-        model.keep_outputs = {0}  # a set: no JSON for it
-        with pytest.raises(TypeError, match="cannot be saved"):
-            save_model(target, model)
-    finally:
-        model.keep_outputs = keep
+    with pytest.raises(TypeError, match="cannot be saved"):
+        save_model(target, model, settings={"views": {0}})  # a set: no JSON for it
     assert target.read_bytes() == path.read_bytes() and not (tmp_path / "kept.npz.partial").exists()
     model.n_maps = np.int64(model.n_maps)  # NumPy integers are saved as plain ones
     try:
@@ -216,3 +211,56 @@ def test_describe_gives_the_inputs_the_model_was_trained_on(saved, tmp_path):
     save_model(tmp_path / "bare.npz", by_moments)
     with pytest.raises(ValueError, match="holds no shape-context codebook and its settings do not say"):
         load_model(tmp_path / "bare.npz").describe(silhouettes)
+
+
+def test_a_setting_changed_after_fit_is_refused_at_save(saved, tmp_path):
+    """The file records the settings, and loading rebuilds the model from them: one changed after
+    fit wrote a file load_model refused (n_hidden, output_components) or read otherwise."""
+    path, model, features, x, silhouettes, feedback = saved
+    for name, value in (("n_hidden", 8), ("output_components", 2), ("keep_outputs", (1,)), ("n_maps", 3)):
+        fitted = getattr(model, name)
+        setattr(model, name, value)
+        try:
+            with pytest.raises(
+                ValueError, match=f"the model's {name} is .* but it was fitted with .*: a setting changed"
+            ):
+                save_model(tmp_path / "changed.npz", model)
+        finally:
+            setattr(model, name, fitted)
+    feedback.n_hidden = 9
+    try:
+        with pytest.raises(ValueError, match="the feedback's n_hidden is 9, its network has 4 hidden units"):
+            save_model(tmp_path / "changed.npz", model, feedback=feedback)
+    finally:
+        feedback.n_hidden = 4
+    from sma_model.feedback import RenderedFeedback
+
+    rendered = RenderedFeedback(lambda poses: poses, lambda s: s)
+    with pytest.raises(ValueError, match="only a LearnedFeedback can be saved, got a RenderedFeedback"):
+        save_model(tmp_path / "rendered.npz", model, feedback=rendered)
+    assert not (tmp_path / "changed.npz").exists() and not (tmp_path / "rendered.npz").exists()
+
+
+def test_a_file_whose_parts_disagree_is_refused(saved, tmp_path):
+    """Contents that loaded before and gave another model, or a garbled record of the fit."""
+    path = saved[0]
+    with np.load(path, allow_pickle=False) as stored:
+        header, basis = json.loads(str(stored["header"])), stored["output_basis"]
+    for change, match in (
+        ({"output_basis": 3 * basis}, "'output_basis' is not 1 orthonormal rows of 2 outputs"),
+        ({"explained_variance_ratio": np.array([1.5])}, "'explained_variance_ratio' is not a set of shares"),
+        ({"explained_variance_ratio": np.array([0.5, 0.2])}, r"has shape \(2,\), expected \(1,\)"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            load_model(_rewrite(path, tmp_path / "bad.npz", change=change))
+    linear = {**header, "hyperparameters": {**header["hyperparameters"], "case": 1}}
+    with pytest.raises(ValueError, match="map_kind is 'mlp', which case=1 does not fit"):
+        load_model(_rewrite(path, tmp_path / "bad.npz", header=linear))
+    for name, value, match in (
+        ("n_iter", "many", "n_iter and best_iteration are 'many'"),
+        ("best_iteration", -5, "n_iter and best_iteration are .* and -5"),
+        ("converged", "maybe", "converged is 'maybe', expected true or false"),
+        ("log_likelihood_history", "x", "log_likelihood_history is 'x', expected a list of numbers"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            load_model(_rewrite(path, tmp_path / "bad.npz", header={**header, name: value}))
