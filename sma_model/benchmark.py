@@ -74,6 +74,7 @@ from sma_model.deep import ACTIVATIONS, DeepRegressor
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.maps import output_rank
 from sma_model.provenance import describe, environment
 from sma_model.ridge import RidgeRegressor, groups_or_blocks
 from sma_model.train import CLUSTERINGS, FEATURE_KINDS, cluster_arguments, fit_features
@@ -182,7 +183,9 @@ def run_features(
     x_train, x_test = extract(train.silhouettes), extract(test.silhouettes)
     feature_seconds = time.perf_counter() - start
     y = train.poses
-    components = min(args.components, y.shape[1] - 2)
+    components = min(args.components, output_rank(y, keep_outputs=(0, 1)))  # as sma_model.train does
+    if components < args.components:
+        print(f"--components {args.components}: the training poses span {components} directions; using {components}")
     rows, seconds = {}, {}
 
     def timed(name, fit):
