@@ -1672,3 +1672,23 @@ def test_a_regressor_or_plug_in_that_fails_is_named_not_taken_for_a_dropped_fram
         log_likelihood_of(Broken(lambda n: np.zeros((n, 1))), states)
     one_nan = log_likelihood_of(Broken(lambda n: np.r_[np.nan, np.zeros(n - 1)]), states)
     np.testing.assert_array_equal(one_nan, [-np.inf, 0, 0, 0])  # one failed particle is made impossible
+
+
+def test_a_feedback_that_explains_every_hypothesis_exactly_cannot_calibrate_the_posterior(kit):
+    """Costs of median 0 made the temperature grid all zeros and every weight 0 / 0 (NaN)."""
+    from trackers.sma import SMAFrontEnd
+
+    class Echo:  # zeta(h) = the frame's own features, whatever h: every cost is 0
+        def __init__(self, features, n_maps):
+            self.features, self.n_maps = features, n_maps
+            self.noise_covariance_ = np.eye(features.shape[1])
+
+        def transform(self, poses):
+            return np.repeat(self.features, self.n_maps, axis=0)[: len(poses)]
+
+    model = kit.front_end.model
+    features = kit.front_end.mean_features_ + np.zeros((6, 1))
+    poses = model.predict(features, method="mo", feedback=kit.front_end.feedback)
+    front_end = SMAFrontEnd(model, Echo(features, model.n_maps), kit.front_end.extract)
+    with pytest.raises(ValueError, match="costs on the training pairs have median 0"):
+        front_end.fit_posterior(features, poses)
