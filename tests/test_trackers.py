@@ -235,6 +235,11 @@ def test_bad_tracker_arguments_raise(kit):
         train_regressive(kit.dynamics, [(poses, features[:4])], np.random.default_rng(0))
     with pytest.raises(ValueError, match="tracker name among"):
         make_tracker("oracle", kit)
+    for name in ("sma_condensation_silhouette", "sma_condensation_fused"):
+        with pytest.raises(
+            ValueError, match=r"renders particles: pass render=lambda poses: .*render_poses\(poses, view\)"
+        ):
+            make_tracker(name, kit)
     with pytest.raises(ValueError, match="positive finite temperature"):
         FeatureLikelihood(kit.front_end, temperature=0.0)
     for bad in (0.0, -2.0, float("nan"), float("inf")):

@@ -64,6 +64,9 @@ PARTICLE_TRACKER_NAMES = (
 # Built and measured, but not run by default: on the held-out CMU walk it tracks worse than
 # sma_condensation_silhouette (docs/trackers.md). Name it in --trackers to run it.
 OPTIONAL_TRACKER_NAMES = ("sma_condensation_mirrors",)
+# What a tracker that renders its particles needs: the episode's own viewpoint (render_poses draws
+# view 0 unless told), as trackers.compare passes it.
+RENDER_HINT = "lambda poses: env.unwrapped.render_poses(poses, view), with view = info['camera']['view']"
 
 DESCRIPTIONS = {
     "sma_condensation": "Rao-Blackwellised Condensation: particles choose among the SMA's hypotheses, each carries a "
@@ -120,7 +123,7 @@ def make_tracker(
         )
     if name in ("sma_condensation_silhouette", "sma_condensation_mirrors"):
         if render is None:
-            raise ValueError(f"{name} renders particles: pass render=env.unwrapped.render_poses")
+            raise ValueError(f"{name} renders particles: pass render={RENDER_HINT}")
         if name == "sma_condensation_mirrors" and mirror is None:
             raise ValueError(
                 "sma_condensation_mirrors mirrors the SMA's hypotheses: pass mirror=env.unwrapped.codec.depth_mirror"
@@ -139,7 +142,7 @@ def make_tracker(
         )
     if name == "sma_condensation_fused":
         if render is None:
-            raise ValueError("sma_condensation_fused renders particles: pass render=env.unwrapped.render_poses")
+            raise ValueError(f"sma_condensation_fused renders particles: pass render={RENDER_HINT}")
         likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
         return particle_filter(likelihood, proposal="fused", process_noise_scale=PROCESS_NOISE_SCALE)
     if name == "sma_icondensation":
