@@ -903,7 +903,7 @@ def test_compare_writes_a_report_that_names_a_winner(kit_and_folder, tmp_path, c
     report = (tmp_path / "report" / "results.md").read_text()
     assert "| `dynamics_only` (sees the truth) |" in report and "tracks best" in report
     assert f"- ran on: {ran_on['cpu']} ({ran_on['cores']} cores" in report
-    assert "only the first 10 frames of each episode" in report  # --max-frames 10
+    assert "at most the first 10 frames of each episode" in report  # --max-frames 10
     assert "; the SMA's error covariances x 3 beyond the default" in report  # --error-scale 3
     assert "corruption: none;" in report and "one seed, so no spread over seeds" in report
     assert "±" not in report  # one seed: no standard deviation to show

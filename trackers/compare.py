@@ -337,7 +337,9 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
             if meta["error_scale"] == 1.0
             else f"; the SMA's error covariances x {meta['error_scale']:g} beyond the default"
         )
-        + ("" if meta.get("max_frames") is None else f"; only the first {meta['max_frames']} frames of each episode"),
+        + (
+            "" if meta.get("max_frames") is None else f"; at most the first {meta['max_frames']} frames of each episode"
+        ),
         f"- ran on: {describe(meta['environment'])}",
         f"- features (shared by all trackers that use them): {meta['features_ms']:.1f} ms per frame, "
         "not in ms/frame below",
