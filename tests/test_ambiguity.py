@@ -69,6 +69,8 @@ def test_the_mirror_draws_the_same_silhouette_through_a_distant_camera():
         np.testing.assert_array_equal(close["true"], near.render_frames(0, view)["silhouettes"])
         overlap = metrics.silhouette_iou(close["true"], close["mirrored"])
         assert 0.75 < overlap.mean() < 0.98
+        next_frame = metrics.silhouette_iou(close["true"][:-1], close["true"][1:])  # 0.85-0.89 here
+        assert abs(overlap.mean() - next_frame.mean()) < 0.06, view  # the mirror's 0.88-0.90
         assert close["mirror_mpjpe_mm"].mean() > 100  # near the truth only where the limbs line up
 
 

@@ -271,7 +271,8 @@ def test_jump_and_run_leave_the_ground(clips):
 
 def test_squat_lowers_the_pelvis_and_comes_back_up(clips):
     height = clips["squat"].root_positions[:, 1]
-    assert height.min() < 0.75 and height.max() > 0.95
+    assert height.min() < 0.75 and height[0] > 0.95
+    assert height[np.argmin(height) :].max() > 0.95  # and up again after its lowest point
 
 
 def test_wave_holds_one_hand_over_the_head(clips):

@@ -165,8 +165,10 @@ def test_fit_recovers_a_known_second_order_model():
     heading = pose_to_state(poses)[:, 0]
     assert heading.min() < -3.0 and heading.max() > 3.0  # the heading goes round, through +-pi
     dynamics = SecondOrderDynamics(alphas=[1e-6]).fit([poses])
-    np.testing.assert_allclose(dynamics.A_, TRUE_A, atol=0.02)
-    np.testing.assert_allclose(dynamics.B_, TRUE_B, atol=0.02)
+    # B's largest entry is 0.02, so a tolerance of 0.02 would pass a fit with no position term
+    np.testing.assert_allclose(dynamics.A_, TRUE_A, rtol=0, atol=0.01)
+    np.testing.assert_allclose(dynamics.B_, TRUE_B, rtol=0, atol=0.01)
+    np.testing.assert_allclose(dynamics.A_ + dynamics.B_, TRUE_A + TRUE_B, rtol=0, atol=3e-3)
     np.testing.assert_allclose(dynamics.bias_, TRUE_BIAS, atol=1e-3)
     np.testing.assert_allclose(dynamics.noise_covariance_, NOISE**2 * np.eye(4), atol=0.05 * NOISE**2)
     assert dynamics.n_outliers_ == 0 and dynamics.stabilisation_ == "none" and dynamics.spectral_radius_ <= 1.0

@@ -297,7 +297,6 @@ def test_the_image_does_not_turn_over_the_pole():
         np.testing.assert_allclose(right, rights[0], atol=1e-9)
 
 
-@needs_mocap
 def test_split_clips_gives_the_first_part_and_the_rest():
     from sma_env.specs import split_clips
 

@@ -162,12 +162,19 @@ def test_chunks_change_nothing(fast_env):
 
 
 def test_corruption_draws_the_same_stream(fast_env):
+    """The fast path corrupts as MuJoCo's does: the same draws from the generator, frame by frame
+    (how many a frame takes does not depend on its content), and the same seed the same frames."""
     env = SilhouettePoseEnv(clips=["walk"], viewpoints=2, corruption="moderate", renderer="fast")
-    first = env.render_frames(0, 1, np.arange(10), rng=np.random.default_rng(4))["silhouettes"]
+    generator = np.random.default_rng(4)
+    first = env.render_frames(0, 1, np.arange(10), rng=generator)["silhouettes"]
     again = env.render_frames(0, 1, np.arange(10), rng=np.random.default_rng(4))["silhouettes"]
     np.testing.assert_array_equal(first, again)
     clean = fast_env.render_frames("walk", 1, np.arange(10))["silhouettes"]
     assert not np.array_equal(first, clean)
+    reference = np.random.default_rng(4)
+    mujoco = SilhouettePoseEnv(clips=["walk"], viewpoints=2, corruption="moderate")
+    mujoco.render_frames(0, 1, np.arange(10), rng=reference)
+    assert generator.bit_generator.state == reference.bit_generator.state
 
 
 @pytest.fixture(scope="module")

@@ -217,7 +217,7 @@ def test_rendered_feedback_through_the_env():
     observed = hu_moments(data["silhouettes"])
     feedback.fit(data["poses"], observed)
     residual = observed - feedback.transform(data["poses"])
-    assert np.all(np.abs(residual[:, :2]).max(axis=0) < 0.02)
+    assert np.all(np.abs(residual[:, :2]).max(axis=0) < 0.006)
     env.close()
 
 

@@ -149,14 +149,39 @@ def test_output_components_the_outputs_cannot_give_raise():
 
 
 def test_the_first_system_chooses_its_restart_on_held_out_points():
+    """Restarts whose held-out and training scores rank them in opposite orders: the default keeps
+    the best held-out one, selection="training" the best on the training points (on plain data the
+    two rules pick the same restart, so this is what tells them apart)."""
     rng = np.random.default_rng(0)
     x = rng.uniform(-1, 1, (200, 1))
     y = np.where(rng.integers(2, size=(200, 1)) == 0, x, -x)
-    model = FirstSystem(2, 3, max_iter=20, n_init=2, rng=0).fit(x[:150], y[:150], validation=(x[150:], y[150:]))
+    held = (x[150:], y[150:])
+    model = FirstSystem(2, 3, max_iter=20, n_init=2, rng=0).fit(x[:150], y[:150], validation=held)
     assert len(model.validation_history_) == 1  # the held-out points score the restart kept
-    assert model.validation_history_[0] == pytest.approx(model.log_likelihood(x[150:], y[150:]))
-    linear = SpecializedMappings(2, case=1, n_init=2, rng=0).fit(x[:150], y[:150], validation=(x[150:], y[150:]))
-    assert linear.validation_history_[0] == pytest.approx(linear.log_likelihood(x[150:], y[150:]))
+    assert model.validation_history_[0] == pytest.approx(model.log_likelihood(*held))
+
+    def opposed(cls):
+        class Opposed(cls):  # restart i: held-out score -i, training score +i
+            def _opposed(self, run):
+                self.runs = [*getattr(self, "runs", []), run]
+                return dataclasses.replace(run, score=-len(self.runs), training_score=len(self.runs))
+
+            def _fit_once(self, *args):  # case 2
+                return self._opposed(super()._fit_once(*args))
+
+            def _fit_joint(self, *args):  # case 1
+                return self._opposed(super()._fit_joint(*args))
+
+        return Opposed
+
+    for cls, settings in ((FirstSystem, {"n_hidden": 3, "max_iter": 20}), (SpecializedMappings, {"case": 1})):
+        for selection, kept in (("validation", 0), ("training", -1)):
+            fitted = opposed(cls)(2, n_init=3, selection=selection, rng=0, **settings)
+            fitted.fit(x[:150], y[:150], validation=held)
+            np.testing.assert_array_equal(
+                fitted.priors_, fitted.runs[kept].priors, err_msg=f"{cls.__name__} {selection}"
+            )
+            assert not np.array_equal(fitted.runs[0].priors, fitted.runs[-1].priors)  # the restarts differ
 
 
 def test_a_diverged_restart_never_wins_and_all_diverged_is_an_error():
@@ -310,7 +335,7 @@ def test_the_mfa_command_checks_its_numbers_and_folder_before_fitting(tmp_path, 
         (["--n-init", "0"], "argument --n-init: expected a whole number of at least 1, got 0"),
         (["--maps", "0"], "argument --maps: expected a whole number of at least 1, got 0"),
         (["--seed", "-1"], "argument --seed: expected a whole number of at least 0, got -1"),
-        (["--out", str(tmp_path / "a file")], "--out:"),
+        (["--out", str(tmp_path / "a file")], f"argument --out: {tmp_path / 'a file'} is a file, not a folder"),
     ]:
         with pytest.raises(SystemExit):
             mfa.main(["--maps", "2", "--hidden", "3", *argv])
@@ -385,7 +410,7 @@ def test_case_1_stops_on_the_iterations_since_annealing_ended():
     x, y = _two_lines(400, np.random.default_rng(2))
     model = SpecializedMappings(3, case=1, temperature=4.0, temperature_decay=0.8, tol=0.05, rng=0).fit(x, y)
     annealed = int(np.ceil(np.log(1 / 4.0) / np.log(0.8)))  # the first iteration at T = 1
-    assert model.converged_ and model.n_iter_ >= annealed + model.patience + 1
+    assert model.converged_ and annealed + model.patience + 1 <= model.n_iter_ <= annealed + model.patience + 2
 
 
 def test_case_1_recovers_a_piecewise_linear_map():

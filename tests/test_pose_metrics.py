@@ -65,11 +65,14 @@ def test_layout_names_and_scored_entries():
     assert codec.names[:3] == ("heading.cos", "heading.sin", "pelvis.rz")
     assert len(codec.names) == codec.dim == 2 + 3 * 18
     assert codec.scored_angles.sum() == 1 + 3 * 18  # every default joint is a major one
-    if DAZ_WALK.exists():
-        daz = PoseCodec(load_bvh(DAZ_WALK).skeleton)
-        scored = {name.split(".")[0] for name, s in zip(daz.names[2:], daz.scored_angles[1:]) if s}
-        assert "lShin" in scored and "rIndex1" not in scored and "leftEye" not in scored
-        assert len(scored) == 21
+
+
+@needs_mocap
+def test_the_cmu_layout_scores_the_major_joints_only():
+    daz = PoseCodec(load_bvh(DAZ_WALK).skeleton)
+    scored = {name.split(".")[0] for name, s in zip(daz.names[2:], daz.scored_angles[1:]) if s}
+    assert "lShin" in scored and "rIndex1" not in scored and "leftEye" not in scored
+    assert len(scored) == 21
 
 
 @pytest.mark.parametrize(

@@ -128,7 +128,7 @@ def test_check_tracker_asks_for_last_of_a_tracker_without_it(env):
         (lambda e: {"covariance": np.eye(3)}, r"covariance, got shape \(3, 3\)"),
         (
             lambda e: {"particles": np.where(np.arange(len(e.particles))[:, None] == 0, np.nan, e.particles)},
-            "expected finite",
+            r"expected finite \(N, \d+\) particles",
         ),
         (lambda e: {"effective_sample_size": 1.0 + 0.5 * (e.effective_sample_size - 1.0)}, "is not 1 / sum"),
     ],
@@ -166,7 +166,7 @@ def test_a_failed_reset_leaves_no_track_to_step_on(kit, env):
     observation, info = env.reset(seed=0)
     tracker.reset(observation, info)
     tracker.step(observation)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"expected pixel values 0 \(background\) or 255"):
         tracker.reset(np.ones((96, 48), np.uint8))  # 0/1 pixels, which the features refuse
     with pytest.raises(RuntimeError, match="before reset"):
         tracker.step(np.zeros((96, 48), np.uint8))
@@ -1006,10 +1006,13 @@ def test_compare_can_train_on_the_first_part_of_the_test_clips(tmp_path, capsys)
     assert meta["settings"]["seed"] == 3
     report = (tmp_path / "report" / "results.md").read_text()
     assert f"walk[{half}:]" in report and "kit seed 3" in report
-    for fraction in ("0.01", "1.0"):  # too short a first part; not a fraction below 1
+    for fraction, message in (
+        ("0.01", "fewer than 3 frames before it"),  # too short a first part
+        ("1.0", "--seen-fraction: expected a fraction strictly between 0 and 1, got 1.0"),
+    ):
         with pytest.raises(SystemExit):
             main(["--clips", "walk", "--seen-fraction", fraction, "--cache-dir", str(tmp_path)])
-    assert "fewer than 3 frames before it" in capsys.readouterr().err
+        assert message in capsys.readouterr().err, fraction
     # Clip objects enter the kit's cache key by content, not by name
     walk = builtin_clip("walk")
     first, _ = walk.split(10)
@@ -1287,7 +1290,18 @@ def test_a_damaged_cached_kit_is_trained_again_and_components_fit_the_poses(tmp_
     assert not (folder / "kit.partial.npz").exists()
 
 
-def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_seed(kit_and_folder):
+@pytest.fixture
+def worker_here():
+    """For tests that set up compare's worker in this process: ``_start_worker`` gives torch one
+    thread, as a spawned worker has, and torch's thread count is in the kit's cache key."""
+    import torch
+
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_seed(worker_here, kit_and_folder):
     """run_episode (what every report row is made of): frame t's estimate is scored against frame
     t's truth (recomputed here from the poses it returns), and a seed gives one corruption."""
     from sma_env import metrics
@@ -1339,7 +1353,7 @@ def test_each_episode_corrupts_from_a_stream_of_its_own():
     assert not np.allclose(np.random.default_rng(corruption_seed(3, 0, 0)).random(4), trackers)
 
 
-def test_each_episode_times_the_features_of_every_frame(kit_and_folder):
+def test_each_episode_times_the_features_of_every_frame(worker_here, kit_and_folder):
     """The front end remembers frames across episodes, and two seeds' clean episodes of one clip and
     view are the same frames: each episode must still describe all of them for its features time."""
     from trackers import compare
@@ -1362,7 +1376,7 @@ def test_each_episode_times_the_features_of_every_frame(kit_and_folder):
     assert len(described) == 10  # 5 frames each; the second episode read them all from the cache before
 
 
-def test_the_features_time_is_a_mean_over_frames_not_over_episodes(kit_and_folder):
+def test_the_features_time_is_a_mean_over_frames_not_over_episodes(worker_here, kit_and_folder):
     """Episodes of different lengths: the report's features ms/frame weights each by its frames."""
     from trackers import compare
 
@@ -1378,7 +1392,7 @@ def test_the_features_time_is_a_mean_over_frames_not_over_episodes(kit_and_folde
     assert compare.features_ms_per_frame([{"features_ms": 1.0, "frames": 3}, {"features_ms": 5.0, "frames": 1}]) == 2.0
 
 
-def test_an_episode_names_the_tracker_whose_pose_cannot_be_scored(kit_and_folder, monkeypatch):
+def test_an_episode_names_the_tracker_whose_pose_cannot_be_scored(worker_here, kit_and_folder, monkeypatch):
     """A tracker that answers NaN stops the comparison with an error that says which tracker and
     episode (it was the env's message alone, from inside a worker)."""
     from trackers import compare

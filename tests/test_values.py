@@ -126,7 +126,7 @@ def test_viewpoints_and_camera():
         (lambda: resolve_viewpoints([(1, 2, 3)]), "azimuth or"),
         (lambda: resolve_viewpoints([]), "at least one viewpoint"),
         (lambda: resolve_clips([], 30), "at least one clip"),
-        (lambda: resolve_clips(["no/such/file.bvh"], 30), "No such file|no/such/file.bvh"),
+        (lambda: resolve_clips(["no/such/file.bvh"], 30), "^no such file: no/such/file.bvh$"),
         (lambda: SilhouettePoseEnv(clips=["walk"], image_size=(4, 4)), "whole numbers of pixels from 8 to 2048"),
         (lambda: SilhouettePoseEnv(clips=["walk"], image_size=64), r"expected image_size as \(height, width\)"),
         (lambda: SilhouettePoseEnv(clips=["walk"], image_size=(64.7, 32.2)), "whole numbers of pixels"),
