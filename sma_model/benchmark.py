@@ -74,10 +74,9 @@ from sma_model.deep import ACTIVATIONS, DeepRegressor
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
-from sma_model.maps import output_rank
 from sma_model.provenance import describe, environment
 from sma_model.ridge import RidgeRegressor, groups_or_blocks
-from sma_model.train import CLUSTERINGS, FEATURE_KINDS, cluster_arguments, fit_features
+from sma_model.train import CLUSTERINGS, FEATURE_KINDS, cluster_arguments, fit_features, pose_components
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 CMU_TEST = ("cmu_07_01_walk.bvh", "cmu_16_36_run_jog.bvh")
@@ -183,9 +182,7 @@ def run_features(
     x_train, x_test = extract(train.silhouettes), extract(test.silhouettes)
     feature_seconds = time.perf_counter() - start
     y = train.poses
-    components = min(args.components, output_rank(y, keep_outputs=(0, 1)))  # as sma_model.train does
-    if components < args.components:
-        print(f"--components {args.components}: the training poses span {components} directions; using {components}")
+    components = pose_components(args.components, y)
     rows, seconds = {}, {}
 
     def timed(name, fit):

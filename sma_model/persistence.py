@@ -68,34 +68,39 @@ class SavedModel:
         )
 
 
+def _leads_with_kept_rows(basis: np.ndarray, keep_outputs) -> bool:
+    """Whether an output basis starts with the unit rows of ``keep_outputs``, the outputs kept whole."""
+    try:
+        kept = np.eye(basis.shape[1])[np.asarray(keep_outputs, dtype=np.int64)]
+    except (IndexError, TypeError, ValueError):
+        return False
+    return np.array_equal(basis[: len(kept)], kept)
+
+
 def _check_settings_match_fit(model: SpecializedMappings) -> None:
     """The settings a file records (and ``load_model`` rebuilds the model from) must be those the
     model was fitted with: one changed after ``fit`` wrote a file that could not be read back."""
+
+    def changed(name: str, fitted: str) -> ValueError:
+        return ValueError(
+            f"the model's {name} is {getattr(model, name)!r}, but it was fitted with {fitted}: "
+            "a setting changed after fit; restore it or fit again before saving"
+        )
+
+    basis = model.output_basis_
+    if basis is not None and not _leads_with_kept_rows(basis, model.keep_outputs):
+        raise changed("keep_outputs", "other outputs kept whole")
     linear = isinstance(model._maps, LinearMaps)
-    weights = model._maps.weight if linear else model._maps.w_in
-    kept = len(np.asarray(model.keep_outputs).reshape(-1))  # a bad value is named below
     fitted = {
         "n_maps": len(model.priors_),
         "case": 1 if linear else 2,
-        "output_components": None if model.output_basis_ is None else len(model.output_basis_) - kept,
+        "output_components": None if basis is None else len(basis) - len(model.keep_outputs),
     }
     if not linear:
-        fitted["n_hidden"] = weights.shape[2]
-    changed = [name for name, value in fitted.items() if getattr(model, name) != value]
-    basis = model.output_basis_
-    try:
-        kept_rows = np.eye(model.n_outputs_)[np.asarray(model.keep_outputs, dtype=np.int64)]
-    except (IndexError, TypeError, ValueError):
-        kept_rows = None
-    if basis is not None and (kept_rows is None or not np.array_equal(basis[: len(kept_rows)], kept_rows)):
-        changed.insert(0, "keep_outputs")
-    if changed:
-        name = changed[0]
-        what = f"{fitted[name]!r}" if name in fitted else "other outputs kept whole"
-        raise ValueError(
-            f"the model's {name} is {getattr(model, name)!r}, but it was fitted with {what}: "
-            "a setting changed after fit; restore it or fit again before saving"
-        )
+        fitted["n_hidden"] = model._maps.w_in.shape[2]
+    for name, value in fitted.items():
+        if getattr(model, name) != value:
+            raise changed(name, repr(value))
 
 
 def save_model(
@@ -283,10 +288,10 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         raise ValueError(f"{path}: the header lacks or garbles {error}") from error
     model.output_basis_ = field("output_basis", (k, d_out)) if params.get("output_components") else None
     if model.output_basis_ is not None:
-        basis, kept = model.output_basis_, np.asarray(model.keep_outputs, dtype=np.int64)
-        if np.any(kept >= d_out) or not np.allclose(basis @ basis.T, np.eye(k), atol=1e-8):
+        basis = model.output_basis_
+        if not np.allclose(basis @ basis.T, np.eye(k), atol=1e-8):
             raise ValueError(f"{path}: the field 'output_basis' is not {k} orthonormal rows of {d_out} outputs")
-        if not np.array_equal(basis[: len(kept)], np.eye(d_out)[kept]):
+        if not _leads_with_kept_rows(basis, model.keep_outputs):
             raise ValueError(f"{path}: the field 'output_basis' does not start with the kept outputs' unit rows")
     if model.output_basis_ is not None and "explained_variance_ratio" in contents:  # files before 2026-12-22 lack it
         ratio = field("explained_variance_ratio", (k - len(model.keep_outputs),))

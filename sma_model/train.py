@@ -44,6 +44,15 @@ FEATURE_KINDS = ("shape_context", "moments")
 CLUSTERINGS = ("outputs", "markers")  # what EM's initial clustering groups: the poses, or image_markers
 
 
+def pose_components(requested: int, poses: np.ndarray) -> int:
+    """``--components``, capped at the directions the training ``poses`` span besides the heading
+    pair (which the maps keep whole), and saying so when it is capped."""
+    components = min(requested, output_rank(poses, keep_outputs=(0, 1)))
+    if components < requested:
+        print(f"--components {requested}: the training poses span {components} directions; using {components}")
+    return components
+
+
 def fit_features(
     kind: str, silhouettes: np.ndarray, rng: np.random.Generator, fit_size: int = 2000, bandwidth_scale: float = 1.0
 ):
@@ -169,9 +178,7 @@ def main(argv: list[str] | None = None) -> dict:
     features_seconds = time.perf_counter() - start
 
     fit_start = time.perf_counter()
-    components = min(args.components, output_rank(train.poses[train_rows], keep_outputs=(0, 1)))
-    if components < args.components:
-        print(f"--components {args.components}: the training poses span {components} directions; using {components}")
+    components = pose_components(args.components, train.poses[train_rows])
     model = SpecializedMappings(
         args.maps, args.hidden, max_iter=args.max_iter, m_step_iters=args.m_step_iters, batch_size=args.batch_size,
         output_components=components, keep_outputs=(0, 1),
