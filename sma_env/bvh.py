@@ -365,8 +365,30 @@ def _is_number(text: str) -> bool:
 
 def save_bvh(clip: Clip, path: str | os.PathLike) -> None:
     """Write ``clip`` as a BVH file: root with six channels, every other joint with three,
-    rotation channels in each joint's order. ``load_bvh`` reads it back to the same clip."""
+    rotation channels in each joint's order. ``load_bvh`` reads it back to the same clip.
+
+    Raises:
+        ValueError: a joint name that is empty or holds whitespace (the file could not be read
+            back), or joints or end sites in another order than the file's depth-first one, which
+            ``load_bvh`` would read back as another pose layout (a clip ``load_bvh`` read is in
+            that order already).
+    """
     skeleton = clip.skeleton
+    bad_names = [name for name in skeleton.names if not name or len(name.split()) != 1]
+    if bad_names:
+        raise ValueError(f"save_bvh needs joint names without whitespace, got {bad_names[:5]}")
+    order = _depth_first(skeleton)
+    if order != list(range(len(order))):
+        raise ValueError(
+            f"save_bvh writes joints depth-first, and this skeleton's are in another order (depth-first is {order}): "
+            "load_bvh would read them back as another pose layout; reorder the joints first"
+        )
+    end_order = [int(e) for joint in order for e in np.flatnonzero(skeleton.end_parents == joint)]
+    if end_order != list(range(len(end_order))):
+        raise ValueError(
+            "save_bvh writes each joint's end sites after its children, and this skeleton's end sites are in "
+            f"another order (as written: {end_order}); load_bvh would read them back reordered"
+        )
     lines = ["HIERARCHY"]
     ends: dict[int, list[np.ndarray]] = {}
     for tip, parent in zip(skeleton.end_offsets, skeleton.end_parents):
@@ -395,8 +417,7 @@ def save_bvh(clip: Clip, path: str | os.PathLike) -> None:
     write(0, 0)
     lines.extend(["MOTION", f"Frames:\t{clip.n_frames}", f"Frame Time:\t{1.0 / clip.frame_rate!r}"])
     root = clip.root_positions - skeleton.offsets[0]
-    order = [j for j in _depth_first(skeleton)]
-    values = np.concatenate([root, clip.rotations[:, order].reshape(clip.n_frames, -1)], axis=1)
+    values = np.concatenate([root, clip.rotations.reshape(clip.n_frames, -1)], axis=1)
     lines.extend(_numbers(row) for row in values)
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 

@@ -24,6 +24,9 @@ class Viewpoint:
     elevation: float = 0.0
 
     def __post_init__(self) -> None:
+        for name in ("azimuth", "elevation"):
+            if not is_number(getattr(self, name)):
+                raise ValueError(f"expected a viewpoint {name} as a number of degrees, got {getattr(self, name)!r}")
         if not np.isfinite(self.azimuth):
             raise ValueError(f"expected a finite viewpoint azimuth in degrees, got {self.azimuth!r}")
         if not -90.0 <= self.elevation <= 90.0:
@@ -133,8 +136,15 @@ class CameraPose:
         return np.stack([column, row], axis=-1)
 
     def bearing(self, point: np.ndarray) -> float:
-        """Azimuth (radians) of the camera as seen from ``point``, in the viewpoint convention."""
-        d = self.position - np.asarray(point)
+        """Azimuth (radians) of the camera as seen from ``point``, in the viewpoint convention.
+
+        From straight above or below ``point`` the direction has no azimuth (its horizontal part
+        is rounding noise); there it is read from the image's right axis, as the viewpoint's
+        azimuth turned the image."""
+        d = self.position - np.asarray(point, dtype=np.float64)
+        if np.hypot(d[0], d[1]) <= 1e-9 * np.linalg.norm(d):
+            right = self.rotation[:, 0]
+            return float(np.arctan2(right[1], right[0]))
         return float(np.arctan2(d[0], -d[1]))
 
 

@@ -19,6 +19,21 @@ def is_whole(value: Any, minimum: int | None = None) -> bool:
     return whole and (minimum is None or value >= minimum)
 
 
+def real_array(values: Any, what: str) -> np.ndarray:
+    """``values`` as a float64 array, or a ValueError naming ``what`` for booleans, text, complex
+    numbers, None or ragged lists, which ``np.asarray(values, dtype=np.float64)`` would take as
+    1.0, as 30.0 for "30", or without their imaginary part, or fail on with NumPy's own words."""
+    try:
+        raw = np.asarray(values)
+    except ValueError:
+        raise ValueError(f"expected {what} as real numbers in a regular array, got ragged lists") from None
+    numbers = raw.dtype.kind in "iuf" or (raw.dtype.kind == "O" and all(is_number(v) for v in raw.ravel()))
+    if not numbers:
+        kind = "booleans" if raw.dtype == bool else "complex numbers" if raw.dtype.kind == "c" else "text or objects"
+        raise ValueError(f"expected {what} as real numbers, got {kind} ({str(values)[:40]!r})")
+    return raw.astype(np.float64)
+
+
 def covariance_and_cholesky(matrix: Any, what: str, dim: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(matrix as float64, its lower Cholesky factor), or a ValueError naming ``what`` unless the
     matrix is square (``dim`` x ``dim`` when given), finite, symmetric (the factor reads only the

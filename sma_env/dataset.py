@@ -18,8 +18,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import cv2
 import mujoco
 import numpy as np
+import scipy
 from tqdm.auto import tqdm
 
 from sma_env.checks import is_whole
@@ -274,8 +276,10 @@ def update_digest_with_sources(digest, modules: tuple[str, ...]) -> None:
 def _cache_key(scene: Scene, selections: list[np.ndarray], rng: int | None, env_kwargs: dict) -> str:
     digest = hashlib.sha256()
     digest.update(f"format={_FORMAT}".encode())
-    # MuJoCo draws the silhouettes and NumPy the fast renderer's, the corruption and the poses
-    digest.update(f"mujoco={mujoco.__version__} numpy={np.__version__}".encode())
+    # MuJoCo draws the silhouettes and NumPy the fast renderer's; OpenCV corrupts them; SciPy turns
+    # the clips' Euler angles into the rotations the poses are made of
+    versions = [("mujoco", mujoco), ("numpy", np), ("opencv", cv2), ("scipy", scipy)]
+    digest.update(" ".join(f"{name}={module.__version__}" for name, module in versions).encode())
     update_digest_with_sources(digest, RENDERING_MODULES)
     for clip, frames in zip(scene.clips, selections):
         update_digest_with_clip(digest, clip)

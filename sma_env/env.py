@@ -22,7 +22,7 @@ from gymnasium import spaces
 from sma_env import metrics
 from sma_env.body import BVH_TO_WORLD
 from sma_env.camera import CameraConfig
-from sma_env.checks import is_number, is_whole
+from sma_env.checks import is_number, is_whole, real_array
 from sma_env.corruption import Corruption
 from sma_env.scene import Scene, check_renderer
 from sma_env.specs import ClipSpec, check_distinct_names, resolve_clips, resolve_viewpoints, shared_skeleton
@@ -287,7 +287,7 @@ class SilhouettePoseEnv(gym.Env):
         (``marker_names``) of pose vectors whose camera bearing is ``bearing_deg`` (the
         viewpoint's azimuth when the camera follows the root): what ``joints_3d`` holds."""
         poses = self.codec.validate(poses)
-        bearing = np.asarray(bearing_deg, dtype=np.float64)
+        bearing = real_array(bearing_deg, "bearing_deg")
         if bearing.shape not in ((), (len(poses),)):
             raise ValueError(
                 f"expected bearing_deg as one finite number or one per pose ({len(poses)}), got shape {bearing.shape}"
@@ -307,10 +307,11 @@ class SilhouettePoseEnv(gym.Env):
     # -- internals -------------------------------------------------------------------------------
 
     def _choose(self, what: str, requested: Any, names: list[str] | None, option: bool = False) -> int:
-        """The index of clip or view ``requested`` (an index, a clip's name, or None for a random
-        one); ``option`` says it came in ``reset``'s options, which the error then names."""
+        """The index of clip or view ``requested``: an index or a clip's name, or, in ``reset``'s
+        options (``option``, which the error then names), None for one drawn from the episode's
+        generator. Elsewhere None is refused: a draw there would shift the next reset's choices."""
         count = len(self.clips) if what == "clip" else len(self.viewpoints)
-        if requested is None:
+        if requested is None and option:
             return int(self.np_random.integers(count))
         if names is not None and isinstance(requested, str):
             if requested not in names:

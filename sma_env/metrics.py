@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sma_env.checks import real_array
+
 # The scores a step's info carries (``SilhouettePoseEnv.score``), in the order it gives them.
 SCORES = (
     "angle_error_deg",
@@ -32,7 +34,7 @@ SCORES = (
 
 def _finite_pair(estimate, truth, what: str) -> tuple[np.ndarray, np.ndarray]:
     """The estimate and the truth as float64 arrays of one shape, every entry finite."""
-    estimate, truth = np.asarray(estimate, dtype=np.float64), np.asarray(truth, dtype=np.float64)
+    estimate, truth = real_array(estimate, f"the {what} estimate"), real_array(truth, f"the {what} truth")
     if estimate.shape != truth.shape:
         raise ValueError(f"expected two {what} arrays of one shape, got {estimate.shape} and {truth.shape}")
     for name, values in (("estimate", estimate), ("truth", truth)):

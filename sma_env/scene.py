@@ -18,6 +18,7 @@ root, radians; ``poses`` (T, D) the truth's pose vectors; ``qpos`` (T, nq_body);
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -78,9 +79,14 @@ class Scene:
             landmarks = skeleton.landmarks()
             self.marker_names: tuple[str, ...] = LANDMARKS
             self.markers = np.array([landmarks[name] for name in LANDMARKS])
-        except ValueError:  # an unknown skeleton: score every joint
+        except ValueError as error:  # an unknown skeleton: score every joint, and say so
             self.marker_names = skeleton.names
             self.markers = np.arange(skeleton.n_joints)
+            warnings.warn(
+                f"the MPJPE and the marker error score all {skeleton.n_joints} joints of this skeleton "
+                f"(env.unwrapped.marker_names), not the 15 HumanEva landmarks: {error}",
+                stacklevel=3,
+            )
         self.marker_partners = mirror_partners(self.marker_names)  # each scored joint's other-side twin
         self.body_renderer = BodyRenderer(self.body, *image_size)
         self.fast_renderer = FastSilhouetteRenderer(self.body, *image_size) if renderer == "fast" else None

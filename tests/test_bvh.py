@@ -1,9 +1,11 @@
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import DAZ_WALK, MB_JUMPS, MOCAP_FILES, needs_mocap, two_joint_skeleton
 from scipy.spatial.transform import Rotation
 
-from sma_env.builtin import make_clip
+from sma_env.builtin import builtin_clip, make_clip
 from sma_env.bvh import frame_rate_from_frame_time, load_bvh, save_bvh
 from sma_env.clip import Clip
 from sma_env.skeleton import Skeleton
@@ -105,6 +107,38 @@ def test_save_and_load_round_trip(tmp_path):
     np.testing.assert_allclose(copy.rotations, clip.rotations)
     np.testing.assert_allclose(copy.root_positions, clip.root_positions)
     assert copy.frame_rate == pytest.approx(clip.frame_rate)
+
+
+def test_save_refuses_what_load_would_read_back_otherwise(tmp_path):
+    """A skeleton in breadth-first order is legal, but the file is written depth-first, so it read
+    back as another layout; a name with a space wrote a file that could not be read."""
+    walk = builtin_clip("walk")
+    skeleton = walk.skeleton
+    wide = Skeleton(
+        names=("root", "A", "B", "A1", "B1"),
+        parents=np.array([-1, 0, 0, 1, 2]),
+        offsets=np.ones((5, 3)),
+        rotation_orders=("ZXY",) * 5,
+        end_offsets=np.ones((2, 3)),
+        end_parents=np.array([3, 4]),
+    )
+    clip = Clip("wide", wide, np.zeros((3, 3)), np.zeros((3, 5, 3)), 30.0)
+    with pytest.raises(ValueError, match=r"writes joints depth-first.*\[0, 1, 3, 2, 4\]"):
+        save_bvh(clip, tmp_path / "wide.bvh")
+    ends = dataclasses.replace(
+        wide,
+        names=("root", "A", "B"),
+        parents=np.array([-1, 0, 0]),
+        offsets=np.ones((3, 3)),
+        rotation_orders=("ZXY",) * 3,
+        end_parents=np.array([2, 1]),
+    )
+    with pytest.raises(ValueError, match=r"end sites are in another order \(as written: \[1, 0\]\)"):
+        save_bvh(Clip("ends", ends, np.zeros((3, 3)), np.zeros((3, 3, 3)), 30.0), tmp_path / "ends.bvh")
+    spaced = dataclasses.replace(skeleton, names=("Hips root",) + skeleton.names[1:])
+    with pytest.raises(ValueError, match=r"joint names without whitespace, got \['Hips root'\]"):
+        save_bvh(dataclasses.replace(walk, skeleton=spaced), tmp_path / "spaced.bvh")
+    assert not (tmp_path / "wide.bvh").exists() and not (tmp_path / "spaced.bvh").exists()
 
 
 @needs_mocap

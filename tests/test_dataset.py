@@ -76,6 +76,18 @@ def test_cache_key_follows_the_rendering_code(tmp_path, monkeypatch):
     assert len(list(tmp_path.glob("dataset-*.npz"))) == 2
 
 
+@pytest.mark.parametrize("library", ["cv2", "scipy", "mujoco"])
+def test_cache_key_follows_the_libraries_that_make_the_pairs(tmp_path, monkeypatch, library):
+    """OpenCV corrupts the silhouettes and SciPy makes the rotations: another version of either
+    could draw other pairs, as another MuJoCo could."""
+    import importlib
+
+    build_dataset(["walk"], 1, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    monkeypatch.setattr(importlib.import_module(library), "__version__", "0.0.0-other")
+    build_dataset(["walk"], 1, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
+    assert len(list(tmp_path.glob("dataset-*.npz"))) == 2
+
+
 def _sma_env_imports(name: str, found: set[str]) -> set[str]:
     """The sma_env modules that module ``name`` imports, and theirs, read off their source."""
     import ast

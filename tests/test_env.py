@@ -378,6 +378,22 @@ def test_pose_joints_are_the_info_joints(walk_env):
     _, info = walk_env.reset(seed=0, options={"clip": "run", "view": 5})
     joints = walk_env.pose_joints(info["pose"][None], info["camera"]["bearing_deg"])[0]
     np.testing.assert_allclose(joints, info["joints_3d"], atol=1e-9)
+    for bearing, kind in ((True, "booleans"), ("30", "text or objects")):
+        with pytest.raises(ValueError, match=f"bearing_deg as real numbers, got {kind}"):
+            walk_env.pose_joints(info["pose"][None], bearing)
+
+
+def test_only_reset_draws_a_clip_or_view_for_none(walk_env):
+    """None asks reset for a random clip or view; elsewhere it was drawn too, from the episode's
+    generator, which shifted the next reset's choices."""
+    _, info = walk_env.reset(seed=1)
+    for call, what in (
+        (lambda: walk_env.render_poses(info["pose"][None], view=None), "view"),
+        (lambda: walk_env.frame_geometry(None, 0), "clip"),
+        (lambda: walk_env.render_frames(0, None, [0]), "view"),
+    ):
+        with pytest.raises(ValueError, match=f"expected {what} to be an index in .*got None"):
+            call()
 
 
 @pytest.mark.parametrize("clip", ["walk", "run", pytest.param(DAZ_WALK, marks=needs_mocap, id="cmu_07_01")])

@@ -174,6 +174,10 @@ def test_scores_refuse_non_finite_values_and_unequal_shapes(score, shape):
             score(*pair)
     with pytest.raises(ValueError, match="arrays of one shape"):
         score(good, good[:1])  # would broadcast
+    # float64 would read True as 1 and "1" as 1.0
+    for bad, kind in ((good.astype(bool), "booleans"), (good.astype(str), "text or objects")):
+        with pytest.raises(ValueError, match=f"estimate as real numbers, got {kind}"):
+            score(bad, good)
 
 
 def test_mpjpe_is_the_mean_of_the_joints_distances():

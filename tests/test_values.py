@@ -115,10 +115,21 @@ def test_viewpoints_and_camera():
     assert camera.bearing(np.zeros(3)) == pytest.approx(0.0)
 
 
+@pytest.mark.parametrize("azimuth, elevation", [(30.0, 90.0), (200.0, -90.0), (30.0, 89.9)])
+def test_the_heading_is_the_viewpoints_from_straight_above_or_below(azimuth, elevation):
+    """From straight overhead the camera-to-root direction has no azimuth: its horizontal part is
+    rounding noise, which gave truth headings up to 30 degrees off the image's turn."""
+    env = SilhouettePoseEnv(clips=["walk_circle"], viewpoints=[(azimuth, elevation)], renderer="fast")
+    bearing = np.degrees(env.scene.geometry(0, 0)["bearing"])
+    np.testing.assert_allclose((bearing - azimuth + 180.0) % 360.0 - 180.0, 0.0, atol=1e-9)
+
+
 @pytest.mark.parametrize(
     "call, match",
     [
         (lambda: ring_viewpoints(0), "at least one viewpoint"),
+        (lambda: Viewpoint(True), "viewpoint azimuth as a number of degrees, got True"),
+        (lambda: Viewpoint(30.0, "10"), "viewpoint elevation as a number of degrees, got '10'"),
         (lambda: sphere_viewpoints(10, 20, 10), "min_elevation < max_elevation"),
         (lambda: CameraConfig(distance=0), "distance must be positive"),
         (lambda: CameraConfig(fovy=200), r"fovy must be in \(0, 180\)"),
@@ -158,3 +169,13 @@ def test_env_accepts_clip_objects_and_viewpoint_lists():
     with pytest.raises(RuntimeError, match="call reset"):
         SilhouettePoseEnv(clips=["wave"]).step(np.zeros(56))
     env.close()
+
+
+def test_a_skeleton_without_the_landmarks_is_scored_on_every_joint_with_a_warning():
+    """The scores cover the 15 HumanEva landmarks; a skeleton whose names match none of their
+    aliases is scored on all its joints, which was done without a word."""
+    skeleton = two_joint_skeleton(offsets=[[0, 0, 0], [0, -10, 0]], end_offsets=[[0, -10, 0]])
+    clip = Clip("knee", skeleton, np.zeros((5, 3)), np.zeros((5, 2, 3)), 30)
+    with pytest.warns(UserWarning, match=r"score all 2 joints of this skeleton .*cannot find the joints \['pelvis'"):
+        env = SilhouettePoseEnv(clips=[clip], renderer="fast")
+    assert env.unwrapped.marker_names == ("root", "knee")
