@@ -391,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--sc-bandwidth-scale",
         type=positive_float,
-        default=1.0,
+        default=None,
         help="the shape contexts' voting bandwidth, in mean distances between neighbouring centres (1)",
     )
     parser.add_argument(
@@ -405,9 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     deep = parser.add_argument_group("the larger MLP (sma_model.deep), a diagnosis of what capacity buys")
     deep.add_argument("--deep", action="store_true", help="also fit it and score it as a row of its own")
-    deep.add_argument("--deep-layers", type=positive_int, default=2, help="its hidden layers (2)")
-    deep.add_argument("--deep-hidden", type=positive_int, default=512, help="units per hidden layer (512)")
-    deep.add_argument("--deep-activation", choices=ACTIVATIONS, default="relu", help="its hidden units (relu)")
+    deep.add_argument("--deep-layers", type=positive_int, default=None, help="its hidden layers (2)")
+    deep.add_argument("--deep-hidden", type=positive_int, default=None, help="units per hidden layer (512)")
+    deep.add_argument("--deep-activation", choices=ACTIVATIONS, default=None, help="its hidden units (relu)")
     parser.add_argument(
         "--seen-fraction",
         type=float,
@@ -421,10 +421,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _settle_dependent_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse an option that nothing it needs is there to use (it would be ignored without a word),
+    then put in the defaults the help gives."""
+    for option, default in (("deep_layers", 2), ("deep_hidden", 512), ("deep_activation", "relu")):
+        if getattr(args, option) is not None and not args.deep:
+            parser.error(f"--{option.replace('_', '-')} shapes the larger MLP: add --deep")
+        if getattr(args, option) is None:
+            setattr(args, option, default)
+    if args.sc_bandwidth_scale is not None and "shape_context" not in args.features:
+        parser.error("--sc-bandwidth-scale sets the shape contexts' voting: it needs --features shape_context")
+    if args.sc_bandwidth_scale is None:
+        args.sc_bandwidth_scale = 1.0 if "shape_context" in args.features else None  # None: no shape contexts
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.features = list(dict.fromkeys(args.features))  # each feature type's fits once
+    _settle_dependent_options(parser, args)
     train_clips, test_clips = protocol_clips(args.protocol)
     if args.seen_fraction:
         with usage_errors(parser, "--seen-fraction"):  # not a fraction, or a clip too short to split

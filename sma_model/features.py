@@ -126,7 +126,10 @@ def hu_moments(silhouettes: np.ndarray) -> np.ndarray:
     from the front, say) comes out as floating-point noise of either sign, so its f_i lands
     anywhere in about +-(15 to 30) and does not keep these invariances. More generally f_i jumps
     from about -|f_i| to +|f_i| wherever h_i changes sign, and h_5..h_7 of the env's silhouettes
-    do change sign from frame to frame (at |f_i| of about 4 to 9).
+    do change sign from frame to frame (at |f_i| of about 4 to 9). The sign is kept only where
+    |h_i| < 1: past 1 the logarithm changes sign, so h_i = 10 and h_i = -0.1 both give -1. Only a
+    long thin blob has an h_i above 1 (a 120 x 4 bar's h_1 is 2.5, h_2 6.2); a body's h_1 is about
+    0.33.
 
     Args:
         silhouettes: (H, W) or (N, H, W) uint8, values 0 or 255; one silhouette counts as N = 1.
@@ -490,14 +493,26 @@ class ShapeContextHistogram:
         spacing = float(np.sqrt(between.min(axis=1)).mean())  # > 0: the centres are distinct
         self.bandwidth_ = float(self.bandwidth_scale) * spacing
         self.n_iter_ = n_iter
+        self._fitted_settings = self._settings()
         return self
 
+    def _settings(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in (*self._INTEGER_HYPERPARAMETERS, *self._REAL_HYPERPARAMETERS)}
+
     def _check_fitted(self) -> None:
+        """A RuntimeError before ``fit``, and a ValueError for a setting changed since: the codebook
+        and the bandwidth were learned with the settings of the fit, which ``get_state`` writes."""
         if not hasattr(self, "codebook_"):
             raise RuntimeError(
                 "this ShapeContextHistogram is not fitted yet: call fit(silhouettes) first, "
                 "or load a fitted one with ShapeContextHistogram.from_state(state)"
             )
+        for name, fitted in self._fitted_settings.items():
+            if getattr(self, name) != fitted:
+                raise ValueError(
+                    f"this ShapeContextHistogram's {name} is {getattr(self, name)!r}, but its codebook was fitted "
+                    f"with {name}={fitted!r}: set it back, or fit again"
+                )
 
     def transform(self, silhouettes: np.ndarray) -> np.ndarray:
         """Histograms of the silhouettes' shape contexts over the codebook.
@@ -614,4 +629,5 @@ class ShapeContextHistogram:
         model.codebook_ = codebook
         model.bandwidth_ = bandwidth
         model.n_iter_ = 0
+        model._fitted_settings = model._settings()
         return model

@@ -9,7 +9,8 @@ random and an input uniformly in [0, 1], with no noise (sec. 6.1.1). f1 is the t
 and f3 are ours, of the same form a [cos(w1 x) - cos(w2 x)] + c with other amplitudes and
 frequencies (the thesis does not give them): f2 = 0.30 [cos 16x - cos 6x] - 0.25 and
 f3 = 0.20 [cos 22x - cos 4x] + 0.10, frequencies near f1's so that, as the thesis says, all
-three are about equally complex; they cross f1 and each other several times on [0, 1].
+three are about equally complex. On [0, 1] f3 crosses f1 (near x = 0.80 and 0.85) and f2 (near
+0.35 and 0.48); f2 stays below f1, 0.15 under it where they come closest.
 
 Score: the test RMSE of the best of the M hypotheses at each test point, i.e. what an ideal
 feedback function would pick. Table 6.1 does not say which prediction its RMSE is of; there is no

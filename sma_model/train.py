@@ -106,9 +106,16 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_model.train", description=__doc__.split("\n")[0])
     parser.add_argument("clips", nargs="*", help="training clips: built-in names, .bvh files or folders")
     parser.add_argument("--views", type=positive_int, default=32, help="training viewpoints, a ring (default 32)")
-    parser.add_argument("--frames-per-clip", type=positive_int, default=None, help="at most this many frames per clip")
+    parser.add_argument(
+        "--frames-per-clip",
+        type=positive_int,
+        default=None,
+        help="at most this many frames of each training clip (--test-clips are used whole)",
+    )
     parser.add_argument("--test-clips", nargs="*", default=None, help="held-out clips (default: a tenth of frames)")
-    parser.add_argument("--test-views", type=positive_int, default=8, help="viewpoints for the test clips (default 8)")
+    parser.add_argument(
+        "--test-views", type=positive_int, default=None, help="viewpoints for --test-clips (default 8); needs them"
+    )
     parser.add_argument("--features", choices=FEATURE_KINDS, default="shape_context")
     parser.add_argument(
         "--maps", type=positive_int, default=15, help="specialized maps M (default 15, the thesis' body)"
@@ -138,6 +145,9 @@ def main(argv: list[str] | None = None) -> dict:
         "--out", type=output_file, default="sma.npz", help="model file to write; its folder is made (default sma.npz)"
     )
     args = parser.parse_args(argv)
+    if args.test_views is not None and not args.test_clips:
+        parser.error("--test-views sets the viewpoints of --test-clips: give those too (without them the held-out "
+                     "frames are seen from the training views)")  # fmt: skip
     with usage_errors(parser, "clips"):  # before rendering: clips that cannot be read, or one clip twice
         training = distinct_clips(args.clips or None, "the training clips")
         train_layout = clips_pose_layout(training, "the training clips")
@@ -153,12 +163,13 @@ def main(argv: list[str] | None = None) -> dict:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
     start = time.perf_counter()
-
     with usage_errors(parser):  # what only the rendering finds, such as a clip too short for one step
         train = build_dataset(
             args.clips or None, args.views, max_frames_per_clip=args.frames_per_clip, cache_dir=args.cache_dir
         )
-        test = build_dataset(args.test_clips, args.test_views, cache_dir=args.cache_dir) if args.test_clips else None
+        test_views = 8 if args.test_views is None else args.test_views
+        test = build_dataset(args.test_clips, test_views, cache_dir=args.cache_dir) if args.test_clips else None
+    dataset_seconds = time.perf_counter() - start
     if test is not None:
         train_rows, test_rows = np.arange(len(train)), np.arange(len(test))
     else:
@@ -172,6 +183,7 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"no training pairs are left once the held-out frames (a tenth, at least one) are set aside "
                      f"from the {len(train)} pairs; give more frames per clip or --test-clips")  # fmt: skip
     # the codebook sees only training silhouettes, so the held-out summary is of unseen ones
+    start = time.perf_counter()
     extract, codebook = fit_features(args.features, train.silhouettes[train_rows], rng)
     train_features = extract(train.silhouettes)
     test_features = train_features if test is train else extract(test.silhouettes)
@@ -203,6 +215,7 @@ def main(argv: list[str] | None = None) -> dict:
         "maps": args.maps,
         "hidden": args.hidden,
         "em_iterations": model.n_iter_,
+        "dataset_seconds": round(dataset_seconds, 1),
         "feature_seconds": round(features_seconds, 1),
         "fit_seconds": round(fit_seconds, 1),
         "mo": score(env, estimates, test, test_rows),

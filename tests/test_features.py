@@ -352,6 +352,29 @@ def test_bad_state_raises(codebook):
         ShapeContextHistogram.from_state({**state, "bandwidth": 0.0})
 
 
+@pytest.mark.parametrize(
+    "name, value", [("r_outer", 1.5), ("n_centres", 12), ("bandwidth_scale", 0.1), ("n_angular", 8)]
+)
+def test_a_setting_changed_after_fit_is_refused(walk, name, value):
+    """The codebook and bandwidth hold the fit's settings: transform gave other features with no
+    error (or failed inside NumPy), and get_state wrote the new values beside the old codebook."""
+    model = small_model(3).fit(walk[1][::4])
+    features = model.transform(walk[0])
+    fitted = getattr(model, name)
+    setattr(model, name, value)
+    for call in (lambda: model.transform(walk[0]), model.get_state):
+        with pytest.raises(
+            ValueError, match=f"ShapeContextHistogram.s {name} is {value!r}, but its codebook was fitted with {name}="
+        ):
+            call()
+    setattr(model, name, fitted)
+    np.testing.assert_array_equal(model.transform(walk[0]), features)
+    restored = ShapeContextHistogram.from_state(model.get_state())
+    setattr(restored, name, value)
+    with pytest.raises(ValueError, match=f"ShapeContextHistogram.s {name} is {value!r}"):
+        restored.transform(walk[0])
+
+
 def test_unfitted_model_raises():
     with pytest.raises(RuntimeError, match="not fitted yet: call fit"):
         ShapeContextHistogram().transform(stick_person())

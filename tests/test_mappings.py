@@ -357,6 +357,8 @@ def test_the_commands_numbers_are_usage_errors(capsys):
         (benchmark.main, ["--temperature", "0.5"], "argument --temperature: expected a finite number of at least 1"),
         (benchmark.main, ["--final-temperature", "0"], "argument --final-temperature: expected a number in"),
         (benchmark.main, ["--feedback-hidden", "0"], "argument --feedback-hidden: expected a whole number of at least"),
+        (benchmark.main, ["--deep-hidden", "64"], "--deep-hidden shapes the larger MLP: add --deep"),  # was ignored
+        (benchmark.main, ["--features", "moments", "--sc-bandwidth-scale", "0.5"], "it needs --features shape_context"),
         (bench.main, ["--steps", "0"], "argument --steps: expected a whole number of at least 1"),
         (bench.main, ["--renderers", "--batch-sizes", "0"], "argument --batch-sizes: expected a whole number"),
         (compare.main, ["--views", "0"], "argument --views: expected a whole number of at least 1"),
@@ -475,6 +477,7 @@ def test_train_command_end_to_end(tmp_path, capsys, monkeypatch):
     summary = train.main([*argv, "--hidden", "5", "--max-iter", "20", "--cache-dir", str(tmp_path), "--out", str(out)])
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last == summary and summary["pairs"] + summary["test_pairs"] == 2 * 20 * 4
+    assert summary["feature_seconds"] <= summary["dataset_seconds"]  # the rendering is timed apart: 160 frames
     assert fitted_on == [summary["pairs"]]  # not the held-out frames
     assert 0 < summary["mo"]["angle_error_deg"] < 90 and summary["mo"]["mpjpe_mm"] > 0
     saved = load_model(out)
@@ -493,6 +496,7 @@ def test_train_command_usage_errors(tmp_path, capsys, other_skeleton_bvh):
         (["walk", "--test-clips", str(other_skeleton_bvh)], "--test-clips: their skeleton differs"),
         (["walk", str(other_skeleton_bvh)], "must share a skeleton"),
         (["walk", "--views", "1", "--frames-per-clip", "1"], "no training pairs are left"),
+        (["walk", "--test-views", "4"], "--test-views sets the viewpoints of --test-clips: give those too"),
     ]:
         with pytest.raises(SystemExit) as exit_info:
             train.main([*argv, "--cache-dir", str(tmp_path)])
