@@ -975,6 +975,8 @@ def test_compare_rejects_bad_clips_before_it_trains(tmp_path, capsys, other_skel
         (["--error-scale", "-1"], "expected a finite number above 0, got -1"),
         (["--trackers", "sma_mo", "--error-scale", "2"], "--error-scale scales the trackers"),  # recorded, unused
         (["--trackers", "kalman_ar2", "--particles", "100"], "--particles sets the trackers"),
+        (["--trackers", "sma_mo", "--error-scale", "1"], "--error-scale scales the trackers"),  # the default, given
+        (["--trackers", "kalman_ar2", "--particles", "500"], "--particles sets the trackers"),
     ]:
         with pytest.raises(SystemExit):
             main([*argv, "--cache-dir", str(tmp_path), "--out", str(tmp_path / "report")])
@@ -1118,6 +1120,21 @@ def test_mirror_command_figures(kit):
     assert all(np.isfinite(v) for k, v in row.items() if k.endswith("_mm"))
 
 
+def test_the_mirror_command_measures_every_clip_of_a_folder(kit, tmp_path, monkeypatch):
+    """A folder given to --clips was measured by its first file alone, the others dropped unsaid."""
+    from sma_env import builtin_clip
+    from sma_env.bvh import save_bvh
+    from trackers import mirror
+
+    (tmp_path / "clips").mkdir()
+    for name in ("walk", "kick"):
+        save_bvh(builtin_clip(name, frame_rate=30.0).slice(0, 6), tmp_path / "clips" / f"{name}_start.bvh")
+    monkeypatch.setattr(mirror, "load_or_train_kit", lambda *args, **kwargs: (kit, None))  # the kit is not tested here
+    summary = mirror.main(["--clips", str(tmp_path / "clips"), "--views", "1", "--cache-dir", str(tmp_path)])
+    assert [row["clip"] for row in summary["rows"]] == ["kick_start", "walk_start"]
+    assert all(row["frames"] == 6 for row in summary["rows"])
+
+
 def test_bench_times_every_filter(kit):
     from argparse import Namespace
 
@@ -1253,6 +1270,15 @@ def test_mirror_and_bench_refuse_clips_of_another_skeleton_before_the_kit(tmp_pa
     with pytest.raises(SystemExit):
         bench.main(["--clip", str(other_skeleton_bvh), "--cache-dir", str(tmp_path)])
     assert "trained on the built-in clips" in capsys.readouterr().err
+    from sma_env import builtin_clip
+    from sma_env.bvh import save_bvh
+
+    (tmp_path / "two").mkdir()
+    for name in ("walk", "run"):
+        save_bvh(builtin_clip(name), tmp_path / "two" / f"{name}.bvh")
+    with pytest.raises(SystemExit):  # it timed the folder's first file under the folder's name
+        bench.main(["--clip", str(tmp_path / "two"), "--cache-dir", str(tmp_path)])
+    assert "--clip: expected one clip, got a folder of 2" in capsys.readouterr().err
     assert not list(tmp_path.glob("trackers-*"))
 
 

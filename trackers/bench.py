@@ -32,7 +32,7 @@ from threadpoolctl import threadpool_limits
 
 from sma_env.cli import folder, positive_int, usage_errors
 from sma_env.env import SilhouettePoseEnv
-from sma_env.specs import clips_pose_layout
+from sma_env.specs import clips_pose_layout, resolve_clips
 from trackers.compare import DEFAULT_TRAIN
 from trackers.likelihoods import SilhouetteLikelihood
 from trackers.registry import make_tracker
@@ -62,6 +62,9 @@ def main(argv: list[str] | None = None) -> dict:
             parser.error(f"expected {option} of at least 2, got {value}")
     with usage_errors(parser, "--clip"):
         layout = clips_pose_layout([args.clip])
+        count = len(resolve_clips([args.clip], 30.0))
+    if count != 1:  # a folder: only its first file would be timed, under the folder's name
+        parser.error(f"--clip: expected one clip, got a folder of {count}; name one of its files")
     if layout != clips_pose_layout(DEFAULT_TRAIN):
         parser.error("--clip: the benchmark's kit is trained on the built-in clips; give a clip of their skeleton")
     kit, _ = load_or_train_kit(DEFAULT_TRAIN, KitSettings(), cache_dir=args.cache_dir)

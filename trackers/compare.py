@@ -88,16 +88,7 @@ def _start_worker(
     _worker["env"] = SilhouettePoseEnv(**env_options)
     _worker["names"], _worker["n_particles"], _worker["error_scale"] = tracker_names, n_particles, error_scale
     if RENDERED & set(tracker_names):
-        _worker["render_env"] = SilhouettePoseEnv(**{**env_options, "corruption": None, "renderer": _fast_renderer()})
-
-
-def _fast_renderer() -> str:
-    """ "fast" where the env has the batched renderer, else MuJoCo's."""
-    try:
-        SilhouettePoseEnv(clips=["walk"], viewpoints=1, renderer="fast")
-        return "fast"
-    except TypeError:
-        return "mujoco"
+        _worker["render_env"] = SilhouettePoseEnv(**{**env_options, "corruption": None, "renderer": "fast"})
 
 
 def corruption_seed(seed: int, clip: int, view: int) -> int:
@@ -331,7 +322,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
         f"- training clips: {', '.join(meta['train_clips'])} "
         f"({meta['kit']['pairs']} pairs at {meta['train_views']} views; kit seed {meta['settings']['seed']})",
         f"- test clips: {', '.join(meta['clips'])}; {meta['views']} viewpoints x {meta['seeds']} seeds; "
-        f"corruption: {meta['corruption'] or 'none'}; {meta['particles']} particles"
+        f"corruption: {meta['corruption'] or 'none'}"
+        + (f"; {meta['particles']} particles" if set(meta["trackers"]) & set(PARTICLE_TRACKER_NAMES) else "")
         + (
             ""
             if meta["error_scale"] == 1.0
@@ -521,12 +513,12 @@ def main(argv: list[str] | None = None) -> dict:
         help="train also on this first fraction of each test clip and test on the rest (default 0: off)",
     )
     parser.add_argument("--corruption", default=None, help="mild, moderate, severe or a level in [0, 1]")
-    parser.add_argument("--particles", type=int, default=500, help="particles per filter (default 500)")
+    parser.add_argument("--particles", type=int, default=None, help="particles per filter (default 500)")
     parser.add_argument("--max-frames", type=int, default=None, help="at most this many frames per episode")
     parser.add_argument(
         "--error-scale",
         type=positive_float,
-        default=1.0,
+        default=None,
         help="multiplies the SMA's error covariance in the trackers with Kalman filters "
         f"({', '.join(KALMAN_TRACKER_NAMES)}) beyond the default, which is the training pairs' "
         "errors scaled by the SMA's held-out errors (S x 4, R x 3: trackers.registry); default 1",
@@ -543,13 +535,16 @@ def main(argv: list[str] | None = None) -> dict:
         twice = repeated(names)
         if twice:
             parser.error(f"{option} names {twice} more than once")
-    if args.particles < 2:
+    if args.particles is not None and args.particles < 2:
         parser.error(f"expected --particles of at least 2, got {args.particles}")
-    # Settings no tracker named would use: the report would record them as if they had mattered
-    if args.error_scale != 1.0 and not set(args.trackers) & set(KALMAN_TRACKER_NAMES):
+    # Settings no tracker named would use, given even at their defaults: the report would record
+    # them as if they had mattered
+    if args.error_scale is not None and not set(args.trackers) & set(KALMAN_TRACKER_NAMES):
         parser.error(f"--error-scale scales the trackers {list(KALMAN_TRACKER_NAMES)}, and --trackers names none")
-    if args.particles != parser.get_default("particles") and not set(args.trackers) & set(PARTICLE_TRACKER_NAMES):
+    if args.particles is not None and not set(args.trackers) & set(PARTICLE_TRACKER_NAMES):
         parser.error(f"--particles sets the trackers {list(PARTICLE_TRACKER_NAMES)}, and --trackers names none")
+    args.particles = 500 if args.particles is None else args.particles
+    args.error_scale = 1.0 if args.error_scale is None else args.error_scale
     if args.workers > (os.cpu_count() or 1):
         print(f"--workers {args.workers} is more than the {os.cpu_count()} cores: ms/frame will count waiting")
     if args.max_frames is not None and args.max_frames < 2:
@@ -619,7 +614,11 @@ def main(argv: list[str] | None = None) -> dict:
             initargs=(str(kit_folder), env_options, names, args.particles, args.error_scale),
         ) as pool:
             futures = [pool.submit(run_episode, job, args.max_frames) for job in jobs]
-            episodes = [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
+            try:
+                episodes = [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
+            except BaseException:  # a failed episode, or Ctrl-C: say so now, not after every queued episode
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     finally:
         for variable, value in before.items():
             if value is None:

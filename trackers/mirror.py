@@ -91,13 +91,14 @@ def main(argv: list[str] | None = None) -> dict:
     with usage_errors(parser, "--train-clips"):  # before the kit's training
         training = distinct_clips(args.train_clips, "the training clips")
         train_layout = clips_pose_layout(training, "the training clips")
-    with usage_errors(parser, "--clips"):
-        test_layouts = {clips_pose_layout(clip, "test clips") for clip in held_out_clips(args.clips, training)}
+    with usage_errors(parser, "--clips"):  # each clip of a folder, not the folder's first alone
+        test_clips = held_out_clips(args.clips, training)
+        test_layouts = {clips_pose_layout(clip, "test clips") for clip in test_clips}
     if test_layouts != {train_layout}:
         parser.error("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
     start = time.perf_counter()
     kit, _ = load_or_train_kit(args.train_clips, KitSettings(views=args.train_views), cache_dir=args.cache_dir)
-    rows = [measure_clip(kit, clip, args.views) for clip in args.clips]
+    rows = [measure_clip(kit, clip, args.views) for clip in test_clips]
     print(
         "clip | frames | truth beats its mirror | mean output | chosen by overlap | nearer | hypotheses | with mirrors"
     )
