@@ -1,12 +1,13 @@
 """Built-in motions: procedural, seeded clips played on the default 18-joint humanoid.
 
 The humanoid (``default_skeleton()``, ``JOINT_LIMITS``, the anatomical sign table) lives in
-``sma_env.humanoid``; both names are importable from here too. ``make_clip(kind, ...)`` (or
-``builtin_clip``) builds one of ``BUILTIN_NAMES`` as a ``Clip``: each motion is a function of its
-cycle phase written in anatomical terms (hip flexion, knee flexion, shoulder abduction), mapped
-onto Euler angles by the humanoid's sign table and clipped into ``JOINT_LIMITS``. The root is
-then placed so the lowest foot point touches the floor and the supporting foot does not slide;
-flight phases (run, jump) follow a ballistic arc. ``builtin_clips()`` gives one clip of each.
+``sma_env.humanoid``; ``default_skeleton`` and ``JOINT_LIMITS`` are importable from here too.
+``make_clip(kind, ...)`` (or ``builtin_clip``) builds one of ``BUILTIN_NAMES`` as a ``Clip``: each
+motion is a function of its cycle phase written in anatomical terms (hip flexion, knee flexion,
+shoulder abduction), mapped onto Euler angles by the humanoid's sign table and clipped into
+``JOINT_LIMITS``. The root is then placed so the lowest foot point touches the floor and the
+supporting foot does not slide; flight phases (run, jump) follow a ballistic arc.
+``builtin_clips()`` gives one clip of each.
 """
 
 from __future__ import annotations
@@ -425,7 +426,9 @@ def make_clip(
             rate follows a circle (``walk_circle``: an outward spiral).
         phase_noise: standard deviation of the random per-cycle phase shift (in cycles) and
             relative amplitude change, in [0, 0.2]; 0 gives a smooth deterministic motion.
-        rng: seed or ``np.random.Generator`` for the phase noise.
+        rng: seed or ``np.random.Generator`` for the phase noise, drawn from it directly. (So
+            ``make_clip("walk", rng=0)`` is not ``builtin_clip("walk", rng=0)``, which draws from the
+            stream that seed spawns for the walk, the one ``builtin_clips(rng=0)`` uses.)
 
     Returns:
         A ``Clip`` named ``kind`` with ``round(duration * frame_rate) + 1`` frames, root

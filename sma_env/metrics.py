@@ -43,18 +43,13 @@ def _finite_pair(estimate, truth, what: str) -> tuple[np.ndarray, np.ndarray]:
     return estimate, truth
 
 
-def wrapped_difference_deg(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """Angle differences in degrees, wrapped to [-180, 180): finite inputs in radians, same shape."""
-    estimate, truth = _finite_pair(estimate, truth, "(..., A) angle")
-    return _wrapped_deg(estimate - truth)
-
-
 def _wrapped_deg(difference: np.ndarray) -> np.ndarray:
     return np.mod(np.degrees(difference) + 180.0, 360.0) - 180.0
 
 
 def _angle_differences(estimate, truth) -> np.ndarray:
-    """``wrapped_difference_deg`` of two (..., A) angle arrays with A >= 1 (the mean of none is NaN)."""
+    """The differences of two (..., A) angle arrays (radians, A >= 1: the mean of none is NaN) in
+    degrees, wrapped to [-180, 180)."""
     estimate, truth = _finite_pair(estimate, truth, "(..., A) angle")
     if estimate.ndim < 1 or not estimate.shape[-1]:
         raise ValueError(f"expected two (..., A) angle arrays of one shape, A >= 1, got shape {estimate.shape}")

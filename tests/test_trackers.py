@@ -539,6 +539,56 @@ def test_the_importance_correction_undoes_a_biased_sma_proposal():
     assert np.max(np.abs(np.array(means) - kalman)) < 5 * standard_error + 0.01, (means, kalman)
 
 
+class _SecondOrderLinear:
+    """x_t = x_{t-1} + c (x_{t-1} - x_{t-2}) + N(0, q), one dimension: it reads x_{t-2}."""
+
+    def __init__(self, c, q):
+        self.c, self.q = c, q
+        self.noise_covariance_ = np.array([[q]])
+
+    def predict(self, prev, prev2):
+        return prev + self.c * (prev - prev2)
+
+    def sample(self, prev, prev2, rng):
+        return self.predict(prev, prev2) + np.sqrt(self.q) * rng.standard_normal(prev.shape)
+
+    def log_density(self, states, prev, prev2):
+        residuals = states - self.predict(prev, prev2)
+        return -0.5 * np.sum(residuals**2, axis=1) / self.q - 0.5 * np.log(2 * np.pi * self.q)
+
+
+def test_the_importance_correction_holds_with_second_order_dynamics():
+    """The weight of an SMA draw is that of the pair (x_t, its parent's x_t); the draw used to go on
+    with its parent's velocity instead, which the first-order test above cannot see. With half the
+    particles from a biased SMA, the filter's means are the exact (stacked-state) Kalman filter's to
+    within 0.012 over 15 frames; with the old x_{t-1} they were 0.064 to 0.079 off (seeds 0-2)."""
+    c, q, r = 0.8, 0.05, 0.3
+    rng = np.random.default_rng(3)
+    prev = x = rng.standard_normal()
+    measured = []
+    for _ in range(15):
+        prev, x = x, x + c * (x - prev) + np.sqrt(q) * rng.standard_normal()
+        measured.append(x + np.sqrt(r) * rng.standard_normal())
+    observations = [np.full((2, 2), np.uint8(np.clip(round((z + 5.0) * 25.0), 0, 255))) for z in measured]
+    measured = [o[0, 0] / 25.0 - 5.0 for o in observations]  # quantised as the likelihood reads them
+    kf = KalmanFilter(dim_x=2, dim_z=1)  # the state (x_t, x_{t-1}); the filter starts at rest: x_{-1} = x_0
+    kf.x, kf.P = np.zeros(2), np.ones((2, 2))
+    kf.F, kf.H = np.array([[1 + c, -c], [1.0, 0.0]]), np.array([[1.0, 0.0]])
+    kf.Q, kf.R = np.diag([q, 0.0]), np.array([[r]])
+    kf.update(np.array([measured[0]]))
+    kalman = [kf.x[0]]
+    for z in measured[1:]:
+        kf.predict()
+        kf.update(np.array([z]))
+        kalman.append(kf.x[0])
+    front_end = _FrontEnd(lambda z: _gaussian([z + 0.6], [0.4]))
+    pf = ParticleFilter(front_end, _SecondOrderLinear(c, q), _GaussianLikelihood(r), n_particles=20_000, alpha=0.5,
+                        reseed_margin=None, rng=0)  # fmt: skip
+    means = [pf.reset(observations[0]).state[0]] + [pf.step(o).state[0] for o in observations[1:]]
+    # the ideal sampler's standard error is 0.0028 (posterior sd 0.40 over sqrt(20,000))
+    assert np.max(np.abs(np.array(means) - np.array(kalman))) < 0.03, (means, kalman)
+
+
 def test_the_fused_proposal_draws_from_the_exact_product_of_dynamics_and_sma():
     """From one state, the fused proposal's particles follow N(x; m, Q) sum_k pi_k N(x; mu_k, S_k)
     normalised: component k with probability ∝ pi_k N(mu_k; m, Q + S_k), then the Kalman update of
@@ -1314,6 +1364,11 @@ def test_a_damaged_cached_kit_is_trained_again_and_components_fit_the_poses(tmp_
     assert "cannot be read" in capsys.readouterr().out
     np.testing.assert_array_equal(again.mean_output_covariance, kit.mean_output_covariance)
     assert not (folder / "kit.partial.npz").exists()
+    with np.load(folder / "kit.npz") as stored:  # a whole file without one of its entries: a KeyError before
+        entries = {key: stored[key] for key in stored.files if key != "mean_output_covariance"}
+    np.savez(folder / "kit.npz", **entries)
+    with pytest.raises(ValueError, match="not a readable tracker kit \\(no entry 'mean_output_covariance'\\)"):
+        load_kit(folder)
 
 
 @pytest.fixture

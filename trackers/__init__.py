@@ -22,6 +22,7 @@ from trackers.base import Estimate, Tracker, TrackerBase
 from trackers.check import check_tracker
 from trackers.condensation import ParticleFilter
 from trackers.dynamics import ConstantVelocityDynamics, Dynamics, SecondOrderDynamics
+from trackers.likelihoods import Likelihood
 from trackers.rbpf import SwitchingKalmanFilter
 from trackers.registry import OPTIONAL_TRACKER_NAMES, TRACKER_NAMES, make_tracker
 from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
@@ -34,6 +35,7 @@ __all__ = [
     "ConstantVelocityDynamics",
     "Dynamics",
     "Estimate",
+    "Likelihood",
     "ParticleFilter",
     "SecondOrderDynamics",
     "SwitchingKalmanFilter",

@@ -1,7 +1,11 @@
 """What every tracker is: ``reset`` on a first silhouette, ``step`` on each next one, an ``Estimate`` out.
 
-Trackers speak filterpy's vocabulary: an estimate object per frame, and ``act(observation)`` so
-that a tracker drops straight into an ``env.step`` loop:
+Trackers take filterpy's shape where it fits: an estimate object out per frame. Where filterpy
+splits a frame into ``predict()`` and ``update(observation)``, ``step(observation)`` does both in
+one call (the interface issue 4 asks for), because the SMA-seeded filters draw part of their
+prediction from the current frame's posterior, so they have no prediction without it. And
+``act(observation)`` returns the pose as an action, so that a tracker drops straight into an
+``env.step`` loop:
 
     silhouette, info = env.reset(seed=0)
     tracker.reset(silhouette, seed=0)

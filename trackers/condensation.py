@@ -180,7 +180,6 @@ class ParticleFilter(TrackerBase):
         n = self.n_particles
         # x_t ~ p(x | x_{t-1}, x_{t-2}) for every particle; the SMA replaces a fraction alpha of them
         proposed = self.dynamics.sample(self.states, self.previous, self.rng)
-        velocity = wrap_angle(self.states - self.previous)
         log_weights = self.log_weights.copy()
         # the SMA's posterior is needed only to propose from it or to tell whether the track is lost
         needs_posterior = observed and (self.alpha > 0 or self.reseed_margin is not None or self.reseed_ess > 0)
@@ -196,15 +195,12 @@ class ParticleFilter(TrackerBase):
             with np.errstate(divide="ignore"):  # alpha = 1: no dynamics term, log(0) = -inf
                 log_mix = np.logaddexp(np.log(self.alpha) + log_sma, np.log1p(-self.alpha) + log_prior)
             log_weights += log_prior - log_mix
-        # An SMA draw keeps its parent's velocity. This is an approximation: its weight is that of
-        # the pair (x, the parent's x_{t-1}), but keeping that x_{t-1} would give it the jump from
-        # its parent as a velocity, which the dynamics would carry on into the next frames. On the
-        # built-in protocol, keeping the parent's x_{t-1} instead gives sma_icondensation the same
-        # per-frame errors to the bit (2026-12-22): in 55 angles such draws do not outlive
-        # resampling (docs/trackers.md).
-        previous = self.states.copy()
-        previous[from_sma] = wrap_angle(proposed[from_sma] - velocity[from_sma])
-        self.previous, self.states = previous, proposed
+        # Every particle, an SMA draw too, carries on as the pair (x_t, its parent's x_t): the pair
+        # its weight is of. A draw far from its parent gets that jump as a velocity, and the
+        # weight's p(x | x_{t-1}, x_{t-2}) has already paid for it. (Until 2026-12-24 an SMA draw
+        # kept its parent's velocity instead, an approximation that biased every later frame: by
+        # 0.1 to 0.4 posterior standard deviations at alpha 0.1 to 0.5 on a linear-Gaussian model.)
+        self.previous, self.states = self.states, proposed
         if not observed:
             self.log_weights = normalise_log_weights(finite_log_weights(log_weights))
             return self._finish(None, observed=False, reseeded=False)
@@ -354,7 +350,7 @@ class ScaledNoise:
     def __init__(self, dynamics, scale: float) -> None:
         # log_density maps a residual r to r / sqrt(scale) and wraps it; below 1 that can pass pi
         # and wrap round, giving a far state the density of a near one.
-        if not np.isfinite(scale) or scale < 1:
+        if not is_number(scale) or not np.isfinite(scale) or scale < 1:
             raise ValueError(f"expected a finite process noise scale of at least 1 (a widening), got {scale!r}")
         self.dynamics, self.scale = dynamics, float(scale)
 

@@ -25,7 +25,7 @@ from typing import Protocol, Self, runtime_checkable
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from sma_env.checks import is_number, is_whole
+from sma_env.checks import is_number, is_whole, real_array
 from trackers.states import pose_to_state, state_to_pose, wrap_angle  # noqa: F401 (re-exported)
 
 DEFAULT_ALPHAS = (*np.logspace(-6, 4, 21).tolist(), np.inf)
@@ -550,13 +550,13 @@ def _spectral_radius(A: np.ndarray, B: np.ndarray) -> float:
 
 
 def _checked_alphas(alphas: Sequence[float]) -> np.ndarray:
-    array = np.asarray(alphas, dtype=np.float64)
+    array = real_array(alphas, "alphas")
     if array.ndim != 1 or array.size == 0 or np.any(np.isnan(array)) or np.any(array < 0):
         raise ValueError(f"expected alphas to be a non-empty 1-D grid of values >= 0 (inf allowed), got {alphas!r}")
     return np.sort(array)
 
 
 def _checked_min_variance(min_variance: float) -> float:
-    if not np.isfinite(min_variance) or min_variance <= 0:
+    if not is_number(min_variance) or not np.isfinite(min_variance) or min_variance <= 0:
         raise ValueError(f"expected min_variance > 0 (rad^2), got {min_variance!r}")
     return float(min_variance)

@@ -27,18 +27,25 @@ from typing import Protocol
 
 import numpy as np
 
-from sma_env.checks import covariance_and_cholesky
+from sma_env.checks import covariance_and_cholesky, is_number
 from trackers.states import state_to_pose, wrap_angle
 
 
 class Likelihood(Protocol):
-    def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool: ...
+    """What the particle filter needs of a likelihood (the three below are the package's own)."""
 
-    def log_likelihood(self, states: np.ndarray) -> np.ndarray: ...
+    def observe(self, observation: np.ndarray, features: np.ndarray | None) -> bool:
+        """Take the frame: its (H, W) silhouette and the SMA's features of it (None where the front
+        end could not describe it); False when this likelihood cannot score it."""
+        ...
+
+    def log_likelihood(self, states: np.ndarray) -> np.ndarray:
+        """(n,) log p(z | x) of (n, D - 1) particle states for the frame observed, up to a constant."""
+        ...
 
 
 def _check_temperature(temperature: float) -> float:
-    if not np.isfinite(temperature) or temperature <= 0:
+    if not is_number(temperature) or not np.isfinite(temperature) or temperature <= 0:
         raise ValueError(f"expected a positive finite temperature, got {temperature!r}")
     return float(temperature)
 

@@ -14,6 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from trackers.base import Tracker
 from trackers.baselines import DynamicsOnly, KalmanTracker, PerFrameSMA, RegressiveTracker, TemporalCulling
 from trackers.condensation import ParticleFilter
 from trackers.likelihoods import FeatureLikelihood, RegressorLikelihood, SilhouetteLikelihood
@@ -95,16 +96,31 @@ def make_tracker(
     kit,
     render: Callable[[np.ndarray], np.ndarray] | None = None,
     n_particles: int = 500,
-    rng=None,
+    rng: None | int | np.random.Generator = None,
     mirror: Callable[[np.ndarray], np.ndarray] | None = None,
     error_scale: float = 1.0,
-):
-    """A fresh tracker ``name`` (one of ``TRACKER_NAMES`` or ``OPTIONAL_TRACKER_NAMES``) from ``kit``.
-    ``mirror`` ((n, D) poses -> their depth mirrors, ``env.unwrapped.codec.depth_mirror``) is needed only by
-    ``sma_condensation_mirrors``. ``error_scale`` multiplies the SMA's error covariance in the trackers
-    that carry Kalman filters (``KALMAN_TRACKER_NAMES``: S of the ``sma_condensation`` family, R of
-    ``kalman_ar2``), on top of ``HYPOTHESIS_ERROR_SCALE`` and ``MEAN_OUTPUT_ERROR_SCALE``; the others
-    do not use it."""
+) -> Tracker:
+    """A fresh tracker ``name`` from ``kit``.
+
+    Args:
+        name: one of ``TRACKER_NAMES`` or ``OPTIONAL_TRACKER_NAMES``.
+        kit: a ``trackers.training.TrackerKit`` (``load_or_train_kit``'s first value).
+        render: (n, D) poses -> (n, H, W) silhouettes from the episode's viewpoint, for the
+            trackers that render their particles (``RENDER_HINT`` says how to make it).
+        n_particles: particles of the particle filters; the others do not use it.
+        rng: the tracker's generator (``reset(..., seed=...)`` re-seeds it).
+        mirror: (n, D) poses -> their depth mirrors (``env.unwrapped.codec.depth_mirror``), needed
+            only by ``sma_condensation_mirrors``.
+        error_scale: multiplies the SMA's error covariance in the trackers that carry Kalman
+            filters (``KALMAN_TRACKER_NAMES``: S of the ``sma_condensation`` family, R of
+            ``kalman_ar2``), on top of ``HYPOTHESIS_ERROR_SCALE`` and ``MEAN_OUTPUT_ERROR_SCALE``.
+
+    Returns:
+        The tracker, not yet reset.
+
+    Raises:
+        ValueError: an unknown name, a missing ``render`` or ``mirror``, or a bad ``error_scale``.
+    """
     check_error_scale(error_scale)
     front_end, dynamics = kit.front_end, kit.dynamics
 

@@ -91,6 +91,19 @@ class KitSettings:
 
 @dataclass
 class TrackerKit:
+    """What the trackers learn from the training clips (``train_kit``), cached as one folder.
+
+    Attributes:
+        front_end: the SMA, its feedback and codebook, and its posterior over states.
+        dynamics: the AR(2) dynamics, fitted on the training clips' pose sequences.
+        regressor: ridge from features to pose, the discriminative likelihood's centre.
+        regressive: ridge from the dynamical prediction and the features to pose (eq. 8).
+        mean_output_covariance: (D - 1, D - 1) covariance of the SMA mean output's state errors
+            on training pairs, the Kalman tracker's R before its scale.
+        pose_layout: the names of the pose vector's entries.
+        summary: figures of the training (pairs, seconds, EM iterations, ...), as strict JSON.
+    """
+
     front_end: SMAFrontEnd
     dynamics: SecondOrderDynamics
     regressor: RidgePoseRegressor
@@ -131,7 +144,21 @@ def kit_model(settings: KitSettings, poses: np.ndarray, rng) -> SpecializedMappi
 
 
 def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> TrackerKit:
-    """Train everything from the training ``clips`` (as the env takes them)."""
+    """Train everything the trackers need from the training ``clips``.
+
+    Args:
+        clips: what the env takes: built-in names, BVH files or folders, ``Clip`` objects.
+        settings: the views, SMA sizes, clustering and seed.
+        cache_dir: where the training pairs are cached (``sma_env.dataset``'s default if None).
+        progress: show the rendering's progress bar.
+
+    Returns:
+        The kit, not saved (``load_or_train_kit`` caches it).
+
+    Raises:
+        ValueError: a bad clustering, clips that cannot be read, or pairs with no run of three
+            consecutive frames for the regressive tracker (``max_frames_per_clip`` set too low).
+    """
     check_clustering(settings.cluster_on)  # before minutes of rendering
     clips = resolve_clips(clips, KIT_FRAME_RATE)  # read once: the pairs and the dynamics see one copy
     rng = np.random.default_rng(settings.seed)
@@ -234,6 +261,8 @@ def _learned(obj) -> dict[str, np.ndarray]:
 
 
 def save_kit(kit: TrackerKit, folder: Path) -> None:
+    """Write ``kit`` into ``folder`` (made if need be): the SMA as ``sma.npz`` (``save_model``), the
+    rest as ``kit.npz``, written last and whole, so that a ``kit.npz`` means a complete kit. No pickle."""
     folder.mkdir(parents=True, exist_ok=True)
     save_model(
         folder / "sma.npz",
@@ -264,6 +293,12 @@ def _hyperparameters(obj) -> dict:
 
 
 def load_kit(folder: Path) -> TrackerKit:
+    """The kit ``save_kit`` wrote into ``folder``.
+
+    Raises:
+        ValueError: a file that is missing, truncated, of another format or lacks an entry (the
+            message names it), as ``load_model`` raises for ``sma.npz``.
+    """
     saved = load_model(folder / "sma.npz")
     front_end = SMAFrontEnd.from_saved(saved)
     path = folder / "kit.npz"
@@ -275,6 +310,14 @@ def load_kit(folder: Path) -> TrackerKit:
         raise ValueError(f"{path}: not a readable tracker kit ({error})") from error
     if header.get("format") != KIT_FORMAT:
         raise ValueError(f"{path}: kit format {header.get('format')}, expected {KIT_FORMAT}")
+    try:
+        return _kit_from(saved, front_end, header, arrays)
+    except KeyError as error:  # a file of the right format that lacks an entry
+        raise ValueError(f"{path}: not a readable tracker kit (no entry {error})") from None
+
+
+def _kit_from(saved, front_end: SMAFrontEnd, header: dict, arrays: dict[str, np.ndarray]) -> TrackerKit:
+    """The kit from ``kit.npz``'s header and arrays, beside the loaded SMA (a KeyError if one lacks an entry)."""
     for k in _FRONT_END:
         value = arrays[f"front_end/{k}"]
         setattr(front_end, k, float(value) if value.ndim == 0 else value)
