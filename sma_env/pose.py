@@ -25,7 +25,8 @@ from sma_env.skeleton import Skeleton, mirror_partners, nearest_writing
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Angles (radians) wrapped to [-pi, pi)."""
+    """Angles (radians) wrapped to [-pi, pi): pi itself becomes -pi. (``trackers.wrap_angle``, for
+    the trackers' states, keeps pi and wraps -pi to pi, as a state's heading had been written.)"""
     return np.mod(np.asarray(angle) + np.pi, 2 * np.pi) - np.pi
 
 

@@ -125,6 +125,11 @@ class LearnedFeedback:
         self.rng = rng
 
     def fit(self, poses: np.ndarray, features: np.ndarray) -> LearnedFeedback:
+        """Learn zeta from (n, D) poses to (n, F) features, then Sigma_zeta from its residuals; returns self.
+
+        Raises:
+            ValueError: misshapen, non-finite or too few pairs, or bad settings.
+        """
         poses, features = _training_pairs(poses, features)
         check_whole_settings(self, ("n_hidden", "max_iter"))
         if not (is_number(self.weight_decay) and np.isfinite(self.weight_decay) and self.weight_decay >= 0):
@@ -153,6 +158,12 @@ class LearnedFeedback:
         return self
 
     def transform(self, poses: np.ndarray) -> np.ndarray:
+        """zeta(poses): (n, D) -> (n, F) features.
+
+        Raises:
+            RuntimeError: before ``fit``.
+            ValueError: poses of another width than the fit's.
+        """
         if not hasattr(self, "network_"):
             raise RuntimeError("this LearnedFeedback is not fitted yet: call fit(poses, features) first")
         poses = as_2d("poses", poses)

@@ -2,16 +2,20 @@
 
 Each map k is a one-hidden-layer perceptron phi_k (sigmoid hidden units, linear outputs) with a
 prior lambda_k and an output covariance Sigma_k, so p(y | x, k) = N(y; phi_k(x), Sigma_k)
-(thesis ch. 3, case 2). EM alternates a log-space E-step (eq. 3.7) whose responsibilities are
-annealed, r <- r^(1/T) renormalised with T decaying exponentially (eq. 3.17), and an M-step
-(eqs. 3.14-3.16): priors and covariances in closed form, map weights by a few optimiser steps on
-the responsibility-weighted, Sigma-whitened squared error over random mini-batches (the partial
+(thesis ch. 3, case 2; ``case=1`` is case 1, a joint Gaussian mixture over (x, y) whose
+conditionals are linear maps, fitted by exact EM). The outputs can be reduced to their leading
+principal components first (``output_components``), some kept whole (``keep_outputs``). EM
+alternates a log-space E-step (eq. 3.7) whose responsibilities are annealed, r <- r^(1/T)
+renormalised with T decaying exponentially (eq. 3.17), and an M-step (eqs. 3.14-3.16): priors
+and covariances in closed form, map weights by a few optimiser steps on the
+responsibility-weighted, Sigma-whitened squared error over random mini-batches (the partial
 M-step), optionally with weight decay. EM stops by the thesis' rules (sec. 6.1.2) on a held-out
 set, drawn from the training data or given apart; ``n_init`` restarts are kept by their held-out
 or their training log-likelihood. Initial responsibilities come from k-means (``sma_model.kmeans``,
-shared with the shape-context codebook). Inference: the M hypotheses, the mean
-output chosen by a feedback function, multiple sampling, the feedback-posterior weighted mean and
-the weighted sample set of eq. 3.48. All M maps are one batched torch module; numpy goes in and out.
+shared with the shape-context codebook) on the outputs, or on other columns given to ``fit``
+(``cluster_on``). Inference: the M hypotheses, the mean output chosen by a feedback function,
+multiple sampling, the feedback-posterior weighted mean and the weighted sample set of eq. 3.48.
+All M maps are one batched torch module; numpy goes in and out.
 """
 
 from __future__ import annotations

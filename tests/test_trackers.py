@@ -210,7 +210,7 @@ def test_speckle_and_a_0_1_mask_are_frames_like_any_other(kit, env):
         np.testing.assert_array_equal(again.reset(observations[0] / 255.0, seed=0).pose, first.pose)
 
 
-def test_bad_tracker_arguments_raise(kit):
+def test_bad_tracker_arguments_raise(kit, tmp_path):
     for keyword, bad, message in [
         ("alpha", 1.5, "alpha as a number in"),
         ("alpha", True, "alpha as a number in"),
@@ -242,6 +242,27 @@ def test_bad_tracker_arguments_raise(kit):
             make_tracker(name, kit)
     with pytest.raises(ValueError, match="positive finite temperature"):
         FeatureLikelihood(kit.front_end, temperature=0.0)
+    for bad in (True, "1"):  # True was taken for 1, "1" failed inside NumPy
+        with pytest.raises(ValueError, match="positive finite temperature"):
+            FeatureLikelihood(kit.front_end, temperature=bad)
+    with pytest.raises(ValueError, match="expected proposal 'mixture' or 'fused', got 'optimal'"):
+        ParticleFilter(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), proposal="optimal")
+    with pytest.raises(ValueError, match="a 'mixture' proposal needs a likelihood"):
+        ParticleFilter(kit.front_end, kit.dynamics, None)
+    with pytest.raises(ValueError, match="process noise scale of at least 1"):
+        ParticleFilter(kit.front_end, kit.dynamics, None, proposal="fused", process_noise_scale=True)
+    from sma_model.persistence import load_model, save_model
+    from trackers.baselines import TemporalCulling
+    from trackers.sma import SMAFrontEnd
+
+    save_model(tmp_path / "no_feedback.npz", kit.front_end.model, features=kit.front_end.codebook)
+    with pytest.raises(ValueError, match="the saved SMA has no feedback function"):
+        SMAFrontEnd.from_saved(load_model(tmp_path / "no_feedback.npz"))
+    with pytest.raises(ValueError, match="expected method 'mo' or 'ms', got 'mean'"):
+        PerFrameSMA(kit.front_end, "mean")
+    for bad in (0, 2.0, True):
+        with pytest.raises(ValueError, match="expected window to be a whole number >= 1"):
+            TemporalCulling(kit.front_end, window=bad)
     for bad in (0.0, -2.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="error_scale to be a finite number above 0"):
             make_tracker("sma_condensation", kit, error_scale=bad)

@@ -81,7 +81,7 @@ class TemporalCulling(TrackerBase):
 
     def __init__(self, front_end, window: int = 2, rng=None) -> None:
         super().__init__(rng)
-        if not isinstance(window, (int, np.integer)) or window < 1:
+        if not is_whole(window, 1):
             raise ValueError(f"expected window to be a whole number >= 1, got {window!r}")
         self.front_end, self.window = front_end, int(window)
 

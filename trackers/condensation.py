@@ -141,7 +141,7 @@ class ParticleFilter(TrackerBase):
             raise ValueError(f"expected reseed_ess to be a finite number >= 0, got {reseed_ess!r}")
         if likelihood is None and proposal != "fused":
             raise ValueError("a 'mixture' proposal needs a likelihood; only proposal='fused' can do without one")
-        if process_noise_scale != 1.0:
+        if not is_number(process_noise_scale) or process_noise_scale != 1.0:  # True is no scale: ScaledNoise says so
             dynamics = ScaledNoise(dynamics, process_noise_scale)
         self.front_end, self.dynamics, self.likelihood = front_end, dynamics, likelihood
         self.n_particles, self.alpha = int(n_particles), float(alpha)

@@ -11,7 +11,8 @@ import numpy as np
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Angles (radians) wrapped to (-pi, pi].
+    """Angles (radians) wrapped to (-pi, pi]: -pi becomes pi, where ``sma_env.pose.wrap_angle`` (the
+    env's, to [-pi, pi)) does the other; the two differ only at the boundary.
 
     Example:
         >>> wrap_angle(np.array([np.pi, -np.pi, 3 * np.pi / 2])).round(4).tolist()
