@@ -34,6 +34,7 @@ from tqdm.auto import tqdm
 from sma_env import BUILTIN_NAMES
 from sma_env.ambiguity import mirror_distances
 from sma_env.cli import (
+    corruption_spec,
     distinct_clips,
     folder,
     held_out_clips,
@@ -512,7 +513,9 @@ def main(argv: list[str] | None = None) -> dict:
         default=0.0,
         help="train also on this first fraction of each test clip and test on the rest (default 0: off)",
     )
-    parser.add_argument("--corruption", default=None, help="mild, moderate, severe or a level in [0, 1]")
+    parser.add_argument(
+        "--corruption", type=corruption_spec, default=None, help="mild, moderate, severe or a level in [0, 1]"
+    )
     parser.add_argument("--particles", type=int, default=None, help="particles per filter (default 500)")
     parser.add_argument("--max-frames", type=int, default=None, help="at most this many frames per episode")
     parser.add_argument(
@@ -564,10 +567,6 @@ def main(argv: list[str] | None = None) -> dict:
         train_clips += seen
     corruption = args.corruption
     if corruption is not None:
-        try:
-            corruption = float(corruption)
-        except ValueError:
-            pass
         with usage_errors(parser, "--corruption"):
             if Corruption.from_spec(corruption).is_identity:  # "none" or 0: recorded as no corruption
                 corruption = None
