@@ -383,7 +383,7 @@ def save_bvh(clip: Clip, path: str | os.PathLike) -> None:
             f"save_bvh writes joints depth-first, and this skeleton's are in another order (depth-first is {order}): "
             "load_bvh would read them back as another pose layout; reorder the joints first"
         )
-    end_order = [int(e) for joint in order for e in np.flatnonzero(skeleton.end_parents == joint)]
+    end_order = _end_sites_as_written(skeleton, 0)
     if end_order != list(range(len(end_order))):
         raise ValueError(
             "save_bvh writes each joint's end sites after its children, and this skeleton's end sites are in "
@@ -420,6 +420,13 @@ def save_bvh(clip: Clip, path: str | os.PathLike) -> None:
     values = np.concatenate([root, clip.rotations.reshape(clip.n_frames, -1)], axis=1)
     lines.extend(_numbers(row) for row in values)
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _end_sites_as_written(skeleton: Skeleton, joint: int) -> list[int]:
+    """The end sites of ``joint``'s subtree in the order ``save_bvh`` writes them: each joint's
+    children's first, then its own."""
+    below = [end for child in skeleton.children(joint) for end in _end_sites_as_written(skeleton, child)]
+    return below + [int(end) for end in np.flatnonzero(skeleton.end_parents == joint)]
 
 
 def _depth_first(skeleton: Skeleton) -> list[int]:

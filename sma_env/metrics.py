@@ -135,7 +135,7 @@ def marker_error_pct_height(estimate: np.ndarray, truth: np.ndarray, height_px: 
         raise ValueError(
             f"expected two (..., K, 2) arrays of one shape, K >= 1, got {estimate.shape} and {truth.shape}"
         )
-    height = np.asarray(height_px, dtype=np.float64)
+    height = real_array(height_px, "height_px")
     lead = estimate.shape[:-2]
     try:
         fits = height.ndim <= len(lead) and np.broadcast_shapes(height.shape, lead) == lead

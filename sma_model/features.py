@@ -128,8 +128,8 @@ def hu_moments(silhouettes: np.ndarray) -> np.ndarray:
     from about -|f_i| to +|f_i| wherever h_i changes sign, and h_5..h_7 of the env's silhouettes
     do change sign from frame to frame (at |f_i| of about 4 to 9). The sign is kept only where
     |h_i| < 1: past 1 the logarithm changes sign, so h_i = 10 and h_i = -0.1 both give -1. Only a
-    long thin blob has an h_i above 1 (a 120 x 4 bar's h_1 is 2.5, h_2 6.2); a body's h_1 is about
-    0.33.
+    long thin blob has an h_i above 1 (a 120 x 4 bar's h_1 is 2.5, h_2 6.2); a body's h_1 is 0.3
+    to 0.5.
 
     Args:
         silhouettes: (H, W) or (N, H, W) uint8, values 0 or 255; one silhouette counts as N = 1.

@@ -135,6 +135,19 @@ def test_save_refuses_what_load_would_read_back_otherwise(tmp_path):
     )
     with pytest.raises(ValueError, match=r"end sites are in another order \(as written: \[1, 0\]\)"):
         save_bvh(Clip("ends", ends, np.zeros((3, 3)), np.zeros((3, 3, 3)), 30.0), tmp_path / "ends.bvh")
+    # a joint with a child and an end site of its own: the child's end sites are written first
+    tips = np.array([[1.0, 0, 0], [0, 2.0, 0]])
+    for end_parents, refused in (([0, 1], True), ([1, 0], False)):
+        chain = Skeleton(("root", "A"), np.array([-1, 0]), np.ones((2, 3)), ("ZXY",) * 2, tips, np.array(end_parents))
+        clip = Clip("chain", chain, np.zeros((3, 3)), np.zeros((3, 2, 3)), 30.0)
+        if refused:
+            with pytest.raises(ValueError, match=r"as written: \[1, 0\]"):
+                save_bvh(clip, tmp_path / "chain.bvh")
+        else:
+            save_bvh(clip, tmp_path / "chain.bvh")
+            copy = load_bvh(tmp_path / "chain.bvh")
+            np.testing.assert_array_equal(copy.skeleton.end_parents, end_parents)
+            np.testing.assert_allclose(copy.skeleton.end_offsets, tips)
     spaced = dataclasses.replace(skeleton, names=("Hips root",) + skeleton.names[1:])
     with pytest.raises(ValueError, match=r"joint names without whitespace, got \['Hips root'\]"):
         save_bvh(dataclasses.replace(walk, skeleton=spaced), tmp_path / "spaced.bvh")

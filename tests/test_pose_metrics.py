@@ -151,6 +151,9 @@ def test_position_errors():
             metrics.marker_error_pct_height(estimate[..., :2], truth[..., :2], height)
     with pytest.raises(ValueError, match="K >= 1"):
         metrics.marker_error_pct_height(np.zeros((2, 0, 2)), np.zeros((2, 0, 2)), 50.0)
+    for height, kind in ((True, "booleans"), ("30", "text or objects")):  # were read as 1.0 and 30.0
+        with pytest.raises(ValueError, match=f"height_px as real numbers, got {kind}"):
+            metrics.marker_error_pct_height(truth[..., :2], truth[..., :2], height)
 
 
 @pytest.mark.parametrize(

@@ -1390,6 +1390,9 @@ def test_a_damaged_cached_kit_is_trained_again_and_components_fit_the_poses(tmp_
     np.savez(folder / "kit.npz", **entries)
     with pytest.raises(ValueError, match="not a readable tracker kit \\(no entry 'mean_output_covariance'\\)"):
         load_kit(folder)
+    (folder / "sma.npz").unlink()  # kit.npz without the SMA beside it: trained again too
+    load_or_train_kit(["walk"], settings, cache_dir=tmp_path, progress=False)
+    assert "cannot be read (no model file at" in capsys.readouterr().out and (folder / "sma.npz").exists()
 
 
 @pytest.fixture

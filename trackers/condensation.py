@@ -198,8 +198,9 @@ class ParticleFilter(TrackerBase):
         # Every particle, an SMA draw too, carries on as the pair (x_t, its parent's x_t): the pair
         # its weight is of. A draw far from its parent gets that jump as a velocity, and the
         # weight's p(x | x_{t-1}, x_{t-2}) has already paid for it. (Until 2026-12-24 an SMA draw
-        # kept its parent's velocity instead, an approximation that biased every later frame: by
-        # 0.1 to 0.4 posterior standard deviations at alpha 0.1 to 0.5 on a linear-Gaussian model.)
+        # kept its parent's velocity instead, an approximation that biased every later frame: on
+        # the tests' second-order linear-Gaussian model at alpha 0.5, 0.074 off the exact
+        # posterior mean, about 0.2 of its standard deviation, against 0.012 now.)
         self.previous, self.states = self.states, proposed
         if not observed:
             self.log_weights = normalise_log_weights(finite_log_weights(log_weights))

@@ -157,7 +157,8 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 
     Raises:
         ValueError: a bad clustering, clips that cannot be read, or pairs with no run of three
-            consecutive frames for the regressive tracker (``max_frames_per_clip`` set too low).
+            consecutive frames for the regressive tracker (any ``max_frames_per_clip`` below a
+            clip's length spaces its frames apart: use None).
     """
     check_clustering(settings.cluster_on)  # before minutes of rendering
     clips = resolve_clips(clips, KIT_FRAME_RATE)  # read once: the pairs and the dynamics see one copy
@@ -296,8 +297,9 @@ def load_kit(folder: Path) -> TrackerKit:
     """The kit ``save_kit`` wrote into ``folder``.
 
     Raises:
-        ValueError: a file that is missing, truncated, of another format or lacks an entry (the
-            message names it), as ``load_model`` raises for ``sma.npz``.
+        FileNotFoundError: no ``sma.npz`` in ``folder`` (``load_model``'s error).
+        ValueError: a file that is truncated, of another format or lacks an entry (the message
+            names it), as ``load_model`` raises for a damaged ``sma.npz``.
     """
     saved = load_model(folder / "sma.npz")
     front_end = SMAFrontEnd.from_saved(saved)
@@ -350,7 +352,7 @@ def load_or_train_kit(clips, settings: KitSettings, cache_dir=None, progress: bo
     if (folder / "kit.npz").exists():
         try:
             return load_kit(folder), folder
-        except ValueError as error:  # a damaged cache entry: train it again rather than fail every run
+        except (ValueError, FileNotFoundError) as error:  # a damaged entry: train it again, not fail every run
             print(f"the cached kit cannot be read ({error}); training it again")
     kit = train_kit(clips, settings, cache_dir=os.fspath(root), progress=progress)
     save_kit(kit, folder)
