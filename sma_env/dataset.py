@@ -3,8 +3,9 @@
 As in the thesis: every chosen frame of every clip is rendered from every viewpoint (1,000
 frames x 32 views = 32,000 pairs). A built set is cached on disk as a plain ``.npz`` (read
 without pickle) under a name that hashes every input (the clips' contents, the settings, the
-versions of MuJoCo, NumPy, OpenCV and SciPy and the code of ``RENDERING_MODULES``, docstrings and comments left
-out), so asking again costs a file read. ``dataset_key`` gives that name without rendering.
+versions of MuJoCo, NumPy, OpenCV and SciPy and the code of ``RENDERING_MODULES``, docstrings
+and comments left out), so asking again costs a file read. ``dataset_key`` gives that name
+without rendering.
 """
 
 from __future__ import annotations
