@@ -468,7 +468,48 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
 # -- the command ---------------------------------------------------------------------------------
 
 
-def main(argv: list[str] | None = None) -> dict:
+def run_episodes(jobs: list[tuple[int, int, int]], worker_setup: tuple, workers: int, max_frames: int | None) -> list:
+    """``run_episode`` of every (clip, view, seed) job in ``workers`` spawned processes, each set up
+    by ``_start_worker(*worker_setup)``; the episodes in the jobs' order."""
+    # Each worker does small linear algebra on one core: threaded BLAS or OpenMP in every worker
+    # would oversubscribe the cores (the workers read these when they import numpy and torch).
+    # One of each, whatever the caller's environment says; the caller's is restored afterwards.
+    threads = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    before = {variable: os.environ.get(variable) for variable in threads}
+    os.environ.update(dict.fromkeys(threads, "1"))
+    context = multiprocessing.get_context("spawn")  # GL contexts do not survive fork
+    try:
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=worker_setup) as pool:
+            futures = [pool.submit(run_episode, job, max_frames) for job in jobs]
+            try:
+                return [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
+            except BaseException:  # a failed episode, or Ctrl-C: say so now, not after every queued episode
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    finally:
+        for variable, value in before.items():
+            if value is None:
+                os.environ.pop(variable, None)
+            else:
+                os.environ[variable] = value
+
+
+def write_report(out: Path, rows: list[dict], meta: dict, episodes: list, env_options: dict) -> str:
+    """``results.md``, ``.csv`` and ``.json``, ``episodes.npz`` and the plots in ``out``; returns the
+    winners' lines ``results.md`` ends with."""
+    winners = write_markdown(out / "results.md", rows, meta)
+    with open(out / "results.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    write_episodes(out / "episodes.npz", episodes, meta["trackers"])
+    write_plots(out, episodes, meta["trackers"], env_options)
+    return winners
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m trackers.compare``; ``main`` checks what it parses."""
     parser = argparse.ArgumentParser(prog="python -m trackers.compare", description=__doc__.split("\n")[0])
     parser.add_argument("--train-clips", nargs="+", default=DEFAULT_TRAIN, help="built-in names, .bvh files, folders")
     parser.add_argument("--clips", nargs="+", default=DEFAULT_TEST, help="test clips (default: the built-in walk)")
@@ -529,6 +570,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1), help="worker processes")
     parser.add_argument("--cache-dir", type=folder, default=None, help="cache folder (default: sma_env's)")
     parser.add_argument("--out", type=folder, default="report", help="report folder (default report/)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the comparison (the module docstring says what it does); returns the JSON summary it prints last."""
+    parser = build_parser()
     args = parser.parse_args(argv)
     known = TRACKER_NAMES + OPTIONAL_TRACKER_NAMES
     unknown = sorted(set(args.trackers) - set(known))
@@ -598,32 +645,8 @@ def main(argv: list[str] | None = None) -> dict:
     floors = mirror_floors(env, args.max_frames)
     env.close()
     names = list(args.trackers)
-    # Each worker does small linear algebra on one core: threaded BLAS or OpenMP in every worker
-    # would oversubscribe the cores (the workers read these when they import numpy and torch).
-    # One of each, whatever the caller's environment says; the caller's is restored afterwards.
-    threads = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    before = {variable: os.environ.get(variable) for variable in threads}
-    os.environ.update(dict.fromkeys(threads, "1"))
-    context = multiprocessing.get_context("spawn")  # GL contexts do not survive fork
-    try:
-        with ProcessPoolExecutor(
-            args.workers,
-            mp_context=context,
-            initializer=_start_worker,
-            initargs=(str(kit_folder), env_options, names, args.particles, args.error_scale),
-        ) as pool:
-            futures = [pool.submit(run_episode, job, args.max_frames) for job in jobs]
-            try:
-                episodes = [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
-            except BaseException:  # a failed episode, or Ctrl-C: say so now, not after every queued episode
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
-    finally:
-        for variable, value in before.items():
-            if value is None:
-                os.environ.pop(variable, None)
-            else:
-                os.environ[variable] = value
+    worker_setup = (str(kit_folder), env_options, names, args.particles, args.error_scale)
+    episodes = run_episodes(jobs, worker_setup, args.workers, args.max_frames)
     rows = summarise(episodes, names)
     meta = {
         "train_clips": [_clip_label(c) for c in train_clips],
@@ -643,15 +666,7 @@ def main(argv: list[str] | None = None) -> dict:
         "mirror_floors": floors,
         "environment": environment(),
     }
-    winners = write_markdown(out / "results.md", rows, meta)
-    with open(out / "results.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    (out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-    write_episodes(out / "episodes.npz", episodes, names)
-    write_plots(out, episodes, names, env_options)
-    print(winners)
+    print(write_report(out, rows, meta, episodes, env_options))
     print(f"report in {out}/results.md (plots beside it), {time.perf_counter() - start:.0f} s")
     summary = {
         "out": str(out),
