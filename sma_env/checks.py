@@ -13,6 +13,11 @@ def is_number(value: Any) -> bool:
     return not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
 
 
+def is_finite_number(value: Any) -> bool:
+    """Whether ``value`` is a number (``is_number``) and finite: not NaN or an infinity."""
+    return is_number(value) and bool(np.isfinite(value))
+
+
 def is_whole(value: Any, minimum: int | None = None) -> bool:
     """Whether ``value`` is an int, Python's or NumPy's, not a bool, and at least ``minimum``."""
     whole = not isinstance(value, bool) and isinstance(value, (int, np.integer))

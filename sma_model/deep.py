@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from sma_env.checks import as_generator, is_number
+from sma_env.checks import as_generator, is_finite_number
 from sma_model.maps import Standardiser, as_2d, check_whole_settings
 
 ACTIVATIONS = ("relu", "sigmoid")
@@ -71,7 +71,7 @@ class DeepRegressor:
 
     def _check_parameters(self) -> None:
         check_whole_settings(self, ("n_hidden", "n_layers", "epochs", "batch_size"))
-        if not (is_number(self.learning_rate) and np.isfinite(self.learning_rate) and self.learning_rate > 0):
+        if not (is_finite_number(self.learning_rate) and self.learning_rate > 0):
             raise ValueError(f"learning_rate must be a finite positive number, got {self.learning_rate!r}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")

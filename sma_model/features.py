@@ -23,7 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from sma_env.checks import as_generator, is_number, is_whole
+from sma_env.checks import as_generator, is_finite_number, is_number, is_whole
 from sma_model.kmeans import MAX_ITER as KMEANS_MAX_ITER
 from sma_model.kmeans import kmeans, squared_distances
 
@@ -102,7 +102,7 @@ def _check_int(name: str, value: Any, minimum: int) -> int:
 def _check_radii(r_inner: Any, r_outer: Any) -> tuple[float, float]:
     radii = []
     for name, value in (("r_inner", r_inner), ("r_outer", r_outer)):
-        if not is_number(value) or not np.isfinite(value):
+        if not is_finite_number(value):
             raise ValueError(f"expected {name} to be a finite positive number, got {value!r}")
         radii.append(float(value))
     if not 0 < radii[0] < radii[1]:

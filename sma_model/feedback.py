@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from sma_env.checks import as_generator, covariance_and_cholesky, is_number
+from sma_env.checks import as_generator, covariance_and_cholesky, is_finite_number
 from sma_model.maps import BatchedMaps, Standardiser, as_2d, check_whole_settings
 
 
@@ -132,7 +132,7 @@ class LearnedFeedback:
         """
         poses, features = _training_pairs(poses, features)
         check_whole_settings(self, ("n_hidden", "max_iter"))
-        if not (is_number(self.weight_decay) and np.isfinite(self.weight_decay) and self.weight_decay >= 0):
+        if not (is_finite_number(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
         rng = as_generator(self.rng)
         self.pose_scaler_ = Standardiser.fit(poses)

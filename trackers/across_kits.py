@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sma_env.checks import is_number, is_whole
+from sma_env.checks import is_finite_number, is_whole
 from sma_env.cli import output_file, usage_errors
 from trackers.compare import SEES_TRUTH, tracker_label
 
@@ -139,7 +139,7 @@ def pool(reports: list[dict], any_code: bool = False) -> dict:
         for key, cells in table.items():
             for k, r in enumerate(cells):
                 value = r.get(metric)
-                if metric in r and not (is_number(value) and np.isfinite(value)):
+                if metric in r and not is_finite_number(value):
                     raise ValueError(
                         f"the report of kit seed {seeds[k]}: its row for tracker {key[0]!r} on clip {key[1]!r} "
                         f"has {metric} = {value!r}; expected a finite number"

@@ -32,10 +32,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from sma_env.checks import is_number, is_whole
+from sma_env.checks import is_finite_number, is_number, is_whole
 from trackers.base import Estimate, TrackerBase
 from trackers.resampling import RESAMPLERS, effective_sample_size, normalise_log_weights
 from trackers.states import state_to_pose, wrap_angle
+
+
+def check_process_noise_scale(scale: float) -> float:
+    """``scale`` as a float, or a ValueError unless it is a finite number of at least 1. (``ScaledNoise``'s
+    log_density maps a residual r to r / sqrt(scale) and wraps it; below 1 that can pass pi and wrap
+    round, giving a far state the density of a near one.)"""
+    if not is_finite_number(scale) or scale < 1:
+        raise ValueError(f"expected a finite process noise scale of at least 1 (a widening), got {scale!r}")
+    return float(scale)
 
 
 def check_particle_settings(n_particles: int, resample_threshold: float, resampler: str) -> None:
@@ -141,7 +150,7 @@ class ParticleFilter(TrackerBase):
             raise ValueError(f"expected reseed_ess to be a finite number >= 0, got {reseed_ess!r}")
         if likelihood is None and proposal != "fused":
             raise ValueError("a 'mixture' proposal needs a likelihood; only proposal='fused' can do without one")
-        if not is_number(process_noise_scale) or process_noise_scale != 1.0:  # True is no scale: ScaledNoise says so
+        if check_process_noise_scale(process_noise_scale) != 1.0:
             dynamics = ScaledNoise(dynamics, process_noise_scale)
         self.front_end, self.dynamics, self.likelihood = front_end, dynamics, likelihood
         self.n_particles, self.alpha = int(n_particles), float(alpha)
@@ -349,11 +358,7 @@ class ScaledNoise:
     """
 
     def __init__(self, dynamics, scale: float) -> None:
-        # log_density maps a residual r to r / sqrt(scale) and wraps it; below 1 that can pass pi
-        # and wrap round, giving a far state the density of a near one.
-        if not is_number(scale) or not np.isfinite(scale) or scale < 1:
-            raise ValueError(f"expected a finite process noise scale of at least 1 (a widening), got {scale!r}")
-        self.dynamics, self.scale = dynamics, float(scale)
+        self.dynamics, self.scale = dynamics, check_process_noise_scale(scale)
 
     @property
     def noise_covariance_(self) -> np.ndarray:

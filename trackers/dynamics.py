@@ -25,7 +25,7 @@ from typing import Protocol, Self, runtime_checkable
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from sma_env.checks import is_number, is_whole, real_array
+from sma_env.checks import is_finite_number, is_number, is_whole, real_array
 from trackers.states import pose_to_state, state_to_pose, wrap_angle  # noqa: F401 (re-exported)
 
 DEFAULT_ALPHAS = (*np.logspace(-6, 4, 21).tolist(), np.inf)
@@ -301,11 +301,7 @@ class SecondOrderDynamics(_LinearDynamics):
         alphas = _checked_alphas(self.alphas)
         if not is_whole(self.n_folds, 2):
             raise ValueError(f"expected n_folds to be an integer >= 2, got {self.n_folds!r}")
-        if not (
-            is_number(self.stability_tolerance)
-            and np.isfinite(self.stability_tolerance)
-            and self.stability_tolerance >= 0
-        ):
+        if not (is_finite_number(self.stability_tolerance) and self.stability_tolerance >= 0):
             raise ValueError(f"expected a finite stability_tolerance >= 0, got {self.stability_tolerance!r}")
         min_variance = _checked_min_variance(self.min_variance)
         transitions = _Transitions.from_sequences(sequences, self.outlier_threshold, self.n_folds)
@@ -557,6 +553,6 @@ def _checked_alphas(alphas: Sequence[float]) -> np.ndarray:
 
 
 def _checked_min_variance(min_variance: float) -> float:
-    if not is_number(min_variance) or not np.isfinite(min_variance) or min_variance <= 0:
+    if not is_finite_number(min_variance) or min_variance <= 0:
         raise ValueError(f"expected min_variance > 0 (rad^2), got {min_variance!r}")
     return float(min_variance)

@@ -27,7 +27,7 @@ from typing import Protocol
 
 import numpy as np
 
-from sma_env.checks import covariance_and_cholesky, is_number
+from sma_env.checks import covariance_and_cholesky, is_finite_number
 from trackers.states import state_to_pose, wrap_angle
 
 
@@ -45,7 +45,7 @@ class Likelihood(Protocol):
 
 
 def _check_temperature(temperature: float) -> float:
-    if not is_number(temperature) or not np.isfinite(temperature) or temperature <= 0:
+    if not is_finite_number(temperature) or temperature <= 0:
         raise ValueError(f"expected a positive finite temperature, got {temperature!r}")
     return float(temperature)
 
