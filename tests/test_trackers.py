@@ -470,18 +470,30 @@ def _linear_gaussian_run(a, q, r, frames=15, seed=3):
     for _ in range(frames):
         x = a * x + np.sqrt(q) * rng.standard_normal()
         zs.append(x + np.sqrt(r) * rng.standard_normal())
-    observations = [np.full((2, 2), np.uint8(np.clip(round((z + 5.0) * 25.0), 0, 255))) for z in zs]
-    measured = [o[0, 0] / 25.0 - 5.0 for o in observations]  # the quantised measurements
+    observations, measured = _encoded_frames(zs)
     kf = KalmanFilter(dim_x=1, dim_z=1)
     kf.x, kf.P, kf.F, kf.H = np.zeros(1), np.eye(1), np.array([[a]]), np.eye(1)
     kf.Q, kf.R = np.array([[q]]), np.array([[r]])
+    return observations, measured, _kalman_means(kf, measured), kf.P[0, 0]
+
+
+def _encoded_frames(zs):
+    """Frames carrying each measurement z in their pixels (as ``_GaussianLikelihood`` reads them),
+    and the quantised measurements they carry."""
+    observations = [np.full((2, 2), np.uint8(np.clip(round((z + 5.0) * 25.0), 0, 255))) for z in zs]
+    return observations, [o[0, 0] / 25.0 - 5.0 for o in observations]
+
+
+def _kalman_means(kf, measured):
+    """filterpy's posterior means of the first state entry: an update on the first measurement,
+    then a predict and an update on each next one."""
     kf.update(np.array([measured[0]]))
-    kalman = [kf.x[0]]
+    means = [kf.x[0]]
     for z in measured[1:]:
         kf.predict()
         kf.update(np.array([z]))
-        kalman.append(kf.x[0])
-    return observations, measured, np.array(kalman), kf.P[0, 0]
+        means.append(kf.x[0])
+    return np.array(means)
 
 
 class _FrontEnd:
@@ -590,24 +602,18 @@ def test_the_importance_correction_holds_with_second_order_dynamics():
     for _ in range(15):
         prev, x = x, x + c * (x - prev) + np.sqrt(q) * rng.standard_normal()
         measured.append(x + np.sqrt(r) * rng.standard_normal())
-    observations = [np.full((2, 2), np.uint8(np.clip(round((z + 5.0) * 25.0), 0, 255))) for z in measured]
-    measured = [o[0, 0] / 25.0 - 5.0 for o in observations]  # quantised as the likelihood reads them
+    observations, measured = _encoded_frames(measured)
     kf = KalmanFilter(dim_x=2, dim_z=1)  # the state (x_t, x_{t-1}); the filter starts at rest: x_{-1} = x_0
     kf.x, kf.P = np.zeros(2), np.ones((2, 2))
     kf.F, kf.H = np.array([[1 + c, -c], [1.0, 0.0]]), np.array([[1.0, 0.0]])
     kf.Q, kf.R = np.diag([q, 0.0]), np.array([[r]])
-    kf.update(np.array([measured[0]]))
-    kalman = [kf.x[0]]
-    for z in measured[1:]:
-        kf.predict()
-        kf.update(np.array([z]))
-        kalman.append(kf.x[0])
+    kalman = _kalman_means(kf, measured)
     front_end = _FrontEnd(lambda z: _gaussian([z + 0.6], [0.4]))
     pf = ParticleFilter(front_end, _SecondOrderLinear(c, q), _GaussianLikelihood(r), n_particles=20_000, alpha=0.5,
                         reseed_margin=None, rng=0)  # fmt: skip
     means = [pf.reset(observations[0]).state[0]] + [pf.step(o).state[0] for o in observations[1:]]
     # the ideal sampler's standard error is 0.0028 (posterior sd 0.40 over sqrt(20,000))
-    assert np.max(np.abs(np.array(means) - np.array(kalman))) < 0.03, (means, kalman)
+    assert np.max(np.abs(np.array(means) - kalman)) < 0.03, (means, kalman)
 
 
 def test_the_fused_proposal_draws_from_the_exact_product_of_dynamics_and_sma():
