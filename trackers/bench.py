@@ -61,10 +61,10 @@ def main(argv: list[str] | None = None) -> dict:
         if value < 2:
             parser.error(f"expected {option} of at least 2, got {value}")
     with usage_errors(parser, "--clip"):
-        layout = clips_pose_layout([args.clip])
-        count = len(resolve_clips([args.clip], 30.0))
-    if count != 1:  # a folder: only its first file would be timed, under the folder's name
-        parser.error(f"--clip: expected one clip, got a folder of {count}; name one of its files")
+        clips = resolve_clips([args.clip], 30.0)  # read once: the layout check takes the clips read
+        layout = clips_pose_layout(clips)
+    if len(clips) != 1:  # a folder: only its first file would be timed, under the folder's name
+        parser.error(f"--clip: expected one clip, got a folder of {len(clips)}; name one of its files")
     if layout != clips_pose_layout(DEFAULT_TRAIN):
         parser.error("--clip: the benchmark's kit is trained on the built-in clips; give a clip of their skeleton")
     kit, _ = load_or_train_kit(DEFAULT_TRAIN, KitSettings(), cache_dir=args.cache_dir)
