@@ -4,6 +4,7 @@ import copy
 import dataclasses
 import json
 import os
+import re
 import warnings
 
 import numpy as np
@@ -1522,6 +1523,21 @@ def test_an_episode_names_the_tracker_whose_pose_cannot_be_scored(worker_here, k
             compare.run_episode((0, 1, 3), 4)
     finally:
         compare._worker.clear()
+
+
+def test_a_failed_episode_stops_the_comparison_and_cancels_the_queued_ones(kit_and_folder):
+    """run_episodes in a spawned worker: the first job's clip does not exist, and its error comes
+    back at once, naming the episode, with the episodes queued behind it cancelled, not run."""
+    from trackers import compare
+
+    _, folder = kit_and_folder
+    setup = (str(folder), {"clips": ["walk"], "viewpoints": 2}, ["sma_mo"], 20)
+    jobs = [(5, 0, 0)] + [(0, view, seed) for seed in range(6) for view in range(2)]
+    with pytest.raises(ValueError, match=r"options\['clip'\] to be an index in \[0, 1\)") as failure:
+        compare.run_episodes(jobs, setup, workers=1, max_frames=40)
+    (note,) = failure.value.__notes__
+    cancelled = int(re.fullmatch(r"in the episode of clip 5, view 0, seed 0; (\d+) queued episodes cancelled", note)[1])
+    assert cancelled >= len(jobs) - 4  # all but the failed one and the few already handed to the worker
 
 
 def test_fitting_the_posterior_again_forgets_the_last_frames_mixture(kit, env):

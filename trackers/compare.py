@@ -470,7 +470,9 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
 
 def run_episodes(jobs: list[tuple[int, int, int]], worker_setup: tuple, workers: int, max_frames: int | None) -> list:
     """``run_episode`` of every (clip, view, seed) job in ``workers`` spawned processes, each set up
-    by ``_start_worker(*worker_setup)``; the episodes in the jobs' order."""
+    by ``_start_worker(*worker_setup)``; the episodes in the jobs' order. When an episode fails (or
+    on Ctrl-C) the episodes still queued are cancelled and the error raised at once, with a note
+    of the episode and how many were cancelled."""
     # Each worker does small linear algebra on one core: threaded BLAS or OpenMP in every worker
     # would oversubscribe the cores (the workers read these when they import numpy and torch).
     # One of each, whatever the caller's environment says; the caller's is restored afterwards.
@@ -481,11 +483,19 @@ def run_episodes(jobs: list[tuple[int, int, int]], worker_setup: tuple, workers:
     try:
         with ProcessPoolExecutor(workers, mp_context=context, initializer=_start_worker, initargs=worker_setup) as pool:
             futures = [pool.submit(run_episode, job, max_frames) for job in jobs]
+            episodes = []
             try:
-                return [f.result() for f in tqdm(futures, desc="episodes", unit="episode")]
-            except BaseException:  # a failed episode, or Ctrl-C: say so now, not after every queued episode
+                for future in tqdm(futures, desc="episodes", unit="episode"):
+                    episodes.append(future.result())
+            except BaseException as error:  # a failed episode, or Ctrl-C: say so now, not after every queued one
+                cancelled = sum(f.cancel() for f in futures)
                 pool.shutdown(wait=False, cancel_futures=True)
+                if isinstance(error, Exception):
+                    clip, view, seed = jobs[len(episodes)]
+                    where = f"in the episode of clip {clip}, view {view}, seed {seed}"
+                    error.add_note(f"{where}; {cancelled} queued episodes cancelled")
                 raise
+            return episodes
     finally:
         for variable, value in before.items():
             if value is None:
