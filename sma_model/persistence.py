@@ -221,10 +221,78 @@ def load_model(path: str | os.PathLike) -> SavedModel:
             contents = {key: stored[key] for key in stored.files}
     except Exception as error:  # a damaged archive fails in many ways (zipfile, the .npy header parser, ...)
         raise ValueError(f"{path}: not a readable SMA model file (a NumPy .npz archive): {error}") from error
-    if "header" not in contents:
+    fields = _Fields(path, contents)
+    header = _read_header(fields)
+    model, layout = _read_model(fields, header)
+    features = _read_codebook(fields, header, model.n_inputs_)
+    feedback = _read_feedback(fields, header, model.n_inputs_, model.n_outputs_)
+    if layout is not None and len(layout) != model.n_outputs_:
+        raise ValueError(f"{path}: the pose layout names {len(layout)} entries, the model outputs {model.n_outputs_}")
+    settings = header.get("settings", {})
+    if not isinstance(settings, dict):
+        raise ValueError(f"{path}: the header's settings are a {type(settings).__name__}, expected a JSON object")
+    return SavedModel(model, features, feedback, layout, settings)
+
+
+@dataclass(frozen=True)
+class _Fields:
+    """A model file's arrays, each read checked: present, real, finite and of the expected shape."""
+
+    path: Path
+    contents: dict[str, np.ndarray]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.contents
+
+    def array(self, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+        """The field ``name`` as float64 of ``shape`` (None: any length on that axis)."""
+        if name not in self.contents:
+            raise ValueError(f"{self.path}: the field {name!r} is missing")
+        try:
+            if np.iscomplexobj(self.contents[name]):
+                raise ValueError("complex numbers")
+            array = np.asarray(self.contents[name], dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"{self.path}: the field {name!r} does not hold numbers ({error})") from None
+        if array.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, array.shape)):
+            raise ValueError(f"{self.path}: the field {name!r} has shape {array.shape}, expected {shape}")
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"{self.path}: the field {name!r} holds NaN or infinity")
+        return array
+
+    def scale(self, name: str, size: int) -> np.ndarray:
+        """A standardiser's scales: ``size`` positive numbers."""
+        array = self.array(name, (size,))
+        if not np.all(array > 0):
+            raise ValueError(f"{self.path}: the field {name!r} holds a scale that is not positive")
+        return array
+
+    def positive_definite(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A covariance, or a stack of them, each symmetric positive definite."""
+        array = self.array(name, shape)
+        for index, matrix in enumerate(array.reshape(-1, *shape[-2:])):
+            try:
+                covariance_and_cholesky(matrix, "covariance")
+            except ValueError as error:
+                where = f"matrix {index} of " if array.ndim > 2 else ""
+                raise ValueError(f"{self.path}: {where}the field {name!r}: {error}") from None
+        return array
+
+    def mlp(self, network: BatchedMaps, prefix: str = "") -> None:
+        """Copy the stored weights of a one-hidden-layer network into ``network``, whose shapes they must have."""
+        with torch.no_grad():
+            for name in _WEIGHTS["mlp"]:
+                weights = getattr(network, name)
+                weights.copy_(torch.from_numpy(self.array(prefix + name, tuple(weights.shape))))
+
+
+def _read_header(fields: _Fields) -> dict:
+    """The JSON header, of this format and version."""
+    path = fields.path
+    if "header" not in fields:
         raise ValueError(f"{path}: no 'header' field; not a file written by sma_model.save_model")
     try:
-        header = json.loads(str(contents["header"]))
+        header = json.loads(str(fields.contents["header"]))
     except json.JSONDecodeError as error:
         raise ValueError(f"{path}: the 'header' field is not JSON ({error})") from error
     if not isinstance(header, dict):
@@ -234,47 +302,22 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         raise ValueError(
             f"{path}: expected format {FORMAT!r} version {VERSION}, got {header.get('format')!r} version {version!r}"
         )
+    return header
 
-    def field(name: str, shape: tuple[int | None, ...]) -> np.ndarray:
-        if name not in contents:
-            raise ValueError(f"{path}: the field {name!r} is missing")
-        try:
-            if np.iscomplexobj(contents[name]):
-                raise ValueError("complex numbers")
-            array = np.asarray(contents[name], dtype=np.float64)
-        except (TypeError, ValueError) as error:
-            raise ValueError(f"{path}: the field {name!r} does not hold numbers ({error})") from None
-        if array.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, array.shape)):
-            raise ValueError(f"{path}: the field {name!r} has shape {array.shape}, expected {shape}")
-        if not np.all(np.isfinite(array)):
-            raise ValueError(f"{path}: the field {name!r} holds NaN or infinity")
-        return array
 
-    def whole(value, name: str) -> int:
-        if not is_whole(value, 1):
-            raise ValueError(f"{name} = {value!r}: expected a whole number of at least 1")
-        return int(value)
+def _whole(value, name: str) -> int:
+    if not is_whole(value, 1):
+        raise ValueError(f"{name} = {value!r}: expected a whole number of at least 1")
+    return int(value)
 
-    def scale(name: str, size: int) -> np.ndarray:
-        array = field(name, (size,))
-        if not np.all(array > 0):
-            raise ValueError(f"{path}: the field {name!r} holds a scale that is not positive")
-        return array
 
-    def positive_definite(name: str, shape: tuple[int, ...]) -> np.ndarray:
-        array = field(name, shape)
-        for index, matrix in enumerate(array.reshape(-1, *shape[-2:])):
-            try:
-                covariance_and_cholesky(matrix, "covariance")
-            except ValueError as error:
-                where = f"matrix {index} of " if array.ndim > 2 else ""
-                raise ValueError(f"{path}: {where}the field {name!r}: {error}") from None
-        return array
-
+def _read_model(fields: _Fields, header: dict) -> tuple[SpecializedMappings, tuple[str, ...] | None]:
+    """The fitted ``SpecializedMappings`` and the pose layout the header names."""
+    path = fields.path
     try:
         params = header["hyperparameters"]
-        m, hidden = whole(params["n_maps"], "n_maps"), whole(params["n_hidden"], "n_hidden")
-        d_in, d_out = whole(header["n_inputs"], "n_inputs"), whole(header["n_outputs"], "n_outputs")
+        m, hidden = _whole(params["n_maps"], "n_maps"), _whole(params["n_hidden"], "n_hidden")
+        d_in, d_out = _whole(header["n_inputs"], "n_inputs"), _whole(header["n_outputs"], "n_outputs")
         model = SpecializedMappings(**{name: params[name] for name in _HYPERPARAMETERS if name in params})
         model._check_parameters()
         k = (
@@ -286,15 +329,15 @@ def load_model(path: str | os.PathLike) -> SavedModel:
         layout = None if layout is None else tuple(str(name) for name in layout)
     except (AttributeError, KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{path}: the header lacks or garbles {error}") from error
-    model.output_basis_ = field("output_basis", (k, d_out)) if params.get("output_components") else None
+    model.output_basis_ = fields.array("output_basis", (k, d_out)) if params.get("output_components") else None
     if model.output_basis_ is not None:
         basis = model.output_basis_
         if not np.allclose(basis @ basis.T, np.eye(k), atol=1e-8):
             raise ValueError(f"{path}: the field 'output_basis' is not {k} orthonormal rows of {d_out} outputs")
         if not _leads_with_kept_rows(basis, model.keep_outputs):
             raise ValueError(f"{path}: the field 'output_basis' does not start with the kept outputs' unit rows")
-    if model.output_basis_ is not None and "explained_variance_ratio" in contents:  # files before 2026-12-22 lack it
-        ratio = field("explained_variance_ratio", (k - len(model.keep_outputs),))
+    if model.output_basis_ is not None and "explained_variance_ratio" in fields:  # files before 2026-12-22 lack it
+        ratio = fields.array("explained_variance_ratio", (k - len(model.keep_outputs),))
         if np.any(ratio < 0) or ratio.sum() > 1 + 1e-9:
             raise ValueError(f"{path}: the field 'explained_variance_ratio' is not a set of shares of the variance")
         model.explained_variance_ratio_ = ratio
@@ -302,66 +345,65 @@ def load_model(path: str | os.PathLike) -> SavedModel:
     if kind != {1: "linear", 2: "mlp"}[model.case]:
         raise ValueError(f"{path}: the header's map_kind is {kind!r}, which case={model.case} does not fit")
     if kind == "linear":
-        maps = LinearMaps(field("weight", (m, d_in, k)), field("bias", (m, 1, k)))
-    elif kind == "mlp":
-        maps = BatchedMaps(m, d_in, hidden, k, torch.Generator().manual_seed(0))
-        shapes = {"w_in": (m, d_in, hidden), "b_in": (m, 1, hidden), "w_out": (m, hidden, k), "b_out": (m, 1, k)}
-        with torch.no_grad():
-            for name, shape in shapes.items():
-                getattr(maps, name).copy_(torch.from_numpy(field(name, shape)))
+        model._maps = LinearMaps(fields.array("weight", (m, d_in, k)), fields.array("bias", (m, 1, k)))
     else:
-        raise ValueError(f"{path}: the header's map_kind is {kind!r}, expected 'mlp' or 'linear'")
-    model._maps = maps
-    model.priors_ = field("priors", (m,))
+        model._maps = BatchedMaps(m, d_in, hidden, k, torch.Generator().manual_seed(0))
+        fields.mlp(model._maps)
+    model.priors_ = fields.array("priors", (m,))
     if np.any(model.priors_ < 0) or abs(model.priors_.sum() - 1) > 1e-6:
         raise ValueError(f"{path}: the priors are not a distribution (they sum to {model.priors_.sum():.6g})")
-    model.covariances_ = positive_definite("covariances", (m, k, k))
-    model.input_scaler_ = Standardiser(field("input_mean", (d_in,)), scale("input_scale", d_in))
-    model.output_scaler_ = Standardiser(field("output_mean", (d_out,)), scale("output_scale", d_out))
+    model.covariances_ = fields.positive_definite("covariances", (m, k, k))
+    model.input_scaler_ = Standardiser(fields.array("input_mean", (d_in,)), fields.scale("input_scale", d_in))
+    model.output_scaler_ = Standardiser(fields.array("output_mean", (d_out,)), fields.scale("output_scale", d_out))
     model.n_inputs_, model.n_outputs_ = d_in, d_out
     model.n_iter_, model.best_iteration_ = header.get("n_iter"), header.get("best_iteration")
     model.converged_ = header.get("converged")
     model.log_likelihood_history_ = header.get("log_likelihood_history", [])
     model.validation_history_ = header.get("validation_history", [])
     _check_history(path, model)
-    features = None
-    if header.get("has_features"):
-        state = {key.removeprefix("features/"): value for key, value in contents.items() if key.startswith("features/")}
-        try:
-            features = ShapeContextHistogram.from_state(state)
-        except (KeyError, TypeError, ValueError) as error:
-            raise ValueError(f"{path}: the feature codebook under 'features/' is malformed: {error}") from error
-        if features.n_centres != d_in:
-            raise ValueError(
-                f"{path}: the feature codebook gives {features.n_centres} features, the model takes {d_in}"
-            )
-    feedback = None
-    if header.get("feedback_hidden") is not None:
-        hidden_f = header["feedback_hidden"]
-        if not is_whole(hidden_f, 1):
-            raise ValueError(f"{path}: the header's feedback_hidden is {hidden_f!r}, expected a positive whole number")
-        n_features = len(field("feedback/feature_mean", (None,)))
-        if n_features != d_in:
-            raise ValueError(f"{path}: the feedback gives {n_features} features, the model takes {d_in}")
-        feedback = LearnedFeedback(n_hidden=hidden_f)
-        feedback.network_ = BatchedMaps(1, d_out, hidden_f, n_features, torch.Generator().manual_seed(0))
-        shapes = {"w_in": (1, d_out, hidden_f), "b_in": (1, 1, hidden_f), "w_out": (1, hidden_f, n_features),
-                  "b_out": (1, 1, n_features)}  # fmt: skip
-        with torch.no_grad():
-            for name, shape in shapes.items():
-                getattr(feedback.network_, name).copy_(torch.from_numpy(field(f"feedback/{name}", shape)))
-        feedback.pose_scaler_ = Standardiser(field("feedback/pose_mean", (d_out,)), scale("feedback/pose_scale", d_out))
-        feedback.feature_scaler_ = Standardiser(
-            field("feedback/feature_mean", (n_features,)), scale("feedback/feature_scale", n_features)
+    return model, layout
+
+
+def _read_codebook(fields: _Fields, header: dict, d_in: int) -> ShapeContextHistogram | None:
+    """The shape-context codebook under ``features/``, if the header says there is one."""
+    if not header.get("has_features"):
+        return None
+    prefix = "features/"
+    state = {key.removeprefix(prefix): value for key, value in fields.contents.items() if key.startswith(prefix)}
+    try:
+        features = ShapeContextHistogram.from_state(state)
+    except (KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"{fields.path}: the feature codebook under 'features/' is malformed: {error}") from error
+    if features.n_centres != d_in:
+        raise ValueError(
+            f"{fields.path}: the feature codebook gives {features.n_centres} features, the model takes {d_in}"
         )
-        feedback.noise_covariance_ = positive_definite("feedback/noise_covariance", (n_features, n_features))
-        feedback.n_poses_, feedback.n_features_ = d_out, n_features
-    if layout is not None and len(layout) != d_out:
-        raise ValueError(f"{path}: the pose layout names {len(layout)} entries, the model outputs {d_out}")
-    settings = header.get("settings", {})
-    if not isinstance(settings, dict):
-        raise ValueError(f"{path}: the header's settings are a {type(settings).__name__}, expected a JSON object")
-    return SavedModel(model, features, feedback, layout, settings)
+    return features
+
+
+def _read_feedback(fields: _Fields, header: dict, d_in: int, d_out: int) -> LearnedFeedback | None:
+    """The learned feedback under ``feedback/``, if the header gives its hidden units."""
+    hidden = header.get("feedback_hidden")
+    if hidden is None:
+        return None
+    path = fields.path
+    if not is_whole(hidden, 1):
+        raise ValueError(f"{path}: the header's feedback_hidden is {hidden!r}, expected a positive whole number")
+    n_features = len(fields.array("feedback/feature_mean", (None,)))
+    if n_features != d_in:
+        raise ValueError(f"{path}: the feedback gives {n_features} features, the model takes {d_in}")
+    feedback = LearnedFeedback(n_hidden=hidden)
+    feedback.network_ = BatchedMaps(1, d_out, hidden, n_features, torch.Generator().manual_seed(0))
+    fields.mlp(feedback.network_, prefix="feedback/")
+    feedback.pose_scaler_ = Standardiser(
+        fields.array("feedback/pose_mean", (d_out,)), fields.scale("feedback/pose_scale", d_out)
+    )
+    feedback.feature_scaler_ = Standardiser(
+        fields.array("feedback/feature_mean", (n_features,)), fields.scale("feedback/feature_scale", n_features)
+    )
+    feedback.noise_covariance_ = fields.positive_definite("feedback/noise_covariance", (n_features, n_features))
+    feedback.n_poses_, feedback.n_features_ = d_out, n_features
+    return feedback
 
 
 def _check_history(path, model: SpecializedMappings) -> None:
