@@ -102,7 +102,8 @@ def score(env: SilhouettePoseEnv, estimates: np.ndarray, data: PoseDataset, rows
     }
 
 
-def main(argv: list[str] | None = None) -> dict:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's options."""
     parser = argparse.ArgumentParser(prog="python -m sma_model.train", description=__doc__.split("\n")[0])
     parser.add_argument("clips", nargs="*", help="training clips: built-in names, .bvh files or folders")
     parser.add_argument("--views", type=positive_int, default=32, help="training viewpoints, a ring (default 32)")
@@ -144,6 +145,23 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--out", type=output_file, default="sma.npz", help="model file to write; its folder is made (default sma.npz)"
     )
+    return parser
+
+
+def held_out_rows(train, test, rng: np.random.Generator):
+    """The training rows, the test rows and the set they index: all of ``test`` when there is one,
+    else a tenth of the training frames drawn with ``rng``, held out with all their views, so that
+    no test pose is seen from another side."""
+    if test is not None:
+        return np.arange(len(train)), np.arange(len(test)), test
+    frames = np.unique(train.clips * 100_000 + train.frames)
+    held = set(rng.choice(frames, size=max(1, len(frames) // 10), replace=False).tolist())
+    is_test = np.array([c * 100_000 + f in held for c, f in zip(train.clips, train.frames)])
+    return np.flatnonzero(~is_test), np.flatnonzero(is_test), train
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.test_views is not None and not args.test_clips:
         parser.error("--test-views sets the viewpoints of --test-clips: give those too (without them the held-out "
@@ -170,15 +188,7 @@ def main(argv: list[str] | None = None) -> dict:
         test_views = 8 if args.test_views is None else args.test_views
         test = build_dataset(args.test_clips, test_views, cache_dir=args.cache_dir) if args.test_clips else None
     dataset_seconds = time.perf_counter() - start
-    if test is not None:
-        train_rows, test_rows = np.arange(len(train)), np.arange(len(test))
-    else:
-        # Hold out whole frames (all their views), so no test pose is seen from another side.
-        frames = np.unique(train.clips * 100_000 + train.frames)
-        held = set(rng.choice(frames, size=max(1, len(frames) // 10), replace=False).tolist())
-        is_test = np.array([c * 100_000 + f in held for c, f in zip(train.clips, train.frames)])
-        train_rows, test_rows = np.flatnonzero(~is_test), np.flatnonzero(is_test)
-        test = train
+    train_rows, test_rows, test = held_out_rows(train, test, rng)
     if not len(train_rows):
         parser.error(f"no training pairs are left once the held-out frames (a tenth, at least one) are set aside "
                      f"from the {len(train)} pairs; give more frames per clip or --test-clips")  # fmt: skip

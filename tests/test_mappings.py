@@ -485,6 +485,29 @@ def test_train_command_end_to_end(tmp_path, capsys, monkeypatch):
     assert saved.feedback is not None and saved.features is None  # moments need no codebook
 
 
+def test_train_holds_out_whole_frames_with_all_their_views():
+    """Without --test-clips a tenth of the frames is held out, each with every view it was rendered
+    from, so that no held-out pose is seen in training from another side."""
+    from sma_model.train import held_out_rows
+
+    class Pairs:  # what held_out_rows reads of a dataset: 2 clips of 40 frames, each from 3 views
+        clips, frames = np.repeat([0, 1], 40 * 3), np.tile(np.repeat(np.arange(40), 3), 2)
+
+        def __len__(self):
+            return len(self.clips)
+
+    pairs = Pairs()
+    clips, frames = pairs.clips, pairs.frames
+    train_rows, test_rows, test = held_out_rows(pairs, None, np.random.default_rng(0))
+    assert test is pairs and len(test_rows) == 8 * 3 and len(train_rows) + len(test_rows) == len(clips)
+    held = set(zip(clips[test_rows], frames[test_rows]))
+    assert len(held) == 8 and not held & set(zip(clips[train_rows], frames[train_rows]))
+    again = held_out_rows(pairs, None, np.random.default_rng(0))[1]
+    np.testing.assert_array_equal(again, test_rows)  # the seed decides
+    given = held_out_rows(pairs, pairs, np.random.default_rng(0))
+    assert len(given[0]) == len(given[1]) == len(clips)  # test clips given: every pair of each set
+
+
 def test_train_command_usage_errors(tmp_path, capsys, other_skeleton_bvh):
     from sma_model import train
 
