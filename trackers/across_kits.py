@@ -84,74 +84,18 @@ def pool(reports: list[dict], any_code: bool = False) -> dict:
             different code (unless ``any_code``), two of one kit seed, different trackers, or a
             row without one of the other figures.
     """
-    if len(reports) < 2:
-        raise ValueError(f"expected at least two reports to pool, got {len(reports)}")
-    codes = [code_of_report(report) for report in reports]
-    if len(set(codes)) > 1 and not any_code:
-        raise ValueError(
-            f"the reports were written by different code ({', '.join(_code_names(codes))}; a report's header "
-            "names it): rerun them with one version of the code, or pass --any-code to pool them anyway"
-        )
-    first = reports[0]["meta"]
-    for report in reports[1:]:
-        meta = report["meta"]
-        for key in SAME_EPISODES:
-            if meta.get(key) != first.get(key):
-                raise ValueError(f"the reports differ in {key!r}: {first.get(key)!r} against {meta.get(key)!r}")
-        other = {k: v for k, v in meta["settings"].items() if k != "seed"}
-        if other != {k: v for k, v in first["settings"].items() if k != "seed"}:
-            raise ValueError(f"the reports' kits differ in more than the seed: {first['settings']} against {other}")
-        if sorted(meta["trackers"]) != sorted(first["trackers"]):  # the same trackers, named in any order
-            raise ValueError(f"the reports ran other trackers: {first['trackers']} against {meta['trackers']}")
-    seeds = [report["meta"]["settings"]["seed"] for report in reports]
-    if len(set(seeds)) < len(seeds):
-        raise ValueError(f"kit seeds {seeds} repeat: a kit counted twice would understate the spread")
-    trackers, clips = first["trackers"], sorted({row["clip"] for row in reports[0]["rows"]})
-    table = {(r["tracker"], r["clip"]): [] for r in reports[0]["rows"]}
-    missing = sorted({(name, clip) for name in trackers for clip in clips} - set(table))
-    if missing:
-        raise ValueError(
-            f"the report of kit seed {seeds[0]} has no row for tracker {missing[0][0]!r} on clip {missing[0][1]!r}, "
-            "which its header says it ran; expected the rows trackers.compare writes"
-        )
-    for report in reports:
-        by_key = {(r["tracker"], r["clip"]): r for r in report["rows"]}
-        if set(by_key) != set(table):
-            raise ValueError("the reports hold different (tracker, clip) rows")
-        for key in table:
-            frames = [cell.get("frames") for cell in (*table[key], by_key[key])]
-            if len(set(frames)) > 1:
-                raise ValueError(
-                    f"the reports scored tracker {key[0]!r} on clip {key[1]!r} over {frames} frames: "
-                    "not the same episodes"
-                )
-            table[key].append(by_key[key])
-    metrics, left_out = [], []
-    for metric in POOLED:
-        lacking = [(key, k) for key, cells in table.items() for k, r in enumerate(cells) if metric not in r]
-        if lacking and metric not in SINCE:
-            (tracker, clip), k = lacking[0]
-            raise ValueError(
-                f"the report of kit seed {seeds[k]}: its row for tracker {tracker!r} on clip {clip!r} lacks "
-                f"{metric!r}; expected the rows trackers.compare writes"
-            )
-        (left_out if lacking else metrics).append(metric)
-        for key, cells in table.items():
-            for k, r in enumerate(cells):
-                value = r.get(metric)
-                if metric in r and not is_finite_number(value):
-                    raise ValueError(
-                        f"the report of kit seed {seeds[k]}: its row for tracker {key[0]!r} on clip {key[1]!r} "
-                        f"has {metric} = {value!r}; expected a finite number"
-                    )
-    rows, winners = [], {}
+    codes, seeds = _check_comparable(reports, any_code)
+    table = _cells(reports, seeds)
+    metrics, left_out = _pooled_metrics(table, seeds)
+    trackers = reports[0]["meta"]["trackers"]
     contestants = [name for name in trackers if name not in SEES_TRUTH]
     if not contestants:
         raise ValueError(
             f"the reports' trackers {list(trackers)} all see the truth, so none competes: expected reports "
             "with at least one tracker that does not"
         )
-    for clip in clips:
+    rows, winners = [], {}
+    for clip in sorted({clip for _, clip in table}):
         ranks = {name: [] for name in trackers}
         firsts = []
         for k in range(len(reports)):
@@ -175,6 +119,85 @@ def pool(reports: list[dict], any_code: bool = False) -> dict:
         always = firsts[0] if len(set(firsts)) == 1 else None
         winners[clip] = {"best_mean": best_mean, "first_on_every_kit": always, "first_per_kit": firsts}
     return {"kit_seeds": seeds, "codes": codes, "rows": rows, "winners": winners, "left_out": left_out}
+
+
+def _check_comparable(reports: list[dict], any_code: bool) -> tuple[list, list]:
+    """Each report's code and kit seed, once the reports are found to be of one set of episodes,
+    kit settings but the seed, trackers and (unless ``any_code``) code, with no seed twice."""
+    if len(reports) < 2:
+        raise ValueError(f"expected at least two reports to pool, got {len(reports)}")
+    codes = [code_of_report(report) for report in reports]
+    if len(set(codes)) > 1 and not any_code:
+        raise ValueError(
+            f"the reports were written by different code ({', '.join(_code_names(codes))}; a report's header "
+            "names it): rerun them with one version of the code, or pass --any-code to pool them anyway"
+        )
+    first = reports[0]["meta"]
+    for report in reports[1:]:
+        meta = report["meta"]
+        for key in SAME_EPISODES:
+            if meta.get(key) != first.get(key):
+                raise ValueError(f"the reports differ in {key!r}: {first.get(key)!r} against {meta.get(key)!r}")
+        other = {k: v for k, v in meta["settings"].items() if k != "seed"}
+        if other != {k: v for k, v in first["settings"].items() if k != "seed"}:
+            raise ValueError(f"the reports' kits differ in more than the seed: {first['settings']} against {other}")
+        if sorted(meta["trackers"]) != sorted(first["trackers"]):  # the same trackers, named in any order
+            raise ValueError(f"the reports ran other trackers: {first['trackers']} against {meta['trackers']}")
+    seeds = [report["meta"]["settings"]["seed"] for report in reports]
+    if len(set(seeds)) < len(seeds):
+        raise ValueError(f"kit seeds {seeds} repeat: a kit counted twice would understate the spread")
+    return codes, seeds
+
+
+def _cells(reports: list[dict], seeds: list) -> dict[tuple[str, str], list[dict]]:
+    """Per (tracker, clip), its row of each report in the reports' order: every report must hold
+    the same rows, one per tracker its header names and clip, each scored over the same frames."""
+    trackers = reports[0]["meta"]["trackers"]
+    clips = sorted({row["clip"] for row in reports[0]["rows"]})
+    table = {(r["tracker"], r["clip"]): [] for r in reports[0]["rows"]}
+    missing = sorted({(name, clip) for name in trackers for clip in clips} - set(table))
+    if missing:
+        raise ValueError(
+            f"the report of kit seed {seeds[0]} has no row for tracker {missing[0][0]!r} on clip {missing[0][1]!r}, "
+            "which its header says it ran; expected the rows trackers.compare writes"
+        )
+    for report in reports:
+        by_key = {(r["tracker"], r["clip"]): r for r in report["rows"]}
+        if set(by_key) != set(table):
+            raise ValueError("the reports hold different (tracker, clip) rows")
+        for key in table:
+            frames = [cell.get("frames") for cell in (*table[key], by_key[key])]
+            if len(set(frames)) > 1:
+                raise ValueError(
+                    f"the reports scored tracker {key[0]!r} on clip {key[1]!r} over {frames} frames: "
+                    "not the same episodes"
+                )
+            table[key].append(by_key[key])
+    return table
+
+
+def _pooled_metrics(table: dict[tuple[str, str], list[dict]], seeds: list) -> tuple[list[str], list[str]]:
+    """The ``POOLED`` figures every row holds as finite numbers, and those of ``SINCE`` that some
+    row lacks (left out); any other figure missing, or a value not a finite number, is an error."""
+    metrics, left_out = [], []
+    for metric in POOLED:
+        lacking = [(key, k) for key, cells in table.items() for k, r in enumerate(cells) if metric not in r]
+        if lacking and metric not in SINCE:
+            (tracker, clip), k = lacking[0]
+            raise ValueError(
+                f"the report of kit seed {seeds[k]}: its row for tracker {tracker!r} on clip {clip!r} lacks "
+                f"{metric!r}; expected the rows trackers.compare writes"
+            )
+        (left_out if lacking else metrics).append(metric)
+        for key, cells in table.items():
+            for k, r in enumerate(cells):
+                value = r.get(metric)
+                if metric in r and not is_finite_number(value):
+                    raise ValueError(
+                        f"the report of kit seed {seeds[k]}: its row for tracker {key[0]!r} on clip {key[1]!r} "
+                        f"has {metric} = {value!r}; expected a finite number"
+                    )
+    return metrics, left_out
 
 
 def write_markdown(path: Path, pooled: dict, meta: dict, sources: list[str]) -> None:
