@@ -72,6 +72,9 @@ FLOORS = {
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
 RENDERED = {"sma_condensation_silhouette", "sma_condensation_mirrors", "sma_condensation_fused"}
+# The figures of each row of the JSON line the command ends with
+SUMMARY_KEYS = ("tracker", "clip", "angle_error_deg", "heading_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct",
+                "ms_per_frame")  # fmt: skip
 SEES_TRUTH = {"dynamics_only"}  # starts from the true first pose: a reference line, not a contestant
 
 # -- one episode, in a worker --------------------------------------------------------------------
@@ -583,10 +586,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> dict:
-    """Run the comparison (the module docstring says what it does); returns the JSON summary it prints last."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _check_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """What the parser alone cannot refuse; fills in the defaults of --particles and --error-scale."""
     known = TRACKER_NAMES + OPTIONAL_TRACKER_NAMES
     unknown = sorted(set(args.trackers) - set(known))
     if unknown:
@@ -609,6 +610,13 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"--workers {args.workers} is more than the {os.cpu_count()} cores: ms/frame will count waiting")
     if args.max_frames is not None and args.max_frames < 2:
         parser.error(f"expected --max-frames of at least 2 (the first frame starts a track), got {args.max_frames}")
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the comparison (the module docstring says what it does); returns the JSON summary it prints last."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _check_arguments(parser, args)
     train_clips, test_clips = list(args.train_clips), list(args.clips)
     # Before the kit's training: a mistyped clip, corruption or folder should not cost minutes first.
     with usage_errors(parser, "--train-clips"):
@@ -681,22 +689,7 @@ def main(argv: list[str] | None = None) -> dict:
     summary = {
         "out": str(out),
         "seconds": round(time.perf_counter() - start, 1),
-        "rows": [
-            {
-                k: r[k]
-                for k in (
-                    "tracker",
-                    "clip",
-                    "angle_error_deg",
-                    "heading_error_deg",
-                    "mpjpe_mm",
-                    "mpjpe_mirror_mm",
-                    "lost_pct",
-                    "ms_per_frame",
-                )
-            }
-            for r in rows
-        ],
+        "rows": [{key: row[key] for key in SUMMARY_KEYS} for row in rows],
     }
     print(json.dumps(summary))
     return summary
