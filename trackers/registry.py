@@ -127,32 +127,23 @@ def make_tracker(
     def particle_filter(likelihood, **options):
         return ParticleFilter(front_end, dynamics, likelihood, n_particles=n_particles, name=name, rng=rng, **options)
 
-    if name == "sma_condensation":
-        return SwitchingKalmanFilter(
-            front_end,
-            dynamics,
-            None,
-            n_particles=n_particles,
-            name=name,
-            error_scale=HYPOTHESIS_ERROR_SCALE * error_scale,
-            rng=rng,
-        )
-    if name in ("sma_condensation_silhouette", "sma_condensation_mirrors"):
-        if render is None:
-            raise ValueError(f"{name} renders particles: pass render={RENDER_HINT}")
+    if name in ("sma_condensation", "sma_condensation_silhouette", "sma_condensation_mirrors"):
+        likelihood = None  # sma_condensation weighs by the SMA's posterior alone
+        if name != "sma_condensation":
+            if render is None:
+                raise ValueError(f"{name} renders particles: pass render={RENDER_HINT}")
+            likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
         if name == "sma_condensation_mirrors" and mirror is None:
             raise ValueError(
                 "sma_condensation_mirrors mirrors the SMA's hypotheses: pass mirror=env.unwrapped.codec.depth_mirror"
             )
-        likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
-        mirror = mirror if name == "sma_condensation_mirrors" else None
         return SwitchingKalmanFilter(
             front_end,
             dynamics,
             likelihood,
             n_particles=n_particles,
             name=name,
-            mirror=mirror,
+            mirror=mirror if name == "sma_condensation_mirrors" else None,
             error_scale=HYPOTHESIS_ERROR_SCALE * error_scale,
             rng=rng,
         )
