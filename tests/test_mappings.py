@@ -504,6 +504,8 @@ def test_train_holds_out_whole_frames_with_all_their_views():
     assert len(held) == 8 and not held & set(zip(clips[train_rows], frames[train_rows]))
     again = held_out_rows(pairs, None, np.random.default_rng(0))[1]
     np.testing.assert_array_equal(again, test_rows)  # the seed decides
+    other = held_out_rows(pairs, None, np.random.default_rng(1))[1]
+    assert len(other) == len(test_rows) and not np.array_equal(other, test_rows)
     given = held_out_rows(pairs, pairs, np.random.default_rng(0))
     assert len(given[0]) == len(given[1]) == len(clips)  # test clips given: every pair of each set
 

@@ -6,6 +6,7 @@ import json
 import os
 import re
 import warnings
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 import pytest
@@ -1537,7 +1538,13 @@ def test_a_failed_episode_stops_the_comparison_and_cancels_the_queued_ones(kit_a
         compare.run_episodes(jobs, setup, workers=1, max_frames=40)
     (note,) = failure.value.__notes__
     cancelled = int(re.fullmatch(r"in the episode of clip 5, view 0, seed 0; (\d+) queued episodes cancelled", note)[1])
-    assert cancelled >= len(jobs) - 4  # all but the failed one and the few already handed to the worker
+    # All but the failed one and the few already handed to the worker (CPython's pool: one running,
+    # workers + 1 in its call queue)
+    assert cancelled >= len(jobs) - 6
+    setup = (str(folder / "absent"), *setup[1:])  # no kit there: the worker cannot start
+    with pytest.raises(BrokenProcessPool) as failure:
+        compare.run_episodes(jobs[1:3], setup, workers=1, max_frames=40)
+    assert failure.value.__notes__ == ["a worker process failed to start (loading the kit, say) or was killed"]
 
 
 def test_fitting_the_posterior_again_forgets_the_last_frames_mixture(kit, env):

@@ -25,6 +25,7 @@ import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict
 from pathlib import Path
 
@@ -72,7 +73,7 @@ FLOORS = {
 DEFAULT_TRAIN = [name for name in BUILTIN_NAMES if name != "walk"]
 DEFAULT_TEST = ["walk"]
 RENDERED = {"sma_condensation_silhouette", "sma_condensation_mirrors", "sma_condensation_fused"}
-# The figures of each row of the JSON line the command ends with
+# What each row of the JSON line the command ends with holds
 SUMMARY_KEYS = ("tracker", "clip", "angle_error_deg", "heading_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct",
                 "ms_per_frame")  # fmt: skip
 SEES_TRUTH = {"dynamics_only"}  # starts from the true first pose: a reference line, not a contestant
@@ -475,7 +476,8 @@ def run_episodes(jobs: list[tuple[int, int, int]], worker_setup: tuple, workers:
     """``run_episode`` of every (clip, view, seed) job in ``workers`` spawned processes, each set up
     by ``_start_worker(*worker_setup)``; the episodes in the jobs' order. When an episode fails (or
     on Ctrl-C) the episodes still queued are cancelled and the error raised at once, with a note
-    of the episode and how many were cancelled."""
+    of the episode and how many were cancelled (or, when a worker could not start or was killed,
+    of that)."""
     # Each worker does small linear algebra on one core: threaded BLAS or OpenMP in every worker
     # would oversubscribe the cores (the workers read these when they import numpy and torch).
     # One of each, whatever the caller's environment says; the caller's is restored afterwards.
@@ -493,7 +495,9 @@ def run_episodes(jobs: list[tuple[int, int, int]], worker_setup: tuple, workers:
             except BaseException as error:  # a failed episode, or Ctrl-C: say so now, not after every queued one
                 cancelled = sum(f.cancel() for f in futures)
                 pool.shutdown(wait=False, cancel_futures=True)
-                if isinstance(error, Exception):
+                if isinstance(error, BrokenProcessPool):  # no episode's fault: say what stopped
+                    error.add_note("a worker process failed to start (loading the kit, say) or was killed")
+                elif isinstance(error, Exception):
                     clip, view, seed = jobs[len(episodes)]
                     where = f"in the episode of clip {clip}, view {view}, seed {seed}"
                     error.add_note(f"{where}; {cancelled} queued episodes cancelled")
@@ -587,7 +591,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """What the parser alone cannot refuse; fills in the defaults of --particles and --error-scale."""
+    """What the parser alone cannot refuse; fills in the defaults of --particles and --error-scale,
+    and warns of more --workers than cores."""
     known = TRACKER_NAMES + OPTIONAL_TRACKER_NAMES
     unknown = sorted(set(args.trackers) - set(known))
     if unknown:
