@@ -62,9 +62,11 @@ def test_the_env_loop_scores_the_truth_as_perfect(capsys):
 
 def test_training_a_model_and_scoring_its_estimate(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("SMA_ENV_CACHE", str(tmp_path / "cache"))  # its pairs, not in the user's cache
     namespace = run(*example(TRAIN_AND_PREDICT))
     assert (tmp_path / "sma.npz").is_file()
     assert namespace["features"].shape == (1, 100)
     assert namespace["estimate"].shape == namespace["env"].action_space.shape
     error = namespace["info"]["angle_error_deg"]
     assert math.isfinite(error) and 0 < error < 90
+    assert any((tmp_path / "cache").glob("dataset-*.npz"))
