@@ -224,7 +224,13 @@ class SilhouettePoseEnv(gym.Env):
         angles = self.codec.angles(poses)
         mask = self.codec.scored_angles
         joints = markers - episode["root"][t]
-        mirrored = metrics.depth_mirror(joints[1], episode["cameras"][t].rotation[:, 2], self.marker_partners)
+        # The mirror plane faces the camera along the line from the body (its root across the
+        # floor, at the height the camera aims at) to the camera: the optical axis while the camera
+        # follows the root; a fixed camera sees the body walk off its axis, and a plane facing the
+        # axis would mirror it askew (not to the silhouette's twin).
+        body = np.array([*episode["root"][t, :2], self.camera_config.target_height * self.body.stature])
+        sight = episode["cameras"][t].position - body
+        mirrored = metrics.depth_mirror(joints[1], sight, self.marker_partners)
         mpjpe = float(metrics.mpjpe_mm(joints[0], joints[1]))
         return {
             "angle_error_deg": float(metrics.angle_error_deg(angles[0], angles[1], mask)),

@@ -167,7 +167,7 @@ def silhouette_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def depth_mirror(joints: np.ndarray, backward: np.ndarray, partners: np.ndarray) -> np.ndarray:
     """Root-relative joints reflected through the plane through the root normal to the camera's
-    viewing axis, each joint taking its other-side twin's place.
+    line of sight, each joint taking its other-side twin's place.
 
     Seen by an orthographic camera the reflected body has exactly the true body's silhouette
     (and, through a perspective one, nearly), and it is a body: a reflection turns a left limb
@@ -176,8 +176,9 @@ def depth_mirror(joints: np.ndarray, backward: np.ndarray, partners: np.ndarray)
 
     Args:
         joints: (..., K, 3) root-relative joint positions, world axes.
-        backward: (..., 3) or (3,) the camera's viewing axis in the world (its backward axis,
-            ``CameraPose.rotation[:, 2]``); normalised here.
+        backward: (..., 3) or (3,) the direction from the body to the camera in the world; for a
+            camera that follows the root, its backward axis (``CameraPose.rotation[:, 2]``); any
+            length, normalised here.
         partners: (K,) each joint's other-side twin (``sma_env.skeleton.mirror_partners``).
 
     Returns:
@@ -192,10 +193,14 @@ def depth_mirror(joints: np.ndarray, backward: np.ndarray, partners: np.ndarray)
     axis = np.asarray(backward, dtype=np.float64)
     norm = np.linalg.norm(axis, axis=-1, keepdims=True)
     if axis.shape[-1:] != (3,) or not np.all(np.isfinite(norm) & (norm > 0)):
-        raise ValueError(f"expected a non-zero, finite (..., 3) viewing axis, got shape {axis.shape}")
+        raise ValueError(f"expected a non-zero, finite (..., 3) direction to the camera, got shape {axis.shape}")
     axis = (axis / norm)[..., None, :]
     partners = np.asarray(partners)
     if joints.shape[-1:] != (3,) or partners.shape != joints.shape[-2:-1]:
         raise ValueError(f"expected (..., K, 3) joints and (K,) partners, got {joints.shape} and {partners.shape}")
+    if not np.all(np.isfinite(joints)):
+        raise ValueError("expected finite joint positions, got NaN or infinity")
+    if partners.dtype.kind not in "iu" or not np.array_equal(np.sort(partners), np.arange(len(partners))):
+        raise ValueError(f"expected partners to be an ordering of the {len(partners)} joints, got {partners.tolist()}")
     reflected = joints - 2.0 * np.sum(joints * axis, axis=-1, keepdims=True) * axis
     return reflected[..., partners, :]

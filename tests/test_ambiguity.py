@@ -52,8 +52,18 @@ def test_depth_mirror_is_an_involution_that_keeps_the_image_plane():
 
 @pytest.mark.parametrize("axis", [np.zeros(3), np.array([np.nan, 0, 1]), np.ones(2)])
 def test_depth_mirror_rejects_a_bad_axis(axis):
-    with pytest.raises(ValueError, match="viewing axis"):
+    with pytest.raises(ValueError, match="direction to the camera"):
         metrics.depth_mirror(np.zeros((15, 3)), axis, mirror_partners(LANDMARKS))
+
+
+def test_depth_mirror_rejects_joints_not_finite_and_partners_not_an_ordering():
+    joints, axis, partners = np.zeros((15, 3)), np.array([0.0, 1.0, 0.0]), mirror_partners(LANDMARKS)
+    joints[3, 1] = np.nan
+    with pytest.raises(ValueError, match="finite joint positions"):
+        metrics.depth_mirror(joints, axis, partners)
+    for bad in (np.zeros(15, dtype=int), partners + 0.5, np.roll(partners, 1) + 1):
+        with pytest.raises(ValueError, match="an ordering of the 15 joints"):
+            metrics.depth_mirror(np.zeros((15, 3)), axis, bad)
 
 
 def test_the_mirror_draws_the_same_silhouette_through_a_distant_camera():
@@ -154,6 +164,24 @@ def test_the_mirror_pose_scores_zero_up_to_the_mirror_only():
     _, info = env.reset(seed=0, options={"view": 1, "frame": 20})
     scores = env.score(env.codec.depth_mirror(info["pose"])[0], 20)
     assert scores["mpjpe_mirror_mm"] < 1e-6 and scores["mpjpe_mm"] > 100
+    env.close()
+
+
+def test_a_fixed_camera_mirrors_the_body_along_its_line_of_sight():
+    """With the camera fixed the walker leaves its axis (by more than 15 degrees here); the
+    mirror the score uses still faces the camera along the line to the body, as the pose's mirror
+    (which keeps the silhouette) does, so that pose scores zero up to the mirror on every frame."""
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=[(90.0, 0.0)], renderer="fast", camera={"follow": False})
+    geometry = env.frame_geometry(0, 0)
+    env.reset(seed=0)
+    off_axis = []
+    for frame, (camera, root) in enumerate(zip(geometry["cameras"][:-1], geometry["root"])):
+        sight = camera.position - root
+        sight[2] = 0.0
+        off_axis.append(np.degrees(np.arccos(sight @ camera.rotation[:, 2] / np.linalg.norm(sight))))
+        scores = env.score(env.codec.depth_mirror(geometry["poses"][frame : frame + 1])[0], frame)
+        assert scores["mpjpe_mirror_mm"] < 1e-6 and scores["mpjpe_mm"] > 50, frame
+    assert max(off_axis) > 15
     env.close()
 
 
