@@ -58,6 +58,12 @@ class SwitchingKalmanFilter(TrackerBase):
         error_scale: multiplies S (1: as fitted on the training pairs; larger trusts the dynamics
             more against the SMA's outputs).
         rng: seed or generator.
+
+    The dynamics' linear form and S are read once, here: after refitting either, make a new
+    filter (``make_tracker`` makes one per episode). The linear form's pull towards the mean pose
+    is not wrapped (``LinearTransition``): a joint whose mean angle lies near pi would see its
+    prediction jump as it crosses pi. The means of the built-in kit's dynamics and of the CMU
+    training clips' are all at least 2.2 rad from pi (measured 2026-12-24).
     """
 
     def __init__(
