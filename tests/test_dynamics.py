@@ -184,14 +184,25 @@ def test_cross_validation_picks_a_larger_alpha_on_shorter_data():
             assert dynamics.alpha_cv_ == dynamics.alphas_[np.argmin(dynamics.cv_scores_)]
 
 
-def test_second_order_predicts_a_held_out_clip_better_than_constant_velocity(fitted, training_poses):
-    constant_velocity = ConstantVelocityDynamics().fit(training_poses)
+def test_second_order_predicts_a_held_out_walk_better_than_constant_velocity():
+    walks = [clip_poses(make_clip("walk", rng=seed)) for seed in range(2, 7)]
+    fitted = SecondOrderDynamics().fit(walks)  # five sequences: each fold holds one walk out
     held_out = clip_poses(make_clip("walk", rng=1))
     second_order_error = one_step_errors(fitted, held_out).mean()
-    constant_velocity_error = one_step_errors(constant_velocity, held_out).mean()
-    # measured: 0.11 degrees against 0.16 (mean absolute error per angle and frame); a fit that fell
-    # back to alpha = inf would be constant velocity exactly
-    assert second_order_error < 0.85 * constant_velocity_error
+    constant_velocity_error = one_step_errors(ConstantVelocityDynamics().fit(walks), held_out).mean()
+    # measured: 0.048 degrees against 0.162 (mean absolute error per angle and frame), at alpha
+    # 1e-6; a fit that fell back to alpha = inf would be constant velocity exactly
+    assert second_order_error < 0.5 * constant_velocity_error
+
+
+def test_cross_validation_holds_whole_sequences_out_where_there_are_enough(training_poses):
+    """Nine built-in motions: held out whole, one motion's dynamics do not carry to another, and
+    alpha goes up (measured: 1e3, then inf for stability); cut into blocks of each (ten folds, more
+    than the sequences) the folds share their motions and a near-free fit looks best (1e-5)."""
+    whole = SecondOrderDynamics().fit(training_poses)
+    blocks = SecondOrderDynamics(n_folds=10).fit(training_poses)
+    assert whole.alpha_cv_ >= 100 * blocks.alpha_cv_
+    assert whole.alpha_ == np.inf and np.all(whole.A_ == 0)
 
 
 def test_builtin_walk_dynamics_are_stable(walk_states):
@@ -374,7 +385,7 @@ BAD_FITS = {
         "sequence 0.*finite",
     ),
     "too few transitions": (SecondOrderDynamics(), lambda walk: [walk[:3], walk[3:6]], "usable transitions"),
-    "one fold filled": (SecondOrderDynamics(), lambda walk: [walk[i : i + 3] for i in range(5)], "at least 2 of the 5"),
+    "one fold filled": (SecondOrderDynamics(), lambda walk: [walk[i : i + 3] for i in range(3)], "at least 2 of the 5"),
     "negative alpha": (SecondOrderDynamics(alphas=[-1.0]), lambda walk: [walk], "alphas"),
     "one fold": (SecondOrderDynamics(n_folds=1), lambda walk: [walk], "n_folds"),
     "zero variance floor": (SecondOrderDynamics(min_variance=0.0), lambda walk: [walk], "min_variance"),

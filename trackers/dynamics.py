@@ -224,14 +224,17 @@ class SecondOrderDynamics(_LinearDynamics):
     round), so its absolute value is no regressor: B's heading column is tied to -A's, leaving
     ``A[:, 0] v_h``, its velocity; the heading's own row regresses on everything else.
 
-    Alpha is chosen by K-fold cross-validation on contiguous blocks (fold k holds the k-th of
-    ``n_folds`` consecutive blocks of every sequence, so one clip can be cross-validated); the
-    score is the held-out mean squared residual per angle. If that model is unstable (spectral
-    radius of the companion matrix above ``1 + stability_tolerance``), alpha rises to the smallest
-    larger grid value that is stable. Near constant velocity the eigenvalues cluster at 1, and a
-    small non-normal coupling of the joints (a slowly growing oscillation fitted to a gait cycle)
-    keeps a model unstable at every finite alpha (the excess falls only like alpha^-1/2): real
-    120 fps clips usually end at the default grid's last value, ``inf``. A grid without a stable
+    Alpha is chosen by K-fold cross-validation on whole sequences where there are at least
+    ``n_folds`` of them (fold k holds the k-th of ``n_folds`` runs of consecutive sequences, so the
+    score is of motions the fit never saw, as a tracker's test clip is), otherwise on contiguous
+    blocks (fold k holds the k-th of ``n_folds`` consecutive blocks of every sequence, so one clip
+    can be cross-validated); the score is the held-out mean squared residual per angle. If that
+    model is unstable (spectral radius of the companion matrix above ``1 + stability_tolerance``),
+    alpha rises to the smallest larger grid value that is stable. Near constant velocity the
+    eigenvalues cluster at 1, and a small non-normal coupling of the joints (a slowly growing
+    oscillation fitted to a gait cycle) keeps a model unstable at every finite alpha (the excess
+    falls only like alpha^-1/2): real 120 fps clips usually end at the default grid's last value,
+    ``inf``; so since folds hold whole clips out do the built-in ones. A grid without a stable
     value warns (``UnstableDynamicsWarning``). The heading always gives an eigenvalue 1.
 
     Euler flips (a triple jumping by ~160 degrees for nearly the same rotation, near gimbal lock)
@@ -458,6 +461,7 @@ class _Transitions:
         parts: list[tuple[np.ndarray, ...]] = []
         n_outliers = 0
         dim = None
+        whole = len(sequences) >= n_folds  # enough sequences to hold whole ones out
         for i, poses in enumerate(sequences):
             array = np.asarray(poses, dtype=np.float64)
             if array.ndim != 2 or array.shape[0] < 3 or array.shape[1] < 2 or (dim and array.shape[1] != dim):
@@ -472,8 +476,10 @@ class _Transitions:
             except ValueError as error:
                 raise ValueError(f"sequence {i}: {error}") from error
             prev2, prev, current = states[:-2], states[1:-1], states[2:]
-            position = np.arange(len(current))
-            folds = position * n_folds // len(current)
+            if whole:  # the sequences in n_folds runs, in order: a fold is motions the fit never saw
+                folds = np.full(len(current), i * n_folds // len(sequences))
+            else:  # too few: the k-th of n_folds consecutive blocks of every sequence
+                folds = np.arange(len(current)) * n_folds // len(current)
             keep = np.ones(len(current), dtype=bool)
             if outlier_threshold is not None:
                 jump = np.any(np.abs(wrap_angle(current - 2 * prev + prev2)) > outlier_threshold, axis=1)
