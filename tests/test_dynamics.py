@@ -198,7 +198,7 @@ def test_second_order_predicts_a_held_out_walk_better_than_constant_velocity():
 def test_cross_validation_holds_whole_sequences_out_where_there_are_enough(training_poses):
     """Nine built-in motions: held out whole, one motion's dynamics do not carry to another, and
     alpha goes up (measured: 1e3, then inf for stability); cut into blocks of each (ten folds, more
-    than the sequences) the folds share their motions and a near-free fit looks best (1e-5)."""
+    than the sequences) the folds share their motions and a near-free fit looks best (3e-5)."""
     whole = SecondOrderDynamics().fit(training_poses)
     blocks = SecondOrderDynamics(n_folds=10).fit(training_poses)
     assert whole.alpha_cv_ >= 100 * blocks.alpha_cv_
