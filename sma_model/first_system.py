@@ -21,8 +21,11 @@ class FirstSystem(SpecializedMappings):
     for up to ``max_iter`` iterations, to the points of its own cluster only; priors and
     covariances follow from the same hard assignment; ``weight_decay`` adds its penalty to that
     fit as it does to EM's M-steps, each map's weighted by its cluster's share of the points. A
-    baseline, and what EM starts from with ``init="outputs"``; further EM iterations can only
-    raise its likelihood (sec. 4.2.7).
+    baseline, and what EM starts from with ``init="outputs"``; with exact M-steps further EM
+    iterations could only raise its likelihood (sec. 4.2.7; ours are partial, see
+    ``SpecializedMappings``' M-step). Like EM it holds ``validation_fraction`` of the points out;
+    here they only choose among ``n_init`` restarts, so with one restart they go unused, as the
+    same share does in the SMA and single-MLP rows it is compared with.
     Takes ``SpecializedMappings``' arguments (and ``fit``'s ``cluster_on``, which it clusters instead
     of the outputs); ``init`` is always ``"outputs"`` and ``case`` 2.
     """

@@ -396,6 +396,12 @@ class SpecializedMappings:
             # keeps one map with a tiny covariance from swamping the others' steps (and L-BFGS's
             # curvature estimate). With decay it also sets what the decay is weighed against: each
             # map's error in units of its own covariance's mean scale, not in raw precision.
+            # The price: a few shared L-BFGS steps on the scaled sum can raise the unscaled one,
+            # so the log-likelihood may fall on some iterations (not a generalised EM step). On the
+            # 1D task's kind of data at T = 1 (3 maps, 7 hidden units, 60 iterations, 4 seeds;
+            # a review, 2026-12-24) it fell on 4-14 iterations, by up to 0.23 nats a point, and
+            # ended at 1.9-2.6; without the scaling it fell on at most one (by under 1e-3) and
+            # ended at 1.3-1.5.
             precision = np.linalg.inv(covariances)
             precision *= y.shape[1] / np.trace(precision, axis1=1, axis2=2)[:, None, None]
             precision = torch.from_numpy(precision)
