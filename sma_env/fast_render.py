@@ -92,7 +92,8 @@ class FastSilhouetteRenderer:
             cameras: one ``CameraPose`` for every pose, or a sequence of n, one per pose.
             depth_mirror: draw each body reflected in depth through its root (the plane through
                 the root normal to the camera's viewing axis): the body seen from its other side,
-                ``sma_env.metrics.depth_mirror`` of its joints.
+                ``sma_env.metrics.depth_mirror`` of its joints with the camera's backward axis
+                (the env's score uses that mirror only while the camera follows the root).
 
         Raises:
             ValueError: mismatched shapes, NaN or infinity, a camera of another image size, or a

@@ -168,9 +168,11 @@ def test_the_mirror_pose_scores_zero_up_to_the_mirror_only():
 
 
 def test_a_fixed_camera_mirrors_the_body_along_its_line_of_sight():
-    """With the camera fixed the walker leaves its axis (by more than 15 degrees here); the
-    mirror the score uses still faces the camera along the line to the body, as the pose's mirror
-    (which keeps the silhouette) does, so that pose scores zero up to the mirror on every frame."""
+    """With the camera fixed on the horizon (elevation 0) the walker leaves its axis (by more than
+    15 degrees here); the mirror the score uses still faces the camera along the line to the body,
+    as the pose's mirror (which keeps the silhouette) does, so that pose scores zero up to the
+    mirror on every frame. (Above the horizon the pose's mirror reflects along the camera's
+    elevation, not the line to the body, and the two drift apart: ``PoseCodec.depth_mirror``.)"""
     env = SilhouettePoseEnv(clips=["walk"], viewpoints=[(90.0, 0.0)], renderer="fast", camera={"follow": False})
     geometry = env.frame_geometry(0, 0)
     env.reset(seed=0)

@@ -22,6 +22,9 @@ from trackers.dynamics import (
 
 CODEC = sma_env.PoseCodec(sma_env.default_skeleton())
 DYNAMICS = {"second_order": SecondOrderDynamics, "constant_velocity": ConstantVelocityDynamics}
+# On the built-in kit, folds that hold whole clips out make the second-order model constant velocity
+# (alpha inf); ten folds of blocks within each clip keep its A and B in play (alpha 3e-5, measured).
+KIT_SETTINGS = {SecondOrderDynamics: {"n_folds": 10}, ConstantVelocityDynamics: {}}
 
 
 def clip_poses(clip: sma_env.Clip) -> np.ndarray:
@@ -42,7 +45,9 @@ def training_poses() -> list[np.ndarray]:
 
 @pytest.fixture(scope="module")
 def fitted(training_poses) -> SecondOrderDynamics:
-    return SecondOrderDynamics().fit(training_poses)
+    dynamics = SecondOrderDynamics(**KIT_SETTINGS[SecondOrderDynamics]).fit(training_poses)
+    assert np.any(dynamics.A_) and np.isfinite(dynamics.alpha_)
+    return dynamics
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +83,7 @@ def simulate(n_frames: int, rng: np.random.Generator) -> np.ndarray:
 
 @pytest.mark.parametrize("kind", DYNAMICS.values(), ids=DYNAMICS.keys())
 def test_dynamics_conform_to_the_interface(kind, training_poses, walk_states):
-    dynamics = kind()
+    dynamics = kind(**KIT_SETTINGS[kind])
     assert isinstance(dynamics, Dynamics)
     assert dynamics.fit(training_poses) is dynamics
     d = CODEC.dim - 1
@@ -323,7 +328,8 @@ def test_linear_form_runs_in_filterpy_kalman_filter(fitted, walk_states):
 
 @pytest.mark.parametrize("kind", DYNAMICS.values(), ids=DYNAMICS.keys())
 def test_a_model_rebuilt_from_its_learned_attributes_behaves_alike(kind, training_poses, walk_states):
-    fitted = kind().fit(training_poses)
+    fitted = kind(**KIT_SETTINGS[kind]).fit(training_poses)
+    assert kind is ConstantVelocityDynamics or np.any(fitted.A_)
     rebuilt = kind()
     for name, value in vars(fitted).items():
         if name.endswith("_") and not name.startswith("_"):

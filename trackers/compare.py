@@ -474,10 +474,10 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
 
 def run_episodes(jobs: list[tuple[int, int, int]], worker_setup: tuple, workers: int, max_frames: int | None) -> list:
     """``run_episode`` of every (clip, view, seed) job in ``workers`` spawned processes, each set up
-    by ``_start_worker(*worker_setup)``; the episodes in the jobs' order. When an episode fails (or
-    on Ctrl-C) the episodes still queued are cancelled and the error raised at once, with a note
-    of the episode and how many were cancelled (or, when a worker could not start or was killed,
-    of that)."""
+    by ``_start_worker(*worker_setup)``; the episodes in the jobs' order. When an episode fails the
+    episodes still queued are cancelled and the error raised at once, with a note of the episode
+    and how many were cancelled (or, when a worker could not start or was killed, of that); on
+    Ctrl-C they are cancelled too, and the interrupt raised without a note."""
     # Each worker does small linear algebra on one core: threaded BLAS or OpenMP in every worker
     # would oversubscribe the cores (the workers read these when they import numpy and torch).
     # One of each, whatever the caller's environment says; the caller's is restored afterwards.

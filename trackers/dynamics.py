@@ -234,7 +234,8 @@ class SecondOrderDynamics(_LinearDynamics):
     eigenvalues cluster at 1, and a small non-normal coupling of the joints (a slowly growing
     oscillation fitted to a gait cycle) keeps a model unstable at every finite alpha (the excess
     falls only like alpha^-1/2): real 120 fps clips usually end at the default grid's last value,
-    ``inf``; so since folds hold whole clips out do the built-in ones. A grid without a stable
+    ``inf``, and since the folds hold whole clips out so do the built-in training clips
+    (cross-validation picks 1e3, which stability raises to inf). A grid without a stable
     value warns (``UnstableDynamicsWarning``). The heading always gives an eigenvalue 1.
 
     Euler flips (a triple jumping by ~160 degrees for nearly the same rotation, near gimbal lock)
@@ -418,7 +419,8 @@ class _Transitions:
 
     Attributes:
         prev2, prev, current: (n, d) the triples' states.
-        folds: (n,) int cross-validation fold of each (contiguous blocks within each sequence).
+        folds: (n,) int cross-validation fold of each: its sequence's run of sequences where there
+            are at least ``n_folds`` sequences, otherwise its contiguous block within its sequence.
         n_outliers: transitions left out as Euler flips.
     """
 
