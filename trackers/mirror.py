@@ -12,7 +12,9 @@ of the test clips from every viewpoint, with the kit ``trackers.compare`` trains
 - ``truth_beats_mirror_pct``: how often the true pose overlaps the observed silhouette better
   than its mirror (the cue is there for a perfect estimate);
 - ``mean_output_mm`` against ``chosen_mm``: the SMA's mean output, and whichever of it and its
-  mirror overlaps the observation better; ``nearer_mm``: the better of the two by the truth;
+  mirror overlaps the observation better; ``nearer_mm``: the better of the two by the truth, and
+  ``mirror_nearer_pct``: how often that is the mirror (the ambiguity: an estimate that always
+  took the right side would score 0 %);
 - ``hypotheses_mm`` against ``with_mirrors_mm``: the best-overlapping of the SMA's M hypotheses,
   and of those and their M mirrors.
 
@@ -40,7 +42,9 @@ def measure_clip(kit, clip, views: int) -> dict:
     """The figures for one test clip, every frame from every viewpoint pooled."""
     env = SilhouettePoseEnv(clips=[clip], viewpoints=views, renderer="fast")
     front_end, codec = kit.front_end, env.codec
-    figures = {k: [] for k in ("truth_beats_mirror", "mean_output", "chosen", "nearer", "hypotheses", "with_mirrors")}
+    shares = ("truth_beats_mirror", "mirror_nearer")  # per cent of frames; the rest are errors in mm
+    errors = ("mean_output", "chosen", "nearer", "hypotheses", "with_mirrors")
+    figures = {k: [] for k in shares + errors}
     for view, viewpoint in enumerate(env.viewpoints):
         truth = env.render_frames(0, view)  # silhouettes with their true poses and joints
         silhouettes = truth["silhouettes"]
@@ -61,6 +65,7 @@ def measure_clip(kit, clip, views: int) -> dict:
             figures["mean_output"].append(error[0])
             figures["chosen"].append(error[0] if overlap[0] >= overlap[half] else error[half])
             figures["nearer"].append(min(error[0], error[half]))
+            figures["mirror_nearer"].append(error[half] < error[0])
             sides = np.r_[2 : 2 + k, half + 2 : half + 2 + k]
             figures["hypotheses"].append(error[2 + np.argmax(overlap[2 : 2 + k])])
             figures["with_mirrors"].append(error[sides[np.argmax(overlap[sides])]])
@@ -69,12 +74,11 @@ def measure_clip(kit, clip, views: int) -> dict:
         raise ValueError(
             f"no frame of clip {env.clips[0].name!r} has a silhouette to describe, from any of {views} views"
         )
-    row = {f"{key}_mm": float(np.mean(values)) for key, values in figures.items() if key != "truth_beats_mirror"}
     return {
         "clip": env.clips[0].name,
         "frames": len(figures["chosen"]),
-        "truth_beats_mirror_pct": 100 * float(np.mean(figures["truth_beats_mirror"])),
-        **row,
+        **{f"{key}_pct": 100 * float(np.mean(figures[key])) for key in shares},
+        **{f"{key}_mm": float(np.mean(figures[key])) for key in errors},
     }
 
 
@@ -101,11 +105,13 @@ def main(argv: list[str] | None = None) -> dict:
     rows = [measure_clip(kit, clip, args.views) for clip in test_clips]
     print(
         "clip | frames | truth beats its mirror | mean output | chosen by overlap | nearer | hypotheses | with mirrors"
+        " | mirror nearer"
     )
     for r in rows:
         print(
             f"{r['clip']} | {r['frames']} | {r['truth_beats_mirror_pct']:.1f} % | {r['mean_output_mm']:.1f} | "
-            f"{r['chosen_mm']:.1f} | {r['nearer_mm']:.1f} | {r['hypotheses_mm']:.1f} | {r['with_mirrors_mm']:.1f}"
+            f"{r['chosen_mm']:.1f} | {r['nearer_mm']:.1f} | {r['hypotheses_mm']:.1f} | {r['with_mirrors_mm']:.1f} | "
+            f"{r['mirror_nearer_pct']:.1f} %"
         )
     summary = {"rows": rows, "views": args.views, "seconds": round(time.perf_counter() - start, 1)}
     print(json.dumps(summary))
