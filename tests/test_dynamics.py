@@ -22,8 +22,9 @@ from trackers.dynamics import (
 
 CODEC = sma_env.PoseCodec(sma_env.default_skeleton())
 DYNAMICS = {"second_order": SecondOrderDynamics, "constant_velocity": ConstantVelocityDynamics}
-# On the built-in kit, folds that hold whole clips out make the second-order model constant velocity
-# (alpha inf); ten folds of blocks within each clip keep its A and B in play (alpha 3e-5, measured).
+# On the nine built-in clips, folds that hold whole clips out make the second-order model constant
+# velocity (alpha inf); ten folds, more than the clips, fall back to blocks within each clip, which
+# keep its A and B in play (alpha 3e-5, measured).
 KIT_SETTINGS = {SecondOrderDynamics: {"n_folds": 10}, ConstantVelocityDynamics: {}}
 
 

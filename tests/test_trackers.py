@@ -1194,9 +1194,9 @@ def test_mirror_command_figures(kit):
     row = measure_clip(kit, "walk", 2)
     assert row["frames"] > 100 and row["truth_beats_mirror_pct"] > 90  # the perspective cue is there
     # the mean output's depth mirror is often the nearer of the two, the ambiguity the command
-    # measures. How often moves with the kit, which moves with the CPU training it: nearer 92
-    # against 177 mm on a machine whose torch ran AVX2 kernels, 147 against 166 (the mirror nearer
-    # on 29 % of frames) on one with AVX512 kernels
+    # measures. How often moves with the kit, which moves with the CPU training it: this test's
+    # small kit gave nearer 92 against 177 mm on a machine whose torch ran AVX2 kernels, 147 against
+    # 166 (the mirror nearer on 29 % of frames) on one with AVX512 kernels
     assert row["mirror_nearer_pct"] > 15 and row["nearer_mm"] < 0.95 * row["mean_output_mm"]
     assert all(np.isfinite(v) for k, v in row.items() if k.endswith("_mm"))
 
