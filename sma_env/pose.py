@@ -167,12 +167,11 @@ class PoseCodec:
         rotation is mirrored (R -> S R S, S = diag(-1, 1, 1)) and moves to its other-side twin.
 
         This keeps the silhouette, and matches the mirror the env's score uses (along the line from
-        the camera to the body), wherever the line from the camera to the body is at the given
-        elevation: a camera that follows the root, or a fixed one on the horizon (elevation 0). A
-        fixed camera above the
-        horizon sees a body that has walked off its axis at another elevation and bearing, and the
-        two mirrors drift apart (the built-in walk at viewpoint (90, 30) with ``follow=False``:
-        35.9 mm apart on average, 88.6 on the worst frame).
+        the camera to the body) wherever that line is at the given elevation: a camera that follows
+        the root, or a fixed one on the horizon (elevation 0). A fixed camera above the horizon
+        sees a body that has walked off its axis at another elevation and bearing, and the two
+        mirrors drift apart (the built-in walk at viewpoint (90, 30) with ``follow=False``: 35.9 mm
+        apart on average, 88.6 on the worst frame).
 
         Args:
             poses: (T, D) or (D,) pose vectors.
