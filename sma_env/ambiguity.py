@@ -62,10 +62,9 @@ DISTANCES = ("mirror_mpjpe_mm", "mirror_angle_deg", "mirror_heading_deg")  # wha
 def mirror_distances(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict[str, np.ndarray]:
     """How far every frame of one clip from one viewpoint is from its depth mirror, without drawing:
     (T,) each, ``mirror_mpjpe_mm``, ``mirror_angle_deg`` and ``mirror_heading_deg``. Half their
-    means are the floors of an estimator that cannot tell the two apart. The joints are mirrored
-    along the camera's axis and the pose about the viewpoint's direction, one body when the
-    camera follows the root (the default); a fixed camera would make them two."""
-    return _distances(env, env.frame_geometry(clip, view), view)
+    means are the floors of an estimator that cannot tell the two apart. Joints and pose are
+    mirrored along the line from the body to the camera, as the env's score does."""
+    return _distances(env, env.frame_geometry(clip, view))
 
 
 def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict[str, np.ndarray]:
@@ -80,15 +79,14 @@ def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> di
     return {
         "true": renderer.silhouettes(*poses),
         "mirrored": renderer.silhouettes(*poses, depth_mirror=True),
-        **_distances(env, geometry, view),
+        **_distances(env, geometry),
     }
 
 
-def _distances(env: SilhouettePoseEnv, geometry: dict, view: int) -> dict[str, np.ndarray]:
-    backward = np.stack([camera.rotation[:, 2] for camera in geometry["cameras"]])
+def _distances(env: SilhouettePoseEnv, geometry: dict) -> dict[str, np.ndarray]:
     truth = geometry["joints_3d"]
-    mirror_joints = metrics.depth_mirror(truth, backward, env.marker_partners)
-    mirror_poses = env.codec.depth_mirror(geometry["poses"], env.viewpoints[view].elevation)
+    mirror_joints = metrics.depth_mirror(truth, geometry["sight"], env.marker_partners)
+    mirror_poses = env.codec.depth_mirror(geometry["poses"], geometry["sight_elevation_deg"])
     angles = env.codec.angles(np.stack([mirror_poses, geometry["poses"]]))
     return {
         "mirror_mpjpe_mm": metrics.mpjpe_mm(mirror_joints, truth),

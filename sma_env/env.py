@@ -224,12 +224,7 @@ class SilhouettePoseEnv(gym.Env):
         angles = self.codec.angles(poses)
         mask = self.codec.scored_angles
         joints = markers - episode["root"][t]
-        # The mirror plane faces the camera along the line from the body (its root across the
-        # floor, at the height the camera aims at) to the camera: the optical axis while the camera
-        # follows the root; a fixed camera sees the body walk off its axis, and a plane facing the
-        # axis would mirror it askew (not to the silhouette's twin).
-        body = np.array([*episode["root"][t, :2], self.camera_config.target_height * self.body.stature])
-        sight = episode["cameras"][t].position - body
+        sight = episode["cameras"][t].position - self._sighted(episode["root"][t])
         mirrored = metrics.depth_mirror(joints[1], sight, self.marker_partners)
         mpjpe = float(metrics.mpjpe_mm(joints[0], joints[1]))
         return {
@@ -281,12 +276,31 @@ class SilhouettePoseEnv(gym.Env):
         """What the renderers draw for every frame of one clip from one viewpoint: ``root`` (T, 3)
         world root positions (metres), ``local`` (T, J, 3, 3) local rotations, ``cameras`` (T
         ``CameraPose``), and the truth's ``joints_3d`` (T, K, 3) and ``poses`` (T, D). It ends
-        any episode in progress."""
+        any episode in progress. The line the score's depth mirror faces comes with them:
+        ``sight`` (T, 3) unit vectors from the body to the camera (``metrics.depth_mirror``'s
+        ``backward``) and ``sight_elevation_deg`` (T,), the camera's elevation seen from the body
+        (``codec.depth_mirror``'s; ``info["camera"]["sight_elevation_deg"]``)."""
         geometry = self.scene.geometry(
             self._choose("clip", clip, [c.name for c in self.clips]), self._choose("view", view, None)
         )
         self._episode = None
-        return {key: geometry[key] for key in ("root", "local", "cameras", "joints_3d", "poses")}
+        points = self._sighted(geometry["root"])
+        sight = np.stack([c.position for c in geometry["cameras"]]) - points
+        return {
+            **{key: geometry[key] for key in ("root", "local", "cameras", "joints_3d", "poses")},
+            "sight": sight / np.linalg.norm(sight, axis=1, keepdims=True),
+            "sight_elevation_deg": np.degrees([c.elevation(p) for c, p in zip(geometry["cameras"], points)]),
+        }
+
+    def _sighted(self, root: np.ndarray) -> np.ndarray:
+        """The point on the body that the depth mirror's plane passes through, for (..., 3) world
+        roots: the root across the floor, at the height the camera aims at. The plane faces the
+        camera along the line from it to the camera: the optical axis while the camera follows
+        the root; a fixed camera sees the body walk off its axis, and a plane facing the axis
+        would mirror it askew (not to the silhouette's twin)."""
+        point = np.array(root, dtype=np.float64)
+        point[..., 2] = self.camera_config.target_height * self.body.stature
+        return point
 
     def pose_joints(self, poses: np.ndarray, bearing_deg: np.ndarray | float) -> np.ndarray:
         """Root-relative positions (n, K, 3), metres, world axes, of the scored joints
@@ -356,6 +370,7 @@ class SilhouettePoseEnv(gym.Env):
                 "azimuth_deg": view.azimuth,
                 "elevation_deg": view.elevation,
                 "bearing_deg": float(np.degrees(episode["bearing"][t])),
+                "sight_elevation_deg": float(np.degrees(camera.elevation(self._sighted(episode["root"][t])))),
                 "position": camera.position.copy(),
                 "rotation": camera.rotation.copy(),
                 "fovy_deg": camera.fovy,

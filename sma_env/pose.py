@@ -157,36 +157,44 @@ class PoseCodec:
         mats[:, 0] = rotation_about_y(heading) @ mats[:, 0]
         return mats
 
-    def depth_mirror(self, poses: np.ndarray, elevation_deg: float = 0.0) -> np.ndarray:
+    def depth_mirror(self, poses: np.ndarray, elevation_deg: np.ndarray | float = 0.0) -> np.ndarray:
         """The pose whose body is ``poses``' body reflected in depth, front for back, as the camera
         sees it (``sma_env.metrics.depth_mirror`` of its joints, for a skeleton whose left and
         right sides match), at a camera ``elevation_deg`` above the body's horizon.
 
-        The reflection through the plane normal to the viewing axis, composed with the body's own
+        The reflection through the plane normal to the line of sight, composed with the body's own
         left-right mirror (X in BVH's rest frame), is a rotation of the root; every other joint's
         rotation is mirrored (R -> S R S, S = diag(-1, 1, 1)) and moves to its other-side twin.
 
-        This keeps the silhouette, and matches the mirror the env's score uses (along the line from
-        the camera to the body) wherever that line is at the given elevation: a camera that follows
-        the root, or a fixed one on the horizon (elevation 0). A fixed camera above the horizon
-        sees a body that has walked off its axis at another elevation and bearing, and the two
-        mirrors drift apart (the built-in walk at viewpoint (90, 30) with ``follow=False``: 35.9 mm
-        apart on average, 88.6 on the worst frame).
+        This keeps the silhouette, and matches the mirror the env's score uses when
+        ``elevation_deg`` is the elevation of the line from the body to the camera: the viewpoint's
+        elevation while the camera follows the root (the default), and for a fixed camera, which
+        sees a body that has walked off its axis from another elevation, that frame's
+        ``info["camera"]["sight_elevation_deg"]`` (the pose's heading is already taken against the
+        camera's bearing of the body, so the elevation is all the line adds).
 
         Args:
             poses: (T, D) or (D,) pose vectors.
-            elevation_deg: the camera's elevation above the body's horizon, degrees.
+            elevation_deg: the elevation of the camera above the body's horizon, degrees: one
+                number, or one per pose (T,).
 
         Returns:
             (T, D) float64 pose vectors.
         """
         poses = self.validate(poses)
-        if not (is_number(elevation_deg) and -90 <= elevation_deg <= 90):
-            raise ValueError(f"expected elevation_deg as a number of degrees in [-90, 90], got {elevation_deg!r}")
+        elevation = np.asarray(elevation_deg, dtype=object)
+        if not (
+            elevation.shape in ((), (len(poses),)) and all(is_number(e) and -90 <= e <= 90 for e in elevation.ravel())
+        ):
+            raise ValueError(
+                f"expected elevation_deg as one number of degrees in [-90, 90] or one per pose ({len(poses)}), "
+                f"got {elevation_deg!r}"
+            )
         local = self.decode(poses, np.zeros(len(poses)), checked=True)  # the camera at bearing 0
-        elevation = np.radians(elevation_deg)
-        axis = np.array([0.0, np.sin(elevation), np.cos(elevation)])  # towards that camera, BVH's frame
-        reflection = np.eye(3) - 2.0 * np.outer(axis, axis)
+        elevation = np.radians(np.broadcast_to(elevation.astype(np.float64), (len(poses),)))
+        # towards that camera, BVH's frame (Y up, Z towards the camera at bearing 0)
+        axis = np.column_stack([np.zeros(len(poses)), np.sin(elevation), np.cos(elevation)])
+        reflection = np.eye(3) - 2.0 * axis[:, :, None] * axis[:, None, :]
         sides = np.diag([-1.0, 1.0, 1.0])
         mirrored = sides @ local[:, self._partners] @ sides
         mirrored[:, 0] = reflection @ local[:, 0] @ sides

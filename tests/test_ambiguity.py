@@ -7,7 +7,7 @@ import pytest
 from conftest import DAZ_WALK, needs_mocap
 
 from sma_env import metrics
-from sma_env.ambiguity import main, mirror_silhouettes
+from sma_env.ambiguity import main, mirror_distances, mirror_silhouettes
 from sma_env.env import SilhouettePoseEnv
 from sma_env.skeleton import LANDMARKS, mirror_partners
 
@@ -167,23 +167,32 @@ def test_the_mirror_pose_scores_zero_up_to_the_mirror_only():
     env.close()
 
 
-def test_a_fixed_camera_mirrors_the_body_along_its_line_of_sight():
-    """With the camera fixed on the horizon (elevation 0) the walker leaves its axis (by more than
-    15 degrees here); the mirror the score uses still faces the camera along the line to the body,
-    as the pose's mirror (which keeps the silhouette) does, so that pose scores zero up to the
-    mirror on every frame. (Above the horizon the pose's mirror reflects along the camera's
-    elevation, not the line to the body, and the two drift apart: ``PoseCodec.depth_mirror``.)"""
-    env = SilhouettePoseEnv(clips=["walk"], viewpoints=[(90.0, 0.0)], renderer="fast", camera={"follow": False})
+@pytest.mark.parametrize("elevation", [0.0, 30.0])
+def test_a_fixed_camera_mirrors_the_body_along_its_line_of_sight(elevation):
+    """With the camera fixed the walker leaves its axis (by more than 15 degrees here), and above
+    the horizon the camera's elevation seen from the body moves with it; the mirror the score uses
+    still faces the camera along the line to the body, as the pose's mirror at that frame's
+    ``sight_elevation_deg`` (which keeps the silhouette) does, so that pose scores zero up to the
+    mirror on every frame, and ``mirror_distances`` measures that mirror."""
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=[(90.0, elevation)], renderer="fast", camera={"follow": False})
     geometry = env.frame_geometry(0, 0)
-    env.reset(seed=0)
+    distances = mirror_distances(env, 0, 0)
+    _, info = env.reset(seed=0, options={"frame": 0})
     off_axis = []
     for frame, (camera, root) in enumerate(zip(geometry["cameras"][:-1], geometry["root"])):
         sight = camera.position - root
         sight[2] = 0.0
         off_axis.append(np.degrees(np.arccos(sight @ camera.rotation[:, 2] / np.linalg.norm(sight))))
-        scores = env.score(env.codec.depth_mirror(geometry["poses"][frame : frame + 1])[0], frame)
+        sight_elevation = geometry["sight_elevation_deg"][frame]
+        if frame == 0:
+            assert info["camera"]["sight_elevation_deg"] == pytest.approx(sight_elevation, abs=1e-12)
+        mirrored = env.codec.depth_mirror(geometry["poses"][frame : frame + 1], sight_elevation)[0]
+        scores = env.score(mirrored, frame)
         assert scores["mpjpe_mirror_mm"] < 1e-6 and scores["mpjpe_mm"] > 50, frame
+        assert distances["mirror_mpjpe_mm"][frame] == pytest.approx(scores["mpjpe_mm"], abs=1e-6), frame
     assert max(off_axis) > 15
+    spread = np.ptp(geometry["sight_elevation_deg"])
+    assert spread > 5 if elevation else spread < 1e-9
     env.close()
 
 

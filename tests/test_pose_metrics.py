@@ -103,9 +103,12 @@ def test_encode_mirror_and_joints_refuse_what_they_cannot_use():
         with pytest.raises(ValueError, match=match):
             codec.encode(bad_rotations, bearing)
     pose = codec.encode(rotations, np.zeros(2))
-    for elevation in (np.nan, 500.0, "10"):
-        with pytest.raises(ValueError, match=r"elevation_deg as a number of degrees in \[-90, 90\]"):
+    for elevation in (np.nan, 500.0, "10", True, [10.0, 20.0, 30.0], [10.0, np.nan], [[10.0, 20.0]]):
+        with pytest.raises(ValueError, match=r"elevation_deg as one number of degrees in \[-90, 90\] or one per pose"):
             codec.depth_mirror(pose, elevation)
+    each = codec.depth_mirror(pose, [0.0, 40.0])  # one elevation per pose is each pose's own
+    np.testing.assert_array_equal(each[0], codec.depth_mirror(pose[0], 0.0)[0])
+    np.testing.assert_array_equal(each[1], codec.depth_mirror(pose[1], 40.0)[0])
     env = SilhouettePoseEnv(clips=[clip])
     assert np.isfinite(env.pose_joints(pose, [0.0, 45.0])).all()
     for bearing in (np.nan, [0.0, 1.0, 2.0]):
