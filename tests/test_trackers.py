@@ -1184,7 +1184,7 @@ def test_mirrored_hypotheses_hold_both_sides(kit, env):
     np.testing.assert_allclose(np.exp(log_weights).sum(), 1.0)
     mirrored = env.unwrapped.codec.depth_mirror(state_to_pose(posterior.means))
     np.testing.assert_allclose(wrap_angle(state_to_pose(means[k:]) - mirrored), 0.0, atol=1e-9)
-    with pytest.raises(ValueError, match="mirror=env.unwrapped.codec.depth_mirror"):
+    with pytest.raises(ValueError, match=r"mirror=lambda poses: env.unwrapped.codec.depth_mirror\(poses, elevation\)"):
         make_tracker("sma_condensation_mirrors", kit, render=lambda poses: env.render_poses(poses, 0))
 
 

@@ -68,6 +68,10 @@ OPTIONAL_TRACKER_NAMES = ("sma_condensation_mirrors",)
 # What a tracker that renders its particles needs: the episode's own viewpoint (render_poses draws
 # view 0 unless told), as trackers.compare passes it.
 RENDER_HINT = "lambda poses: env.unwrapped.render_poses(poses, view), with view = info['camera']['view']"
+MIRROR_HINT = (
+    "lambda poses: env.unwrapped.codec.depth_mirror(poses, elevation), with elevation = "
+    "info['camera']['elevation_deg'] (a camera that follows the root)"
+)
 
 DESCRIPTIONS = {
     "sma_condensation": "Rao-Blackwellised Condensation: particles choose among the SMA's hypotheses, each carries a "
@@ -109,8 +113,8 @@ def make_tracker(
             trackers that render their particles (``RENDER_HINT`` says how to make it).
         n_particles: particles of the particle filters; the others do not use it.
         rng: the tracker's generator (``reset(..., seed=...)`` re-seeds it).
-        mirror: (n, D) poses -> their depth mirrors (``env.unwrapped.codec.depth_mirror``), needed
-            only by ``sma_condensation_mirrors``.
+        mirror: (n, D) poses -> their depth mirrors from the episode's viewpoint (``MIRROR_HINT``
+            says how to make it), needed only by ``sma_condensation_mirrors``.
         error_scale: multiplies the SMA's error covariance in the trackers that carry Kalman
             filters (``KALMAN_TRACKER_NAMES``: S of the ``sma_condensation`` family, R of
             ``kalman_ar2``), on top of ``HYPOTHESIS_ERROR_SCALE`` and ``MEAN_OUTPUT_ERROR_SCALE``.
@@ -134,9 +138,7 @@ def make_tracker(
                 raise ValueError(f"{name} renders particles: pass render={RENDER_HINT}")
             likelihood = SilhouetteLikelihood(render, SILHOUETTE_TEMPERATURE)
         if name == "sma_condensation_mirrors" and mirror is None:
-            raise ValueError(
-                "sma_condensation_mirrors mirrors the SMA's hypotheses: pass mirror=env.unwrapped.codec.depth_mirror"
-            )
+            raise ValueError(f"sma_condensation_mirrors mirrors the SMA's hypotheses: pass mirror={MIRROR_HINT}")
         return SwitchingKalmanFilter(
             front_end,
             dynamics,
