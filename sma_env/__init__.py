@@ -14,12 +14,23 @@ How the pieces connect:
 - Tools: ``preview``, ``bench``, ``ambiguity`` (the depth mirror) and ``dataset`` are command lines, ``cli``
   their argument types, ``checks`` the argument checks every package shares.
 
-``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and registers the env.
+``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and ``NPY_DISABLE_CPU_FEATURES``
+to ``NUMPY_SIMD_LIMIT``, and registers the env.
 """
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+# NumPy picks its SIMD loops by the CPU it finds, and its AVX-512 loops of exp, log, log1p, expm1
+# and arctan round differently from its AVX2 ones in the last bits: the built-in clips, the
+# features and EM differ, and EM carries the difference into another kit and other figures. Kept to
+# its AVX2 loops, every machine with AVX2 computes the same figures (a machine without AVX-512
+# runs those loops anyway). It takes effect only before NumPy is first imported; set
+# NPY_DISABLE_CPU_FEATURES yourself (to "" for every loop the CPU has) to choose otherwise.
+# ``sma_env.dataset.numpy_simd`` says which loops are in use, and the reports print it.
+NUMPY_SIMD_LIMIT = "X86_V4 AVX512_ICL AVX512_SPR"  # NumPy's dispatch targets above AVX2 (X86_V3)
+os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", NUMPY_SIMD_LIMIT)
 
 from gymnasium.envs.registration import register  # noqa: E402
 
@@ -38,6 +49,7 @@ register(id=ENV_ID, entry_point="sma_env.env:SilhouettePoseEnv")
 
 __all__ = [
     "BUILTIN_NAMES",
+    "NUMPY_SIMD_LIMIT",
     "CameraConfig",
     "Clip",
     "Corruption",

@@ -52,6 +52,18 @@ RENDERING_MODULES = (
 )
 
 
+def numpy_simd() -> str:
+    """The SIMD loops NumPy runs on this machine, beyond the baseline it was built for: its
+    dispatch targets the CPU has and ``NPY_DISABLE_CPU_FEATURES`` leaves (``"X86_V3"``, the AVX2
+    loops, under ``sma_env.NUMPY_SIMD_LIMIT``; ``"X86_V3 X86_V4 AVX512_ICL"`` on an AVX-512 machine
+    without it), or ``"baseline"`` where it runs none. They decide the last bits of NumPy's exp,
+    log and the like, and so what a training set and a kit hold: both cache keys hold them."""
+    from numpy._core import _multiarray_umath as umath  # where NumPy keeps its dispatch tables
+
+    targets = [name for name in umath.__cpu_dispatch__ if umath.__cpu_features__.get(name)]
+    return " ".join(targets) or "baseline"
+
+
 def default_cache_dir() -> Path:
     """``$SMA_ENV_CACHE``, else ``~/.cache/sma_env``."""
     return Path(os.environ.get("SMA_ENV_CACHE", Path.home() / ".cache" / "sma_env"))
@@ -281,6 +293,7 @@ def _cache_key(scene: Scene, selections: list[np.ndarray], rng: int | None, env_
     # the clips' Euler angles into the rotations the poses are made of
     versions = [("mujoco", mujoco), ("numpy", np), ("opencv", cv2), ("scipy", scipy)]
     digest.update(" ".join(f"{name}={module.__version__}" for name, module in versions).encode())
+    digest.update(f"numpy_simd={numpy_simd()}".encode())
     update_digest_with_sources(digest, RENDERING_MODULES)
     for clip, frames in zip(scene.clips, selections):
         update_digest_with_clip(digest, clip)

@@ -17,6 +17,7 @@ How the pieces connect (thesis ch. 3; ../shared/DESIGN.md, section 2):
   capacity diagnosis, ``provenance`` what a measurement ran on.
 """
 
+import sma_env  # noqa: F401  (first: it limits NumPy's SIMD loops before NumPy is imported)
 from sma_model.features import ShapeContextHistogram, alt_moments, hu_moments, moment_features
 from sma_model.feedback import LearnedFeedback, RenderedFeedback, feedback_costs
 from sma_model.first_system import FirstSystem

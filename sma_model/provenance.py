@@ -3,11 +3,16 @@ and the thread counts.
 
 ``trackers.compare`` puts this in its report and ``sma_model.benchmark`` in its JSON line, so that
 a figure can be traced to the machine and the library versions that gave it. On one machine with
-one set of packages every figure reproduces to the last digit, but training's arithmetic is not
-the same on every CPU: NumPy's OpenBLAS picks its kernels by the CPU it finds, and on a SkylakeX
-machine forcing its Haswell kernels (``OPENBLAS_CORETYPE=Haswell``) moves the hypotheses of a
-small SMA fitted with the same seed by up to 2e-4 (their mean size is 0.65). EM carries such
-differences on to another model (docs/trackers.md, "Kits: what the trackers learn, cached").
+one set of packages every figure reproduces to the last digit, but arithmetic is not the same on
+every CPU. NumPy picks its SIMD loops by the CPU it finds, and its AVX-512 loops of exp, log and
+the like round differently from its AVX2 ones: that alone made an AVX-512 machine train another
+kit than an AVX2 machine from the same code and seed, until ``import sma_env`` kept NumPy to its
+AVX2 loops (``sma_env.NUMPY_SIMD_LIMIT``), with which the AVX-512 machine computes the AVX2
+machine's figures to every digit reported. NumPy's OpenBLAS picks its kernels by the CPU too: on
+a SkylakeX machine forcing its Haswell kernels (``OPENBLAS_CORETYPE=Haswell``) moves the
+hypotheses of a small SMA fitted with the same seed by up to 2e-4 (their mean size is 0.65). EM
+carries such differences on to another model (docs/trackers.md, "Kits: what the trackers learn,
+cached"), so the header names both.
 The project's own code is named by a digest of its syntax (``code_digest``), so that two reports
 can be told apart when the code that wrote them differs, whatever the git history says.
 """
@@ -25,7 +30,7 @@ import numpy as np
 import torch
 from threadpoolctl import threadpool_info
 
-from sma_env.dataset import code_of
+from sma_env.dataset import code_of, numpy_simd
 
 # The distributions whose code computes the figures (rendering, features, learning, filtering).
 PACKAGES = ("numpy", "scipy", "torch", "mujoco", "opencv-python-headless", "gymnasium", "filterpy")
@@ -76,7 +81,8 @@ def package_versions() -> dict[str, str | None]:
 def environment() -> dict[str, Any]:
     """The project's ``code_digest``, the Python, each of ``PACKAGES``' installed version (None
     if missing), the CPU, its cores, torch's CPU capability (the widest instruction set its
-    kernels use) and thread count, and NumPy's BLAS with the CPU kernels it chose.
+    kernels use) and thread count, NumPy's SIMD loops (``sma_env.dataset.numpy_simd``) and its
+    BLAS with the CPU kernels it chose.
 
     Example:
         >>> import numpy as np
@@ -100,6 +106,7 @@ def environment() -> dict[str, Any]:
         "cores": os.cpu_count(),
         "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "torch_threads": torch.get_num_threads(),
+        "numpy_simd": numpy_simd(),
         "numpy_blas": blas[0] if blas else "not found",
     }
 
@@ -109,6 +116,7 @@ def describe(env: dict[str, Any]) -> str:
     packages = env["packages"]
     return (
         f"{env['cpu']} ({env['cores']} cores; torch kernels {env['torch_cpu_capability']}), Python {env['python']}, "
-        f"torch {packages['torch']}, NumPy {packages['numpy']} ({env['numpy_blas']}), MuJoCo {packages['mujoco']}, "
+        f"torch {packages['torch']}, NumPy {packages['numpy']} (SIMD {env.get('numpy_simd', 'unrecorded')}; "
+        f"{env['numpy_blas']}), MuJoCo {packages['mujoco']}, "
         f"OpenCV {packages['opencv-python-headless']}; project code {env.get('code', 'unrecorded')}"
     )

@@ -13,6 +13,8 @@ from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
 
+import sma_env  # noqa: E402, F401  (before any test module imports NumPy: sma_env limits its SIMD loops)
+
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
 MOCAP_FILES = sorted(MOCAP.glob("*.bvh"))
 DAZ_WALK = MOCAP / "cmu_07_01_walk.bvh"

@@ -88,6 +88,41 @@ def test_cache_key_follows_the_libraries_that_make_the_pairs(tmp_path, monkeypat
     assert len(list(tmp_path.glob("dataset-*.npz"))) == 2
 
 
+def test_cache_key_follows_numpy_simd_loops(monkeypatch):
+    """NumPy's AVX-512 loops of exp and log round otherwise than its AVX2 ones, which moves the
+    built-in clips and the pairs' last bits: a set made with other loops is not this one."""
+    from sma_env import dataset
+
+    key = dataset_key(["walk"], 1, max_frames_per_clip=3)
+    monkeypatch.setattr(dataset, "numpy_simd", lambda: "X86_V3 X86_V4 AVX512_ICL-other")
+    assert dataset_key(["walk"], 1, max_frames_per_clip=3) != key
+
+
+def _numpy_simd_in_a_fresh_process(numpy_first: bool, **environment) -> set[str]:
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NPY_DISABLE_CPU_FEATURES"} | environment
+    first = "import numpy, sma_env" if numpy_first else "import sma_env, numpy"
+    script = f"{first}\nfrom sma_env.dataset import numpy_simd\nprint(numpy_simd())"
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return set(result.stdout.split())
+
+
+def test_import_sma_env_keeps_numpy_to_its_avx2_loops():
+    """Imported before NumPy, sma_env keeps NumPy to the AVX2 loops that every machine with AVX2
+    runs; NPY_DISABLE_CPU_FEATURES set by the user is left as it is ("" gives every loop the CPU
+    has, as importing NumPy first does)."""
+    import sma_env
+
+    kept = _numpy_simd_in_a_fresh_process(numpy_first=False)
+    assert not kept & set(sma_env.NUMPY_SIMD_LIMIT.split()), kept
+    every = _numpy_simd_in_a_fresh_process(numpy_first=False, NPY_DISABLE_CPU_FEATURES="")
+    assert every == _numpy_simd_in_a_fresh_process(numpy_first=True) >= kept
+
+
 def _sma_env_imports(name: str, found: set[str]) -> set[str]:
     """The sma_env modules that module ``name`` imports, and theirs, read off their source."""
     import ast

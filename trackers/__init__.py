@@ -18,6 +18,7 @@ How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
   ``held_out`` how much more the SMA errs on clips it has not trained on.
 """
 
+import sma_env  # noqa: F401  (first: it limits NumPy's SIMD loops before NumPy is imported)
 from trackers.base import Estimate, Tracker, TrackerBase
 from trackers.check import check_tracker
 from trackers.condensation import ParticleFilter

@@ -229,7 +229,8 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 def kit_key(clips, settings: KitSettings) -> str:
     """A hash of the training clips' contents (as the kit trains on them, at 30 frames per second:
     so a change to a built-in motion, to the BVH reader or to resampling gives a new key), the
-    training pairs' own cache key (``sma_env.dataset.dataset_key``), the settings, the format,
+    training pairs' own cache key (``sma_env.dataset.dataset_key``, which holds NumPy's SIMD loops,
+    ``sma_env.dataset.numpy_simd``), the settings, the format,
     torch's and the BLAS libraries' thread counts, the versions of ``sma_model.provenance.PACKAGES``
     and the code of ``RENDERING_MODULES`` and ``TRAINING_MODULES`` (``sma_env.dataset.code_of``)."""
     # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
