@@ -14,23 +14,45 @@ How the pieces connect:
 - Tools: ``preview``, ``bench``, ``ambiguity`` (the depth mirror) and ``dataset`` are command lines, ``cli``
   their argument types, ``checks`` the argument checks every package shares.
 
-``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and ``NPY_DISABLE_CPU_FEATURES``
-to ``NUMPY_SIMD_LIMIT``, and registers the env.
+``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and the variables of
+``CPU_LIMITS``, and registers the env.
 """
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# NumPy picks its SIMD loops by the CPU it finds, and its AVX-512 loops of exp, log, log1p, expm1
-# and arctan round differently from its AVX2 ones in the last bits: the built-in clips, the
-# features and EM differ, and EM carries the difference into another kit and other figures. Kept to
-# its AVX2 loops, every machine with AVX2 computes the same figures (a machine without AVX-512
-# runs those loops anyway). It takes effect only before NumPy is first imported; set
-# NPY_DISABLE_CPU_FEATURES yourself (to "" for every loop the CPU has) to choose otherwise.
-# ``sma_env.dataset.numpy_simd`` says which loops are in use, and the reports print it.
-NUMPY_SIMD_LIMIT = "X86_V4 AVX512_ICL AVX512_SPR"  # NumPy's dispatch targets above AVX2 (X86_V3)
-os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", NUMPY_SIMD_LIMIT)
+# Same seed, same output on every machine with AVX2. NumPy and torch pick their SIMD code by the
+# CPU they find, and on an AVX-512 machine it rounds otherwise in the last bits: NumPy's AVX-512
+# loops of exp, log, log1p, expm1 and arctan (the built-in clips and training's float64
+# arithmetic), and torch's kernels on the CMU kit's larger matrices. EM carries such a difference
+# into another kit and every figure after it. Kept to their AVX2 code, an AVX-512 machine computes
+# an AVX2 machine's figures (docs/trackers.md, "NumPy's SIMD loops"). Each takes effect only
+# before its library is first imported; set a variable yourself to choose otherwise ("" for
+# NPY_DISABLE_CPU_FEATURES gives back every loop the CPU has). The reports name what is in use.
+CPU_LIMITS = {
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # NumPy's dispatch targets above AVX2
+    "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels
+    "MKL_ENABLE_INSTRUCTIONS": "AVX2",  # the MKL and oneDNN that torch's CPU build calls
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+}
+
+
+def _has_avx512() -> bool:
+    """Whether Linux lists AVX-512 among the CPU's flags (False where it cannot say)."""
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            return any(line.startswith("flags") and "avx512f" in line.split() for line in cpuinfo)
+    except OSError:
+        return False
+
+
+# NumPy ignores targets the CPU lacks; torch's are asked for only where they are a limit, not a
+# request for instructions the CPU may not have.
+_avx512 = _has_avx512()
+for _name, _value in CPU_LIMITS.items():
+    if _name == "NPY_DISABLE_CPU_FEATURES" or _avx512:
+        os.environ.setdefault(_name, _value)
 
 from gymnasium.envs.registration import register  # noqa: E402
 
@@ -49,7 +71,7 @@ register(id=ENV_ID, entry_point="sma_env.env:SilhouettePoseEnv")
 
 __all__ = [
     "BUILTIN_NAMES",
-    "NUMPY_SIMD_LIMIT",
+    "CPU_LIMITS",
     "CameraConfig",
     "Clip",
     "Corruption",

@@ -23,6 +23,7 @@ import cv2
 import mujoco
 import numpy as np
 import scipy
+from numpy._core import _multiarray_umath as _umath  # where NumPy keeps its SIMD dispatch tables
 from tqdm.auto import tqdm
 
 from sma_env.checks import is_whole
@@ -55,12 +56,10 @@ RENDERING_MODULES = (
 def numpy_simd() -> str:
     """The SIMD loops NumPy runs on this machine, beyond the baseline it was built for: its
     dispatch targets the CPU has and ``NPY_DISABLE_CPU_FEATURES`` leaves (``"X86_V3"``, the AVX2
-    loops, under ``sma_env.NUMPY_SIMD_LIMIT``; ``"X86_V3 X86_V4 AVX512_ICL"`` on an AVX-512 machine
+    loops, under ``sma_env.CPU_LIMITS``; ``"X86_V3 X86_V4 AVX512_ICL"`` on an AVX-512 machine
     without it), or ``"baseline"`` where it runs none. They decide the last bits of NumPy's exp,
     log and the like, and so what a training set and a kit hold: both cache keys hold them."""
-    from numpy._core import _multiarray_umath as umath  # where NumPy keeps its dispatch tables
-
-    targets = [name for name in umath.__cpu_dispatch__ if umath.__cpu_features__.get(name)]
+    targets = [name for name in _umath.__cpu_dispatch__ if _umath.__cpu_features__.get(name)]
     return " ".join(targets) or "baseline"
 
 

@@ -98,29 +98,38 @@ def test_cache_key_follows_numpy_simd_loops(monkeypatch):
     assert dataset_key(["walk"], 1, max_frames_per_clip=3) != key
 
 
-def _numpy_simd_in_a_fresh_process(numpy_first: bool, **environment) -> set[str]:
+def _in_a_fresh_process(numpy_first: bool, **environment) -> list[str]:
+    """NumPy's SIMD loops (``numpy_simd``) and torch's kernels in a new interpreter that imports
+    sma_env before NumPy (or after), with ``sma_env.CPU_LIMITS``' variables unset but as given."""
     import os
     import subprocess
     import sys
 
-    env = {k: v for k, v in os.environ.items() if k != "NPY_DISABLE_CPU_FEATURES"} | environment
-    first = "import numpy, sma_env" if numpy_first else "import sma_env, numpy"
-    script = f"{first}\nfrom sma_env.dataset import numpy_simd\nprint(numpy_simd())"
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
-    assert result.returncode == 0, result.stderr
-    return set(result.stdout.split())
-
-
-def test_import_sma_env_keeps_numpy_to_its_avx2_loops():
-    """Imported before NumPy, sma_env keeps NumPy to the AVX2 loops that every machine with AVX2
-    runs; NPY_DISABLE_CPU_FEATURES set by the user is left as it is ("" gives every loop the CPU
-    has, as importing NumPy first does)."""
     import sma_env
 
-    kept = _numpy_simd_in_a_fresh_process(numpy_first=False)
-    assert not kept & set(sma_env.NUMPY_SIMD_LIMIT.split()), kept
-    every = _numpy_simd_in_a_fresh_process(numpy_first=False, NPY_DISABLE_CPU_FEATURES="")
-    assert every == _numpy_simd_in_a_fresh_process(numpy_first=True) >= kept
+    env = {k: v for k, v in os.environ.items() if k not in sma_env.CPU_LIMITS} | environment
+    first = "import numpy, sma_env" if numpy_first else "import sma_env, numpy"
+    script = (
+        f"{first}\nimport torch\nfrom sma_env.dataset import numpy_simd\n"
+        "print(numpy_simd() + '|' + torch.backends.cpu.get_cpu_capability())"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return result.stdout.strip().split("|")
+
+
+def test_import_sma_env_keeps_numpy_and_torch_to_their_avx2_code():
+    """Imported before NumPy, sma_env keeps NumPy to the AVX2 loops every machine with AVX2 runs,
+    and torch to kernels no wider than AVX2; a variable set by the user is left as it is
+    (NPY_DISABLE_CPU_FEATURES="" gives every loop the CPU has, as importing NumPy first does)."""
+    import sma_env
+
+    loops, kernels = _in_a_fresh_process(numpy_first=False)
+    assert not set(loops.split()) & set(sma_env.CPU_LIMITS["NPY_DISABLE_CPU_FEATURES"].split()), loops
+    assert not kernels.startswith("AVX512"), kernels
+    every, _ = _in_a_fresh_process(numpy_first=False, NPY_DISABLE_CPU_FEATURES="")
+    first, _ = _in_a_fresh_process(numpy_first=True)
+    assert set(every.split()) == set(first.split()) >= set(loops.split())
 
 
 def _sma_env_imports(name: str, found: set[str]) -> set[str]:

@@ -1120,6 +1120,18 @@ def test_the_kit_key_follows_the_training_code(tmp_path, monkeypatch):
     assert training.kit_key(["walk"], SMALL) != before
 
 
+def test_the_kit_key_follows_torchs_kernels(monkeypatch):
+    """On the CMU kit torch's AVX-512 kernels train another kit than its AVX2 ones (which
+    sma_env.CPU_LIMITS keeps an AVX-512 machine to), so a kit of other kernels is not this one."""
+    import torch
+
+    from trackers.training import kit_key
+
+    before = kit_key(["walk"], SMALL)
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: "AVX512-other")
+    assert kit_key(["walk"], SMALL) != before
+
+
 def test_the_kit_key_follows_the_envs_defaults(monkeypatch):
     """The env's defaults (sma_env.env, not among the rendering modules) decide the training pairs'
     pixels, so a changed default is another kit (it was the same key over other pairs)."""

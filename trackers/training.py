@@ -227,12 +227,12 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
 
 
 def kit_key(clips, settings: KitSettings) -> str:
-    """A hash of the training clips' contents (as the kit trains on them, at 30 frames per second:
-    so a change to a built-in motion, to the BVH reader or to resampling gives a new key), the
-    training pairs' own cache key (``sma_env.dataset.dataset_key``, which holds NumPy's SIMD loops,
-    ``sma_env.dataset.numpy_simd``), the settings, the format,
-    torch's and the BLAS libraries' thread counts, the versions of ``sma_model.provenance.PACKAGES``
-    and the code of ``RENDERING_MODULES`` and ``TRAINING_MODULES`` (``sma_env.dataset.code_of``)."""
+    """A hash of the training clips' contents (as the kit trains on them, at 30 frames per second: so a
+    change to a built-in motion, to the BVH reader or to resampling gives a new key), the
+    training pairs' own cache key (``sma_env.dataset.dataset_key``, which holds NumPy's SIMD
+    loops, ``sma_env.dataset.numpy_simd``), the settings, the format, torch's kernels and its
+    and the BLAS libraries' thread counts, the versions of ``sma_model.provenance.PACKAGES`` and
+    the code of ``RENDERING_MODULES`` and ``TRAINING_MODULES`` (``sma_env.dataset.code_of``)."""
     # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
     # (1e-11 here) depend on the counts.
     blas = sorted((lib["internal_api"], lib["num_threads"]) for lib in threadpool_info() if lib["user_api"] == "blas")
@@ -241,6 +241,10 @@ def kit_key(clips, settings: KitSettings) -> str:
         "format": KIT_FORMAT,
         "settings": settings.__dict__,
         "torch_threads": torch.get_num_threads(),
+        # torch's kernels (sma_env.CPU_LIMITS keeps an AVX-512 machine's to AVX2): on the CMU kit
+        # its AVX-512 ones train another kit
+        "torch_kernels": [torch.backends.cpu.get_cpu_capability()]
+        + [os.environ.get(name) for name in ("MKL_ENABLE_INSTRUCTIONS", "ONEDNN_MAX_CPU_ISA")],
         "blas_threads": blas,
         "packages": package_versions(),
         # the pairs' own key: the env's defaults (image size, stature, ...) that draw them are in it
