@@ -1,20 +1,20 @@
 """What a measurement ran on: the project's code, the packages that compute the figures, the CPU
 and the thread counts.
 
-``trackers.compare`` puts this in its report and ``sma_model.benchmark`` in its JSON line, so that
-a figure can be traced to the machine and the library versions that gave it. On one machine with
-one set of packages every figure reproduces to the last digit, but arithmetic is not the same on
-every CPU. NumPy picks its SIMD loops by the CPU it finds, and its AVX-512 loops of exp, log and
-the like round differently from its AVX2 ones, and torch's AVX-512 kernels from its AVX2 ones:
-that made an AVX-512 machine train other kits than an AVX2 machine from the same code and seed,
-until ``import sma_env`` kept both to their AVX2 code (``sma_env.CPU_LIMITS``), with which the
-AVX-512 machine computes the AVX2 machine's figures to every digit reported. NumPy's OpenBLAS picks its kernels by the CPU too: on
-a SkylakeX machine forcing its Haswell kernels (``OPENBLAS_CORETYPE=Haswell``) moves the
-hypotheses of a small SMA fitted with the same seed by up to 2e-4 (their mean size is 0.65). EM
-carries such differences on to another model (docs/trackers.md, "Kits: what the trackers learn,
-cached"), so the header names both.
-The project's own code is named by a digest of its syntax (``code_digest``), so that two reports
-can be told apart when the code that wrote them differs, whatever the git history says.
+``trackers.compare`` puts this in its report and ``sma_model.benchmark`` in its JSON line, so
+that a figure can be traced to the machine and the library versions that gave it. On one machine
+with one set of packages every figure reproduces to the last digit, but arithmetic is not the
+same on every CPU. NumPy picks its SIMD loops by the CPU it finds, and its AVX-512 loops of exp,
+log and the like round differently from its AVX2 ones, and torch's AVX-512 kernels from its AVX2
+ones: that made an AVX-512 machine train other kits than an AVX2 machine from the same code and
+seed, until ``import sma_env`` kept both to their AVX2 code (``sma_env.CPU_LIMITS``), with which
+the AVX-512 machine computes the AVX2 machine's figures to every digit reported. NumPy's
+OpenBLAS picks its kernels by the CPU too: on a SkylakeX machine forcing its Haswell kernels
+(``OPENBLAS_CORETYPE=Haswell``) moves the hypotheses of a small SMA fitted with the same seed by
+up to 2e-4 (their mean size is 0.65). EM carries such differences on to another model
+(docs/trackers.md, "Kits: what the trackers learn, cached"), so the header names both. The
+project's own code is named by a digest of its syntax (``code_digest``), so that two reports can
+be told apart when the code that wrote them differs, whatever the git history says.
 """
 
 from __future__ import annotations

@@ -12,9 +12,10 @@ from pathlib import Path
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 # first lines of the examples too slow for the suite (each renders or trains for minutes)
+FIRST_IMPORT = 'import sma_env  # first, before NumPy is imported (see "Same seed, same output")\n'
 NOT_RUN = {
     "from sma_env.dataset import build_dataset": "renders the built-in library at 32 views (minutes)",
-    "import gymnasium as gym\nimport sma_env\nfrom trackers": "trains the default kit when none is cached (3 min)",
+    FIRST_IMPORT + "import gymnasium as gym\nfrom trackers": "trains the default kit when none is cached (3 min)",
 }
 
 
@@ -40,8 +41,8 @@ def run(line: int, code: str) -> dict:
     return namespace
 
 
-ENV_LOOP = "import gymnasium as gym\nimport sma_env  # registers"
-TRAIN_AND_PREDICT = "import gymnasium as gym\nimport sma_env\nfrom sma_model.persistence"
+ENV_LOOP = "import sma_env  # first: it registers the env"
+TRAIN_AND_PREDICT = FIRST_IMPORT + "import gymnasium as gym\nfrom sma_model.persistence"
 
 
 def test_every_example_is_run_or_excused():
