@@ -19,23 +19,30 @@ How the pieces connect:
 """
 
 import os
+import platform
+import sys
+import warnings
+from types import MappingProxyType
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# Same seed, same output on every machine with AVX2. NumPy and torch pick their SIMD code by the
-# CPU they find, and on an AVX-512 machine it rounds otherwise in the last bits: NumPy's AVX-512
-# loops of exp, log, log1p, expm1 and arctan (the built-in clips and training's float64
-# arithmetic), and torch's kernels on the CMU kit's larger matrices. EM carries such a difference
-# into another kit and every figure after it. Kept to their AVX2 code, an AVX-512 machine computes
-# an AVX2 machine's figures (docs/trackers.md, "NumPy's SIMD loops"). Each takes effect only
-# before its library is first imported; set a variable yourself to choose otherwise ("" for
-# NPY_DISABLE_CPU_FEATURES gives back every loop the CPU has). The reports name what is in use.
-CPU_LIMITS = {
-    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # NumPy's dispatch targets above AVX2
-    "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels
-    "MKL_ENABLE_INSTRUCTIONS": "AVX2",  # the MKL and oneDNN that torch's CPU build calls
-    "ONEDNN_MAX_CPU_ISA": "AVX2",
-}
+# Same seed, same output on every x86 machine with AVX2 (Linux, for torch). NumPy and torch pick
+# their SIMD code by the CPU they find, and on an AVX-512 machine it rounds otherwise in the last
+# bits: NumPy's AVX-512 loops of exp, log, log1p, expm1 and arctan (the built-in clips and
+# training's float64 arithmetic), and torch's kernels on the CMU kit's larger matrices. EM carries
+# such a difference into another kit and every figure after it. Kept to their AVX2 code, an
+# AVX-512 machine computes an AVX2 machine's figures (docs/trackers.md, "NumPy's SIMD loops").
+# Each takes effect only before its library is first imported, so none is set for a library
+# already imported (a warning says so where the CPU has AVX-512), and none the user has set.
+CPU_LIMITS = MappingProxyType(
+    {
+        "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",  # NumPy 2.4's targets above AVX2
+        "ATEN_CPU_CAPABILITY": "avx2",  # torch's own kernels
+        "MKL_ENABLE_INSTRUCTIONS": "AVX2",  # the MKL and oneDNN that torch's CPU build calls
+        "ONEDNN_MAX_CPU_ISA": "AVX2",
+    }
+)
+_LIBRARIES = {"NPY_DISABLE_CPU_FEATURES": "numpy", "ATEN_CPU_CAPABILITY": "torch"}  # the rest: torch too
 
 
 def _has_avx512() -> bool:
@@ -47,12 +54,31 @@ def _has_avx512() -> bool:
         return False
 
 
-# NumPy ignores targets the CPU lacks; torch's are asked for only where they are a limit, not a
-# request for instructions the CPU may not have.
-_avx512 = _has_avx512()
-for _name, _value in CPU_LIMITS.items():
-    if _name == "NPY_DISABLE_CPU_FEATURES" or _avx512:
-        os.environ.setdefault(_name, _value)
+def _limit_cpu_code() -> None:
+    """Set ``CPU_LIMITS``' variables where they apply: NumPy's on x86 unless the user enables
+    features (NumPy refuses both variables at once); ``ATEN_CPU_CAPABILITY`` only where the CPU has
+    AVX-512 (torch does not check that the CPU has what it names); MKL's and oneDNN's, caps, on x86."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return
+    avx512 = _has_avx512()
+    for name, value in CPU_LIMITS.items():
+        library = _LIBRARIES.get(name, "torch")
+        if name in os.environ or (name == "ATEN_CPU_CAPABILITY" and not avx512):
+            continue
+        if name == "NPY_DISABLE_CPU_FEATURES" and "NPY_ENABLE_CPU_FEATURES" in os.environ:
+            continue
+        if library in sys.modules:
+            if avx512:
+                warnings.warn(
+                    f"{library} was imported before sma_env, so it keeps its AVX-512 code and figures may differ "
+                    f"from an AVX2 machine's in the last bits: import sma_env first, or set {name}",
+                    stacklevel=3,
+                )
+            continue
+        os.environ[name] = value
+
+
+_limit_cpu_code()
 
 from gymnasium.envs.registration import register  # noqa: E402
 

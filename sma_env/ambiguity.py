@@ -3,8 +3,9 @@
     python -m sma_env.ambiguity                                   # the built-in walk, 8 views
     python -m sma_env.ambiguity ../shared/mocap/cmu_07_01_walk.bvh ../shared/mocap/cmu_16_36_run_jog.bvh
 
-Reflect the body in depth, through the plane through its root normal to the camera's viewing
-axis, and swap left for right: this is the body seen from the other side (a walker seen from the
+Reflect the body in depth, through the plane through its root normal to the line from the body
+to the camera (the camera's viewing axis while it follows the root, the default), and swap left
+for right: this is the body seen from the other side (a walker seen from the
 front, or from behind stepping with the other leg). Through an orthographic camera its
 silhouette is the true one exactly; through this env's perspective camera nearly so. For every
 frame of every clip from every viewpoint this measures:
@@ -68,7 +69,9 @@ def mirror_distances(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict
 
 
 def mirror_silhouettes(env: SilhouettePoseEnv, clip: int | str, view: int) -> dict[str, np.ndarray]:
-    """Every frame of one clip from one viewpoint, drawn as it is and mirrored in depth.
+    """Every frame of one clip from one viewpoint, drawn as it is and mirrored in depth (the
+    renderer mirrors along each camera's axis: for a fixed camera, not quite the line of sight
+    that ``mirror_distances`` mirrors along).
 
     Returns:
         ``true`` and ``mirrored`` (T, H, W) uint8 silhouettes, and ``mirror_distances``' three.

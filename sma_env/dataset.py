@@ -11,6 +11,7 @@ without rendering.
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import importlib
 import json
@@ -23,7 +24,6 @@ import cv2
 import mujoco
 import numpy as np
 import scipy
-from numpy._core import _multiarray_umath as _umath  # where NumPy keeps its SIMD dispatch tables
 from tqdm.auto import tqdm
 
 from sma_env.checks import is_whole
@@ -53,14 +53,18 @@ RENDERING_MODULES = (
 )
 
 
+@functools.cache
 def numpy_simd() -> str:
-    """The SIMD loops NumPy runs on this machine, beyond the baseline it was built for: its
-    dispatch targets the CPU has and ``NPY_DISABLE_CPU_FEATURES`` leaves (``"X86_V3"``, the AVX2
-    loops, under ``sma_env.CPU_LIMITS``; ``"X86_V3 X86_V4 AVX512_ICL"`` on an AVX-512 machine
-    without it), or ``"baseline"`` where it runs none. They decide the last bits of NumPy's exp,
-    log and the like, and so what a training set and a kit hold: both cache keys hold them."""
-    targets = [name for name in _umath.__cpu_dispatch__ if _umath.__cpu_features__.get(name)]
-    return " ".join(targets) or "baseline"
+    """The SIMD loops NumPy runs on this machine beyond the baseline it was built for: the dispatch
+    targets the CPU has and ``NPY_DISABLE_CPU_FEATURES`` leaves (``"X86_V3"``, the AVX2 loops,
+    under ``sma_env.CPU_LIMITS``; ``"X86_V3 X86_V4 AVX512_ICL"`` on an AVX-512 machine without
+    it), ``"baseline"`` where it runs none, ``"unknown"`` where NumPy does not say. They decide the
+    last bits of NumPy's exp, log and the like, and so what a training set and a kit hold: both
+    cache keys hold them."""
+    found = np.show_config(mode="dicts").get("SIMD Extensions", {}).get("found")
+    if found is None:
+        return "unknown"
+    return " ".join(found) or "baseline"
 
 
 def default_cache_dir() -> Path:

@@ -98,38 +98,74 @@ def test_cache_key_follows_numpy_simd_loops(monkeypatch):
     assert dataset_key(["walk"], 1, max_frames_per_clip=3) != key
 
 
-def _in_a_fresh_process(numpy_first: bool, **environment) -> list[str]:
-    """NumPy's SIMD loops (``numpy_simd``) and torch's kernels in a new interpreter that imports
-    sma_env before NumPy (or after), with ``sma_env.CPU_LIMITS``' variables unset but as given."""
+def _in_a_fresh_process(numpy_first: bool, **environment) -> dict:
+    """In a new interpreter that imports sma_env before NumPy (or after), with
+    ``sma_env.CPU_LIMITS``' variables unset but as given: NumPy's SIMD loops (``numpy_simd``),
+    torch's kernels, the variables as the process ends up with them, and its stderr."""
+    import json
     import os
     import subprocess
     import sys
 
     import sma_env
 
-    env = {k: v for k, v in os.environ.items() if k not in sma_env.CPU_LIMITS} | environment
+    env = {k: v for k, v in os.environ.items() if k not in sma_env.CPU_LIMITS and k != "NPY_ENABLE_CPU_FEATURES"}
     first = "import numpy, sma_env" if numpy_first else "import sma_env, numpy"
     script = (
-        f"{first}\nimport torch\nfrom sma_env.dataset import numpy_simd\n"
-        "print(numpy_simd() + '|' + torch.backends.cpu.get_cpu_capability())"
+        f"{first}\nimport json, os, torch\nfrom sma_env.dataset import numpy_simd\n"
+        "print(json.dumps({'loops': numpy_simd().split(), 'kernels': torch.backends.cpu.get_cpu_capability(), "
+        "'set': {name: os.environ.get(name) for name in sma_env.CPU_LIMITS}}))"
     )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env | environment, timeout=120
+    )
     assert result.returncode == 0, result.stderr
-    return result.stdout.strip().split("|")
+    return json.loads(result.stdout) | {"stderr": result.stderr}
 
 
 def test_import_sma_env_keeps_numpy_and_torch_to_their_avx2_code():
-    """Imported before NumPy, sma_env keeps NumPy to the AVX2 loops every machine with AVX2 runs,
-    and torch to kernels no wider than AVX2; a variable set by the user is left as it is
-    (NPY_DISABLE_CPU_FEATURES="" gives every loop the CPU has, as importing NumPy first does)."""
+    """Imported before NumPy, sma_env sets NumPy's limit (and torch's, on an AVX-512 machine), so
+    NumPy runs only the AVX2 loops every machine with AVX2 runs and torch no kernels wider."""
     import sma_env
 
-    loops, kernels = _in_a_fresh_process(numpy_first=False)
-    assert not set(loops.split()) & set(sma_env.CPU_LIMITS["NPY_DISABLE_CPU_FEATURES"].split()), loops
-    assert not kernels.startswith("AVX512"), kernels
-    every, _ = _in_a_fresh_process(numpy_first=False, NPY_DISABLE_CPU_FEATURES="")
-    first, _ = _in_a_fresh_process(numpy_first=True)
-    assert set(every.split()) == set(first.split()) >= set(loops.split())
+    limited = _in_a_fresh_process(numpy_first=False)
+    limit = sma_env.CPU_LIMITS["NPY_DISABLE_CPU_FEATURES"]
+    assert limited["set"]["NPY_DISABLE_CPU_FEATURES"] == limit
+    assert not set(limited["loops"]) & set(limit.split()), limited["loops"]
+    assert not limited["kernels"].startswith("AVX512"), limited["kernels"]
+    if sma_env._has_avx512():
+        assert limited["set"]["ATEN_CPU_CAPABILITY"] == "avx2"
+
+
+def test_the_cpu_limits_leave_what_the_user_set():
+    """A variable the user set is kept ("" gives every loop the CPU has, as importing NumPy first
+    does); with NPY_ENABLE_CPU_FEATURES set the disable variable is not (NumPy refuses both); and a
+    NumPy imported before sma_env is left as it is, with a warning where the CPU has AVX-512."""
+    import sma_env
+
+    limited = _in_a_fresh_process(numpy_first=False)
+    kept = _in_a_fresh_process(numpy_first=False, NPY_DISABLE_CPU_FEATURES="X86_V4")
+    assert kept["set"]["NPY_DISABLE_CPU_FEATURES"] == "X86_V4"
+    every = _in_a_fresh_process(numpy_first=False, NPY_DISABLE_CPU_FEATURES="")
+    first = _in_a_fresh_process(numpy_first=True)
+    assert first["set"]["NPY_DISABLE_CPU_FEATURES"] is None
+    assert set(every["loops"]) == set(first["loops"]) >= set(limited["loops"])
+    assert ("numpy was imported before sma_env" in first["stderr"]) == sma_env._has_avx512()
+    enabled = _in_a_fresh_process(numpy_first=False, NPY_ENABLE_CPU_FEATURES="X86_V3")
+    assert enabled["set"]["NPY_DISABLE_CPU_FEATURES"] is None
+
+
+def test_the_packages_import_sma_env_first():
+    """sma_model and trackers import sma_env before anything else, so that its CPU limits come
+    before NumPy and torch are imported (``python -m trackers.compare`` runs this first)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    for package in ("sma_model", "trackers"):
+        tree = ast.parse((root / package / "__init__.py").read_text())
+        first = next(node for node in tree.body if isinstance(node, ast.Import | ast.ImportFrom))
+        assert isinstance(first, ast.Import) and first.names[0].name == "sma_env", package
 
 
 def _sma_env_imports(name: str, found: set[str]) -> set[str]:

@@ -109,6 +109,7 @@ def test_encode_mirror_and_joints_refuse_what_they_cannot_use():
     each = codec.depth_mirror(pose, [0.0, 40.0])  # one elevation per pose is each pose's own
     np.testing.assert_array_equal(each[0], codec.depth_mirror(pose[0], 0.0)[0])
     np.testing.assert_array_equal(each[1], codec.depth_mirror(pose[1], 40.0)[0])
+    assert not np.allclose(each[1], codec.depth_mirror(pose[1], 0.0)[0])  # and the elevation is used
     env = SilhouettePoseEnv(clips=[clip])
     assert np.isfinite(env.pose_joints(pose, [0.0, 45.0])).all()
     for bearing in (np.nan, [0.0, 1.0, 2.0]):

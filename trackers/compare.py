@@ -135,6 +135,7 @@ def run_episode(job: tuple[int, int, int], max_frames: int | None = None) -> dic
                 return render_env.render_poses(poses, view)
 
             def mirror(poses, render_env=render_env):
+                # the viewpoint's elevation is the line of sight's: compare's camera follows the root
                 return render_env.codec.depth_mirror(poses, render_env.viewpoints[view].elevation)
 
         tracker = make_tracker(

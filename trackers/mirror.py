@@ -56,6 +56,7 @@ def measure_clip(kit, clip, views: int) -> dict:
             hypotheses = front_end.hypotheses(features)
             mean_output, _ = front_end.mean_output(features, hypotheses)
             candidates = np.vstack([mean_output, truth["poses"][t], hypotheses])
+            # the viewpoint's elevation is the line of sight's: this env's camera follows the root
             candidates = np.vstack([candidates, codec.depth_mirror(candidates, viewpoint.elevation)])
             overlap = likelihood.overlap(env.render_poses(candidates, view) > 0)
             joints = env.pose_joints(candidates, viewpoint.azimuth)

@@ -70,7 +70,8 @@ OPTIONAL_TRACKER_NAMES = ("sma_condensation_mirrors",)
 RENDER_HINT = "lambda poses: env.unwrapped.render_poses(poses, view), with view = info['camera']['view']"
 MIRROR_HINT = (
     "lambda poses: env.unwrapped.codec.depth_mirror(poses, elevation), with elevation = "
-    "info['camera']['elevation_deg'] (a camera that follows the root)"
+    "info['camera']['elevation_deg'] (a camera that follows the root; a fixed one is seen from "
+    "another elevation each frame, info['camera']['sight_elevation_deg'], which the function must read)"
 )
 
 DESCRIPTIONS = {

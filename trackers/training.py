@@ -241,10 +241,9 @@ def kit_key(clips, settings: KitSettings) -> str:
         "format": KIT_FORMAT,
         "settings": settings.__dict__,
         "torch_threads": torch.get_num_threads(),
-        # torch's kernels (sma_env.CPU_LIMITS keeps an AVX-512 machine's to AVX2): on the CMU kit
-        # its AVX-512 ones train another kit
-        "torch_kernels": [torch.backends.cpu.get_cpu_capability()]
-        + [os.environ.get(name) for name in ("MKL_ENABLE_INSTRUCTIONS", "ONEDNN_MAX_CPU_ISA")],
+        # torch's kernels (sma_env.CPU_LIMITS keeps an AVX-512 machine's to AVX2, MKL's and
+        # oneDNN's with them): on the CMU kit its AVX-512 ones train another kit
+        "torch_kernels": torch.backends.cpu.get_cpu_capability(),
         "blas_threads": blas,
         "packages": package_versions(),
         # the pairs' own key: the env's defaults (image size, stature, ...) that draw them are in it
