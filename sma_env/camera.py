@@ -147,11 +147,6 @@ class CameraPose:
             return float(np.arctan2(right[1], right[0]))
         return float(np.arctan2(d[0], -d[1]))
 
-    def elevation(self, point: np.ndarray) -> float:
-        """Elevation (radians) of the camera above the horizon of ``point``, as seen from it."""
-        d = self.position - np.asarray(point, dtype=np.float64)
-        return float(np.arctan2(d[2], np.hypot(d[0], d[1])))
-
 
 def look_at(position: np.ndarray, target: np.ndarray, right_hint: np.ndarray | None = None) -> np.ndarray:
     """(3, 3) camera rotation (columns right, up, backward) looking from position to target.

@@ -30,6 +30,11 @@ from sma_env.specs import ClipSpec, check_distinct_names, resolve_clips, resolve
 MAX_IMAGE_SIDE = 2048  # pixels: the offscreen framebuffer, 3 times larger for the shaded view, must fit GL's limits
 
 
+def _elevation_deg(sight: np.ndarray) -> np.ndarray:
+    """(T,) degrees above the horizon of (T, 3) directions, world axes (Z up)."""
+    return np.degrees(np.arctan2(sight[:, 2], np.hypot(sight[:, 0], sight[:, 1])))
+
+
 def _is_index(value: Any, count: int) -> bool:
     """Whether ``value`` is a whole number (not a bool) in [0, count)."""
     return is_whole(value, 0) and value < count
@@ -224,7 +229,7 @@ class SilhouettePoseEnv(gym.Env):
         angles = self.codec.angles(poses)
         mask = self.codec.scored_angles
         joints = markers - episode["root"][t]
-        sight = episode["cameras"][t].position - self._sighted(episode["root"][t])
+        sight = self._sight(episode["cameras"][t : t + 1], episode["root"][t : t + 1])[0]
         mirrored = metrics.depth_mirror(joints[1], sight, self.marker_partners)
         mpjpe = float(metrics.mpjpe_mm(joints[0], joints[1]))
         return {
@@ -284,23 +289,22 @@ class SilhouettePoseEnv(gym.Env):
             self._choose("clip", clip, [c.name for c in self.clips]), self._choose("view", view, None)
         )
         self._episode = None
-        points = self._sighted(geometry["root"])
-        sight = np.stack([c.position for c in geometry["cameras"]]) - points
+        sight = self._sight(geometry["cameras"], geometry["root"])
         return {
             **{key: geometry[key] for key in ("root", "local", "cameras", "joints_3d", "poses")},
             "sight": sight / np.linalg.norm(sight, axis=1, keepdims=True),
-            "sight_elevation_deg": np.degrees([c.elevation(p) for c, p in zip(geometry["cameras"], points)]),
+            "sight_elevation_deg": _elevation_deg(sight),
         }
 
-    def _sighted(self, root: np.ndarray) -> np.ndarray:
-        """The point on the body that the depth mirror's plane passes through, for (..., 3) world
-        roots: the root across the floor, at the height the camera aims at. The plane faces the
-        camera along the line from it to the camera: the optical axis while the camera follows
-        the root; a fixed camera sees the body walk off its axis, and a plane facing the axis
-        would mirror it askew (not to the silhouette's twin)."""
-        point = np.array(root, dtype=np.float64)
-        point[..., 2] = self.camera_config.target_height * self.body.stature
-        return point
+    def _sight(self, cameras: list, root: np.ndarray) -> np.ndarray:
+        """(T, 3) the lines of sight that the depth mirror's plane faces, for T cameras and (T, 3)
+        world roots: from the body (its root across the floor, at the height the camera aims at)
+        to each camera. That is the optical axis while the camera follows the root; a fixed camera
+        sees the body walk off its axis, and a plane facing the axis would mirror it askew (not to
+        the silhouette's twin)."""
+        points = np.array(root, dtype=np.float64)
+        points[:, 2] = self.camera_config.target_height * self.body.stature
+        return np.stack([camera.position for camera in cameras]) - points
 
     def pose_joints(self, poses: np.ndarray, bearing_deg: np.ndarray | float) -> np.ndarray:
         """Root-relative positions (n, K, 3), metres, world axes, of the scored joints
@@ -370,7 +374,7 @@ class SilhouettePoseEnv(gym.Env):
                 "azimuth_deg": view.azimuth,
                 "elevation_deg": view.elevation,
                 "bearing_deg": float(np.degrees(episode["bearing"][t])),
-                "sight_elevation_deg": float(np.degrees(camera.elevation(self._sighted(episode["root"][t])))),
+                "sight_elevation_deg": float(_elevation_deg(self._sight([camera], episode["root"][t : t + 1]))[0]),
                 "position": camera.position.copy(),
                 "rotation": camera.rotation.copy(),
                 "fovy_deg": camera.fovy,
