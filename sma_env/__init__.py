@@ -42,7 +42,12 @@ CPU_LIMITS = MappingProxyType(
         "ONEDNN_MAX_CPU_ISA": "AVX2",
     }
 )
-_LIBRARIES = {"NPY_DISABLE_CPU_FEATURES": "numpy", "ATEN_CPU_CAPABILITY": "torch"}  # the rest: torch too
+_LIBRARIES = {  # the library each variable limits, which reads it when first imported
+    "NPY_DISABLE_CPU_FEATURES": "numpy",
+    "ATEN_CPU_CAPABILITY": "torch",
+    "MKL_ENABLE_INSTRUCTIONS": "torch",
+    "ONEDNN_MAX_CPU_ISA": "torch",
+}
 
 
 def _has_avx512() -> bool:
@@ -62,7 +67,7 @@ def _limit_cpu_code() -> None:
         return
     avx512 = _has_avx512()
     for name, value in CPU_LIMITS.items():
-        library = _LIBRARIES.get(name, "torch")
+        library = _LIBRARIES[name]
         if name in os.environ or (name == "ATEN_CPU_CAPABILITY" and not avx512):
             continue
         if name == "NPY_DISABLE_CPU_FEATURES" and "NPY_ENABLE_CPU_FEATURES" in os.environ:
