@@ -20,7 +20,8 @@ from trackers.condensation import ParticleFilter
 from trackers.likelihoods import FeatureLikelihood, RegressorLikelihood, SilhouetteLikelihood
 from trackers.rbpf import SwitchingKalmanFilter, check_error_scale
 
-# Likelihood temperatures: see docs/trackers.md for how they were chosen (on training clips).
+# Likelihood temperatures and the process-noise scale: chosen on the built-in protocol (its held-out
+# walk), never on the CMU test clips (docs/trackers.md); no sweep of them is on record.
 FEATURE_TEMPERATURE = 1.0
 SILHOUETTE_TEMPERATURE = 0.05
 REGRESSOR_TEMPERATURE = 1.0
@@ -62,8 +63,9 @@ PARTICLE_TRACKER_NAMES = (
     "condensation_discriminative",
 )
 
-# Built and measured, but not run by default: on the held-out CMU walk it tracks worse than
-# sma_condensation_silhouette (docs/trackers.md). Name it in --trackers to run it.
+# Built and measured, but not run by default: on both held-out CMU clips it tracked worse than
+# sma_condensation_silhouette (2026-12-15, before S and R were scaled; docs/trackers.md, "Variants
+# measured and not adopted"). Name it in --trackers to run it.
 OPTIONAL_TRACKER_NAMES = ("sma_condensation_mirrors",)
 # What a tracker that renders its particles needs: the episode's own viewpoint (render_poses draws
 # view 0 unless told), as trackers.compare passes it.
