@@ -41,7 +41,10 @@ instead of clusters of the poses. ``--feedback-hidden`` sizes the learned feedba
 thesis' choice). ``--sc-bandwidth-scale`` sets the shape-context codebook's voting bandwidth
 (``ShapeContextHistogram``'s ``bandwidth_scale``; 1 by default).
 ``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them (the
-population std, ddof 0).
+population std, ddof 0). Each seed and feature type draws from a stream of its own, made from the
+seed alone, and the rendered feedback and ``--deep`` from streams spawned from it, so no option
+moves the figures of the others: ``--features moments`` gives the moments' figures of the
+default run, and ``--no-rendered-feedback`` every figure of it but the rendered feedback's.
 The last line is a JSON object with every figure.
 """
 
@@ -206,9 +209,14 @@ def run_features(
     em = {name: value for name, value in em.items() if value is not None}  # unset: SpecializedMappings' default
     clusters = cluster_arguments(args.cluster_on, train)
     sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced, **em).fit(x_train, y, **clusters))
+    # --deep and the rendered feedback draw from streams of their own, spawned whether or not they
+    # are used and without drawing from rng, so that neither moves any other figure.
+    deep_stream, rendered_stream = rng.spawn(2)
     if args.rendered_feedback:
         renderer = test_env() if test_env is not None else env
-        rendered = timed("rendered feedback", lambda: _rendered_feedback(renderer, extract, y, x_train, rng))
+        rendered = timed(
+            "rendered feedback", lambda: _rendered_feedback(renderer, extract, y, x_train, rendered_stream)
+        )
         rows["SMA-MO rendered feedback"] = sma.predict(x_test, rendered, method="mo")
     samples, log_weights = sma.sample(x_test, feedback, args.samples, rng=rng)
     best = np.argsort(-log_weights, axis=1)
@@ -222,9 +230,6 @@ def run_features(
     rows["nearest neighbour"] = y[tree.query(x_test)[1]]
     # alpha on held-out whole training clips (new motions) where there are enough of them
     ridge = timed("ridge", lambda: RidgeRegressor().fit(x_train, y, groups=groups_or_blocks(train.clips)))
-    # Its own stream, spawned whether or not it is used and without drawing from rng, so that
-    # --deep leaves every other figure as it was.
-    deep_stream = rng.spawn(1)[0]
     shape = dict(n_hidden=args.deep_hidden, n_layers=args.deep_layers, activation=args.deep_activation)
     deep = timed("deep MLP", lambda: DeepRegressor(**shape, rng=deep_stream).fit(x_train, y)) if args.deep else None
 
@@ -476,9 +481,15 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{DEEP}: {args.deep_layers} hidden layer(s) of {args.deep_hidden} {units}")
     label = args.protocol + (f" (first {args.seen_fraction:g} of each test clip seen)" if args.seen_fraction else "")
     runs = []
-    for offset in range(args.seeds):  # each seed draws everything (codebook, every fit) from its own stream
-        rng = np.random.default_rng(args.seed + offset)
-        runs.append({kind: run_features(kind, train, test, env, rng, args, test_env) for kind in args.features})
+    for offset in range(args.seeds):
+        # Each seed and feature type draws everything (codebook, every fit) from a stream of its
+        # own, made from the seed alone, so a type's figures do not depend on which others run.
+        runs.append(
+            {
+                kind: run_features(kind, train, test, env, np.random.default_rng(args.seed + offset), args, test_env)
+                for kind in args.features
+            }
+        )
     for kind in args.features:
         report["features"][kind] = over_seeds([run[kind] for run in runs])
         seeds = f", {args.seeds} seeds: mean ± std" if args.seeds > 1 else ""
