@@ -1,3 +1,5 @@
+import functools
+
 import numpy as np
 import pytest
 from conftest import DAZ_WALK, needs_mocap
@@ -98,6 +100,7 @@ def test_cache_key_follows_numpy_simd_loops(monkeypatch):
     assert dataset_key(["walk"], 1, max_frames_per_clip=3) != key
 
 
+@functools.cache  # two tests ask for the same process; each start imports torch afresh
 def _in_a_fresh_process(numpy_first: bool, **environment) -> dict:
     """In a new interpreter that imports sma_env before NumPy (or after), with
     ``sma_env.CPU_LIMITS``' variables unset but as given: NumPy's SIMD loops (``numpy_simd``),

@@ -39,8 +39,8 @@ def one_blas_thread():
 
     A tracker's matrices are small (260 x 260 at most, the Kalman filters' stacked states on the
     43-joint body): on a 2-core machine a second BLAS thread made ``sma_icondensation`` 2.5 times
-    slower, and 5 times beside torch's second thread (README, "Speed"). The BLAS libraries are
-    found once, on first use (about 20 microseconds a call after).
+    slower, and 5 times beside torch's second thread (docs/trackers.md, "Speed"; the log has the
+    runs). The BLAS libraries are found once, on first use (about 20 microseconds a call after).
     """
     global _THREADPOOLS
     if _THREADPOOLS is None:

@@ -12,11 +12,11 @@ CMU body. The last line is a JSON object with every figure.
 
 It runs on ``--threads`` BLAS, OpenMP and torch threads (default 1). The filters' matrices are
 small (260 x 260 at most), and on a 2-core machine threads cost more than they save:
-``--threads 2`` made ``sma_icondensation`` about 8 times slower in the README's runs (7.3 frames
-a second against 54.6-59.5), until every tracker's ``reset`` and ``step`` ran with one BLAS
-thread (``trackers.base.one_blas_thread``): with it ``--threads 2`` gives 50.3. Trackers inside
-a program of your own need no thread settings; ``trackers.compare`` still starts its workers
-with one thread of each kind.
+``--threads 2`` made ``sma_icondensation`` about 8 times slower in the runs that
+docs/log/trackers.md keeps (7.3 frames a second against 54.6-59.5), until every tracker's
+``reset`` and ``step`` ran with one BLAS thread (``trackers.base.one_blas_thread``): with it
+``--threads 2`` gives 50.3. Trackers inside a program of your own need no thread settings;
+``trackers.compare`` still starts its workers with one thread of each kind.
 """
 
 from __future__ import annotations
