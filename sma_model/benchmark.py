@@ -177,6 +177,30 @@ ROWS = (  # the order of the tables
 )
 
 
+def em_options(args: argparse.Namespace) -> dict:
+    """The EM settings the command sets; an unset one is left out, so SpecializedMappings' default holds."""
+    em = {
+        "max_iter": args.em_max_iter,
+        "tol": args.em_tol,
+        "temperature": args.temperature,
+        "final_temperature": args.final_temperature,
+    }
+    return {name: value for name, value in em.items() if value is not None}
+
+
+def multiple_sampling(sma: SpecializedMappings, x: np.ndarray, feedback, n_samples: int, rng) -> dict:
+    """Multiple sampling (thesis sec. 3.9.1) of each (n, D) input: the best-scoring of ``n_samples``
+    draws, and the weighted mean of the ten best, as (n, d) rows "SMA-MS best" and "SMA-MS top-10"."""
+    samples, log_weights = sma.sample(x, feedback, n_samples, rng=rng)
+    best = np.argsort(-log_weights, axis=1)
+    top = np.take_along_axis(samples, best[:, :10, None], axis=1)
+    top_weights = np.exp(np.take_along_axis(log_weights, best[:, :10], axis=1))
+    return {
+        "SMA-MS best": samples[np.arange(len(x)), best[:, 0]],
+        "SMA-MS top-10": np.einsum("ns,nsd->nd", top_weights / top_weights.sum(1, keepdims=True), top),
+    }
+
+
 def run_features(
     kind: str, train: PoseDataset, test: PoseDataset, env: SilhouettePoseEnv, rng, args, test_env=None
 ) -> dict:
@@ -200,13 +224,7 @@ def run_features(
     reduced = dict(  # the heading pair is kept whole beside the pose components
         output_components=components, keep_outputs=(0, 1), weight_decay=args.weight_decay, rng=rng
     )
-    em = {
-        "max_iter": args.em_max_iter,
-        "tol": args.em_tol,
-        "temperature": args.temperature,
-        "final_temperature": args.final_temperature,
-    }
-    em = {name: value for name, value in em.items() if value is not None}  # unset: SpecializedMappings' default
+    em = em_options(args)
     clusters = cluster_arguments(args.cluster_on, train)
     sma = timed("sma", lambda: SpecializedMappings(args.maps, args.hidden, **reduced, **em).fit(x_train, y, **clusters))
     # --deep and the rendered feedback draw from streams of their own, spawned whether or not they
@@ -218,12 +236,7 @@ def run_features(
             "rendered feedback", lambda: _rendered_feedback(renderer, extract, y, x_train, rendered_stream)
         )
         rows["SMA-MO rendered feedback"] = sma.predict(x_test, rendered, method="mo")
-    samples, log_weights = sma.sample(x_test, feedback, args.samples, rng=rng)
-    best = np.argsort(-log_weights, axis=1)
-    rows["SMA-MS best"] = samples[np.arange(len(x_test)), best[:, 0]]
-    top = np.take_along_axis(samples, best[:, :10, None], axis=1)
-    top_weights = np.exp(np.take_along_axis(log_weights, best[:, :10], axis=1))
-    rows["SMA-MS top-10"] = np.einsum("ns,nsd->nd", top_weights / top_weights.sum(1, keepdims=True), top)
+    rows.update(multiple_sampling(sma, x_test, feedback, args.samples, rng))
     first = timed("first system", lambda: FirstSystem(args.maps, args.hidden, **reduced).fit(x_train, y, **clusters))
     single = timed("single MLP", lambda: SpecializedMappings(1, args.hidden, **reduced, **em).fit(x_train, y))
     tree = timed("nearest neighbour", lambda: cKDTree(x_train))
