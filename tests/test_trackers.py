@@ -1256,7 +1256,7 @@ def test_the_kit_key_follows_the_motion_of_a_built_in_clip(monkeypatch):
 
 
 def test_lost_stretches_still_open_at_the_end_are_counted_apart():
-    from trackers.compare import METRICS, lost_runs, summarise
+    from trackers.report import METRICS, lost_runs, summarise
 
     angle = np.array([0.0, 40.0, 0.0, 40.0, 40.0])
     lost, ended, open_at_end = lost_runs(angle, np.zeros(5))
@@ -1274,7 +1274,7 @@ def test_lost_stretches_still_open_at_the_end_are_counted_apart():
 
 def test_the_summary_thresholds_its_std_and_the_episodes_ending_lost():
     """30 degrees and 150 mm are not lost, 30.5 and 151 are; ± is the ddof-0 std of per-seed means."""
-    from trackers.compare import METRICS, summarise
+    from trackers.report import METRICS, summarise
 
     def episode(seed, angles, mpjpe):
         angles, mpjpe = np.asarray(angles, dtype=float), np.asarray(mpjpe, dtype=float)
@@ -1452,7 +1452,7 @@ def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_s
 
 
 def test_the_winner_sentence_says_ties_and_margins_within_the_spread():
-    from trackers.compare import winner_sentence
+    from trackers.report import winner_sentence
 
     def row(name, angle, std=0.1):
         return {"tracker": name, "angle_error_deg": angle, "angle_error_deg_std": std, "mpjpe_mm": 100.0}

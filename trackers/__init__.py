@@ -13,7 +13,7 @@ How the pieces connect (../shared/DESIGN.md, sections 3 and 4):
   ``baselines``: per-frame SMA, temporal culling, a Kalman filter, the regressive tracker, dynamics.
 - ``base``: ``Estimate`` and the interface (``reset``, ``step``, ``act``), which ``check.check_tracker``
   checks. ``registry`` builds trackers by name from a ``training.TrackerKit`` (cached).
-- Command lines: ``compare`` runs them all on the same episodes and writes the report,
+- Command lines: ``compare`` runs them all on the same episodes and writes the report (``report``),
   ``across_kits`` pools reports, ``mirror`` measures the depth mirror, ``bench`` the speed,
   ``held_out`` how much more the SMA errs on clips it has not trained on.
 """

@@ -25,7 +25,7 @@ import numpy as np
 
 from sma_env.checks import is_finite_number, is_whole
 from sma_env.cli import output_file, usage_errors
-from trackers.compare import SEES_TRUTH, tracker_label
+from trackers.report import SEES_TRUTH, tracker_label
 
 POOLED = ("angle_error_deg", "heading_error_deg", "mpjpe_mm", "mpjpe_mirror_mm", "lost_pct")
 SINCE = {"heading_error_deg": "2026-12-21"}  # when each was added: pooled only where every report has it
