@@ -142,6 +142,8 @@ def tracker_label(name: str) -> str:
 
 
 def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
+    """``results.md``: the settings, one table per clip with its depth-mirror floor, the winner of
+    each clip and what each tracker is; returns the winners' lines."""
     spread = meta["seeds"] > 1
     lines = ["# Tracker comparison", ""]
     lines += [
@@ -214,6 +216,8 @@ def write_markdown(path: Path, rows: list[dict], meta: dict) -> str:
 
 
 def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: dict) -> None:
+    """The four PNGs in ``out``: error by frame, error by viewpoint (polar), effective sample size
+    by frame, and a strip of the truth beside each tracker's estimates (rendered without corruption)."""
     import matplotlib
 
     matplotlib.use("Agg")
