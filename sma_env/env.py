@@ -154,6 +154,20 @@ class SilhouettePoseEnv(gym.Env):
     # -- the Gymnasium interface --------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        # A reset that raises leaves the episode as it was, its generator included: a new seed, or
+        # a clip or view drawn before the frame is checked, would otherwise change the corruption
+        # the episode still in progress draws from then on.
+        generator, generator_seed = self._np_random, self._np_random_seed
+        state = None if generator is None else generator.bit_generator.state
+        try:
+            return self._reset(seed, options)
+        except BaseException:
+            self._np_random, self._np_random_seed = generator, generator_seed
+            if generator is not None:
+                generator.bit_generator.state = state
+            raise
+
+    def _reset(self, seed: int | None, options: dict | None):
         super().reset(seed=seed)
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"expected reset options as a dict ('clip', 'view', 'frame') or None, got {options!r}")

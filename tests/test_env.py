@@ -288,6 +288,27 @@ def test_a_failed_reset_leaves_the_episode_as_it_was(walk_env):
         walk_env.step(info["pose"])
 
 
+def test_a_failed_reset_leaves_the_corruption_stream_as_it_was():
+    """The episode in progress draws the same noise after a reset that raised, whether that reset
+    brought a seed of its own or drew a clip before its frame was refused."""
+
+    def run(failed_resets):
+        env = SilhouettePoseEnv(clips=["walk", "run"], viewpoints=2, renderer="fast", corruption="moderate")
+        _, info = env.reset(seed=0, options={"clip": 0, "view": 1})
+        observation, *_, info = env.step(info["pose"])
+        for options in failed_resets:
+            with pytest.raises(ValueError, match="frame index"):
+                env.reset(**options)
+        frames = [env.step(info["pose"])[0] for _ in range(3)]
+        env.close()
+        return frames
+
+    untouched = run([])
+    failed = run([{"seed": 7, "options": {"frame": -1}}, {"options": {"view": 0, "frame": 10**6}}])
+    for before, after in zip(untouched, failed):
+        np.testing.assert_array_equal(after, before)
+
+
 def test_the_image_does_not_turn_over_the_pole():
     """Near straight down the camera's right comes from the azimuth, as it does lower down."""
     env = SilhouettePoseEnv(clips=["walk"], viewpoints=[(135.0, 80.0), (135.0, 89.0), (135.0, 90.0)])
