@@ -90,6 +90,10 @@ def test_files_that_are_not_models(saved, tmp_path):
         load_model(_rewrite(path, tmp_path / "keep.npz", header=header))
     with pytest.raises(ValueError, match="the priors are not a distribution"):
         load_model(_rewrite(path, tmp_path / "priors.npz", change={"priors": np.array([0.9, 0.9])}))
+    with np.load(path, allow_pickle=False) as stored:
+        nearly = stored["priors"] * (1 + 5e-7)  # within 1e-6 of one, which sampling would refuse
+    with pytest.raises(ValueError, match="the priors are not a distribution \\(they sum to 1.0000005\\)"):
+        load_model(_rewrite(path, tmp_path / "nearly.npz", change={"priors": nearly}))
     with pytest.raises(ValueError, match="'priors' does not hold numbers"):
         load_model(_rewrite(path, tmp_path / "text.npz", change={"priors": np.array(["a", "b"])}))
     bad = np.array([[[1.0]], [[-1.0]]])
