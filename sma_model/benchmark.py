@@ -242,7 +242,8 @@ def run_features(
     tree = timed("nearest neighbour", lambda: cKDTree(x_train))
     rows["nearest neighbour"] = y[tree.query(x_test)[1]]
     # alpha on held-out whole training clips (new motions) where there are enough of them
-    ridge = timed("ridge", lambda: RidgeRegressor().fit(x_train, y, groups=groups_or_blocks(train.clips)))
+    groups = groups_or_blocks(train.clips, frames=train.frames)
+    ridge = timed("ridge", lambda: RidgeRegressor().fit(x_train, y, groups=groups))
     shape = dict(n_hidden=args.deep_hidden, n_layers=args.deep_layers, activation=args.deep_activation)
     deep = timed("deep MLP", lambda: DeepRegressor(**shape, rng=deep_stream).fit(x_train, y)) if args.deep else None
 

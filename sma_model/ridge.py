@@ -5,7 +5,8 @@ Inputs are standardised (each cross-validation fold by its own training rows), t
 not penalised, and alpha is picked by K-fold cross-validation over contiguous blocks
 (neighbouring frames are nearly copies of each other, so shuffled folds would choose too little
 regularisation), or over whole groups when ``fit`` is given them (a pair's clip, so that
-held-out pairs are new motions, as test clips are). The trackers build on it
+held-out pairs are new motions, as test clips are; with too few clips, runs of each clip's
+frames seen from every view: ``groups_or_blocks``). The trackers build on it
 (``trackers.regression``).
 """
 
@@ -42,10 +43,28 @@ def solve_ridge(inputs: np.ndarray, targets: np.ndarray, alpha: float) -> tuple[
     return ridge_path(inputs, targets, (alpha,))[0]
 
 
-def groups_or_blocks(labels: np.ndarray, n_folds: int = N_FOLDS) -> np.ndarray | None:
+def groups_or_blocks(labels: np.ndarray, n_folds: int = N_FOLDS, frames: np.ndarray | None = None) -> np.ndarray | None:
     """``labels`` (a pair's clip, say) as ``fit``'s groups where there are at least ``n_folds`` of
-    them; None (contiguous blocks) where there are too few to hold whole ones out."""
-    return labels if len(np.unique(labels)) >= n_folds else None
+    them. Where there are fewer, and each pair's ``frames`` (its frame within its clip) are given:
+    each clip's frames cut into ``n_folds`` runs of consecutive frames, every view of a frame in
+    the run's group, so that no held-out pose is seen in training from another viewpoint (a
+    training set's rows run clip by clip, then view by view, so contiguous blocks of them hold
+    out a few views of every frame, whose other views stay in training). Otherwise None
+    (contiguous blocks: for rows without frames, such as whole sequences)."""
+    labels = np.asarray(labels)
+    if len(np.unique(labels)) >= n_folds:
+        return labels
+    if frames is None:
+        return None
+    frames = np.asarray(frames)
+    if frames.shape != labels.shape:
+        raise ValueError(f"expected a frame per label, shape {labels.shape}, got {frames.shape}")
+    groups = np.zeros(len(labels), dtype=np.int64)
+    for index, label in enumerate(np.unique(labels)):
+        rows = labels == label
+        distinct, position = np.unique(frames[rows], return_inverse=True)
+        groups[rows] = index * n_folds + position * n_folds // len(distinct)
+    return groups if len(np.unique(groups)) >= n_folds else None
 
 
 def folds(n: int, n_folds: int, groups: np.ndarray | None) -> list[np.ndarray]:

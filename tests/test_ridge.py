@@ -63,6 +63,28 @@ def test_grouped_folds_hold_out_whole_groups_and_see_through_near_copies():
         RidgeRegressor().fit(inputs, targets, groups=groups[:199])
 
 
+def test_with_too_few_clips_the_folds_hold_out_frames_from_every_view():
+    """Rows run clip by clip, then view by view, so contiguous blocks of two clips' pairs held out
+    views of frames whose other views stayed in training; runs of frames hold out every view."""
+    clips, views, frames = np.repeat([0, 1], 30), np.tile(np.repeat(np.arange(3), 10), 2), np.tile(np.arange(10), 6)
+    poses = set(zip(clips, frames))
+
+    def leaked(held_out):
+        training = np.setdiff1d(np.arange(60), held_out)
+        return set(zip(clips[held_out], frames[held_out])) & set(zip(clips[training], frames[training]))
+
+    assert all(leaked(fold) for fold in folds(60, 5, None))  # the blocks: every fold leaks
+    groups = groups_or_blocks(clips, frames=frames)
+    held_out = folds(60, 5, groups)
+    assert not any(leaked(fold) for fold in held_out)
+    assert sorted(np.concatenate(held_out)) == list(range(60))
+    assert all(set(views[fold]) == {0, 1, 2} for fold in held_out)
+    assert set().union(*(set(zip(clips[fold], frames[fold])) for fold in held_out)) == poses
+    assert groups_or_blocks(clips, frames=np.zeros(60)) is None  # one frame a clip: too few runs
+    with pytest.raises(ValueError, match=r"a frame per label, shape \(60,\), got \(59,\)"):
+        groups_or_blocks(clips, frames=frames[:59])
+
+
 def test_the_pose_regressors_error_covariance_is_that_of_its_held_out_errors():
     """The discriminative likelihood's covariance: the chosen alpha's held-out residuals in the
     angle state (the heading pair as one angle, wrapped), not the errors on pairs the fit saw.

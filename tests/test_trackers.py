@@ -1132,6 +1132,21 @@ def test_the_kit_key_follows_torchs_kernels(monkeypatch):
     assert kit_key(["walk"], SMALL) != before
 
 
+def test_the_kit_key_follows_openblas_kernels(monkeypatch):
+    """OpenBLAS's kernels (for the CPU, or OPENBLAS_CORETYPE's) move what a kit learns, and a BVH
+    clip's bytes do not show them, so kernels of another name are another kit."""
+    from trackers import training
+
+    before = training.kit_key(["walk"], SMALL)
+    real = training.threadpool_info
+
+    def other_kernels():
+        return [{**lib, "architecture": "Prescott"} if lib["user_api"] == "blas" else lib for lib in real()]
+
+    monkeypatch.setattr(training, "threadpool_info", other_kernels)
+    assert training.kit_key(["walk"], SMALL) != before
+
+
 def test_the_kit_key_follows_the_envs_defaults(monkeypatch):
     """The env's defaults (sma_env.env, not among the rendering modules) decide the training pairs'
     pixels, so a changed default is another kit (it was the same key over other pairs)."""
@@ -1454,12 +1469,17 @@ def test_an_episode_scores_each_estimate_against_its_own_frame_and_replays_its_s
 def test_the_winner_sentence_says_ties_and_margins_within_the_spread():
     from trackers.report import winner_sentence
 
-    def row(name, angle, std=0.1):
-        return {"tracker": name, "angle_error_deg": angle, "angle_error_deg_std": std, "mpjpe_mm": 100.0}
+    def row(name, angle, std=0.1, mpjpe=100.0):
+        return {"tracker": name, "angle_error_deg": angle, "angle_error_deg_std": std, "mpjpe_mm": mpjpe}
 
-    # Level to two decimals: a tie, whichever is named first (it went to the first named)
-    for order in ([row("a", 5.001), row("b", 5.004), row("c", 6.0)], [row("b", 5.004), row("a", 5.001)]):
-        assert winner_sentence(order, True).startswith("`a` and `b` tie for best (5.00 degrees")
+    # Level to two decimals: a tie, whichever is named first (it went to the first named), with
+    # each one's MPJPE (it gave the first's alone)
+    a, b = row("a", 5.001), row("b", 5.004, mpjpe=120.0)
+    for order in ([a, b, row("c", 6.0)], [b, a]):
+        assert winner_sentence(order, True).startswith(
+            "`a` and `b` tie for best (5.00 degrees mean angle error, 100 and 120 mm MPJPE"
+        )
+    assert "(6.00 degrees mean angle error, 100 mm MPJPE;" in winner_sentence([row("a", 6.0), row("b", 7.0)], True)
     assert "next `c` at 6.00, 1.00 behind;" in winner_sentence([row("a", 5.001), row("b", 5.004), row("c", 6.0)], True)
     # The margin from the printed figures (5.01 - 5.00, where the unrounded one printed 0.00)
     close = [row("a", 5.004, std=2.0), row("b", 5.006)]

@@ -105,7 +105,8 @@ def winner_sentence(rows: list[dict], spread: bool) -> str:
     best = contestants[0]
     names = " and ".join(f"`{r['tracker']}`" for r in level)
     verb = "tie for best" if len(level) > 1 else "tracks best"
-    sentence = f"{names} {verb} ({shown[0]:.2f} degrees mean angle error, {best['mpjpe_mm']:.0f} mm MPJPE"
+    mpjpe = " and ".join(f"{r['mpjpe_mm']:.0f}" for r in level)  # each tied tracker's own
+    sentence = f"{names} {verb} ({shown[0]:.2f} degrees mean angle error, {mpjpe} mm MPJPE"
     if len(contestants) > len(level):
         second, margin = contestants[len(level)], shown[len(level)] - shown[0]
         sentence += f"; next `{second['tracker']}` at {shown[len(level)]:.2f}, {margin:.2f} behind"

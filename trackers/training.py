@@ -188,9 +188,12 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     mean_output = model.predict(features[subset], feedback, method="mo")
     errors = wrap_angle(pose_to_state(data.poses[subset]) - pose_to_state(mean_output))
     mean_output_covariance = errors.T @ errors / len(errors) + 1e-6 * np.eye(errors.shape[1])
-    # Both ridges choose their alpha on held-out clips, as the test clips are held out (with
-    # fewer clips than folds, on contiguous blocks of pairs).
-    regressor = RidgePoseRegressor().fit(features, data.poses, groups=groups_or_blocks(data.clips))
+    # Both ridges choose their alpha on held-out clips, as the test clips are held out. With fewer
+    # clips than folds, the pose regressor holds out runs of frames from every view, and eq. 8's
+    # contiguous blocks of its sequences (one clip from one view each), which leaves other views
+    # of the held-out frames in training.
+    groups = groups_or_blocks(data.clips, frames=data.frames)
+    regressor = RidgePoseRegressor().fit(features, data.poses, groups=groups)
 
     runs, run_clips = [], []  # consecutive frames of one clip from one view, for eq. 8
     for clip in np.unique(data.clips):
@@ -231,11 +234,16 @@ def kit_key(clips, settings: KitSettings) -> str:
     change to a built-in motion, to the BVH reader or to resampling gives a new key), the
     training pairs' own cache key (``sma_env.dataset.dataset_key``, which holds NumPy's SIMD
     loops, ``sma_env.dataset.numpy_simd``), the settings, the format, torch's kernels and its
-    and the BLAS libraries' thread counts, the versions of ``sma_model.provenance.PACKAGES`` and
+    thread count, the BLAS libraries' kernels and thread counts, the versions of ``sma_model.provenance.PACKAGES`` and
     the code of ``RENDERING_MODULES`` and ``TRAINING_MODULES`` (``sma_env.dataset.code_of``)."""
     # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
-    # (1e-11 here) depend on the counts.
-    blas = sorted((lib["internal_api"], lib["num_threads"]) for lib in threadpool_info() if lib["user_api"] == "blas")
+    # (1e-11 here) depend on the counts; OpenBLAS's kernels, chosen for the CPU or by
+    # OPENBLAS_CORETYPE, change them too (a BVH clip's bytes, read from a file, do not show them).
+    blas = sorted(
+        (lib["internal_api"], str(lib.get("architecture")), lib["num_threads"])
+        for lib in threadpool_info()
+        if lib["user_api"] == "blas"
+    )
     resolved = resolve_clips(clips, KIT_FRAME_RATE)  # read once: the pairs' key takes them as they are
     keyed = {
         "format": KIT_FORMAT,
