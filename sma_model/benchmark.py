@@ -42,9 +42,13 @@ thesis' choice). ``--sc-bandwidth-scale`` sets the shape-context codebook's voti
 (``ShapeContextHistogram``'s ``bandwidth_scale``; 1 by default).
 ``--seeds N`` repeats everything with N seeds and reports each figure's mean ± std over them (the
 population std, ddof 0). Each seed and feature type draws from a stream of its own, made from the
-seed alone, and the rendered feedback and ``--deep`` from streams spawned from it, so no option
-moves the figures of the others: ``--features moments`` gives the moments' figures of the
-default run, and ``--no-rendered-feedback`` every figure of it but the rendered feedback's.
+seed alone, and the rendered feedback and ``--deep`` from streams spawned from it, so neither
+option moves the figures of the others: ``--features moments`` gives the moments' figures of the
+default run, and ``--no-rendered-feedback`` every figure of it but the rendered feedback's. The
+other fits draw in turn from the feature type's stream, so an option that changes how much one of
+them draws (``--samples``, or an EM option, which changes how many mini-batches the SMA's EM
+draws) also moves the draws of those fitted after it: the first system, the single MLP and the
+2,000 training pairs each method is scored on.
 The last line is a JSON object with every figure.
 """
 
