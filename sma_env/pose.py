@@ -166,8 +166,12 @@ class PoseCodec:
         left-right mirror (X in BVH's rest frame), is a rotation of the root; every other joint's
         rotation is mirrored (R -> S R S, S = diag(-1, 1, 1)) and moves to its other-side twin.
 
-        This keeps the silhouette, and matches the mirror the env's score uses when
-        ``elevation_deg`` is the elevation of the line from the body to the camera: the viewpoint's
+        Through an orthographic camera this keeps the silhouette exactly; through the env's
+        perspective one nearly, and less nearly from above or below the horizon (on the built-in
+        walk's first 61 frames, from 8 views with the fast renderer, IoU 0.90 on the horizon,
+        0.84 from 20 degrees below and 0.80 from 25 degrees above). It matches the mirror the
+        env's score uses when ``elevation_deg`` is the elevation of the line from the body to the
+        camera: the viewpoint's
         elevation while the camera follows the root (the default), and for a fixed camera, which
         sees a body that has walked off its axis from another elevation, that frame's
         ``info["camera"]["sight_elevation_deg"]`` (the pose's heading is already taken against the
