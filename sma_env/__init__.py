@@ -11,8 +11,9 @@ How the pieces connect:
   as cos/sin, then Euler angles), ``metrics`` scores it, ``corruption`` damages silhouettes.
 - ``env.SilhouettePoseEnv`` (``sma_env/SilhouettePose-v0``) plays episodes and scores them;
   ``specs`` resolves the clips and viewpoints a user names; ``dataset`` builds cached training sets.
-- Tools: ``preview``, ``bench``, ``ambiguity`` (the depth mirror) and ``dataset`` are command lines, ``cli``
-  their argument types, ``checks`` the argument checks every package shares.
+- Tools: ``preview``, ``bench``, ``ambiguity`` (the depth mirror), ``framing`` (silhouettes the
+  image's edge cuts) and ``dataset`` are command lines, ``cli`` their argument types, ``checks``
+  the argument checks every package shares.
 
 ``import sma_env`` defaults ``MUJOCO_GL`` to ``egl`` (offscreen) and the variables of
 ``CPU_LIMITS``, and registers the env.

@@ -69,6 +69,7 @@ def test_a_cache_folder_that_is_a_file_is_a_usage_error(command, tmp_path, capsy
         ("sma_env.bench", ["--frame-rate", "60"], "error: --frame-rate applies only with --renderers"),
         ("sma_env.bench", ["--renderers", "--steps", "10"], "error: --steps applies only without --renderers"),
         ("sma_env.dataset", ["no/such/folder"], "error: clips: no such file or folder: no/such/folder"),
+        ("sma_env.framing", ["moonwalk"], "error: clips: expected a Clip, a .bvh path"),
         ("sma_env.dataset", ["walk", "--corruption", "bogus"], "error: --corruption: unknown corruption level"),
         ("sma_env.preview", ["--corruption", "bogus"], "error: --corruption: unknown corruption level"),
         ("trackers.bench", ["--frames", "1"], "expected --frames of at least 2, got 1"),
