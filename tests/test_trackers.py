@@ -235,6 +235,10 @@ def test_bad_tracker_arguments_raise(kit, tmp_path):
         ValueError, match="sequence 0: expected T >= 3 poses and a feature row per pose, got 5 poses and 4"
     ):
         train_regressive(kit.dynamics, [(poses, features[:4])], np.random.default_rng(0))
+    with pytest.raises(ValueError, match="expected frames with groups"):
+        train_regressive(kit.dynamics, [(poses, features)], np.random.default_rng(0), frames=[np.arange(5)])
+    with pytest.raises(ValueError, match=r"sequence 0: expected 5 frame indices, got shape \(4,\)"):
+        train_regressive(kit.dynamics, [(poses, features)], np.random.default_rng(0), groups=[0], frames=[np.arange(4)])
     with pytest.raises(ValueError, match="tracker name among"):
         make_tracker("oracle", kit)
     for name in ("sma_condensation_silhouette", "sma_condensation_fused"):
@@ -1130,6 +1134,33 @@ def test_the_kit_key_follows_torchs_kernels(monkeypatch):
     before = kit_key(["walk"], SMALL)
     monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: "AVX512-other")
     assert kit_key(["walk"], SMALL) != before
+
+
+def test_eq8s_ridge_with_too_few_clips_holds_out_frames_from_every_view(kit, monkeypatch):
+    """Its sequences are one clip from one view each: with two clips, contiguous blocks held out
+    views of frames whose other views stayed in training; runs of frames hold out every view."""
+    from sma_model.ridge import folds
+    from trackers import baselines
+
+    seen = []
+    real_fit = baselines.RidgePoseRegressor.fit
+
+    def fit(self, inputs, targets, groups=None):  # the real fit, with the folds it was given noted
+        seen.append(groups)
+        return real_fit(self, inputs, targets, groups=groups)
+
+    monkeypatch.setattr(baselines.RidgePoseRegressor, "fit", fit)
+    rng = np.random.default_rng(0)
+    sequences = [(rng.normal(0, 0.1, (12, len(kit.pose_layout))), rng.normal(size=(12, 3))) for _ in range(6)]
+    clips, frames = [0, 0, 0, 1, 1, 1], [np.arange(12)] * 6
+    baselines.train_regressive(kit.dynamics, sequences, np.random.default_rng(1), copies=1, groups=clips)
+    baselines.train_regressive(kit.dynamics, sequences, np.random.default_rng(1), copies=1, groups=clips, frames=frames)
+    assert seen[0] is None  # two clips, no frames: contiguous blocks
+    pair_clip, pair_frame = np.repeat(clips, 10), np.tile(np.arange(2, 12), 6)
+    for fold in folds(60, 5, seen[1]):
+        training = np.setdiff1d(np.arange(60), fold)
+        held = set(zip(pair_clip[fold], pair_frame[fold]))
+        assert held and not held & set(zip(pair_clip[training], pair_frame[training]))
 
 
 def test_the_kit_key_follows_openblas_kernels(monkeypatch):

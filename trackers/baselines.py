@@ -22,6 +22,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from sma_env.checks import covariance_and_cholesky, is_whole
+from sma_model.ridge import groups_or_blocks
 from trackers.base import Estimate, TrackerBase
 from trackers.regression import RidgePoseRegressor
 from trackers.states import pose_to_state, state_to_pose, wrap_angle
@@ -190,29 +191,39 @@ def train_regressive(
     rng: np.random.Generator,
     copies: int = 3,
     groups: list | None = None,
+    frames: list[np.ndarray] | None = None,
 ) -> RidgePoseRegressor:
     """Fit eq. 8's regressor on training sequences of (poses (T, D), features (T, F)).
 
     The inputs are dynamical predictions from the true previous two frames, perturbed (as the
     paper does) so the regressor learns to correct a prediction that is off: Gaussian noise of
     3 times the dynamics' process noise (its covariance times 9), plus extra spread along the
-    trajectory's tangent (the velocity, times a standard normal). ``groups`` labels each sequence (its clip, say) for
-    the cross-validation's folds, which then hold whole groups with every perturbed copy of their
-    frames; None: contiguous blocks of the stacked pairs.
+    trajectory's tangent (the velocity, times a standard normal). ``groups`` labels each sequence
+    (its clip, say) for the cross-validation's folds, which then hold whole groups with every
+    perturbed copy of their frames, where there are at least as many groups as folds. With fewer,
+    and each sequence's ``frames`` (T,) (its frames' indices within its clip) given, the folds
+    hold out runs of each group's frames, from every sequence of the group
+    (``sma_model.ridge.groups_or_blocks``); otherwise, and with no groups, contiguous blocks of
+    the stacked pairs.
     """
     if groups is not None and len(groups) != len(sequences):
         raise ValueError(f"expected a group label per sequence, {len(sequences)}, got {len(groups)}")
+    if frames is not None and (groups is None or len(frames) != len(sequences)):
+        raise ValueError("expected frames with groups, one (T,) array of frame indices per sequence")
     if not is_whole(copies, 1):
         raise ValueError(f"expected copies as a whole number of at least 1, got {copies!r}")
     if not sequences:
         raise ValueError("expected at least one training sequence of (poses, features), got none")
-    inputs, targets, sequence_of_pair = [], [], []
+    inputs, targets, sequence_of_pair, frame_of_pair = [], [], [], []
     for index, (poses, features) in enumerate(sequences):
         if len(poses) < 3 or len(features) != len(poses):
             raise ValueError(
                 f"sequence {index}: expected T >= 3 poses and a feature row per pose, "
                 f"got {len(poses)} poses and {len(features)} feature rows"
             )
+        if frames is not None and np.shape(frames[index]) != (len(poses),):
+            shape = np.shape(frames[index])
+            raise ValueError(f"sequence {index}: expected {len(poses)} frame indices, got shape {shape}")
         states = pose_to_state(poses)
         previous, previous2, current = states[1:-1], states[:-2], states[2:]
         predicted = dynamics.predict(previous, previous2)
@@ -225,7 +236,13 @@ def train_regressive(
             inputs.append(np.hstack([state_to_pose(perturbed), features[2:]]))
             targets.append(state_to_pose(current))
             sequence_of_pair.append(np.full(len(current), index))
-    grouped = None if groups is None else np.asarray(groups)[np.concatenate(sequence_of_pair)]
+            frame_of_pair.append(None if frames is None else np.asarray(frames[index])[2:])
+    grouped = None
+    if groups is not None:
+        grouped = groups_or_blocks(
+            np.asarray(groups)[np.concatenate(sequence_of_pair)],
+            frames=None if frames is None else np.concatenate(frame_of_pair),
+        )
     return RidgePoseRegressor().fit(np.vstack(inputs), np.vstack(targets), groups=grouped)
 
 

@@ -188,14 +188,12 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
     mean_output = model.predict(features[subset], feedback, method="mo")
     errors = wrap_angle(pose_to_state(data.poses[subset]) - pose_to_state(mean_output))
     mean_output_covariance = errors.T @ errors / len(errors) + 1e-6 * np.eye(errors.shape[1])
-    # Both ridges choose their alpha on held-out clips, as the test clips are held out. With fewer
-    # clips than folds, the pose regressor holds out runs of frames from every view, and eq. 8's
-    # contiguous blocks of its sequences (one clip from one view each), which leaves other views
-    # of the held-out frames in training.
+    # Both ridges choose their alpha on held-out clips, as the test clips are held out; with fewer
+    # clips than folds, on runs of each clip's frames held out from every view.
     groups = groups_or_blocks(data.clips, frames=data.frames)
     regressor = RidgePoseRegressor().fit(features, data.poses, groups=groups)
 
-    runs, run_clips = [], []  # consecutive frames of one clip from one view, for eq. 8
+    runs, run_clips, run_frames = [], [], []  # consecutive frames of one clip from one view, for eq. 8
     for clip in np.unique(data.clips):
         for view in np.unique(data.views):
             rows = np.flatnonzero((data.clips == clip) & (data.views == view))
@@ -203,9 +201,10 @@ def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = Tru
             if len(rows) >= 3 and np.all(np.diff(data.frames[rows]) == 1):
                 runs.append((data.poses[rows], features[rows]))
                 run_clips.append(clip)
+                run_frames.append(data.frames[rows])
     if not runs:
         raise ValueError("the regressive tracker needs consecutive training frames: use max_frames_per_clip=None")
-    regressive = train_regressive(dynamics, runs, rng, groups=groups_or_blocks(np.asarray(run_clips)))
+    regressive = train_regressive(dynamics, runs, rng, groups=run_clips, frames=run_frames)
     summary = {
         "pairs": len(data),
         "render_and_feature_seconds": round(render_seconds, 1),
