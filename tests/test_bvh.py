@@ -339,6 +339,14 @@ def test_the_other_writing_of_euler_angles_is_the_same_rotation(order):
     matrices = Rotation.from_euler(order, angles, degrees=True).as_matrix()
     np.testing.assert_allclose(Rotation.from_euler(order, other_writing(angles), degrees=True).as_matrix(), matrices)
     np.testing.assert_allclose(np.cos(np.radians(other_writing(other_writing(angles)) - angles)), 1.0)
+    # and another triple, not the same one: the outer angles half a turn on, the middle one
+    # reflected about 90 degrees (past +-90 where the input's lies within), all in [-180, 180)
+    other = other_writing(angles)
+    np.testing.assert_allclose(np.cos(np.radians(other[:, [0, 2]] - angles[:, [0, 2]])), -1.0)
+    np.testing.assert_allclose(np.sin(np.radians(other[:, 1])), np.sin(np.radians(angles[:, 1])), atol=1e-12)
+    within = np.abs(angles[:, 1]) < 90
+    assert within.any() and np.all(np.abs(other[within, 1]) > 90)
+    assert np.all((other >= -180) & (other < 180))
 
 
 def test_resampling_writes_each_frame_as_its_source_frames_are():

@@ -144,6 +144,8 @@ def test_erosion_shrinks_within_the_silhouette() -> None:
     damaged = Corruption(morphology=-1).apply(PERSON, np.random.default_rng(0))
     assert np.all(PERSON[damaged > 0] == 255)
     assert 0 < np.count_nonzero(damaged) < AREA
+    # by one pixel, no more: what a 3 x 3 square (wider than the radius-1 ellipse) keeps is kept
+    assert np.all(damaged[cv2.erode(PERSON, np.ones((3, 3), np.uint8)) > 0] == 255)
 
 
 def test_larger_radius_does_more() -> None:
@@ -179,6 +181,8 @@ def test_occluder_erases_one_vertical_bar() -> None:
     fraction = 0.1
     bar = round(fraction * WIDTH)
     rng = np.random.default_rng(4)
+    person = np.flatnonzero(PERSON.any(axis=0))  # one run of columns: the walker is one piece
+    inside = 0
     for _ in range(30):
         damaged = Corruption(occluder=fraction).apply(PERSON, rng)
         assert np.all(PERSON[damaged > 0] == 255)  # the occluder only hides
@@ -186,10 +190,14 @@ def test_occluder_erases_one_vertical_bar() -> None:
         assert removed_columns.size > 0  # the bar always crosses the person
         first, last = removed_columns[0], removed_columns[-1]
         assert last - first + 1 <= bar
+        if person[0] < first and last < person[-1]:  # the whole bar on the person: its full width
+            assert last - first + 1 == bar
+            inside += 1
         assert not damaged[:, first : last + 1].any()  # the bar is full height
         outside = np.ones(WIDTH, bool)
         outside[first : last + 1] = False
         np.testing.assert_array_equal(damaged[:, outside], PERSON[:, outside])
+    assert inside >= 10
 
 
 def test_full_width_occluder_hides_everything() -> None:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import DAZ_WALK, needs_mocap
 
-from sma_env.dataset import PoseDataset, build_dataset, dataset_key
+from sma_env.dataset import _ARRAYS, PoseDataset, build_dataset, dataset_key
 from sma_env.dataset import main as dataset_main
 
 
@@ -29,11 +29,10 @@ def test_a_subset_keeps_each_chosen_pair_whole(tmp_path):
     part = data.subset(rows)
     assert len(part) == 3 and part.clip_names == data.clip_names and part.pose_layout == data.pose_layout
     np.testing.assert_array_equal(part.viewpoints, data.viewpoints)
-    for i, row in enumerate(rows):
-        np.testing.assert_array_equal(part.silhouettes[i], data.silhouettes[row])
-        np.testing.assert_array_equal(part.joints_2d[i], data.joints_2d[row])
-        assert (part.views[i], part.clips[i], part.frames[i]) == (data.views[row], data.clips[row], data.frames[row])
-        assert part.body_height_px[i] == data.body_height_px[row]
+    per_pair = [name for name in _ARRAYS if name != "viewpoints"]  # every field of a pair, in order
+    assert {"silhouettes", "poses", "joints_3d", "joints_2d", "frames"} <= set(per_pair)
+    for name in per_pair:
+        np.testing.assert_array_equal(getattr(part, name), getattr(data, name)[rows], err_msg=name)
     assert len(data.subset(data.clips == 1)) == 6
     with pytest.raises(ValueError, match="boolean mask of 12 entries"):
         data.subset(np.ones(5, dtype=bool))
@@ -48,8 +47,9 @@ def test_cache_is_keyed_by_inputs(tmp_path):
     assert len(files) == 1
     written = files[0].stat().st_mtime_ns
     again = build_dataset(["walk"], 2, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)
-    np.testing.assert_array_equal(again.silhouettes, first.silhouettes)
-    np.testing.assert_array_equal(again.poses, first.poses)
+    for name in _ARRAYS:  # every array read back as it was built
+        np.testing.assert_array_equal(getattr(again, name), getattr(first, name), err_msg=name)
+    assert (again.clip_names, again.pose_layout) == (first.clip_names, first.pose_layout)
     assert list(tmp_path.glob("dataset-*.npz")) == files and files[0].stat().st_mtime_ns == written  # read, not rebuilt
     assert files[0].name == f"dataset-{dataset_key(['walk'], 2, max_frames_per_clip=3)}.npz"  # named without rendering
     build_dataset(["walk"], 3, max_frames_per_clip=3, cache_dir=tmp_path, progress=False)

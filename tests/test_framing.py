@@ -9,21 +9,26 @@ from sma_env.framing import edge_contacts, main
 
 
 def test_edge_contacts_name_the_edge_each_silhouette_touches():
-    silhouettes = np.zeros((4, 6, 4), dtype=np.uint8)
+    silhouettes = np.zeros((5, 6, 4), dtype=np.uint8)
     silhouettes[0, 0, 1] = 255  # the top row
     silhouettes[1, 2, 3] = 255  # the right-hand column
     silhouettes[2, 2:4, 1:3] = 255  # inside
     silhouettes[3, 5, 2] = 255  # the bottom row
-    joints = np.full((4, 2, 2), 2.0)
+    silhouettes[4, 3, 0] = 255  # the left-hand column
+    joints = np.full((5, 2, 2), 2.0)
     joints[2, 1] = (3.99, 5.99)  # in the last pixel: inside
-    joints[3, 1] = (4.0, 1.0)  # a column past the last: outside
+    joints[0, 0] = (0.0, 0.0)  # in the first pixel: inside
     contacts = edge_contacts(silhouettes, joints)
-    assert contacts["top"].tolist() == [True, False, False, False]
-    assert contacts["sides"].tolist() == [False, True, False, False]
-    assert contacts["bottom"].tolist() == [False, False, False, True]
-    assert contacts["any_edge"].tolist() == [True, True, False, True]
-    assert contacts["joint_outside"].tolist() == [False, False, False, True]
-    with pytest.raises(ValueError, match=r"joints shaped \(4, K, 2\), got \(3, 2, 2\)"):
+    assert contacts["top"].tolist() == [True, False, False, False, False]
+    assert contacts["sides"].tolist() == [False, True, False, False, True]
+    assert contacts["bottom"].tolist() == [False, False, False, True, False]
+    assert contacts["any_edge"].tolist() == [True, True, False, True, True]
+    assert not contacts["joint_outside"].any()
+    for outside in ((4.0, 1.0), (-0.01, 1.0), (1.0, 6.0), (1.0, -0.01)):  # past each edge
+        moved = joints.copy()
+        moved[3, 1] = outside
+        assert edge_contacts(silhouettes, moved)["joint_outside"].tolist() == [False, False, False, True, False]
+    with pytest.raises(ValueError, match=r"joints shaped \(5, K, 2\), got \(3, 2, 2\)"):
         edge_contacts(silhouettes, joints[:3])
     with pytest.raises(ValueError, match=r"silhouettes shaped \(N, H, W\), got \(6, 4\)"):
         edge_contacts(silhouettes[0], joints)
