@@ -20,7 +20,7 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.spatial.transform import Rotation
 from scipy.special import ndtr
 
-from sma_env.checks import as_generator, is_number
+from sma_env.checks import as_generator, is_finite_number
 from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip
 from sma_env.humanoid import (
     ANATOMICAL_AXES,
@@ -390,7 +390,7 @@ def _grounded_root(skeleton: Skeleton, rotations: np.ndarray, lift: np.ndarray, 
 
 def _check(name: str, value: float, low: float, high: float, expected: str) -> float:
     """``value`` as a float, or a ValueError saying what ``name`` should have been."""
-    number = float(value) if is_number(value) else float("nan")  # not True for 1, nor the text "1"
+    number = float(value) if is_finite_number(value) else float("nan")  # not True for 1, the text "1", nor 10**400
     if not (np.isfinite(number) and low <= number <= high):
         raise ValueError(f"{name} must be {expected}, got {value!r}")
     return number

@@ -14,8 +14,12 @@ def is_number(value: Any) -> bool:
 
 
 def is_finite_number(value: Any) -> bool:
-    """Whether ``value`` is a number (``is_number``) and finite: not NaN or an infinity."""
-    return is_number(value) and bool(np.isfinite(value))
+    """Whether ``value`` is a number (``is_number``) and finite as a float: not NaN, an infinity or
+    an int too large for a float (10**400)."""
+    try:
+        return is_number(value) and bool(np.isfinite(float(value)))
+    except OverflowError:
+        return False
 
 
 def is_whole(value: Any, minimum: int | None = None) -> bool:

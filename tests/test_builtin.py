@@ -317,6 +317,7 @@ def test_unknown_names_are_rejected_with_the_known_ones():
         ({"frame_rate": 0.0}, r"frame_rate must be a number of frames per second from 1 to 2000"),
         ({"frame_rate": True}, r"frame_rate must be a number of frames per second from 1 to 2000, got True"),
         ({"duration": "2"}, r"duration must be a positive number of seconds, got '2'"),
+        ({"duration": 10**400}, r"duration must be a positive number of seconds, got 1000"),  # past a float
         ({"speed": -0.5}, r"speed must be a positive multiple of the natural tempo"),
         ({"amplitude": 3.0}, r"amplitude must be between 0 and 2"),
         ({"arm_swing": -0.1}, r"arm_swing must be between 0 and 2"),
@@ -331,6 +332,7 @@ def test_unknown_names_are_rejected_with_the_known_ones():
         "frame-rate",
         "frame-rate-bool",
         "duration-text",
+        "duration-past-a-float",
         "speed",
         "amplitude",
         "arm-swing",

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from sma_env import builtin_clips
-from sma_env.checks import as_generator
+from sma_env.checks import as_generator, is_finite_number
 from sma_model.mappings import SpecializedMappings
 from trackers.base import TrackerBase
 
@@ -43,3 +43,8 @@ def test_estimators_commands_and_trackers_check_their_rng():
         TrackerBase(rng=0.5)
     with pytest.raises(TypeError, match="expected seed as None"):
         TrackerBase(rng=0).reset(np.zeros((8, 8), dtype=np.uint8), seed="1")
+
+
+def test_a_finite_number_is_one_a_float_holds():
+    assert all(is_finite_number(v) for v in (0, -3, 2.5, np.float32(1e30), np.int64(2**62), 10**300))
+    assert not any(is_finite_number(v) for v in (float("nan"), -np.inf, 10**400, -(10**400), True, "1", None))

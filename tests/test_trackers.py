@@ -85,6 +85,20 @@ def test_check_tracker_catches_a_tracker_that_claims_to_observe_an_empty_frame(k
         check_tracker(tracker, env, n_steps=3)
 
 
+def test_check_tracker_catches_an_action_outside_the_action_space(kit, env):
+    class Unwrapped(ParticleFilter):  # an angle a full turn on: the same pose, not an action the env takes
+        def _step(self, observation):
+            estimate = super()._step(observation)
+            pose = estimate.pose.copy()
+            pose[2] += 2 * np.pi if pose[2] < 0 else -2 * np.pi
+            return dataclasses.replace(estimate, pose=pose)
+
+    tracker = Unwrapped(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=0)
+    outside = r"step 2: act's action lies outside the env's action space at entries \[2\]"
+    with pytest.raises(AssertionError, match=outside):
+        check_tracker(tracker, env, n_steps=3)
+
+
 def test_check_tracker_compares_the_estimates_themselves_and_what_step_returns(kit, env):
     """Differences below float32 (which act's actions hid) fail the same-seed check, a step that
     returns something other than what it keeps fails, and so does too short a check."""
@@ -186,6 +200,13 @@ def test_bad_observation_raises(kit, env):
     tracker.reset(np.zeros((128, 64), np.uint8))
     with pytest.raises(ValueError, match=r"expected a silhouette of shape \(128, 64\), the size of this episode"):
         tracker.step(np.zeros((64, 128), np.uint8))
+    # A reset refused for its observation leaves no track and its seed unused: the generator runs on
+    state = copy.deepcopy(tracker.rng.bit_generator.state)
+    with pytest.raises(ValueError, match=r"silhouette of shape \(H, W\)"):
+        tracker.reset(np.zeros((8, 8, 3), np.uint8), seed=5)
+    assert tracker.last is None and tracker.rng.bit_generator.state == state
+    with pytest.raises(RuntimeError, match="before reset"):
+        tracker.step(np.zeros((128, 64), np.uint8))
     renderer = _tracker("sma_condensation_silhouette", kit, env)
     with pytest.raises(ValueError, match="the observed silhouette is 100 x 64 pixels and the renderer draws 128 x 64"):
         renderer.reset(np.full((100, 64), 255, np.uint8))
@@ -1698,6 +1719,7 @@ def _report(folder, seed, errors, heading=True, **meta_change):
         "particles": 20,
         "trackers": list(errors),
         "settings": {"views": 4, "maps": 4, "seed": seed},
+        "environment": {"code": "c0dec0dec0de"},
     }
     meta.update(meta_change)
     rows = [
@@ -1753,11 +1775,18 @@ def test_across_kits_pools_the_reports_of_other_code_only_when_told(tmp_path, ca
     errors = {"sma_condensation": 5.0, "kalman_ar2": 6.0}
     a = _report(tmp_path / "a", 0, errors, environment={"code": "0123456789ab"})
     b = _report(tmp_path / "b", 1, errors, environment={"code": "ba9876543210"})
-    old = _report(tmp_path / "old", 2, errors)  # written before the code was recorded
-    for other, named in [(b, "0123456789ab, ba9876543210"), (old, "0123456789ab, unrecorded")]:
+    old = _report(tmp_path / "old", 2, errors, environment=None)  # written before the code was recorded
+    with pytest.raises(SystemExit):
+        main([str(a), str(b)])
+    assert "the reports were written by different code (0123456789ab, ba9876543210;" in capsys.readouterr().err
+    # Unrecorded code is not known to be one code, beside a recorded one or beside another unrecorded
+    older = _report(tmp_path / "older", 3, errors, environment=None)
+    for other, named in [(a, "unrecorded, 0123456789ab"), (older, "unrecorded, unrecorded")]:
         with pytest.raises(SystemExit):
-            main([str(a), str(other)])
-        assert f"the reports were written by different code ({named};" in capsys.readouterr().err
+            main([str(old), str(other)])
+        assert f"the code that wrote the reports is unrecorded in some of them ({named})" in capsys.readouterr().err
+    assert main([str(old), str(older), "--any-code", "--out", str(tmp_path / "old.md")])["codes"] == [None, None]
+    assert "- project code: unrecorded (every report), pooled with --any-code" in (tmp_path / "old.md").read_text()
     pooled = main([str(a), str(b), str(old), "--any-code", "--out", str(tmp_path / "mixed.md")])
     assert pooled["codes"] == ["0123456789ab", "ba9876543210", None]
     line = "- project code: differs between the reports (0123456789ab, ba9876543210, unrecorded), pooled with"

@@ -127,6 +127,11 @@ def _check_comparable(reports: list[dict], any_code: bool) -> tuple[list, list]:
     if len(reports) < 2:
         raise ValueError(f"expected at least two reports to pool, got {len(reports)}")
     codes = [code_of_report(report) for report in reports]
+    if None in codes and not any_code:  # one code, or two that neither recorded: nothing tells
+        raise ValueError(
+            f"the code that wrote the reports is unrecorded in some of them ({', '.join(_code_names(codes))}), so "
+            "nothing shows it was one code: rerun them, or pass --any-code to pool them anyway"
+        )
     if len(set(codes)) > 1 and not any_code:
         raise ValueError(
             f"the reports were written by different code ({', '.join(_code_names(codes))}; a report's header "
@@ -252,8 +257,10 @@ def _code_names(codes: list[str | None]) -> list[str]:
 def code_line(codes: list[str | None]) -> str:
     """The markdown line that names the code that wrote the reports."""
     named = _code_names(codes)
-    if len(set(named)) == 1:
+    if len(set(named)) == 1 and None not in codes:
         return f"- project code: {named[0]} (every report)"
+    if len(set(named)) == 1:
+        return "- project code: unrecorded (every report), pooled with --any-code"
     return f"- project code: differs between the reports ({', '.join(named)}), pooled with --any-code"
 
 

@@ -113,11 +113,12 @@ class TrackerBase:
         (the same seed gives the same estimates; without one the generator runs on, as an env's
         does); ``info`` is the env's first ``info``, which only trackers that say so use (none looks
         at the truth unless documented)."""
+        # A reset that fails leaves no track, not the previous episode's (which step would go on
+        # with), and a bad observation leaves the generator unseeded by it.
+        self.last, self._shape = None, None
+        observation = _check_observation(observation)
         if seed is not None:
             self.rng = as_generator(seed, "seed")
-        observation = _check_observation(observation)
-        # A reset that fails leaves no track, not the previous episode's (which step would go on with).
-        self.last, self._shape = None, None
         with one_blas_thread():
             estimate = self._reset(observation, info)
         self.last, self._shape = estimate, observation.shape

@@ -99,6 +99,12 @@ def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> 
                 )
             if not np.array_equal(action, np.asarray(estimate.pose).astype(np.float32)):
                 raise AssertionError(f"{where}: act's action is not tracker.last's pose as float32")
+            if not env.action_space.contains(action):
+                outside = np.flatnonzero((action < env.action_space.low) | (action > env.action_space.high))
+                raise AssertionError(
+                    f"{where}: act's action lies outside the env's action space at entries {outside.tolist()} "
+                    "(the heading pair within [-1, 1], each angle within [-pi, pi])"
+                )
         if blank:
             _check_unobserved(estimate, f"{where}, an empty silhouette")
         records.append(_record(estimate))
@@ -112,7 +118,7 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     poses in the env's layout, and finite extras where they have them (a (d, d) covariance, the
     best pose, the log-likelihood; for particle filters finite particles, weights summing to one
     and an effective sample size in [1, N] that is 1 / sum(w^2) of them); ``act`` returns
-    ``tracker.last``'s pose as a float32 action the env accepts; an empty silhouette (first or
+    ``tracker.last``'s pose as a float32 action inside the env's action space; an empty silhouette (first or
     second step) leaves everything finite, the estimate marked unobserved and without a
     log-likelihood; the same seed gives the same estimates (poses, particles and weights, to the
     bit); and ``reset`` really resets (a second run after it repeats the first). ``n_steps`` (at
