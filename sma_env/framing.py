@@ -28,9 +28,24 @@ COUNTS = ("top", "bottom", "sides", "any_edge", "joint_outside")
 
 
 def edge_contacts(silhouettes: np.ndarray, joints_2d: np.ndarray) -> dict[str, np.ndarray]:
-    """Per pair, booleans (N,): its silhouette (N, H, W) touches the ``top`` row, the ``bottom``
-    row, a side column (``sides``) or any of them (``any_edge``); a scored joint (N, K, 2), in
-    (column, row) pixels, lies outside the image (``joint_outside``)."""
+    """Which pairs the image's edge cuts.
+
+    Args:
+        silhouettes: (N, H, W), the body non-zero.
+        joints_2d: (N, K, 2) scored joints in (column, row) pixels, as ``build_dataset`` gives.
+
+    Returns:
+        Per name of ``COUNTS``, booleans (N,): the silhouette touches the ``top`` row, the
+        ``bottom`` row, a side column (``sides``) or any of them (``any_edge``); a joint lies
+        outside the image (``joint_outside``).
+
+    Example:
+        >>> silhouettes = np.zeros((2, 4, 4), np.uint8)
+        >>> silhouettes[0, 0, 1] = silhouettes[1, 1:3, 1:3] = 255
+        >>> contacts = edge_contacts(silhouettes, np.full((2, 1, 2), 1.5))
+        >>> contacts["top"].tolist(), contacts["any_edge"].tolist(), contacts["joint_outside"].tolist()
+        ([True, False], [True, False], [False, False])
+    """
     silhouettes, joints_2d = np.asarray(silhouettes), np.asarray(joints_2d, dtype=np.float64)
     if silhouettes.ndim != 3:
         raise ValueError(f"expected silhouettes shaped (N, H, W), got {silhouettes.shape}")
@@ -52,8 +67,14 @@ def edge_contacts(silhouettes: np.ndarray, joints_2d: np.ndarray) -> dict[str, n
 
 
 def measure(clips, views: int, frames_per_clip: int | None = None, cache_dir=None) -> dict:
-    """Each clip's and all clips' pairs, and how many of them each of ``COUNTS`` holds (the pairs
-    from ``build_dataset``, read from ``cache_dir`` or cached there)."""
+    """How many of the training pairs of ``clips`` at ``views`` viewpoints (``build_dataset``'s,
+    read from ``cache_dir`` or cached there) the image's edge cuts.
+
+    Returns:
+        {"views": views, "clips": [one row per clip], "all": a row of every pair}, each row
+        {"pairs": n, and per name of ``COUNTS``, how many of the n (``edge_contacts``)}, the
+        clip's rows also {"clip": its name}.
+    """
     clips = distinct_clips(clips, "the clips")
     data = build_dataset(clips, views, max_frames_per_clip=frames_per_clip, cache_dir=cache_dir)
     contacts = edge_contacts(data.silhouettes, data.joints_2d)

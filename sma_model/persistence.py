@@ -350,8 +350,8 @@ def _read_model(fields: _Fields, header: dict) -> tuple[SpecializedMappings, tup
         model._maps = BatchedMaps(m, d_in, hidden, k, torch.Generator().manual_seed(0))
         fields.mlp(model._maps)
     model.priors_ = fields.array("priors", (m,))
-    # Held as tightly as NumPy's Generator.choice holds them (about 1.5e-8), or multiple sampling
-    # and sample would refuse priors that loading let through.
+    # Held more tightly than NumPy's Generator.choice holds them (about 1.5e-8), or multiple
+    # sampling and sample would refuse priors that loading let through.
     if np.any(model.priors_ < 0) or abs(model.priors_.sum() - 1) > 1e-9:
         raise ValueError(f"{path}: the priors are not a distribution (they sum to {model.priors_.sum():.12g})")
     model.covariances_ = fields.positive_definite("covariances", (m, k, k))

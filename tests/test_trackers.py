@@ -208,8 +208,10 @@ def test_bad_observation_raises(kit, env):
     with pytest.raises(RuntimeError, match="before reset"):
         tracker.step(np.zeros((128, 64), np.uint8))
     renderer = _tracker("sma_condensation_silhouette", kit, env)
+    state = copy.deepcopy(renderer.rng.bit_generator.state)
     with pytest.raises(ValueError, match="the observed silhouette is 100 x 64 pixels and the renderer draws 128 x 64"):
-        renderer.reset(np.full((100, 64), 255, np.uint8))
+        renderer.reset(np.full((100, 64), 255, np.uint8), seed=5)  # refused after the first draws
+    assert renderer.last is None and renderer.rng.bit_generator.state == state
     ones = np.zeros((128, 64), np.uint8)
     for count in (3, 3000):  # a uint8 0/1 mask is refused, not taken for a dropped frame when it is small
         ones.flat[:count] = 1
@@ -256,8 +258,10 @@ def test_bad_tracker_arguments_raise(kit, tmp_path):
         ValueError, match="sequence 0: expected T >= 3 poses and a feature row per pose, got 5 poses and 4"
     ):
         train_regressive(kit.dynamics, [(poses, features[:4])], np.random.default_rng(0))
-    with pytest.raises(ValueError, match="expected frames with groups"):
+    with pytest.raises(ValueError, match="expected groups with frames"):
         train_regressive(kit.dynamics, [(poses, features)], np.random.default_rng(0), frames=[np.arange(5)])
+    with pytest.raises(ValueError, match="expected a frame array per sequence, 1, got 2"):
+        train_regressive(kit.dynamics, [(poses, features)], np.random.default_rng(0), groups=[0], frames=[[0], [1]])
     with pytest.raises(ValueError, match=r"sequence 0: expected 5 frame indices, got shape \(4,\)"):
         train_regressive(kit.dynamics, [(poses, features)], np.random.default_rng(0), groups=[0], frames=[np.arange(4)])
     with pytest.raises(ValueError, match="tracker name among"):

@@ -23,6 +23,7 @@ the caller's setting back after, so that a tracker inside another program runs a
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -114,13 +115,19 @@ class TrackerBase:
         does); ``info`` is the env's first ``info``, which only trackers that say so use (none looks
         at the truth unless documented)."""
         # A reset that fails leaves no track, not the previous episode's (which step would go on
-        # with), and a bad observation leaves the generator unseeded by it.
+        # with), and the generator as it was: neither re-seeded nor drawn from.
         self.last, self._shape = None, None
         observation = _check_observation(observation)
-        if seed is not None:
-            self.rng = as_generator(seed, "seed")
-        with one_blas_thread():
-            estimate = self._reset(observation, info)
+        generator, state = self.rng, copy.deepcopy(self.rng.bit_generator.state)
+        try:
+            if seed is not None:
+                self.rng = as_generator(seed, "seed")
+            with one_blas_thread():
+                estimate = self._reset(observation, info)
+        except BaseException:
+            self.rng = generator
+            generator.bit_generator.state = state
+            raise
         self.last, self._shape = estimate, observation.shape
         return self.last
 

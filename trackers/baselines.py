@@ -208,8 +208,10 @@ def train_regressive(
     """
     if groups is not None and len(groups) != len(sequences):
         raise ValueError(f"expected a group label per sequence, {len(sequences)}, got {len(groups)}")
-    if frames is not None and (groups is None or len(frames) != len(sequences)):
-        raise ValueError("expected frames with groups, one (T,) array of frame indices per sequence")
+    if frames is not None and groups is None:
+        raise ValueError("expected groups with frames (the frames are cut into runs within each group), got none")
+    if frames is not None and len(frames) != len(sequences):
+        raise ValueError(f"expected a frame array per sequence, {len(sequences)}, got {len(frames)}")
     if not is_whole(copies, 1):
         raise ValueError(f"expected copies as a whole number of at least 1, got {copies!r}")
     if not sequences:

@@ -4,7 +4,8 @@ the trackers need of it.
 Agarwal and Triggs' linear regressor x = A f(z) + e with f(z) = z is the centre of their
 discriminative likelihood (``RegressorLikelihood``), and the same ridge on the dynamical
 prediction and the features together, x_t = C xp_t + D z_t, is their regressive tracker (eq. 8).
-The trackers' kit cross-validates both over whole training clips, as the test clips are held out.
+The trackers' kit cross-validates both over whole training clips, as the test clips are held out
+(with fewer than five clips, over runs of each clip's frames held out from every view).
 """
 
 from __future__ import annotations
