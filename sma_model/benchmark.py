@@ -101,7 +101,10 @@ def protocol_clips(protocol: str, mocap: Path = MOCAP) -> tuple[list, list]:
     if protocol == "cmu":
         files = sorted(mocap.glob("*.bvh"))
         if not files:
-            raise SystemExit(f"no CMU clips in {mocap}; the cmu protocol needs ../shared/mocap")
+            raise SystemExit(
+                f"no CMU clips in {mocap}; the cmu protocol needs the CMU .bvh files: pass --mocap DIR "
+                "(by default ../shared/mocap beside the repository)"
+            )
         daz = [f for f in files if "cmu_01_01" not in f.name]  # 01_01 is the 31-joint skeleton
         return [str(f) for f in daz if f.name not in CMU_TEST], [str(mocap / name) for name in CMU_TEST]
     if protocol == "builtin":
@@ -378,6 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
     """The command's arguments (``main`` parses them; tests take their defaults from here)."""
     parser = argparse.ArgumentParser(prog="python -m sma_model.benchmark", description=__doc__.split("\n")[0])
     parser.add_argument("--protocol", choices=("cmu", "builtin"), default="cmu")
+    parser.add_argument(
+        "--mocap", type=Path, default=MOCAP, help="the CMU .bvh folder the cmu protocol reads (../shared/mocap)"
+    )
     parser.add_argument("--features", nargs="+", choices=FEATURE_KINDS, default=list(FEATURE_KINDS))
     parser.add_argument(
         "--frames-per-clip", type=positive_int, default=None, help="at most this many training frames per clip"
@@ -463,7 +469,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     args.features = list(dict.fromkeys(args.features))  # each feature type's fits once
     _settle_dependent_options(parser, args)
-    train_clips, test_clips = protocol_clips(args.protocol)
+    train_clips, test_clips = protocol_clips(args.protocol, args.mocap)
     if args.seen_fraction:
         with usage_errors(parser, "--seen-fraction"):  # not a fraction, or a clip too short to split
             seen, test_clips = split_clips(test_clips, args.seen_fraction)

@@ -168,3 +168,20 @@ def test_a_clip_too_short_for_the_env_is_a_usage_error(tmp_path, capsys):
         with pytest.raises(SystemExit) as exit_status:
             importlib.import_module(command).main(argv)
         assert exit_status.value.code == 2 and "at least 2 frames" in capsys.readouterr().err, command
+
+
+def test_the_benchmarks_cmu_protocol_reads_the_folder_it_is_given(tmp_path):
+    """An installed copy has no ../shared beside it: --mocap names the CMU files' folder."""
+    from sma_model import benchmark
+
+    with pytest.raises(SystemExit, match=r"no CMU clips in .*empty; .*pass --mocap DIR"):
+        benchmark.main(["--mocap", str(tmp_path / "empty")])
+
+
+@needs_mocap
+def test_the_benchmarks_cmu_protocol_holds_out_the_walk_and_the_run():
+    from sma_model import benchmark
+
+    train, test = benchmark.protocol_clips("cmu", DAZ_WALK.parent)
+    assert [clip.rsplit("/", 1)[-1] for clip in test] == list(benchmark.CMU_TEST)
+    assert len(train) == 6 and not set(train) & set(test) and "cmu_01_01" not in " ".join(train)
