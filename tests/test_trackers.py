@@ -1162,8 +1162,9 @@ def test_the_kit_key_follows_torchs_kernels(monkeypatch):
 
 
 def test_eq8s_ridge_with_too_few_clips_holds_out_frames_from_every_view(kit, monkeypatch):
-    """Its sequences are one clip from one view each: with two clips, contiguous blocks held out
-    views of frames whose other views stayed in training; runs of frames hold out every view."""
+    """Its sequences are one clip from one view each, so contiguous blocks of them would hold out
+    views of frames whose other views stay in training. Two clips alone are too few groups, and
+    are refused as the ridge refuses them; with the frames, runs of frames hold out every view."""
     from sma_model.ridge import folds
     from trackers import baselines
 
@@ -1178,11 +1179,11 @@ def test_eq8s_ridge_with_too_few_clips_holds_out_frames_from_every_view(kit, mon
     rng = np.random.default_rng(0)
     sequences = [(rng.normal(0, 0.1, (12, len(kit.pose_layout))), rng.normal(size=(12, 3))) for _ in range(6)]
     clips, frames = [0, 0, 0, 1, 1, 1], [np.arange(12)] * 6
-    baselines.train_regressive(kit.dynamics, sequences, np.random.default_rng(1), copies=1, groups=clips)
+    with pytest.raises(ValueError, match="at least n_folds=5 groups to cross-validate over, got 2"):
+        baselines.train_regressive(kit.dynamics, sequences, np.random.default_rng(1), copies=1, groups=clips)
     baselines.train_regressive(kit.dynamics, sequences, np.random.default_rng(1), copies=1, groups=clips, frames=frames)
-    assert seen[0] is None  # two clips, no frames: contiguous blocks
     pair_clip, pair_frame = np.repeat(clips, 10), np.tile(np.arange(2, 12), 6)
-    for fold in folds(60, 5, seen[1]):
+    for fold in folds(60, 5, seen[-1]):
         training = np.setdiff1d(np.arange(60), fold)
         held = set(zip(pair_clip[fold], pair_frame[fold]))
         assert held and not held & set(zip(pair_clip[training], pair_frame[training]))

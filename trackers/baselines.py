@@ -200,11 +200,10 @@ def train_regressive(
     3 times the dynamics' process noise (its covariance times 9), plus extra spread along the
     trajectory's tangent (the velocity, times a standard normal). ``groups`` labels each sequence
     (its clip, say) for the cross-validation's folds, which then hold whole groups with every
-    perturbed copy of their frames, where there are at least as many groups as folds. With fewer,
-    and each sequence's ``frames`` (T,) (its frames' indices within its clip) given, the folds
-    hold out runs of each group's frames, from every sequence of the group
-    (``sma_model.ridge.groups_or_blocks``); otherwise, and with no groups, contiguous blocks of
-    the stacked pairs.
+    perturbed copy of their frames. Given also each sequence's ``frames`` (T,) (its frames'
+    indices within its clip), fewer groups than folds are cut into runs of frames held out from
+    every sequence of the group, or, with too few frames for that, left to contiguous blocks
+    (``sma_model.ridge.groups_or_blocks``). No groups: contiguous blocks of the stacked pairs.
     """
     if groups is not None and len(groups) != len(sequences):
         raise ValueError(f"expected a group label per sequence, {len(sequences)}, got {len(groups)}")
@@ -238,13 +237,11 @@ def train_regressive(
             inputs.append(np.hstack([state_to_pose(perturbed), features[2:]]))
             targets.append(state_to_pose(current))
             sequence_of_pair.append(np.full(len(current), index))
-            frame_of_pair.append(None if frames is None else np.asarray(frames[index])[2:])
-    grouped = None
-    if groups is not None:
-        grouped = groups_or_blocks(
-            np.asarray(groups)[np.concatenate(sequence_of_pair)],
-            frames=None if frames is None else np.concatenate(frame_of_pair),
-        )
+            if frames is not None:
+                frame_of_pair.append(np.asarray(frames[index])[2:])
+    grouped = None if groups is None else np.asarray(groups)[np.concatenate(sequence_of_pair)]
+    if frames is not None:
+        grouped = groups_or_blocks(grouped, frames=np.concatenate(frame_of_pair))
     return RidgePoseRegressor().fit(np.vstack(inputs), np.vstack(targets), groups=grouped)
 
 
