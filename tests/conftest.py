@@ -50,3 +50,33 @@ def other_skeleton_bvh(tmp_path):
     save_bvh(make_clip("walk", duration=1.0, rng=0), path)
     path.write_text(path.read_text().replace("JOINT chest", "JOINT upper_chest"))
     return path
+
+
+def imported_modules(name: str, packages: tuple[str, ...], found: set[str] | None = None) -> set[str]:
+    """Module ``name`` and every module of ``packages`` that it imports, directly or not, read off
+    their source. A package's top level is not followed (it imports everything it offers), so
+    ``from sma_env import metrics`` counts ``sma_env.metrics`` only."""
+    import ast
+    import importlib.util
+
+    def is_module(module: str) -> bool:
+        try:
+            return importlib.util.find_spec(module) is not None
+        except ModuleNotFoundError:  # a name inside a module: from sma_env.checks import is_whole
+            return False
+
+    found = set() if found is None else found
+    found.add(name)
+    tree = ast.parse(Path(importlib.util.find_spec(name).origin).read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            names = [node.module, *(f"{node.module}.{alias.name}" for alias in node.names)]
+        elif isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        else:
+            continue
+        for module in names:
+            followed = "." in module and module.split(".")[0] in packages and module not in found
+            if followed and is_module(module):
+                imported_modules(module, packages, found)
+    return found

@@ -2,7 +2,7 @@ import functools
 
 import numpy as np
 import pytest
-from conftest import DAZ_WALK, needs_mocap
+from conftest import DAZ_WALK, imported_modules, needs_mocap
 
 from sma_env.dataset import _ARRAYS, PoseDataset, build_dataset, dataset_key
 from sma_env.dataset import main as dataset_main
@@ -171,37 +171,13 @@ def test_the_packages_import_sma_env_first():
         assert isinstance(first, ast.Import) and first.names[0].name == "sma_env", package
 
 
-def _sma_env_imports(name: str, found: set[str]) -> set[str]:
-    """The sma_env modules that module ``name`` imports, and theirs, read off their source."""
-    import ast
-    import importlib
-    import importlib.util
-    from pathlib import Path
-
-    found.add(name)
-    tree = ast.parse(Path(importlib.import_module(name).__file__).read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module == "sma_env":  # from sma_env import metrics
-            names = [f"sma_env.{alias.name}" for alias in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module:  # from sma_env.camera import look_at
-            names = [node.module]
-        elif isinstance(node, ast.Import):  # import sma_env.camera
-            names = [alias.name for alias in node.names]
-        else:
-            continue
-        for module in names:
-            if module.startswith("sma_env.") and module not in found and importlib.util.find_spec(module):
-                _sma_env_imports(module, found)
-    return found
-
-
 def test_every_module_the_scene_draws_with_is_in_the_cache_key():
     """A cached set is keyed on the source of what draws it: each sma_env module that
     sma_env.scene imports, directly or not, is in RENDERING_MODULES, but for the value checks and
     the Clip type (a clip's contents enter the key). The env, which plays and scores, is not."""
     import sma_env.dataset as dataset
 
-    drawing = _sma_env_imports("sma_env.scene", set()) - {"sma_env.checks", "sma_env.clip"}
+    drawing = imported_modules("sma_env.scene", ("sma_env",)) - {"sma_env.checks", "sma_env.clip"}
     assert drawing <= set(dataset.RENDERING_MODULES), sorted(drawing - set(dataset.RENDERING_MODULES))
     assert "sma_env.env" not in dataset.RENDERING_MODULES
 

@@ -411,10 +411,11 @@ def test_too_few_contexts_raise():
 
 
 def test_one_kmeans_serves_the_codebook_and_the_maps():
-    from sma_model import features, mappings
+    from sma_model import mappings
+    from sma_model.features import shape_context
     from sma_model.kmeans import kmeans
 
-    assert mappings.kmeans is kmeans and features.kmeans is kmeans
+    assert mappings.kmeans is kmeans and shape_context.kmeans is kmeans
     rng = np.random.default_rng(0)
     points = np.concatenate([rng.normal(centre, 0.1, size=(50, 2)) for centre in ((0, 0), (3, 0), (0, 3))])
     centres, labels, n_iter, converged = kmeans(points, 3, np.random.default_rng(1))
@@ -431,7 +432,7 @@ def test_one_kmeans_serves_the_codebook_and_the_maps():
 def test_shape_context_bins_against_a_brute_force_count():
     """Log-polar bins counted one pair at a time: 5 radial bins from r_inner s to r_outer s, spaced
     evenly in log r (s the mean pairwise distance), 12 sectors of the angle, 1 / (n - 1) a point."""
-    from sma_model.features import _contexts_of_points
+    from sma_model.features.shape_context import _contexts_of_points
 
     rng = np.random.default_rng(0)
     points = rng.uniform(0, 40, (30, 2))

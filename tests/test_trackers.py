@@ -10,6 +10,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 import pytest
+from conftest import imported_modules
 from filterpy.kalman import KalmanFilter
 
 from sma_env import SilhouettePoseEnv
@@ -1147,6 +1148,18 @@ def test_the_kit_key_follows_the_training_code(tmp_path, monkeypatch):
     before = training.kit_key(["walk"], SMALL)
     (tmp_path / "pair_step.py").write_text("WIDTH = 2\n")
     assert training.kit_key(["walk"], SMALL) != before
+
+
+def test_every_module_that_trains_a_kit_is_in_its_key():
+    """Each sma_model and trackers module that trackers.training imports, directly or not, is in
+    TRAINING_MODULES (so that moving code into a new module cannot leave it out of the key), but
+    for the kit header's provenance and the trackers' interface, which learn nothing."""
+    import trackers.training as training
+
+    training_code = imported_modules("trackers.training", ("sma_model", "trackers"))
+    unkeyed = training_code - set(training.TRAINING_MODULES) - {"sma_model.provenance", "trackers.base"}
+    assert not unkeyed, sorted(unkeyed)
+    assert "sma_model.features.shape_context" in training_code  # it follows the features' package
 
 
 def test_the_kit_key_follows_torchs_kernels(monkeypatch):

@@ -59,6 +59,9 @@ KIT_FRAME_RATE = 30.0  # the env's default, at which the pairs are drawn and the
 TRAINING_MODULES = (
     "sma_env.checks",  # as_generator turns every estimator's seed into its stream
     "sma_model.features",
+    "sma_model.features.silhouettes",
+    "sma_model.features.moments",
+    "sma_model.features.shape_context",
     "sma_model.kmeans",
     "sma_model.maps",
     "sma_model.mappings",

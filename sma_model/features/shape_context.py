@@ -1,17 +1,12 @@
-"""Silhouette features: Hu moments, Alt moments and histograms of shape contexts.
+"""Histograms of shape contexts (Agarwal and Triggs, TPAMI 2006, sec. 2.1.2).
 
-Every feature maps a binary silhouette (uint8 (H, W), 0 or 255) or a batch (N, H, W) to one float64
-row per silhouette. ``hu_moments`` gives the 7 Hu invariants of the foreground (invariant to
-translation, scale and rotation), on a sign-preserving log10 scale. ``alt_moments`` gives the 10
-Alt moments of Rosales' thesis (2002, eq. 4.6): moments of the foreground pixel coordinates after
-standardising rows and columns separately, so invariant to translation and to (anisotropic) scale
-but not to rotation. ``ShapeContextHistogram`` follows Agarwal and Triggs (TPAMI 2006, sec. 2.1.2):
-points sampled evenly along the silhouette's outer contours, a 60-D log-polar shape context at each
-(12 angles x 5 log radii, radius scaled by the points' mean pairwise distance, not rotated to a
-dominant orientation), a k-means codebook of contexts learned by ``fit``, and ``transform`` into a
-histogram over the codebook by soft Gaussian voting into the nearest few centres. Histograms are
-invariant to translation and nearly so to scale; the vertical is assumed preserved. A silhouette
-too small for a feature raises ValueError naming its index in the batch.
+Points sampled evenly along the silhouette's outer contours (``sample_edge_points``), a 60-D
+log-polar shape context at each (12 angles x 5 log radii, radius scaled by the points' mean
+pairwise distance, not rotated to a dominant orientation: ``shape_contexts``), then in
+``ShapeContextHistogram`` a k-means codebook of contexts learned by ``fit`` (``sma_model.kmeans``,
+shared with the maps' initial clusters) and ``transform`` into a histogram over the codebook by
+soft Gaussian voting into the nearest few centres. Histograms are invariant to translation and
+nearly so to scale; the vertical is assumed preserved.
 """
 
 from __future__ import annotations
@@ -24,73 +19,12 @@ import cv2
 import numpy as np
 
 from sma_env.checks import as_generator, is_finite_number, is_number, is_whole
+from sma_model.features.silhouettes import UndescribableSilhouette, as_silhouette_batch, check_foreground
 from sma_model.kmeans import MAX_ITER as KMEANS_MAX_ITER
 from sma_model.kmeans import kmeans, squared_distances
 
-MIN_FOREGROUND_PIXELS = 2
-"""Fewest foreground pixels a silhouette may have for any feature here."""
-
 MIN_EDGE_POINTS = 4
 """Fewest contour points (cv2.findContours, CHAIN_APPROX_NONE) a silhouette needs for shape contexts."""
-
-HU_LOG_FLOOR = 1e-30
-"""|h| below this is raised to it before the log, so h == 0 maps to -log10(HU_LOG_FLOOR) = 30."""
-
-ALT_MOMENT_ORDERS = ((1, 1), (0, 3), (1, 2), (2, 1), (3, 0), (0, 4), (1, 3), (2, 2), (3, 1), (4, 0))
-"""(p, q) of the Alt moments mu_pq in output order: p is the power of the row, q of the column."""
-
-
-class UndescribableSilhouette(ValueError):
-    """A valid silhouette that a feature cannot describe: too few foreground pixels, foreground in
-    one row or column, or an edge with no length (isolated pixels). Callers that stream frames (the
-    trackers) treat such a frame as dropped; everything else is an ordinary ``ValueError``."""
-
-
-# -- validation -------------------------------------------------------------------------------------
-
-
-def as_silhouette_batch(silhouettes: Any) -> np.ndarray:
-    """Validate silhouettes and return them as a C-contiguous (N, H, W) uint8 batch.
-
-    Raises:
-        ValueError: not uint8, not (H, W) or (N, H, W), empty, or a pixel other than 0 or 255.
-    """
-    array = np.asarray(silhouettes)
-    if array.dtype != np.uint8:
-        raise ValueError(
-            f"expected silhouettes of dtype uint8 with values 0 or 255, got dtype {array.dtype}; "
-            "convert a boolean mask with mask.astype(np.uint8) * 255"
-        )
-    if array.ndim == 2:
-        array = array[None]
-    elif array.ndim != 3:
-        raise ValueError(f"expected one silhouette (H, W) or a batch (N, H, W), got an array of shape {array.shape}")
-    elif array.shape[-1] in (1, 3, 4):  # no silhouette is 1, 3 or 4 pixels wide; an image's channels are
-        raise ValueError(
-            f"expected one silhouette (H, W) or a batch (N, H, W), got shape {array.shape}, which reads as "
-            "an image with channels (H, W, C); pass one channel without its axis (image[..., 0]), or a mask"
-        )
-    if 0 in array.shape:
-        raise ValueError(f"expected at least one silhouette with H, W >= 1, got an array of shape {array.shape}")
-    invalid = (array != 0) & (array != 255)
-    if invalid.any():
-        index, row, col = np.argwhere(invalid)[0]
-        raise ValueError(
-            f"expected pixel values 0 (background) or 255 (foreground), got {array[index, row, col]} "
-            f"in silhouette {index} of the batch at (row {row}, column {col})"
-        )
-    return np.ascontiguousarray(array)
-
-
-def _check_foreground(batch: np.ndarray) -> None:
-    counts = np.count_nonzero(batch.reshape(len(batch), -1), axis=1)
-    small = np.flatnonzero(counts < MIN_FOREGROUND_PIXELS)
-    if small.size:
-        index = small[0]
-        raise UndescribableSilhouette(
-            f"silhouette {index} of the batch has {counts[index]} foreground pixel(s); expected a silhouette "
-            f"with at least {MIN_FOREGROUND_PIXELS} foreground pixels (value 255)"
-        )
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
@@ -108,111 +42,6 @@ def _check_radii(r_inner: Any, r_outer: Any) -> tuple[float, float]:
     if not 0 < radii[0] < radii[1]:
         raise ValueError(f"expected 0 < r_inner < r_outer, got r_inner={r_inner!r}, r_outer={r_outer!r}")
     return radii[0], radii[1]
-
-
-# -- moments ----------------------------------------------------------------------------------------
-
-
-def hu_moments(silhouettes: np.ndarray) -> np.ndarray:
-    """The seven Hu moment invariants of each silhouette, on a sign-preserving log scale.
-
-    h_1..h_7 are Hu's invariants of the normalised central moments of the foreground (pixels at
-    integer (column, row) coordinates, each of weight 1: ``cv2.moments(binaryImage=True)`` then
-    ``cv2.HuMoments``). Each is returned as f_i = -s_i * log10(max(|h_i|, HU_LOG_FLOOR)) with
-    s_i = +1 where h_i >= 0 and -1 where h_i < 0; so h_i == 0 gives 30, never inf or NaN.
-    Invariant to translation, scale and rotation up to pixel discretisation; h_7 changes sign
-    under mirroring. The log scale magnifies rounding near h_i = 0: an invariant that is zero by
-    symmetry (h_5..h_7 of an ellipse; h_7 of any left-right symmetric silhouette, a body seen
-    from the front, say) comes out as floating-point noise of either sign, so its f_i lands
-    anywhere in about +-(15 to 30) and does not keep these invariances. More generally f_i jumps
-    from about -|f_i| to +|f_i| wherever h_i changes sign, and h_5..h_7 of the env's silhouettes
-    do change sign from frame to frame (at |f_i| of about 4 to 9). The sign is kept only where
-    |h_i| < 1: past 1 the logarithm changes sign, so h_i = 10 and h_i = -0.1 both give -1. Only a
-    long thin blob has an h_i above 1 (a 120 x 4 bar's h_1 is 2.5, h_2 6.2); a body's h_1 is 0.3
-    to 0.5.
-
-    Args:
-        silhouettes: (H, W) or (N, H, W) uint8, values 0 or 255; one silhouette counts as N = 1.
-
-    Returns:
-        (N, 7) float64.
-
-    Raises:
-        ValueError: wrong dtype, shape or values, or a silhouette with fewer than
-            ``MIN_FOREGROUND_PIXELS`` foreground pixels (the message names its index).
-
-    Example:
-        >>> import cv2, numpy as np
-        >>> silhouette = cv2.ellipse(np.zeros((128, 64), np.uint8), (32, 64), (15, 40), 0, 0, 360, 255, -1)
-        >>> features = hu_moments(silhouette)
-        >>> features.shape, features.dtype.name
-        ((1, 7), 'float64')
-        >>> bool(np.isfinite(features).all())
-        True
-    """
-    batch = as_silhouette_batch(silhouettes)
-    _check_foreground(batch)
-    hu = np.array([cv2.HuMoments(cv2.moments(s, binaryImage=True)).ravel() for s in batch], dtype=np.float64)
-    sign = np.where(hu < 0, -1.0, 1.0)
-    return -sign * np.log10(np.maximum(np.abs(hu), HU_LOG_FLOOR))
-
-
-def alt_moments(silhouettes: np.ndarray) -> np.ndarray:
-    """The ten Alt moments of each silhouette (Rosales 2002, eq. 4.6).
-
-    With (u_i, v_i) the (row, column) of the n foreground pixels, u'_i = (u_i - mean(u)) / std(u)
-    and v'_i = (v_i - mean(v)) / std(v) (the population std, 1/n, where eq. 4.6 writes 1/(n - 1):
-    the choice that makes the thesis' own mu_20 = mu_02 = 1 exact; the two differ by about 1/n),
-    the moment mu_pq = (1/n) sum_i u'_i^p v'_i^q, for (p, q) in ``ALT_MOMENT_ORDERS``: mu11, mu03,
-    mu12, mu21, mu30, mu04, mu13, mu22, mu31, mu40. Invariant to translation and to scaling each
-    axis separately (up to pixel discretisation); not to rotation.
-
-    Args:
-        silhouettes: (H, W) or (N, H, W) uint8, values 0 or 255; one silhouette counts as N = 1.
-
-    Returns:
-        (N, 10) float64.
-
-    Raises:
-        ValueError: wrong dtype, shape or values; a silhouette with fewer than
-            ``MIN_FOREGROUND_PIXELS`` foreground pixels, or all in one row or one column (its
-            standard deviation there is zero); the message names its index.
-
-    Example:
-        >>> import cv2, numpy as np
-        >>> silhouette = cv2.rectangle(np.zeros((128, 64), np.uint8), (10, 20), (40, 100), 255, -1)
-        >>> np.round(alt_moments(silhouette)[0, [0, 5]], 2)  # mu11 = 0; mu04 of a uniform bar is 1.8
-        array([0. , 1.8])
-    """
-    batch = as_silhouette_batch(silhouettes)
-    _check_foreground(batch)
-    features = np.empty((len(batch), len(ALT_MOMENT_ORDERS)), dtype=np.float64)
-    for index, silhouette in enumerate(batch):
-        rows, cols = np.nonzero(silhouette)
-        standardised = []
-        for axis, coordinates in (("row", rows), ("column", cols)):
-            coordinates = coordinates.astype(np.float64)
-            centred = coordinates - coordinates.mean()
-            std = np.sqrt(np.mean(centred**2))
-            if std == 0:
-                raise UndescribableSilhouette(
-                    f"silhouette {index} of the batch has all its foreground in one {axis} "
-                    f"({int(coordinates[0])}); expected foreground spanning at least 2 rows and 2 columns"
-                )
-            standardised.append(centred / std)
-        u, v = standardised
-        u_powers = [np.ones_like(u), u, u * u, u * u * u, (u * u) ** 2]
-        v_powers = [np.ones_like(v), v, v * v, v * v * v, (v * v) ** 2]
-        features[index] = [np.mean(u_powers[p] * v_powers[q]) for p, q in ALT_MOMENT_ORDERS]
-    return features
-
-
-def moment_features(silhouettes: np.ndarray) -> np.ndarray:
-    """The ``"moments"`` feature type: (N, 17) float64, the 7 Hu moments then the 10 Alt moments."""
-    return np.hstack([hu_moments(silhouettes), alt_moments(silhouettes)])
-
-
-# -- shape contexts ---------------------------------------------------------------------------------
 
 
 def sample_edge_points(silhouette: np.ndarray, n_points: int = 400) -> np.ndarray:
@@ -239,7 +68,7 @@ def sample_edge_points(silhouette: np.ndarray, n_points: int = 400) -> np.ndarra
     batch = as_silhouette_batch(silhouette)
     if len(batch) != 1:
         raise ValueError(f"expected one silhouette (H, W), got a batch of shape {np.shape(silhouette)}")
-    _check_foreground(batch)
+    check_foreground(batch)
     return _sample_edge_points(batch[0], n_points, 0)
 
 
@@ -353,7 +182,7 @@ def _each_silhouettes_contexts(
     n_radial = _check_int("n_radial", n_radial, 1)
     r_inner, r_outer = _check_radii(r_inner, r_outer)
     batch = as_silhouette_batch(silhouettes)
-    _check_foreground(batch)
+    check_foreground(batch)
 
     def each() -> Iterator[np.ndarray]:
         for index, silhouette in enumerate(batch):
