@@ -73,6 +73,7 @@ def test_a_cache_folder_that_is_a_file_is_a_usage_error(command, tmp_path, capsy
         ("sma_env.dataset", ["walk", "--corruption", "bogus"], "error: --corruption: unknown corruption level"),
         ("sma_env.preview", ["--corruption", "bogus"], "error: --corruption: unknown corruption level"),
         ("trackers.bench", ["--frames", "1"], "expected --frames of at least 2, got 1"),
+        ("trackers.bench", ["--mocap", "no/such"], "--mocap: expected a folder holding cmu_07_01_walk.bvh"),
         ("sma_model.benchmark", ["--seen-fraction", "1.5"], "error: --seen-fraction: expected a fraction strictly"),
         ("sma_model.train", ["moonwalk"], "error: clips: expected a Clip, a .bvh path"),
         ("sma_model.train", ["walk", "--test-clips", "no/such.bvh"], "error: --test-clips: no such file: no/such.bvh"),

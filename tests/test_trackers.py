@@ -10,7 +10,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 import pytest
-from conftest import imported_modules
+from conftest import DAZ_WALK, imported_modules
 from filterpy.kalman import KalmanFilter
 
 from sma_env import SilhouettePoseEnv
@@ -1318,11 +1318,16 @@ def test_bench_times_every_filter(kit):
 
     from trackers.bench import FILTERS, _measure
 
-    figures = _measure(kit, Namespace(clip="walk", frames=4, particles=20, threads=1))
+    cmu_clip = str(DAZ_WALK) if DAZ_WALK.is_file() else None
+    figures = _measure(kit, Namespace(clip="walk", frames=4, particles=20, threads=1, cmu_clip=cmu_clip))
     assert figures["frames"] == 4 and figures["threads"] == 1
     for name in FILTERS:
         assert figures[name]["frames_per_second"] > 0
     assert figures["silhouette_likelihood_walk"]["ms"] > 0
+    assert ("silhouette_likelihood_cmu_07_01_walk" in figures) == (cmu_clip is not None)
+    assert _measure(kit, Namespace(clip="walk", frames=2, particles=20, threads=1, cmu_clip=None)).keys() == {
+        *figures.keys()
+    } - {"silhouette_likelihood_cmu_07_01_walk"}
 
 
 def test_the_kit_key_follows_the_motion_of_a_built_in_clip(monkeypatch):

@@ -7,8 +7,8 @@ Each filter tracks the same frames of one episode; a frame's time is the whole o
 silhouette's shape-context features (computed afresh for every filter: the front end's cache is
 emptied) plus the filter's step. The silhouette-overlap filters render every particle with the
 env's batched renderer (``renderer="fast"``). Then the silhouette likelihood alone (render 500
-poses, score their overlap) on the built-in body and, when ../shared/mocap is there, the 43-joint
-CMU body. The last line is a JSON object with every figure.
+poses, score their overlap) on the built-in body and, when ../shared/mocap (or ``--mocap DIR``) holds
+cmu_07_01_walk.bvh, the 43-joint CMU body. The last line is a JSON object with every figure.
 
 It runs on ``--threads`` BLAS, OpenMP and torch threads (default 1). The filters' matrices are
 small (260 x 260 at most), and on a 2-core machine threads cost more than they save:
@@ -40,6 +40,7 @@ from trackers.states import pose_to_state
 from trackers.training import KitSettings, load_or_train_kit
 
 MOCAP = Path(__file__).resolve().parents[2] / "shared" / "mocap"
+CMU_CLIP = "cmu_07_01_walk.bvh"  # the CMU body's likelihood is timed on it
 FILTERS = (
     "sma_condensation",
     "sma_icondensation",
@@ -56,7 +57,18 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--clip", default="walk", help="test clip of the built-in skeleton (default the walk)")
     parser.add_argument("--cache-dir", type=folder, default=None)
     parser.add_argument("--threads", type=positive_int, default=1, help="BLAS, OpenMP and torch threads (default 1)")
+    parser.add_argument(
+        "--mocap",
+        type=Path,
+        default=None,
+        help=f"the folder holding {CMU_CLIP}, to time the likelihood on the CMU body too "
+        "(default ../shared/mocap beside the repository, skipped when it is not there)",
+    )
     args = parser.parse_args(argv)
+    if args.mocap is not None and not (args.mocap / CMU_CLIP).is_file():
+        parser.error(f"--mocap: expected a folder holding {CMU_CLIP}, got {str(args.mocap)!r}")
+    cmu_clip = (args.mocap or MOCAP) / CMU_CLIP
+    args.cmu_clip = str(cmu_clip) if cmu_clip.is_file() else None
     for option, value in (("--particles", args.particles), ("--frames", args.frames)):
         if value < 2:
             parser.error(f"expected {option} of at least 2, got {value}")
@@ -105,7 +117,7 @@ def _measure(kit, args) -> dict:
         print(
             f"{name:30s} {1000 * seconds:7.2f} ms a frame = {1 / seconds:6.1f} frames/s at {args.particles} particles"
         )
-    for clip in (args.clip, *([str(MOCAP / "cmu_07_01_walk.bvh")] if (MOCAP / "cmu_07_01_walk.bvh").exists() else [])):
+    for clip in (args.clip, *([args.cmu_clip] if args.cmu_clip else [])):
         seconds = likelihood_seconds(clip, args.particles)
         name = Path(clip).stem
         figures[f"silhouette_likelihood_{name}"] = {"ms": round(1000 * seconds, 2), "per_second": round(1 / seconds, 1)}
