@@ -52,3 +52,20 @@ def test_every_noun_is_in_its_module(package):
         namespaces = [vars(importlib.import_module(f"{package}.{module}")) for module in modules]
         missing = [noun for noun in nouns if not any(noun in namespace for namespace in namespaces)]
         assert not missing, f"docs/architecture.md names {missing} in {package}'s row for {modules}"
+
+
+@pytest.mark.parametrize("package, above", [("sma_env", ("sma_model", "trackers")), ("sma_model", ("trackers",))])
+def test_the_packages_import_only_those_below_them(package, above):
+    """docs/architecture.md: sma_env imports neither of the others, sma_model only sma_env."""
+    import ast
+
+    for path in sorted((ROOT / package).rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                names = [node.module]
+            else:
+                continue
+            wrong = [name for name in names if name.split(".")[0] in above]
+            assert not wrong, f"{path.relative_to(ROOT)}, line {node.lineno}, imports {wrong}"
