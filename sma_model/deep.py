@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from sma_env.checks import as_generator, is_finite_number
-from sma_model.maps import Standardiser, as_2d, check_whole_settings
+from sma_model.maps import Standardiser, as_2d, check_whole_settings, unchanged_on_failure
 
 ACTIVATIONS = ("relu", "sigmoid")
 
@@ -77,7 +77,12 @@ class DeepRegressor:
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
 
     def fit(self, inputs: np.ndarray, outputs: np.ndarray) -> DeepRegressor:
-        """Fit to (n, d_in) inputs and (n, d_out) outputs, both finite float arrays."""
+        """Fit to (n, d_in) inputs and (n, d_out) outputs, both finite float arrays; a fit that
+        raises leaves the regressor as it was."""
+        with unchanged_on_failure(self):
+            return self._fit(inputs, outputs)
+
+    def _fit(self, inputs: np.ndarray, outputs: np.ndarray) -> DeepRegressor:
         self._check_parameters()
         x, y = as_2d("inputs", inputs), as_2d("outputs", outputs)
         if len(x) != len(y):

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from sma_env.checks import as_generator, covariance_and_cholesky, is_finite_number
-from sma_model.maps import BatchedMaps, Standardiser, as_2d, check_whole_settings
+from sma_model.maps import BatchedMaps, Standardiser, as_2d, check_whole_settings, unchanged_on_failure
 
 
 def _training_pairs(poses: np.ndarray, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,7 +92,14 @@ def feedback_costs(
     if whitener is None:
         whitener = noise_whitener(feedback)
     residuals = np.repeat(inputs, count, axis=0) - predicted  # (n * C, F), candidates of one input together
-    return np.sum((residuals @ whitener.T) ** 2, axis=1).reshape(n, count)
+    with np.errstate(over="ignore"):  # refused below, not warned of
+        costs = np.sum((residuals @ whitener.T) ** 2, axis=1).reshape(n, count)
+    if not np.all(np.isfinite(costs)):  # squares past about 1e154 overflow
+        raise ValueError(
+            "the feedback costs overflow float64: the inputs (largest magnitude "
+            f"{np.abs(inputs).max():.3g}) lie far outside the features the feedback was fitted to"
+        )
+    return costs
 
 
 class LearnedFeedback:
@@ -128,8 +135,13 @@ class LearnedFeedback:
         """Learn zeta from (n, D) poses to (n, F) features, then Sigma_zeta from its residuals; returns self.
 
         Raises:
-            ValueError: misshapen, non-finite or too few pairs, or bad settings.
+            ValueError: misshapen, non-finite or too few pairs, or bad settings. A fit that raises
+                leaves the feedback as it was.
         """
+        with unchanged_on_failure(self):
+            return self._fit(poses, features)
+
+    def _fit(self, poses: np.ndarray, features: np.ndarray) -> LearnedFeedback:
         poses, features = _training_pairs(poses, features)
         check_whole_settings(self, ("n_hidden", "max_iter"))
         if not (is_finite_number(self.weight_decay) and self.weight_decay >= 0):

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sma_env.checks import as_generator, is_number, is_whole
+from sma_env.checks import as_generator, is_finite_number, is_number, is_whole
 from sma_model.feedback import feedback_costs
 from sma_model.kmeans import kmeans
 from sma_model.maps import (
@@ -41,6 +41,7 @@ from sma_model.maps import (
     mean_log_likelihood,
     output_basis,
     softmax,
+    unchanged_on_failure,
 )
 
 
@@ -208,26 +209,26 @@ class SpecializedMappings:
             value = getattr(self, name)
             if not is_number(value):
                 raise ValueError(f"{name} must be a number, got {value!r}")
-        if not (np.isfinite(self.learning_rate) and self.learning_rate > 0):
+        if not (is_finite_number(self.learning_rate) and self.learning_rate > 0):
             raise ValueError(f"learning_rate must be a finite number above 0, got {self.learning_rate}")
-        if not (np.isfinite(self.final_temperature) and 0 < self.final_temperature <= 1):
+        if not (is_finite_number(self.final_temperature) and 0 < self.final_temperature <= 1):
             raise ValueError(f"final_temperature must be in (0, 1], got {self.final_temperature}")
-        if not (np.isfinite(self.temperature) and self.temperature >= 1):
+        if not (is_finite_number(self.temperature) and self.temperature >= 1):
             raise ValueError(f"temperature must be a finite number of at least 1, got {self.temperature}")
-        if not 0 < self.temperature_decay <= 1:
+        if not (is_finite_number(self.temperature_decay) and 0 < self.temperature_decay <= 1):
             raise ValueError(f"temperature_decay must be in (0, 1], got {self.temperature_decay}")
         if self.temperature_decay == 1 and self.temperature > self.final_temperature:
             raise ValueError(
                 f"temperature_decay=1 never cools temperature={self.temperature} to final_temperature="
                 f"{self.final_temperature}, so annealing could not end: decay below 1, or start at the final one"
             )
-        if not 0 <= self.validation_fraction < 1:
+        if not (is_finite_number(self.validation_fraction) and 0 <= self.validation_fraction < 1):
             raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
         if self.output_components is not None and not is_whole(self.output_components, 1):
             raise ValueError(
                 f"output_components must be a positive whole number or None, got {self.output_components!r}"
             )
-        if self.case not in (1, 2):
+        if not is_whole(self.case, 1) or self.case not in (1, 2):
             raise ValueError(f"case must be 1 (joint Gaussian mixture) or 2 (MLP maps), got {self.case!r}")
         if self.optimizer not in ("lbfgs", "adam"):
             raise ValueError(f"optimizer must be 'lbfgs' or 'adam', got {self.optimizer!r}")
@@ -235,15 +236,15 @@ class SpecializedMappings:
             raise ValueError(f"init must be 'outputs', 'joint' or 'random', got {self.init!r}")
         if self.selection not in ("validation", "training"):
             raise ValueError(f"selection must be 'validation' or 'training', got {self.selection!r}")
-        if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
+        if not (is_finite_number(self.weight_decay) and self.weight_decay >= 0):
             raise ValueError(f"weight_decay must be a finite number, zero or positive, got {self.weight_decay!r}")
-        if not (np.isfinite(self.init_scale) and self.init_scale > 0):
+        if not (is_finite_number(self.init_scale) and self.init_scale > 0):
             raise ValueError(f"init_scale must be finite and positive, got {self.init_scale!r}")
-        if not (np.isfinite(self.min_covar) and self.min_covar > 0):
+        if not (is_finite_number(self.min_covar) and self.min_covar > 0):
             # zero would leave a covariance singular: EM's first one (the maps start at no error),
             # and any of a map that owns no point
             raise ValueError(f"min_covar must be finite and above 0, got {self.min_covar!r}")
-        if not (np.isfinite(self.tol) and self.tol >= 0):
+        if not (is_finite_number(self.tol) and self.tol >= 0):
             raise ValueError(f"tol must be finite and zero or positive, got {self.tol!r}")
         kept = np.asarray(self.keep_outputs)
         if kept.ndim != 1:
@@ -282,14 +283,8 @@ class SpecializedMappings:
 
         A fit that raises leaves the model as it was (a fitted model stays the fitted model).
         """
-        learned = {key: value for key, value in vars(self).items() if _is_learned(key)}
-        try:
+        with unchanged_on_failure(self, _is_learned):
             return self._fit(inputs, outputs, validation, cluster_on)
-        except BaseException:
-            for key in [key for key in vars(self) if _is_learned(key)]:
-                delattr(self, key)
-            vars(self).update(learned)
-            raise
 
     def _fit(self, inputs, outputs, validation, cluster_on) -> SpecializedMappings:
         self._check_parameters()

@@ -8,14 +8,16 @@ and of whole-number settings the estimators share.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-from sma_env.checks import is_whole
+from sma_env.checks import is_whole, real_array
 
 
 class BatchedMaps(nn.Module):
@@ -80,8 +82,15 @@ class Standardiser:
 
     @classmethod
     def fit(cls, data: np.ndarray) -> Standardiser:
-        scale = data.std(axis=0)
-        return cls(data.mean(axis=0), np.where(scale > 1e-12, scale, 1.0))
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, not warned of
+            mean, scale = data.mean(axis=0), data.std(axis=0)
+        if not (np.isfinite(mean).all() and np.isfinite(scale).all()):
+            # float64 overflows on squares past about 1e154: the column would be divided by inf
+            raise ValueError(
+                f"expected values whose spread float64 can hold, got a column up to {np.abs(data).max():.3g} in "
+                "size, whose mean or spread overflows; rescale it"
+            )
+        return cls(mean, np.where(scale > 1e-12, scale, 1.0))
 
     def forward(self, data: np.ndarray) -> np.ndarray:
         return (data - self.mean) / self.scale
@@ -91,15 +100,36 @@ class Standardiser:
 
 
 def as_2d(name: str, array: np.ndarray) -> np.ndarray:
-    """A finite (n, d) float64 array from an (n, d) or (n,) one; ValueError naming ``name`` otherwise."""
-    array = np.asarray(array, dtype=np.float64)
+    """A finite (n, d) float64 array of real numbers from an (n, d) or (n,) one, n and d at least 1;
+    ValueError naming ``name`` otherwise (booleans, text and complex numbers included)."""
+    array = real_array(array, name)
     if array.ndim == 1:
         array = array[:, None]
-    if array.ndim != 2 or array.shape[0] == 0:
-        raise ValueError(f"expected {name} as an (n, d) array with n >= 1, got shape {array.shape}")
+    if array.ndim != 2 or 0 in array.shape:
+        raise ValueError(f"expected {name} as an (n, d) array with n, d >= 1, got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ValueError(f"expected finite {name}, got NaN or infinity")
     return array
+
+
+@contextlib.contextmanager
+def unchanged_on_failure(estimator, learned: Callable[[str], bool] | None = None) -> Iterator[None]:
+    """Run a block (a ``fit``) that sets ``estimator``'s learned attributes; if it raises, put them
+    back as they were, so that a failed fit leaves a fitted model as it was and an unfitted one
+    unfitted. ``learned`` tells a learned attribute's name (default: scikit-learn's trailing ``_``)."""
+    if learned is None:
+
+        def learned(name: str) -> bool:
+            return name.endswith("_") and not name.startswith("__")
+
+    saved = {name: value for name, value in vars(estimator).items() if learned(name)}
+    try:
+        yield
+    except BaseException:
+        for name in [name for name in vars(estimator) if learned(name)]:
+            delattr(estimator, name)
+        vars(estimator).update(saved)
+        raise
 
 
 def check_whole_settings(estimator, names) -> None:

@@ -114,8 +114,15 @@ def save_model(
 ) -> None:
     """Write a fitted model (and its feature codebook, learned feedback, pose layout and
     free-form JSON settings)."""
+    if not isinstance(model, SpecializedMappings):
+        raise TypeError(f"expected a fitted SpecializedMappings to save, got a {type(model).__name__}")
     model._check_fitted()
     _check_settings_match_fit(model)
+    model._check_parameters()  # a setting changed since fit to one load_model would refuse
+    if settings is not None and not isinstance(settings, dict):
+        raise ValueError(f"expected settings as a dict (a JSON object) or None, got a {type(settings).__name__}")
+    if isinstance(pose_layout, str):
+        raise ValueError(f"expected pose_layout as a sequence of entry names, got the string {pose_layout!r}")
     if feedback is not None:
         if not isinstance(feedback, LearnedFeedback):
             raise ValueError(

@@ -16,8 +16,8 @@ from typing import Self
 
 import numpy as np
 
-from sma_env.checks import is_whole
-from sma_model.maps import Standardiser
+from sma_env.checks import is_finite_number, is_whole, real_array
+from sma_model.maps import Standardiser, unchanged_on_failure
 
 # Wide enough that the choice is inside it: on the trackers' built-in kit (standardised shape
 # contexts, 16,832 pairs) the held-out error is least at 1e5, past an older grid's top of 1e4.
@@ -74,11 +74,16 @@ def folds(n: int, n_folds: int, groups: np.ndarray | None) -> list[np.ndarray]:
     groups = np.asarray(groups)
     if groups.shape != (n,):
         raise ValueError(f"expected a group label per pair, shape ({n},), got {groups.shape}")
+    if groups.dtype.kind == "f" and not np.isfinite(groups).all():  # NaN is no label: isin never matches it
+        raise ValueError("expected a group label per pair, got NaN or infinity among the labels")
     _, first = np.unique(groups, return_index=True)
     if len(first) < n_folds:
         raise ValueError(f"expected at least n_folds={n_folds} groups to cross-validate over, got {len(first)}")
     in_order = groups[np.sort(first)]  # the groups as they first appear
-    return [np.flatnonzero(np.isin(groups, part)) for part in np.array_split(in_order, n_folds)]
+    parts = [np.flatnonzero(np.isin(groups, part)) for part in np.array_split(in_order, n_folds)]
+    if sum(len(part) for part in parts) != n:
+        raise ValueError(f"expected group labels that np.unique and np.isin agree on, got {groups.dtype} labels")
+    return parts
 
 
 class RidgeRegressor:
@@ -112,11 +117,17 @@ class RidgeRegressor:
             groups: (n,) labels (a pair's clip, say): each fold then holds whole groups, the groups
                 in the order they first appear split into ``n_folds`` runs, so that no pair is
                 predicted by a fit that saw its near-copies. None: contiguous blocks of pairs.
+
+        A fit that raises leaves the regressor as it was.
         """
-        inputs, targets = np.asarray(inputs, dtype=np.float64), np.asarray(targets, dtype=np.float64)
-        if inputs.ndim != 2 or targets.ndim != 2 or len(inputs) != len(targets):
+        with unchanged_on_failure(self):
+            return self._fit(inputs, targets, groups)
+
+    def _fit(self, inputs: np.ndarray, targets: np.ndarray, groups: np.ndarray | None) -> Self:
+        inputs, targets = real_array(inputs, "inputs"), real_array(targets, "targets")
+        if inputs.ndim != 2 or targets.ndim != 2 or len(inputs) != len(targets) or not targets.shape[1]:
             raise ValueError(
-                f"expected (n, F) inputs and (n, D) targets with one n, got {inputs.shape} and {targets.shape}"
+                f"expected (n, F) inputs and (n, D) targets with one n, D >= 1, got {inputs.shape} and {targets.shape}"
             )
         for name, values in (("inputs", inputs), ("targets", targets)):
             if not np.isfinite(values).all():
@@ -126,8 +137,11 @@ class RidgeRegressor:
             raise ValueError(f"n_folds must be a whole number of at least 2, got {n_folds!r}")
         if len(inputs) < 2 * n_folds:
             raise ValueError(f"expected at least {2 * n_folds} training pairs, got {len(inputs)}")
-        if not len(self.alphas) or not all(np.isfinite(a) and a > 0 for a in self.alphas):
-            raise ValueError(f"expected one or more positive finite alphas, got {self.alphas}")
+        alphas = self.alphas
+        if isinstance(alphas, str) or not hasattr(alphas, "__len__"):
+            raise ValueError(f"expected alphas as a sequence of one or more positive finite numbers, got {alphas!r}")
+        if not len(alphas) or not all(is_finite_number(a) and a > 0 for a in alphas):
+            raise ValueError(f"expected one or more positive finite alphas, got {alphas}")
         # Each fold is standardised by its own training rows' statistics, so that the held-out
         # rows' inputs shape nothing the fold is scored with. Each fold's solutions are kept
         # (alphas x F x D), not its predictions (alphas x n x D, hundreds of MB at the benchmark's
@@ -163,7 +177,7 @@ class RidgeRegressor:
         """(n, D) targets of (n, F) inputs."""
         if not hasattr(self, "weights_"):
             raise RuntimeError(f"this {type(self).__name__} is not fitted yet: call fit(inputs, targets) first")
-        inputs = np.asarray(inputs, dtype=np.float64)
+        inputs = real_array(inputs, "inputs")
         if inputs.ndim != 2 or inputs.shape[1] != len(self.input_mean_):
             raise ValueError(f"expected inputs of shape (n, {len(self.input_mean_)}), got {inputs.shape}")
         if not np.isfinite(inputs).all():

@@ -1,5 +1,7 @@
 """Silhouette features: invariances, oracles, determinism, errors, and the stored codebook."""
 
+import warnings
+
 import cv2
 import numpy as np
 import pytest
@@ -326,10 +328,26 @@ def test_bandwidth_scale_sharpens_the_votes(walk):
     assert np.all(np.square(sharp.transform(walk[0])).sum(axis=1) > np.square(wide.transform(walk[0])).sum(axis=1))
 
 
-@pytest.mark.parametrize("scale", [0, -0.5, float("nan"), float("inf"), "1", True])
+@pytest.mark.parametrize("scale", [0, -0.5, float("nan"), float("inf"), "1", True, pytest.param(10**400, id="10**400")])
 def test_bad_bandwidth_scale_raises(walk, scale):
     with pytest.raises(ValueError, match="expected bandwidth_scale to be a finite positive number"):
         ShapeContextHistogram(bandwidth_scale=scale).fit(walk[1][::4])
+
+
+@pytest.mark.parametrize("scale", [1e-155, 1e-170, 1e300])
+def test_extreme_bandwidths_vote_into_finite_histograms(walk, scale):
+    """A variance of 0 made 0 x inf a NaN vote (1e-155: all-NaN histograms, 1e-170: a
+    ZeroDivisionError), and one past a float an OverflowError (1e300). The nearest centre takes
+    the whole vote at the one extreme, the nearest few share it evenly at the other."""
+    model = ShapeContextHistogram(bandwidth_scale=scale, rng=0).fit(walk[1][::4])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        histograms = model.transform(walk[1][:3])
+    assert np.isfinite(histograms).all()
+    np.testing.assert_allclose(histograms.sum(axis=1), 1.0)
+    votes = histograms * model.n_points  # each point's vote sums to 1
+    if scale < 1:
+        np.testing.assert_allclose(votes, np.round(votes), atol=1e-9)  # whole votes: hard assignment
 
 
 def test_bad_state_raises(codebook):
@@ -393,8 +411,21 @@ def test_unfitted_model_raises():
         ({"n_centres": 10, "max_fit_contexts": 9}, "max_fit_contexts to be an integer >= 10"),
         ({"r_inner": 0.8, "r_outer": 0.5}, "0 < r_inner < r_outer"),
         ({"r_outer": float("nan")}, "r_outer to be a finite positive number"),
+        ({"r_inner": 1e-200}, "radii between 1e-06 and 1e\\+06 times the mean distance .* r_inner=1e-200"),
+        ({"r_outer": 1e300}, "radii between 1e-06 and 1e\\+06 times the mean distance .* r_outer=1e\\+300"),
     ],
-    ids=["n_points", "n_angular", "n_centres", "n_radial", "n_neighbours", "max_fit_contexts", "radii", "nan"],
+    ids=[
+        "n_points",
+        "n_angular",
+        "n_centres",
+        "n_radial",
+        "n_neighbours",
+        "max_fit_contexts",
+        "radii",
+        "nan",
+        "tiny-radius",
+        "huge-radius",
+    ],
 )
 def test_bad_hyperparameters_raise_in_fit(hyperparameters, message):
     model = ShapeContextHistogram(**hyperparameters)  # __init__ only stores

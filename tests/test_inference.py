@@ -172,6 +172,34 @@ def test_feedback_errors():
         residual_covariance(np.array([[0.0, 1.0], [np.nan, 0.0], [1.0, 1.0]]))
 
 
+def test_a_refit_of_the_feedback_that_raises_leaves_it_as_it_was():
+    """The network and the scalers were replaced before Sigma_zeta's check refused a single pair,
+    so the feedback gave other features beside the old Sigma_zeta, with no error."""
+    rng = np.random.default_rng(0)
+    poses = rng.normal(size=(100, 3))
+    features = np.column_stack([np.sin(poses[:, 0]), poses[:, 1] * poses[:, 2]])
+    feedback = LearnedFeedback(n_hidden=4, max_iter=20, rng=0).fit(poses, features)
+    before, attributes = feedback.transform(poses[:3]), sorted(vars(feedback))
+    with pytest.raises(ValueError, match="at least 2 residual rows"):
+        feedback.fit(10 * poses[:1] + 5, features[:1])
+    np.testing.assert_array_equal(feedback.transform(poses[:3]), before)
+    assert sorted(vars(feedback)) == attributes
+
+
+def test_inputs_whose_feedback_costs_overflow_are_refused(two_branch_model):
+    """Finite inputs near 1e160 gave infinite costs: NaN weights for the sample set and the
+    weighted output, and the mean output the first map whatever it was."""
+    model = two_branch_model[0]
+    huge = np.full((2, 1), 1e160)
+    for call in (
+        lambda: model.sample(huge, CubeFeedback(), 3, rng=0),
+        lambda: model.predict(huge, CubeFeedback(), method="weighted"),
+        lambda: model.predict(huge, CubeFeedback(), method="mo"),
+    ):
+        with pytest.raises(ValueError, match="the feedback costs overflow float64"):
+            call()
+
+
 def test_a_rendered_feedback_that_misbehaves_is_refused_not_scored():
     """NaN features gave a NaN Sigma_zeta (every cost NaN, the mean output always map 0), a
     feature count or row count that broadcast gave wrong costs without an error."""

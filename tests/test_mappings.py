@@ -116,6 +116,24 @@ def test_bad_hyperparameters():
             FirstSystem(2, **settings).fit(np.zeros((10, 1)), np.zeros((10, 1)))
 
 
+def test_settings_past_a_float_a_boolean_case_and_inputs_that_are_not_numbers_are_refused():
+    """An int too large for a float failed inside NumPy (isfinite), case=True ran case 1, and
+    booleans, text and complex numbers were taken as numbers (the last without its imaginary part)."""
+    x, y = np.zeros((10, 1)), np.zeros((10, 1))
+    names = ("learning_rate", "final_temperature", "temperature", "temperature_decay", "validation_fraction")
+    for name in (*names, "weight_decay", "init_scale", "min_covar", "tol"):
+        with pytest.raises(ValueError, match=f"^{name} must be"):
+            SpecializedMappings(2, **{name: 10**400}).fit(x, y)
+    for case in (True, 2.0):
+        with pytest.raises(ValueError, match="case must be 1 .* or 2"):
+            SpecializedMappings(2, case=case).fit(x, y)
+    for values, kind in ((x > 0, "booleans"), (x.astype(str), "text"), (x + 1j, "complex numbers")):
+        with pytest.raises(ValueError, match=f"expected inputs as real numbers, got {kind}"):
+            SpecializedMappings(2).fit(values, y)
+    with pytest.raises(ValueError, match=r"expected outputs as an \(n, d\) array with n, d >= 1, got shape \(10, 0\)"):
+        SpecializedMappings(2).fit(x, np.zeros((10, 0)))
+
+
 def test_a_refit_that_raises_leaves_the_fitted_model_as_it_was():
     """The scalers and the output basis were replaced before the checks that refuse a refit, so a
     refused refit left the old maps behind the new data's scalers: other answers, and no error."""
@@ -822,3 +840,25 @@ def test_the_benchmarks_deep_row_leaves_every_other_figure_as_it_was(tmp_path, m
     assert DEEP not in without["results"] and DEEP in with_deep["results"] and DEEP in with_deep["training"]
     for table in ("results", "training"):
         assert {k: v for k, v in with_deep[table].items() if k != DEEP} == without[table]
+
+
+def test_a_deep_refit_that_is_interrupted_leaves_the_regressor_as_it_was(monkeypatch):
+    """The scalers were replaced before training, so an interrupted refit left the old network
+    behind the new data's scalers."""
+    import torch
+
+    from sma_model.deep import DeepRegressor
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(64, 3))
+    model = DeepRegressor(8, 1, epochs=3, batch_size=32, rng=0).fit(x, x[:, :2] ** 2)
+    before, attributes = model.predict(x), sorted(vars(model))
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(torch.optim.Adam, "step", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        model.fit(100 + 10 * x, x[:, :2])
+    np.testing.assert_array_equal(model.predict(x), before)
+    assert sorted(vars(model)) == attributes

@@ -237,6 +237,20 @@ def test_a_setting_changed_after_fit_is_refused_at_save(saved, tmp_path):
             save_model(tmp_path / "changed.npz", model, feedback=feedback)
     finally:
         feedback.n_hidden = 4
+    # a setting load_model refuses, changed after fit (the file was written, then refused)
+    max_iter, model.max_iter = model.max_iter, 0
+    try:
+        with pytest.raises(ValueError, match="max_iter must be a positive whole number, got 0"):
+            save_model(tmp_path / "changed.npz", model)
+    finally:
+        model.max_iter = max_iter
+    for settings in (["moments"], "moments"):
+        with pytest.raises(ValueError, match="expected settings as a dict"):
+            save_model(tmp_path / "changed.npz", model, settings=settings)
+    with pytest.raises(ValueError, match="expected pose_layout as a sequence of entry names, got the string"):
+        save_model(tmp_path / "changed.npz", model, pose_layout="ab")
+    with pytest.raises(TypeError, match="expected a fitted SpecializedMappings to save, got a object"):
+        save_model(tmp_path / "changed.npz", object())
     from sma_model.feedback import RenderedFeedback
 
     rendered = RenderedFeedback(lambda poses: poses, lambda s: s)

@@ -25,7 +25,7 @@ def test_the_ridge_regressor_cross_validates_its_alpha():
     for settings, data, match in (
         ({}, (corrupt, targets), "expected finite inputs"),  # not blamed on the targets
         ({}, (inputs, np.full_like(targets, np.inf)), "expected finite targets"),
-        ({}, (inputs, targets[:199]), r"with one n, got \(200, 5\) and \(199, 3\)"),
+        ({}, (inputs, targets[:199]), r"with one n, D >= 1, got \(200, 5\) and \(199, 3\)"),
         ({}, (inputs[:9], targets[:9]), "at least 10 training pairs, got 9"),
         ({"n_folds": 1}, (inputs, targets), "n_folds must be a whole number of at least 2"),
         ({"n_folds": 2.5}, (inputs, targets), "n_folds must be a whole number of at least 2"),
@@ -126,3 +126,56 @@ def test_a_column_constant_in_training_is_left_unscaled_and_ignored():
     moved = inputs[:3].copy()
     moved[:, 2] = 0.8
     np.testing.assert_allclose(ridge.predict(moved), ridge.predict(inputs[:3]), rtol=0, atol=1e-12)
+
+
+def test_bad_labels_inputs_and_alphas_are_refused():
+    """NaN labels matched no fold (np.isin never finds NaN), so their rows were never held out and
+    their held-out predictions were uninitialised memory: the same fit gave other covariances."""
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(200, 3))
+    y = x @ rng.normal(size=(3, 2))
+    labels = np.r_[np.repeat(np.arange(5.0), 30), np.full(50, np.nan)]
+    with pytest.raises(ValueError, match="got NaN or infinity among the labels"):
+        folds(200, 5, labels)
+    with pytest.raises(ValueError, match="got NaN or infinity among the labels"):
+        RidgePoseRegressor().fit(x, np.column_stack([np.ones(200), np.zeros(200), y]), groups=labels)
+    for values, kind in ((x > 0, "booleans"), (x.astype(str), "text"), (x + 1j, "complex numbers")):
+        with pytest.raises(ValueError, match=f"expected inputs as real numbers, got {kind}"):
+            RidgeRegressor().fit(values, y)
+    model = RidgeRegressor().fit(x, y)
+    with pytest.raises(ValueError, match="expected inputs as real numbers, got booleans"):
+        model.predict(x > 0)
+    with pytest.raises(ValueError, match="targets with one n, D >= 1"):
+        RidgeRegressor().fit(x, np.zeros((200, 0)))
+    with pytest.raises(ValueError, match="whose mean or spread overflows; rescale it"):
+        RidgeRegressor().fit(x * 1e160, y)  # its scale was inf: every input silently ignored
+    for alphas in ((1.0, "a"), (10**400,), (True,), (0.0,), ()):
+        with pytest.raises(ValueError, match="expected one or more positive finite alphas"):
+            RidgeRegressor(alphas=alphas).fit(x, y)
+    for alphas in (1.0, "1"):
+        with pytest.raises(ValueError, match="expected alphas as a sequence of one or more positive finite numbers"):
+            RidgeRegressor(alphas=alphas).fit(x, y)
+
+
+def test_a_refit_that_raises_leaves_the_regressor_as_it_was():
+    """alpha_ and cv_errors_ were set before the held-out hook (the pose regressor's covariance),
+    so a refit that failed there left them beside the old weights."""
+
+    class FailingHook(RidgeRegressor):
+        fail = False
+
+        def _held_out_fitted(self, targets, predictions):
+            if self.fail:
+                raise ValueError("refused in the hook")
+            self.held_out_ = predictions
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(100, 3))
+    model = FailingHook().fit(x, x @ [[1.0], [2.0], [3.0]])
+    before = {name: np.copy(value) for name, value in vars(model).items() if name.endswith("_")}
+    model.fail = True
+    with pytest.raises(ValueError, match="refused in the hook"):
+        model.fit(x, rng.normal(size=(100, 1)))
+    assert sorted(before) == sorted(name for name in vars(model) if name.endswith("_"))
+    for name, value in before.items():
+        np.testing.assert_array_equal(getattr(model, name), value, err_msg=name)

@@ -11,6 +11,7 @@ nearly so to scale; the vertical is assumed preserved.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Iterator
 from typing import Any
@@ -18,13 +19,16 @@ from typing import Any
 import cv2
 import numpy as np
 
-from sma_env.checks import as_generator, is_finite_number, is_number, is_whole
+from sma_env.checks import as_generator, is_finite_number, is_whole
 from sma_model.features.silhouettes import UndescribableSilhouette, as_silhouette_batch, check_foreground
 from sma_model.kmeans import MAX_ITER as KMEANS_MAX_ITER
 from sma_model.kmeans import kmeans, squared_distances
 
 MIN_EDGE_POINTS = 4
 """Fewest contour points (cv2.findContours, CHAIN_APPROX_NONE) a silhouette needs for shape contexts."""
+
+RADIUS_RANGE = (1e-6, 1e6)
+"""The shape context's radii, r_inner and r_outer, lie in this range (fractions of the mean distance)."""
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
@@ -41,6 +45,12 @@ def _check_radii(r_inner: Any, r_outer: Any) -> tuple[float, float]:
         radii.append(float(value))
     if not 0 < radii[0] < radii[1]:
         raise ValueError(f"expected 0 < r_inner < r_outer, got r_inner={r_inner!r}, r_outer={r_outer!r}")
+    low, high = RADIUS_RANGE
+    if not low <= radii[0] < radii[1] <= high:  # their squares and ratio, in floats, must not overflow
+        raise ValueError(
+            f"expected radii between {low:g} and {high:g} times the mean distance between edge points, "
+            f"got r_inner={r_inner!r}, r_outer={r_outer!r}"
+        )
     return radii[0], radii[1]
 
 
@@ -156,7 +166,7 @@ def shape_contexts(
         n_angular: angular sectors, >= 1.
         n_radial: radial bins, >= 1.
         r_inner: where the log spacing starts, as a fraction of s, > 0 (bin 0 still covers [0, e_1)).
-        r_outer: outer radius as a fraction of s, > r_inner.
+        r_outer: outer radius as a fraction of s, > r_inner (both within ``RADIUS_RANGE``).
 
     Returns:
         (N, n_points, n_radial * n_angular) float32, each entry in [0, 1], rows summing to at most 1.
@@ -214,7 +224,8 @@ class ShapeContextHistogram:
         n_neighbours: centres each context votes into, 1..n_centres.
         max_fit_contexts: most contexts k-means is run on.
         r_inner: radial bin range start, as a fraction of the mean pairwise point distance.
-        r_outer: context radius, as a fraction of the mean pairwise point distance.
+        r_outer: context radius, as a fraction of the mean pairwise point distance (both radii
+            within ``RADIUS_RANGE``).
         bandwidth_scale: the voting Gaussian's standard deviation, in units of the mean distance
             between neighbouring centres; a positive finite number.
         rng: None, an int seed or a np.random.Generator; converted by ``np.random.default_rng`` in
@@ -275,7 +286,7 @@ class ShapeContextHistogram:
         _check_int("max_fit_contexts", self.max_fit_contexts, n_centres)
         _check_radii(self.r_inner, self.r_outer)
         scale = self.bandwidth_scale
-        if not is_number(scale) or not (np.isfinite(scale) and scale > 0):
+        if not is_finite_number(scale) or not scale > 0:
             raise ValueError(f"expected bandwidth_scale to be a finite positive number, got {scale!r}")
 
     def _contexts(self, silhouettes: np.ndarray) -> np.ndarray:
@@ -363,7 +374,8 @@ class ShapeContextHistogram:
         )
         centres = self.codebook_.astype(np.float32)
         centre_norms = (centres * centres).sum(axis=1)
-        inverse_variance = 1.0 / (2.0 * self.bandwidth_**2)
+        variance = self.bandwidth_ * self.bandwidth_  # inf or 0 at extreme bandwidths, not an error
+        inverse_variance = 1.0 / (2.0 * variance) if variance > 0 else math.inf
         n_centres, n_neighbours = len(centres), int(self.n_neighbours)
         histograms = np.empty((len(batch), n_centres), dtype=np.float64)
         for index, silhouette_contexts in enumerate(contexts):
@@ -375,7 +387,10 @@ class ShapeContextHistogram:
                 nearest = np.broadcast_to(np.arange(n_centres), squared.shape)
             nearest_squared = np.take_along_axis(squared, nearest, axis=1).astype(np.float64)
             # posterior over the nearest centres, equal priors: softmax of -d^2 / (2 bandwidth^2)
-            votes = np.exp(-(nearest_squared - nearest_squared.min(axis=1, keepdims=True)) * inverse_variance)
+            beyond = nearest_squared - nearest_squared.min(axis=1, keepdims=True)
+            # the nearest centre's vote is exp(0) = 1 even where the variance is 0 (0 x inf would be NaN)
+            scaled = np.multiply(beyond, inverse_variance, out=np.zeros_like(beyond), where=beyond > 0)
+            votes = np.exp(-scaled)
             votes /= votes.sum(axis=1, keepdims=True)
             histogram = np.bincount(nearest.ravel(), weights=votes.ravel(), minlength=n_centres)
             histograms[index] = histogram / histogram.sum()
