@@ -54,9 +54,12 @@ def other_skeleton_bvh(tmp_path):
 
 def imported_modules(name: str, packages: tuple[str, ...], found: set[str] | None = None) -> set[str]:
     """Module ``name`` and every module of ``packages`` that it imports, directly or not, read off
-    their source. A package's top level is not followed (it imports everything it offers), so
-    ``from sma_env import metrics`` counts ``sma_env.metrics`` only."""
+    their source: ``import a.b``, ``from a.b import c`` (``a.b``, and ``a.b.c`` where that is a
+    module), relative imports, imports inside functions, and a name a package re-exports followed to
+    the module that defines it (``from sma_model import RidgeRegressor`` counts ``sma_model.ridge``).
+    A package's top level itself is not followed (it imports everything it offers)."""
     import ast
+    import importlib
     import importlib.util
 
     def is_module(module: str) -> bool:
@@ -67,10 +70,17 @@ def imported_modules(name: str, packages: tuple[str, ...], found: set[str] | Non
 
     found = set() if found is None else found
     found.add(name)
-    tree = ast.parse(Path(importlib.util.find_spec(name).origin).read_text())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            names = [node.module, *(f"{node.module}.{alias.name}" for alias in node.names)]
+    spec = importlib.util.find_spec(name)
+    package = name if spec.submodule_search_locations is not None else name.rpartition(".")[0]
+    for node in ast.walk(ast.parse(Path(spec.origin).read_text())):
+        if isinstance(node, ast.ImportFrom):
+            base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
+            names = [base]
+            for alias in node.names:
+                if is_module(f"{base}.{alias.name}"):
+                    names.append(f"{base}.{alias.name}")
+                elif base.split(".")[0] in packages:  # a name: where it is defined
+                    names.append(getattr(getattr(importlib.import_module(base), alias.name, None), "__module__", ""))
         elif isinstance(node, ast.Import):
             names = [alias.name for alias in node.names]
         else:
