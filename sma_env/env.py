@@ -168,6 +168,10 @@ class SilhouettePoseEnv(gym.Env):
             raise
 
     def _reset(self, seed: int | None, options: dict | None):
+        if seed is not None:  # Gymnasium takes True for the seed 1 and refuses NumPy's ints
+            if not is_whole(seed, 0):
+                raise ValueError(f"expected seed as a whole number of 0 or more, or None, got {seed!r}")
+            seed = int(seed)
         super().reset(seed=seed)
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"expected reset options as a dict ('clip', 'view', 'frame') or None, got {options!r}")

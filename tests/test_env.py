@@ -167,6 +167,17 @@ def test_same_seed_same_bytes():
     assert run(11) != run(12)
 
 
+def test_a_seed_is_a_whole_number():
+    """Gymnasium took True for the seed 1 and refused NumPy's ints with its own error type."""
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=8, corruption="moderate")
+    first = env.reset(seed=3)[0]
+    np.testing.assert_array_equal(env.reset(seed=np.int64(3))[0], first)
+    for seed in (True, False, -1, 1.5, "3"):
+        with pytest.raises(ValueError, match=f"expected seed as a whole number of 0 or more, or None, got {seed!r}"):
+            env.reset(seed=seed)
+    env.close()
+
+
 def _make_walk():
     return gym.make(sma_env.ENV_ID, clips=["walk"], viewpoints=8)
 

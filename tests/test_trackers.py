@@ -16,6 +16,7 @@ from filterpy.kalman import KalmanFilter
 from sma_env import SilhouettePoseEnv
 from trackers import check_tracker
 from trackers.base import Estimate
+from trackers.baselines import PerFrameSMA
 from trackers.condensation import ParticleFilter, circular_mean
 from trackers.likelihoods import FeatureLikelihood, SilhouetteLikelihood
 from trackers.registry import OPTIONAL_TRACKER_NAMES, PARTICLE_TRACKER_NAMES, TRACKER_NAMES, make_tracker
@@ -94,10 +95,18 @@ def test_check_tracker_catches_an_action_outside_the_action_space(kit, env):
             pose[2] += 2 * np.pi if pose[2] < 0 else -2 * np.pi
             return dataclasses.replace(estimate, pose=pose)
 
-    tracker = Unwrapped(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=0)
-    outside = r"step 2: act's action lies outside the env's action space at entries \[2\]"
-    with pytest.raises(AssertionError, match=outside):
-        check_tracker(tracker, env, n_steps=3)
+    class UnwrappedAtReset(ParticleFilter):  # the first pose, which callers send as the first action
+        def _reset(self, observation, info):
+            estimate = super()._reset(observation, info)
+            pose = estimate.pose.copy()
+            pose[2] += 2 * np.pi if pose[2] < 0 else -2 * np.pi
+            return dataclasses.replace(estimate, pose=pose)
+
+    outside = r"the pose lies outside the env's action space at entries \[2\]"
+    for cls, where in ((Unwrapped, "step 1"), (UnwrappedAtReset, "reset")):
+        tracker = cls(kit.front_end, kit.dynamics, FeatureLikelihood(kit.front_end), n_particles=30, rng=0)
+        with pytest.raises(AssertionError, match=f"{where}: {outside}"):
+            check_tracker(tracker, env, n_steps=3)
 
 
 def test_check_tracker_compares_the_estimates_themselves_and_what_step_returns(kit, env):
@@ -123,6 +132,91 @@ def test_check_tracker_compares_the_estimates_themselves_and_what_step_returns(k
         check_tracker(make(Forgetful), env, n_steps=2)
     with pytest.raises(ValueError, match="n_steps must be a whole number of at least 2"):
         check_tracker(make(ParticleFilter), env, n_steps=1)
+
+
+def test_check_tracker_catches_a_tracker_that_does_not_recover_from_dropped_frames(kit, env):
+    """One empty frame was all it checked: a NaN after two in a row, or a tracker frozen for good
+    after one (claiming to observe), passed."""
+
+    class NaNOnSecondBlank(PerFrameSMA):
+        def _reset(self, observation, info):
+            self.blanks = 0
+            return super()._reset(observation, info)
+
+        def _step(self, observation, **kwargs):
+            estimate = super()._step(observation, **kwargs)
+            self.blanks = 0 if estimate.observed else self.blanks + 1
+            if self.blanks < 2:
+                return estimate
+            return dataclasses.replace(estimate, pose=np.full_like(estimate.pose, np.nan))
+
+    class NeverRecovers(PerFrameSMA):  # after a gap it repeats the gap's pose, claiming to observe
+        def _reset(self, observation, info):
+            self.frozen = False
+            return super()._reset(observation, info)
+
+        def _step(self, observation, **kwargs):
+            estimate = super()._step(observation, **kwargs)
+            if self.frozen or (estimate.observed and self.last is not None and not self.last.observed):
+                self.frozen = True
+                return dataclasses.replace(self.last, observed=True)
+            return estimate
+
+    class StaysBlind(PerFrameSMA):  # observed=False from the first empty frame on
+        def _step(self, observation, **kwargs):
+            estimate = super()._step(observation, **kwargs)
+            blind = self.last is not None and not self.last.observed
+            return dataclasses.replace(estimate, observed=False) if blind else estimate
+
+    with pytest.raises(AssertionError, match="step 3: expected a finite pose"):
+        check_tracker(NaNOnSecondBlank(kit.front_end, "mo"), env)
+    with pytest.raises(AssertionError, match="step 5: the estimate after 3 empty frames is the last one in them"):
+        check_tracker(NeverRecovers(kit.front_end, "mo"), env)
+    with pytest.raises(AssertionError, match="step 5: the tracker did not observe the silhouette 1 step"):
+        check_tracker(StaysBlind(kit.front_end, "mo"), env)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda e, run: {"weights": np.array([np.nan])}, "weights or an effective sample size without particles"),
+        (lambda e, run: {"state": np.zeros_like(e.state)}, "the state is not the pose's"),
+        (lambda e, run: {"covariance": (1 + 1e-12 * run) * np.eye(len(e.state))}, r"frame 0 \(covariance\)"),
+    ],
+    ids=["weights-without-particles", "state", "covariance-differs"],
+)
+def test_check_tracker_checks_every_number_of_an_estimate(kit, env, damage, message):
+    """Weights without particles, a state that is not the pose's, and a covariance that differs
+    under the same seed all passed: only the pose, particles and weights were compared."""
+
+    class Damaged(PerFrameSMA):
+        runs = 0
+
+        def _reset(self, observation, info):
+            Damaged.runs += 1
+            return super()._reset(observation, info)
+
+        def _step(self, observation, **kwargs):
+            estimate = super()._step(observation, **kwargs)
+            return dataclasses.replace(estimate, **damage(estimate, Damaged.runs))
+
+    with pytest.raises(AssertionError, match=message):
+        check_tracker(Damaged(kit.front_end, "mo"), env, n_steps=2)
+
+
+def test_an_estimate_is_read_only_and_the_trackers_memory_is_its_own(kit, env):
+    """A caller that edited a returned estimate in place edited what the per-frame baselines go
+    on from at the next dropped frame."""
+    observation, _ = env.reset(seed=0)
+    tracker = _tracker("sma_mo", kit, env)
+    tracker.reset(observation, seed=0)
+    estimate = tracker.step(observation)
+    with pytest.raises(ValueError, match="read-only"):
+        estimate.state[:] = 3.0
+    source = np.ones(3)
+    copied = Estimate(pose=source, state=source[1:])
+    source[:] = 0.0
+    assert copied.pose.tolist() == [1.0, 1.0, 1.0] and not copied.pose.flags.writeable
 
 
 def test_check_tracker_asks_for_last_of_a_tracker_without_it(env):
@@ -169,6 +263,14 @@ def test_dynamics_only_checks_the_truth_it_starts_from(kit, env):
     for pose in (np.ones(10), np.full_like(info["pose"], np.nan)):
         with pytest.raises(ValueError, match=r"expected info\['pose'\] to be a finite pose vector"):
             tracker.reset(observation, {"pose": pose})
+    # text failed inside NumPy, booleans passed for numbers, and an info that is no dict failed in Python
+    for pose, kind in (("abc", "text"), ([True] * len(info["pose"]), "booleans")):
+        with pytest.raises(ValueError, match=rf"expected info\['pose'\] as real numbers, got {kind}"):
+            tracker.reset(observation, {"pose": pose})
+    for odd in ("pose", 5):
+        expected = f"expected info as the env's info dict or None, got a {type(odd).__name__}"
+        with pytest.raises(ValueError, match=expected):
+            tracker.reset(observation, odd)
 
 
 def test_step_before_reset_raises(kit, env):

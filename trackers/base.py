@@ -24,6 +24,7 @@ the caller's setting back after, so that a tracker inside another program runs a
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -51,7 +52,7 @@ def one_blas_thread():
 
 @dataclass(frozen=True)
 class Estimate:
-    """One frame's estimate.
+    """One frame's estimate, frozen: its arrays are read-only copies.
 
     Attributes:
         pose: (D,) float64, the pose vector in the env's layout (the tracker's answer).
@@ -79,6 +80,16 @@ class Estimate:
     log_likelihood: float | None = None
     observed: bool = True
     reseeded: bool = False
+
+    def __post_init__(self) -> None:
+        # Read-only copies: a caller that edits an estimate in place would otherwise edit the
+        # tracker's memory of it (``last``, which the per-frame baselines go on from).
+        for name in ("pose", "state", "covariance", "particles", "weights", "best_pose"):
+            value = getattr(self, name)
+            if value is not None:
+                value = np.array(value, copy=True)
+                value.setflags(write=False)
+                object.__setattr__(self, name, value)
 
 
 @runtime_checkable
@@ -118,6 +129,8 @@ class TrackerBase:
         # with), and the generator as it was: neither re-seeded nor drawn from.
         self.last, self._shape = None, None
         observation = _check_observation(observation)
+        if info is not None and not isinstance(info, Mapping):
+            raise ValueError(f"expected info as the env's info dict or None, got a {type(info).__name__}")
         generator, state = self.rng, copy.deepcopy(self.rng.bit_generator.state)
         try:
             if seed is not None:

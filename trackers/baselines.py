@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from sma_env.checks import covariance_and_cholesky, is_whole
+from sma_env.checks import covariance_and_cholesky, is_whole, real_array
 from sma_model.ridge import groups_or_blocks
 from trackers.base import Estimate, TrackerBase
 from trackers.regression import RidgePoseRegressor
@@ -256,7 +256,7 @@ class DynamicsOnly(TrackerBase):
 
     def _reset(self, observation, info):
         if info is not None and "pose" in info:
-            pose = np.asarray(info["pose"], dtype=np.float64)
+            pose = real_array(info["pose"], "info['pose']")
             size = self.front_end.model.n_outputs_
             if pose.shape != (size,) or not np.isfinite(pose).all() or not np.any(pose[:2]):
                 raise ValueError(

@@ -6,6 +6,10 @@ import numpy as np
 
 from sma_env.checks import is_whole
 from trackers.base import Estimate
+from trackers.states import pose_to_state, wrap_angle
+
+BLANK_RUN = 3  # empty frames in a row (steps 2 to 4) in the episode that checks dropped frames
+AFTER_BLANKS = 2  # steps after them, which must take the silhouettes up again
 
 
 def _check_estimate(estimate, env, where: str) -> None:
@@ -19,6 +23,15 @@ def _check_estimate(estimate, env, where: str) -> None:
         raise AssertionError(f"{where}: the pose's heading pair (cos h, sin h) is zero")
     if not np.all(np.isfinite(estimate.state)) or estimate.state.shape != (dim - 1,):
         raise AssertionError(f"{where}: expected a finite state of shape ({dim - 1},), got {np.shape(estimate.state)}")
+    if np.abs(wrap_angle(pose_to_state(pose) - estimate.state)).max() > 1e-6:
+        raise AssertionError(f"{where}: the state is not the pose's (trackers.states.pose_to_state of it)")
+    action = pose.astype(np.float32)
+    if not env.action_space.contains(action):
+        outside = np.flatnonzero((action < env.action_space.low) | (action > env.action_space.high))
+        raise AssertionError(
+            f"{where}: the pose lies outside the env's action space at entries {outside.tolist()} (the heading "
+            "pair within [-1, 1], each angle within [-pi, pi]), so it cannot be the env's action"
+        )
     if estimate.covariance is not None:
         covariance = np.asarray(estimate.covariance)
         if covariance.shape != (dim - 1, dim - 1) or not np.all(np.isfinite(covariance)):
@@ -31,7 +44,10 @@ def _check_estimate(estimate, env, where: str) -> None:
             raise AssertionError(f"{where}: expected a finite best_pose of shape ({dim},), got shape {best.shape}")
     if estimate.log_likelihood is not None and not np.isfinite(estimate.log_likelihood):
         raise AssertionError(f"{where}: log_likelihood {estimate.log_likelihood!r} is not finite (None if unknown)")
-    if estimate.particles is not None:
+    if estimate.particles is None:
+        if estimate.weights is not None or estimate.effective_sample_size is not None:
+            raise AssertionError(f"{where}: weights or an effective sample size without particles; expected None")
+    else:
         particles, weights = np.asarray(estimate.particles), np.asarray(estimate.weights)
         if particles.ndim != 2 or particles.shape[1] != dim - 1 or not np.all(np.isfinite(particles)):
             raise AssertionError(f"{where}: expected finite (N, {dim - 1}) particles, got shape {particles.shape}")
@@ -56,30 +72,52 @@ def _check_unobserved(estimate, where: str) -> None:
         )
 
 
-def _record(estimate) -> tuple[np.ndarray, ...]:
-    """What the same seed must repeat exactly: the float64 pose, and the particles and weights."""
-    extras = [] if estimate.particles is None else [estimate.particles, estimate.weights]
-    return tuple(np.array(a, dtype=np.float64, copy=True) for a in (estimate.pose, *extras))
+RECORDED = (
+    "pose",
+    "state",
+    "covariance",
+    "particles",
+    "weights",
+    "best_pose",
+    "effective_sample_size",
+    "log_likelihood",
+)
 
 
-def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> list[tuple[np.ndarray, ...]]:
-    """One episode: ``step`` on even frames (its return value checked) and ``act`` on odd ones."""
+def _record(estimate) -> tuple[np.ndarray | None, ...]:
+    """What the same seed must repeat exactly: every number of the estimate, as float64 copies."""
+    values = (getattr(estimate, name) for name in RECORDED)
+    return tuple(None if value is None else np.array(value, dtype=np.float64, copy=True) for value in values)
+
+
+def _same(a: tuple, b: tuple) -> bool:
+    return len(a) == len(b) and all(
+        (x is None and y is None) or (x is not None and y is not None and np.array_equal(x, y)) for x, y in zip(a, b)
+    )
+
+
+def _run(tracker, env, seed: int, n_steps: int, blanks: range = range(0)) -> list[tuple[np.ndarray, ...]]:
+    """One episode: ``step`` on even frames (its return value checked) and ``act`` on odd ones;
+    the steps ``blanks`` (0 the first after reset) get empty silhouettes, and the steps after
+    them must take the silhouettes up again where the tracker observed the frame before them."""
     observation, info = env.reset(seed=seed, options={"frame": 0})
     estimate = tracker.reset(observation, seed=seed)
     _check_estimate(estimate, env, "reset")
     if tracker.last is not estimate:
         raise AssertionError("reset: tracker.last is not the Estimate reset returned")
     records = [_record(estimate)]
+    observed_before = estimate.observed  # of the frame before the empty ones
+    previous_pose = np.array(estimate.pose, copy=True)
     for t in range(n_steps):
         observation, _, terminated, _, _ = env.step(np.asarray(estimate.pose, dtype=np.float32))
         if terminated:
-            if blank_at is not None and t <= blank_at:
+            if blanks and t <= blanks[-1] + AFTER_BLANKS:
                 raise AssertionError(
-                    f"the env's clip ended at step {t + 1}, before the empty frame at step {blank_at + 1}: "
-                    "check with a longer clip"
+                    f"the env's clip ended at step {t + 1}, before the steps after the empty frames "
+                    f"(steps {blanks[0] + 1} to {blanks[-1] + 1}): check with a longer clip"
                 )
             break
-        blank = blank_at is not None and t == blank_at
+        blank = t in blanks
         if blank:
             observation = np.zeros_like(observation)
         where = f"step {t + 1}"
@@ -99,14 +137,22 @@ def _run(tracker, env, seed: int, n_steps: int, blank_at: int | None = None) -> 
                 )
             if not np.array_equal(action, np.asarray(estimate.pose).astype(np.float32)):
                 raise AssertionError(f"{where}: act's action is not tracker.last's pose as float32")
-            if not env.action_space.contains(action):
-                outside = np.flatnonzero((action < env.action_space.low) | (action > env.action_space.high))
-                raise AssertionError(
-                    f"{where}: act's action lies outside the env's action space at entries {outside.tolist()} "
-                    "(the heading pair within [-1, 1], each angle within [-pi, pi])"
-                )
         if blank:
             _check_unobserved(estimate, f"{where}, an empty silhouette")
+        elif blanks and t > blanks[-1] and observed_before:
+            if not estimate.observed:
+                raise AssertionError(
+                    f"{where}: the tracker did not observe the silhouette {t - blanks[-1]} step(s) after "
+                    f"{len(blanks)} empty frames, though it observed the frame before them: it does not recover"
+                )
+            if t == blanks[-1] + 1 and np.array_equal(estimate.pose, previous_pose):
+                raise AssertionError(
+                    f"{where}: the estimate after {len(blanks)} empty frames is the last one in them: "
+                    "the tracker does not take the silhouettes up again"
+                )
+        if blanks and t == blanks[0] - 1:
+            observed_before = estimate.observed
+        previous_pose = np.array(estimate.pose, copy=True)
         records.append(_record(estimate))
     return records
 
@@ -118,14 +164,18 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     poses in the env's layout, and finite extras where they have them (a (d, d) covariance, the
     best pose, the log-likelihood; for particle filters finite particles, weights summing to one
     and an effective sample size in [1, N] that is 1 / sum(w^2) of them); ``act`` returns
-    ``tracker.last``'s pose as a float32 action inside the env's action space; an empty silhouette (first or
-    second step) leaves everything finite, the estimate marked unobserved and without a
-    log-likelihood; the same seed gives the same estimates (poses, particles and weights, to the
-    bit); and ``reset`` really resets (a second run after it repeats the first). ``n_steps`` (at
-    least 2) steps are run per episode.
+    ``tracker.last``'s pose as a float32 action; every pose lies inside the env's action space and
+    its state is ``pose_to_state`` of it; weights and an effective sample size come only with
+    particles; an empty silhouette (the first frame, and a run of ``BLANK_RUN`` from the second
+    step) leaves everything finite, the estimate marked unobserved and without a log-likelihood,
+    and a tracker that observed the frame before the run observes the frames after it, the
+    first with another pose than the run's last (it recovers); the same seed gives the same
+    estimates (every number of them, to the bit); and ``reset`` really resets (a second run after
+    it repeats the first). ``n_steps`` (at least 2) steps are run per episode, and at least
+    ``1 + BLANK_RUN + AFTER_BLANKS`` in the one with the empty frames.
     """
     if not is_whole(n_steps, 2):
-        raise ValueError(f"n_steps must be a whole number of at least 2 (the empty frame is step 2), got {n_steps!r}")
+        raise ValueError(f"n_steps must be a whole number of at least 2, got {n_steps!r}")
     for attribute in ("reset", "step", "act", "name", "last"):
         if not hasattr(tracker, attribute):
             raise AssertionError(f"a tracker needs {attribute!r}; {type(tracker).__name__} has none")
@@ -134,9 +184,12 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     if len(first) != len(second):
         raise AssertionError(f"the same seed gave {len(first)} and {len(second)} estimates")
     for t, (a, b) in enumerate(zip(first, second)):
-        if len(a) != len(b) or not all(np.array_equal(x, y) for x, y in zip(a, b)):
-            raise AssertionError(f"the same seed gave different estimates at frame {t}: reset does not fully reset")
-    _run(tracker, env, seed + 1, n_steps, blank_at=1)
+        if not _same(a, b):
+            differ = [name for name, x, y in zip(RECORDED, a, b) if not _same((x,), (y,))]
+            raise AssertionError(
+                f"the same seed gave different estimates at frame {t} ({', '.join(differ)}): reset does not fully reset"
+            )
+    _run(tracker, env, seed + 1, max(n_steps, 1 + BLANK_RUN + AFTER_BLANKS), blanks=range(1, 1 + BLANK_RUN))
     # a blank first frame
     observation, _ = env.reset(seed=seed, options={"frame": 0})
     estimate = tracker.reset(np.zeros_like(observation), seed=seed)
