@@ -38,6 +38,8 @@ from sma_env.skeleton import Skeleton
 __all__ = ["BUILTIN_NAMES", "JOINT_LIMITS", "builtin_clip", "builtin_clips", "default_skeleton", "make_clip"]
 
 _GRAVITY = 9.81  # m/s^2
+MAX_DURATION = 3600.0  # seconds a built-in clip may last: an hour is 108,000 frames at 30 fps
+MAX_SPEED = 100.0  # a hundred times the natural tempo; beyond, a cycle is shorter than a frame at any rate
 
 
 # ---------------------------------------------------------------------------------------------
@@ -413,10 +415,10 @@ def make_clip(
 
     Args:
         kind: one of ``BUILTIN_NAMES``.
-        duration: clip length in seconds (default: the motion's own, 3 to 6 s).
+        duration: clip length in seconds (default: the motion's own, 3 to 6 s), at most ``MAX_DURATION``.
         frame_rate: frames per second.
         speed: tempo relative to the motion's natural pace (steps, jumps or waves per second
-            scale with it; so does the ground a walk or run covers).
+            scale with it; so does the ground a walk or run covers), at most ``MAX_SPEED``.
         amplitude: scales every joint excursion from the rest pose and a jump's height; in [0, 2].
         arm_swing: scales the arms' excursions on top of ``amplitude``; in [0, 2].
         stride: scales hip and knee flexion on top of ``amplitude`` (longer or shorter steps,
@@ -447,7 +449,7 @@ def make_clip(
     style = _STYLES[kind]
     inf = float("inf")
     duration = style.duration if duration is None else duration
-    duration = _check("duration", duration, 1e-9, inf, "a positive number of seconds")
+    duration = _check("duration", duration, 1e-9, MAX_DURATION, f"a positive number of seconds up to {MAX_DURATION:g}")
     frame_rate = _check(
         "frame_rate",
         frame_rate,
@@ -455,7 +457,8 @@ def make_clip(
         MAX_FRAME_RATE,
         f"a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}",
     )
-    speed = _check("speed", speed, 1e-9, inf, "a positive multiple of the natural tempo (1 = natural)")
+    tempo = f"a positive multiple of the natural tempo (1 = natural), at most {MAX_SPEED:g}"
+    speed = _check("speed", speed, 1e-9, MAX_SPEED, tempo)
     amplitude = _check("amplitude", amplitude, 0, 2, "between 0 and 2 (1 = natural)")
     arm_swing = _check("arm_swing", arm_swing, 0, 2, "between 0 and 2 (1 = natural)")
     stride = _check("stride", stride, 0, 2, "between 0 and 2 (1 = natural)")

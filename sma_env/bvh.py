@@ -123,6 +123,8 @@ def load_bvh(
     """
     path = Path(path)
     where = str(path)
+    if not isinstance(drop_reference_frame, bool | np.bool_):  # "no" would count as True
+        raise ValueError(f"expected drop_reference_frame as True or False, got {drop_reference_frame!r}")
     if frame_rate is not None and not is_frame_rate(frame_rate):
         raise ValueError(
             f"expected frame_rate as a number of frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
@@ -199,7 +201,7 @@ def _parse_joint(tokens: _Tokens, hierarchy: _Hierarchy, parent: int) -> None:
     hierarchy.offsets.append([tokens.number("an OFFSET coordinate (a number)") for _ in range(3)])
     tokens.expect("CHANNELS")
     count_token = tokens.next("a channel count")
-    if not count_token.isdigit():
+    if not count_token.isdecimal():  # isdigit takes superscripts, which int() refuses
         raise tokens.error("a channel count (a whole number)", count_token)
     order = ""
     for _ in range(int(count_token)):
@@ -365,18 +367,24 @@ def _is_number(text: str) -> bool:
 
 def save_bvh(clip: Clip, path: str | os.PathLike) -> None:
     """Write ``clip`` as a BVH file: root with six channels, every other joint with three,
-    rotation channels in each joint's order. ``load_bvh`` reads it back to the same clip.
+    rotation channels in each joint's order. ``load_bvh`` reads it back to the same clip, but for
+    two roundings: the file holds the frame time, 1 / rate, so the rate comes back within a few
+    parts in 1e16 (30000/1001 as 29.970029970029966); and the root's positions are written less
+    its OFFSET, so where that is not zero they come back within an ulp.
 
     Raises:
-        ValueError: a joint name that is empty or holds whitespace (the file could not be read
-            back), or joints or end sites in another order than the file's depth-first one, which
+        TypeError: ``clip`` is not a Clip.
+        ValueError: a joint name that is empty, holds whitespace or is a brace (the file could not
+            be read back), or joints or end sites in another order than the file's depth-first one, which
             ``load_bvh`` would read back as another pose layout (a clip ``load_bvh`` read is in
             that order already).
     """
+    if not isinstance(clip, Clip):
+        raise TypeError(f"save_bvh writes a sma_env.Clip, got {type(clip).__name__} {clip!r:.40}")
     skeleton = clip.skeleton
-    bad_names = [name for name in skeleton.names if not name or len(name.split()) != 1]
+    bad_names = [name for name in skeleton.names if not name or len(name.split()) != 1 or name in ("{", "}")]
     if bad_names:
-        raise ValueError(f"save_bvh needs joint names without whitespace, got {bad_names[:5]}")
+        raise ValueError(f"save_bvh needs joint names without whitespace, got {bad_names[:5]} (nor a brace for a name)")
     order = _depth_first(skeleton)
     if order != list(range(len(order))):
         raise ValueError(

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sma_env.checks import is_number
+from sma_env.checks import is_finite_number, is_number
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,7 @@ class Viewpoint:
         for name in ("azimuth", "elevation"):
             if not is_number(getattr(self, name)):
                 raise ValueError(f"expected a viewpoint {name} as a number of degrees, got {getattr(self, name)!r}")
-        if not np.isfinite(self.azimuth):
+        if not is_finite_number(self.azimuth):  # 10**400 too, which np.isfinite cannot take
             raise ValueError(f"expected a finite viewpoint azimuth in degrees, got {self.azimuth!r}")
         if not -90.0 <= self.elevation <= 90.0:
             raise ValueError(f"expected a viewpoint elevation in [-90, 90] degrees, got {self.elevation!r}")
@@ -91,11 +91,11 @@ class CameraConfig:
             value = getattr(self, name)
             if not is_number(value):
                 raise ValueError(f"camera {name} must be a number, got {value!r}")
-        if not (np.isfinite(self.distance) and self.distance > 0):
+        if not (is_finite_number(self.distance) and self.distance > 0):
             raise ValueError(f"camera distance must be positive metres, got {self.distance}")
         if not 0 < self.fovy < 180:
             raise ValueError(f"camera fovy must be in (0, 180) degrees, got {self.fovy}")
-        if not np.isfinite(self.target_height):
+        if not is_finite_number(self.target_height):
             raise ValueError(f"camera target_height must be a finite fraction of the stature, got {self.target_height}")
         if not isinstance(self.follow, (bool, np.bool_)):
             raise ValueError(f"camera follow must be True or False, got {self.follow!r}")

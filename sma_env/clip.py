@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sma_env.checks import is_number, is_whole
+from sma_env.checks import is_number, is_whole, real_array
 from sma_env.skeleton import Skeleton, _frozen, nearest_writing
 
 MIN_FRAME_RATE, MAX_FRAME_RATE = 1.0, 2000.0  # frames per second a clip may have (motion capture: 30 to 480)
@@ -40,6 +40,11 @@ class Clip:
     source: str = ""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not isinstance(self.source, str):
+            raise ValueError(
+                f"expected a Clip's name and source as strings, got {type(self.name).__name__} {self.name!r} "
+                f"and {type(self.source).__name__}"
+            )
         if not isinstance(self.skeleton, Skeleton):
             raise ValueError(f"Clip {self.name!r}: expected a sma_env.Skeleton, got {type(self.skeleton).__name__}")
         if not is_frame_rate(self.frame_rate):
@@ -47,8 +52,8 @@ class Clip:
                 f"Clip {self.name!r}: expected frame_rate as a number of frames per second from {MIN_FRAME_RATE:g} "
                 f"to {MAX_FRAME_RATE:g}, got {self.frame_rate!r}"
             )
-        root = _frozen(np.asarray(self.root_positions, dtype=np.float64))
-        rotations = _frozen(np.asarray(self.rotations, dtype=np.float64))
+        root = _frozen(real_array(self.root_positions, f"Clip {self.name!r}'s root_positions"))
+        rotations = _frozen(real_array(self.rotations, f"Clip {self.name!r}'s rotations"))
         n_joints = self.skeleton.n_joints
         if root.ndim != 2 or root.shape[1] != 3 or root.shape[0] < 1:
             raise ValueError(f"Clip {self.name!r}: root_positions must be (T, 3), T >= 1; got {root.shape}")

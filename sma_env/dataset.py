@@ -16,6 +16,7 @@ import hashlib
 import importlib
 import json
 import os
+import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -98,6 +99,13 @@ class PoseDataset:
     clip_names: tuple[str, ...]
     pose_layout: tuple[str, ...]
 
+    def __post_init__(self) -> None:
+        lengths = {name: len(getattr(self, name)) for name in _ARRAYS if name != "viewpoints"}
+        if len(set(lengths.values())) != 1:
+            raise ValueError(f"expected one length for every per-pair array of a PoseDataset, got {lengths}")
+        if np.ndim(self.poses) != 2 or not np.all(np.isfinite(self.poses)):
+            raise ValueError(f"expected finite (N, D) poses in a PoseDataset, got shape {np.shape(self.poses)}")
+
     def __len__(self) -> int:
         return len(self.poses)
 
@@ -106,6 +114,8 @@ class PoseDataset:
         rows = np.asarray(rows)
         if rows.shape == (0,):  # np.asarray([]) is float64
             rows = rows.astype(np.int64)
+        if rows.ndim != 1:  # a single index would give one pair's arrays as if they were a set
+            raise ValueError(f"expected a 1-D array of row indices or a boolean mask, got shape {rows.shape}")
         if rows.dtype == bool and rows.shape != (len(self),):
             raise ValueError(f"expected a boolean mask of {len(self)} entries, got shape {rows.shape}")
         if rows.dtype != bool and not np.issubdtype(rows.dtype, np.integer):
@@ -130,11 +140,15 @@ class PoseDataset:
                 width = meta["image"][1]
                 bits = np.unpackbits(stored["silhouette_bits"], axis=-1, count=width)
                 arrays["silhouettes"] = bits * np.uint8(255)
-        except (OSError, KeyError, ValueError) as error:
+        except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as error:
+            # truncated (EOFError, BadZipFile), a flipped byte (BadZipFile's CRC), a garbled meta (TypeError)
             raise ValueError(f"{path}: not a readable PoseDataset file ({error})") from error
         if meta.get("format") != _FORMAT:
             raise ValueError(f"{path}: dataset format {meta.get('format')}, expected {_FORMAT}")
-        return cls(**arrays, clip_names=tuple(meta["clip_names"]), pose_layout=tuple(meta["pose_layout"]))
+        try:
+            return cls(**arrays, clip_names=tuple(meta["clip_names"]), pose_layout=tuple(meta["pose_layout"]))
+        except ValueError as error:
+            raise ValueError(f"{path}: not a readable PoseDataset file ({error})") from error
 
 
 _ARRAYS = ("silhouettes", "poses", "views", "clips", "frames", "joints_3d", "joints_2d", "body_height_px", "viewpoints")
@@ -180,6 +194,9 @@ def build_dataset(
         cache = None  # unseeded corruption: each call draws anew, and the cache must not freeze one draw
     path = None
     if cache is not None:
+        if cache.exists() and not cache.is_dir():  # before rendering, not after
+            env.close()
+            raise ValueError(f"expected cache_dir to be a folder, got the file {str(cache)!r}")
         path = cache / f"dataset-{key}.npz"
         if path.exists():
             env.close()

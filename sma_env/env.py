@@ -159,12 +159,14 @@ class SilhouettePoseEnv(gym.Env):
         # the episode still in progress draws from then on.
         generator, generator_seed = self._np_random, self._np_random_seed
         state = None if generator is None else generator.bit_generator.state
+        episode = self._episode, self._ghost_pose, self._ghost_frame  # _reset makes a new episode dict
         try:
             return self._reset(seed, options)
-        except BaseException:
+        except BaseException:  # a warning turned into an error, too, once the new episode is made
             self._np_random, self._np_random_seed = generator, generator_seed
             if generator is not None:
                 generator.bit_generator.state = state
+            self._episode, self._ghost_pose, self._ghost_frame = episode
             raise
 
     def _reset(self, seed: int | None, options: dict | None):
@@ -292,8 +294,9 @@ class SilhouettePoseEnv(gym.Env):
             if frames.ndim != 1 or np.any(frames < 0) or np.any(frames >= n_frames):
                 raise ValueError(f"expected a list of frame indices in [0, {n_frames}), got {frames}")
             frames = frames.astype(np.int64)
-        self._episode = None  # rendering ends any episode in progress
-        return self.scene.render_frames(clip_index, view_index, frames, rng)
+        rendered = self.scene.render_frames(clip_index, view_index, frames, rng)
+        self._episode = None  # rendering ends any episode in progress (not a call refused before it renders)
+        return rendered
 
     def frame_geometry(self, clip: int | str, view: int) -> dict[str, Any]:
         """What the renderers draw for every frame of one clip from one viewpoint: ``root`` (T, 3)

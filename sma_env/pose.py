@@ -23,6 +23,9 @@ from scipy.spatial.transform import Rotation
 from sma_env.checks import is_number
 from sma_env.skeleton import Skeleton, mirror_partners, nearest_writing
 
+MAX_ENTRY = 1e6
+"""A pose vector's entries lie within +-MAX_ENTRY (a real pose's angles within +-pi)."""
+
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
     """Angles (radians) wrapped to [-pi, pi): pi itself becomes -pi. (``trackers.wrap_angle``, for
@@ -135,6 +138,9 @@ class PoseCodec:
         if not np.all(np.isfinite(batch)):
             bad = [self.names[i] for i in np.flatnonzero(~np.all(np.isfinite(batch), axis=0))]
             raise ValueError(f"expected a finite {what}: NaN or infinity in {bad[:5]}")
+        if np.any(np.abs(batch) > MAX_ENTRY):  # past it, degrees and matrices overflow into NaN
+            bad = [self.names[i] for i in np.flatnonzero(np.any(np.abs(batch) > MAX_ENTRY, axis=0))]
+            raise ValueError(f"expected the {what}'s entries within +-{MAX_ENTRY:g} (radians), got more in {bad[:5]}")
         if np.any(np.hypot(batch[:, 0], batch[:, 1]) < 1e-9):
             raise ValueError(f"expected the {what}'s heading (cos, sin) to be a non-zero vector, got (0, 0)")
         return batch

@@ -25,6 +25,8 @@ from sma_env.skeleton import Skeleton
 
 ClipSpec = Clip | str | os.PathLike
 
+MAX_RING = 100_000  # viewpoints a count may ask for (a ring every 0.0036 degrees)
+
 
 def resolve_clips(
     clips: ClipSpec | Sequence[ClipSpec] | None, frame_rate: float, drop_reference_frame: bool = True
@@ -46,6 +48,8 @@ def resolve_clips(
         return tuple(builtin_clips(frame_rate=frame_rate))
     if isinstance(clips, (Clip, str, os.PathLike)):
         clips = [clips]
+    if isinstance(clips, (set, frozenset)):  # its order changes from process to process
+        raise ValueError(f"expected clips in an order (a list or tuple), got a set: {sorted(map(str, clips))}")
     if not isinstance(clips, Iterable):
         raise ValueError(
             f"expected clips as a Clip, a BVH path, a folder, a built-in name or a list of them, got {clips!r}"
@@ -162,6 +166,8 @@ def resolve_viewpoints(viewpoints: Any) -> tuple[Viewpoint, ...]:
             return ring_and_elevation_viewpoints()
         raise ValueError(f"expected viewpoints 'sphere', 'elevations', a count or a list, got {viewpoints!r}")
     if is_whole(viewpoints):
+        if viewpoints > MAX_RING:  # a tuple of a billion views is minutes of work and gigabytes
+            raise ValueError(f"expected a ring of at most {MAX_RING:,} viewpoints, got {viewpoints:,}")
         return ring_viewpoints(int(viewpoints))
     if isinstance(viewpoints, (bool, float, np.floating)) or (
         isinstance(viewpoints, np.ndarray) and viewpoints.ndim == 0

@@ -313,19 +313,21 @@ def test_unknown_names_are_rejected_with_the_known_ones():
 @pytest.mark.parametrize(
     "params, match",
     [
-        ({"duration": -1.0}, r"duration must be a positive number of seconds, got -1"),
+        ({"duration": -1.0}, r"duration must be a positive number of seconds up to 3600, got -1"),
         ({"frame_rate": 0.0}, r"frame_rate must be a number of frames per second from 1 to 2000"),
         ({"frame_rate": True}, r"frame_rate must be a number of frames per second from 1 to 2000, got True"),
-        ({"duration": "2"}, r"duration must be a positive number of seconds, got '2'"),
-        ({"duration": 10**400}, r"duration must be a positive number of seconds, got 1000"),  # past a float
+        ({"duration": "2"}, r"duration must be a positive number of seconds up to 3600, got '2'"),
+        ({"duration": 10**400}, r"duration must be a positive number of seconds up to 3600, got 1000"),  # past a float
         ({"speed": -0.5}, r"speed must be a positive multiple of the natural tempo"),
         ({"amplitude": 3.0}, r"amplitude must be between 0 and 2"),
         ({"arm_swing": -0.1}, r"arm_swing must be between 0 and 2"),
         ({"stride": 2.5}, r"stride must be between 0 and 2"),
         ({"turn_rate": float("inf")}, r"turn_rate must be finite"),
         ({"phase_noise": 0.5}, r"phase_noise must be between 0 and 0.2"),
-        ({"duration": float("nan")}, r"duration must be a positive number of seconds, got nan"),
+        ({"duration": float("nan")}, r"duration must be a positive number of seconds up to 3600, got nan"),
         ({"speed": "fast"}, r"speed must be a positive multiple of the natural tempo .*got 'fast'"),
+        ({"speed": 1e7}, r"speed must be .* natural tempo \(1 = natural\), at most 100, got 1"),  # 3 GB before
+        ({"duration": 1e9}, r"duration must be a positive number of seconds up to 3600, got 1"),
     ],
     ids=[
         "duration",
@@ -341,6 +343,8 @@ def test_unknown_names_are_rejected_with_the_known_ones():
         "phase-noise",
         "nan",
         "text",
+        "speed-past-a-cycle-a-frame",
+        "duration-past-an-hour",
     ],
 )
 def test_bad_parameters_are_rejected(params, match):

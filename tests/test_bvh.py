@@ -304,6 +304,17 @@ def test_bad_arguments(tmp_path):
     for name in ("", 123):
         with pytest.raises(ValueError, match="expected name as a non-empty string or None"):
             load_bvh(path, name=name)
+    for flag in ("no", 1):  # "no" dropped frames: any true value counted
+        with pytest.raises(ValueError, match="expected drop_reference_frame as True or False"):
+            load_bvh(path, drop_reference_frame=flag)
+    with pytest.raises(ValueError, match=r"expected a channel count \(a whole number\)"):
+        load_bvh(_write(tmp_path, GOOD.replace("CHANNELS 3", "CHANNELS \u00b3", 1)))  # int() refused it bare
+    with pytest.raises(TypeError, match="save_bvh writes a sma_env.Clip, got str"):
+        save_bvh("walk", tmp_path / "walk.bvh")
+    braced = clip.skeleton.names[:1] + ("{",) + clip.skeleton.names[2:]
+    odd = Clip("odd", dataclasses.replace(clip.skeleton, names=braced), clip.root_positions, clip.rotations, 30.0)
+    with pytest.raises(ValueError, match=r"without whitespace, got \['\{'\] \(nor a brace"):  # load_bvh refused it
+        save_bvh(odd, tmp_path / "odd.bvh")
 
 
 def test_a_folder_takes_every_bvh_whatever_the_suffix_case(tmp_path):

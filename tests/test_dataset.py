@@ -1,3 +1,4 @@
+import dataclasses
 import functools
 
 import numpy as np
@@ -39,6 +40,11 @@ def test_a_subset_keeps_each_chosen_pair_whole(tmp_path):
     with pytest.raises(ValueError, match="row indices"):
         data.subset(np.array([0.5]))
     assert len(data.subset([])) == 0  # np.asarray([]) is float64
+    for rows in (3, np.array([[0, 1]])):  # one pair's arrays, or a set of sets, had passed for a set
+        with pytest.raises(ValueError, match="expected a 1-D array of row indices or a boolean mask"):
+            data.subset(rows)
+    with pytest.raises(ValueError, match="expected one length for every per-pair array"):
+        dataclasses.replace(data, poses=data.poses[:2])
 
 
 def test_cache_is_keyed_by_inputs(tmp_path):
@@ -187,6 +193,26 @@ def test_corrupted_cache_file_is_a_clear_error(tmp_path):
     path.write_bytes(b"not a zip file")
     with pytest.raises(ValueError, match="broken.npz: not a readable PoseDataset"):
         PoseDataset.load(path)
+    # a truncated file, an empty one (BadZipFile and EOFError before) and one whose arrays disagree
+    settings = {"clips": ["walk"], "viewpoints": 2, "max_frames_per_clip": 3, "progress": False, "cache_dir": tmp_path}
+    data = build_dataset(**settings)
+    (cached,) = tmp_path.glob("dataset-*.npz")
+    whole = cached.read_bytes()
+    for damaged in (whole[: len(whole) // 2], b""):
+        cached.write_bytes(damaged)
+        with pytest.raises(ValueError, match=f"{cached.name}: not a readable PoseDataset file"):
+            build_dataset(**settings)
+    cached.write_bytes(whole)
+    with np.load(cached) as stored:
+        arrays = dict(stored)
+    arrays["poses"] = arrays["poses"][:2]
+    np.savez(cached, **arrays)
+    with pytest.raises(ValueError, match="not a readable PoseDataset file .*one length for every per-pair array"):
+        build_dataset(**settings)
+    assert len(data) == 6
+    (tmp_path / "a file").write_text("")
+    with pytest.raises(ValueError, match="expected cache_dir to be a folder, got the file"):
+        build_dataset(**{**settings, "cache_dir": tmp_path / "a file"})
 
 
 def test_bad_selection_raises():

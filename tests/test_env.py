@@ -488,3 +488,45 @@ def test_a_scene_checks_its_renderer_and_its_corruptions_stream():
     with pytest.raises(ValueError, match="this scene corrupts its silhouettes: pass rng as a np.random.Generator"):
         scene.render_frames(0, 1, np.arange(3), None)
     env.close()
+
+
+def test_calls_that_raise_leave_the_episode_in_progress():
+    """render_frames refused for its rng had already ended the episode, and a reset that raised
+    once its new episode was made (a warning turned into an error, say) left the new one."""
+    env = SilhouettePoseEnv(clips=["walk", "run"], viewpoints=2, renderer="fast", corruption="mild")
+    twin = SilhouettePoseEnv(clips=["walk", "run"], viewpoints=2, renderer="fast", corruption="mild")
+    _, info = env.reset(seed=0, options={"clip": 0, "view": 0, "frame": 5})
+    _, twin_info = twin.reset(seed=0, options={"clip": 0, "view": 0, "frame": 5})
+    with pytest.raises(ValueError, match="pass rng as a np.random.Generator"):
+        env.render_frames(0, 0, [0], rng=5)
+    silhouette = env.scene.silhouette
+
+    def fails(*args):
+        raise RuntimeError("refused while observing")
+
+    env.unwrapped.scene.silhouette = fails
+    with pytest.raises(RuntimeError, match="refused while observing"):
+        env.reset(options={"clip": 1, "view": 1, "frame": 0})
+    env.unwrapped.scene.silhouette = silhouette
+    for _ in range(3):  # the episode goes on as the twin's, which nothing interrupted
+        observation, _, _, _, info = env.step(info["pose"])
+        expected, _, _, _, twin_info = twin.step(twin_info["pose"])
+        np.testing.assert_array_equal(observation, expected)
+    assert info["clip"] == "walk" and info["frame"] == 8 and info["camera"]["view"] == 0
+
+
+def test_clips_in_a_set_and_poses_too_large_to_turn_are_refused():
+    """A set's order changes from process to process (so did the clip a seed drew), and an angle
+    of 1e308 passed as finite, then turned into NaN joints."""
+    with pytest.raises(ValueError, match=r"expected clips in an order \(a list or tuple\), got a set"):
+        SilhouettePoseEnv(clips={"walk", "run"})
+    with pytest.raises(ValueError, match="expected a ring of at most 100,000 viewpoints, got 1,000,000,000"):
+        SilhouettePoseEnv(clips=["walk"], viewpoints=10**9)  # minutes of work and gigabytes before
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=2, renderer="fast")
+    _, info = env.reset(seed=0)
+    pose = info["pose"].copy()
+    pose[5] = 1e308
+    with pytest.raises(ValueError, match=r"expected the action's entries within \+-1e\+06 \(radians\)"):
+        env.step(pose)
+    with pytest.raises(ValueError, match=r"entries within \+-1e\+06"):
+        env.unwrapped.pose_joints(pose[None], 0.0)

@@ -66,6 +66,14 @@ def test_bad_clips():
             Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 2, 3)), rate)
     with pytest.raises(ValueError, match="expected a sma_env.Skeleton, got NoneType"):
         Clip("c", None, np.zeros((2, 3)), np.zeros((2, 2, 3)), 30)
+    # booleans became 0 and 1 degrees, text was parsed, and a name that is no string failed in the cache key
+    rotations = np.zeros((2, 2, 3))
+    for values, kind in ((rotations != 0, "booleans"), (rotations.astype(str), "text"), (rotations + 1j, "complex")):
+        with pytest.raises(ValueError, match=f"expected Clip 'c''s rotations as real numbers, got {kind}"):
+            Clip("c", skeleton, np.zeros((2, 3)), values, 30)
+    for name in (None, 7):
+        with pytest.raises(ValueError, match="expected a Clip's name and source as strings"):
+            Clip(name, skeleton, np.zeros((2, 3)), rotations, 30)
     clip = Clip("c", skeleton, np.zeros((2, 3)), np.zeros((2, 2, 3)), 30)
     with pytest.raises(ValueError, match="select nothing"):
         clip.slice(5)
@@ -179,3 +187,17 @@ def test_a_skeleton_without_the_landmarks_is_scored_on_every_joint_with_a_warnin
     with pytest.warns(UserWarning, match=r"score all 2 joints of this skeleton .*cannot find the joints \['pelvis'"):
         env = SilhouettePoseEnv(clips=[clip], renderer="fast")
     assert env.unwrapped.marker_names == ("root", "knee")
+
+
+def test_numbers_past_a_float_get_the_settings_own_errors():
+    """10**400 is a number no float holds: OverflowError and NumPy's TypeError before."""
+    from sma_env.camera import CameraConfig, Viewpoint
+    from sma_env.corruption import Corruption
+
+    with pytest.raises(ValueError, match="a corruption level must be in"):
+        Corruption.level(10**400)
+    with pytest.raises(ValueError, match="expected a finite viewpoint azimuth in degrees"):
+        Viewpoint(10**400)
+    for name, message in (("distance", "camera distance must be positive metres"), ("target_height", "finite")):
+        with pytest.raises(ValueError, match=message):
+            CameraConfig(**{name: 10**400})
