@@ -135,8 +135,8 @@ def test_check_tracker_compares_the_estimates_themselves_and_what_step_returns(k
 
 
 def test_check_tracker_catches_a_tracker_that_does_not_recover_from_dropped_frames(kit, env):
-    """One empty frame was all it checked: a NaN after two in a row, or a tracker frozen for good
-    after one (claiming to observe), passed."""
+    """One empty frame was all it checked: a NaN after two in a row, or a tracker that stops
+    observing after one, passed."""
 
     class NaNOnSecondBlank(PerFrameSMA):
         def _reset(self, observation, info):
@@ -150,18 +150,6 @@ def test_check_tracker_catches_a_tracker_that_does_not_recover_from_dropped_fram
                 return estimate
             return dataclasses.replace(estimate, pose=np.full_like(estimate.pose, np.nan))
 
-    class NeverRecovers(PerFrameSMA):  # after a gap it repeats the gap's pose, claiming to observe
-        def _reset(self, observation, info):
-            self.frozen = False
-            return super()._reset(observation, info)
-
-        def _step(self, observation, **kwargs):
-            estimate = super()._step(observation, **kwargs)
-            if self.frozen or (estimate.observed and self.last is not None and not self.last.observed):
-                self.frozen = True
-                return dataclasses.replace(self.last, observed=True)
-            return estimate
-
     class StaysBlind(PerFrameSMA):  # observed=False from the first empty frame on
         def _step(self, observation, **kwargs):
             estimate = super()._step(observation, **kwargs)
@@ -170,10 +158,23 @@ def test_check_tracker_catches_a_tracker_that_does_not_recover_from_dropped_fram
 
     with pytest.raises(AssertionError, match="step 3: expected a finite pose"):
         check_tracker(NaNOnSecondBlank(kit.front_end, "mo"), env)
-    with pytest.raises(AssertionError, match="step 5: the estimate after 3 empty frames is the last one in them"):
-        check_tracker(NeverRecovers(kit.front_end, "mo"), env)
     with pytest.raises(AssertionError, match="step 5: the tracker did not observe the silhouette 1 step"):
         check_tracker(StaysBlind(kit.front_end, "mo"), env)
+
+
+def test_check_tracker_passes_a_still_subject_and_the_envs_own_dropped_frames(kit):
+    """A pose repeated after the empty frames (a subject standing still) is no fault, nor is a
+    frame the env's corruption drops after them (severe drops 5 %: at step 5 of seed 22's episode)."""
+    from sma_env import builtin_clip
+    from sma_env.clip import Clip
+
+    walk = builtin_clip("walk")
+    still = Clip("still", walk.skeleton, walk.root_positions[[0] * 30], walk.rotations[[0] * 30], 30.0)
+    with SilhouettePoseEnv(clips=[still], viewpoints=4) as env:
+        for name in ("sma_mo", "kalman_ar2"):
+            check_tracker(_tracker(name, kit, env), env)
+    with SilhouettePoseEnv(clips=["walk"], viewpoints=4, corruption="severe") as env:
+        check_tracker(_tracker("sma_mo", kit, env), env, seed=22)
 
 
 @pytest.mark.parametrize(
@@ -217,6 +218,10 @@ def test_an_estimate_is_read_only_and_the_trackers_memory_is_its_own(kit, env):
     copied = Estimate(pose=source, state=source[1:])
     source[:] = 0.0
     assert copied.pose.tolist() == [1.0, 1.0, 1.0] and not copied.pose.flags.writeable
+    import pickle
+
+    for kept in (pickle.loads(pickle.dumps(estimate)), copy.deepcopy(estimate)):  # as a worker's come back
+        assert not kept.state.flags.writeable and np.array_equal(kept.state, estimate.state)
 
 
 def test_check_tracker_asks_for_last_of_a_tracker_without_it(env):

@@ -96,18 +96,19 @@ def _same(a: tuple, b: tuple) -> bool:
     )
 
 
-def _run(tracker, env, seed: int, n_steps: int, blanks: range = range(0)) -> list[tuple[np.ndarray, ...]]:
-    """One episode: ``step`` on even frames (its return value checked) and ``act`` on odd ones;
-    the steps ``blanks`` (0 the first after reset) get empty silhouettes, and the steps after
-    them must take the silhouettes up again where the tracker observed the frame before them."""
+def _run(
+    tracker, env, seed: int, n_steps: int, blanks: range = range(0), observed_unblanked: list[bool] | None = None
+) -> tuple[list[tuple[np.ndarray | None, ...]], list[bool]]:
+    """One episode: ``step`` on even frames (its return value checked) and ``act`` on odd ones.
+    The steps ``blanks`` (0 the first after reset) get empty silhouettes, and each frame after
+    them that the tracker observed in the same episode without them (``observed_unblanked``, from
+    the reset on) it must observe again. Returns each estimate's record, and whether it observed."""
     observation, info = env.reset(seed=seed, options={"frame": 0})
     estimate = tracker.reset(observation, seed=seed)
     _check_estimate(estimate, env, "reset")
     if tracker.last is not estimate:
         raise AssertionError("reset: tracker.last is not the Estimate reset returned")
-    records = [_record(estimate)]
-    observed_before = estimate.observed  # of the frame before the empty ones
-    previous_pose = np.array(estimate.pose, copy=True)
+    records, observed = [_record(estimate)], [bool(estimate.observed)]
     for t in range(n_steps):
         observation, _, terminated, _, _ = env.step(np.asarray(estimate.pose, dtype=np.float32))
         if terminated:
@@ -139,22 +140,14 @@ def _run(tracker, env, seed: int, n_steps: int, blanks: range = range(0)) -> lis
                 raise AssertionError(f"{where}: act's action is not tracker.last's pose as float32")
         if blank:
             _check_unobserved(estimate, f"{where}, an empty silhouette")
-        elif blanks and t > blanks[-1] and observed_before:
-            if not estimate.observed:
-                raise AssertionError(
-                    f"{where}: the tracker did not observe the silhouette {t - blanks[-1]} step(s) after "
-                    f"{len(blanks)} empty frames, though it observed the frame before them: it does not recover"
-                )
-            if t == blanks[-1] + 1 and np.array_equal(estimate.pose, previous_pose):
-                raise AssertionError(
-                    f"{where}: the estimate after {len(blanks)} empty frames is the last one in them: "
-                    "the tracker does not take the silhouettes up again"
-                )
-        if blanks and t == blanks[0] - 1:
-            observed_before = estimate.observed
-        previous_pose = np.array(estimate.pose, copy=True)
+        elif blanks and t > blanks[-1] and observed_unblanked[t + 1] and not estimate.observed:
+            raise AssertionError(
+                f"{where}: the tracker did not observe the silhouette {t - blanks[-1]} step(s) after {len(blanks)} "
+                "empty frames, which it observed in the same episode without them: it does not recover"
+            )
         records.append(_record(estimate))
-    return records
+        observed.append(bool(estimate.observed))
+    return records, observed
 
 
 def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
@@ -168,8 +161,8 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     its state is ``pose_to_state`` of it; weights and an effective sample size come only with
     particles; an empty silhouette (the first frame, and a run of ``BLANK_RUN`` from the second
     step) leaves everything finite, the estimate marked unobserved and without a log-likelihood,
-    and a tracker that observed the frame before the run observes the frames after it, the
-    first with another pose than the run's last (it recovers); the same seed gives the same
+    and the frames after the run that the tracker observed in the same episode without it it
+    observes again (it recovers; the env's own dropped frames stay dropped); the same seed gives the same
     estimates (every number of them, to the bit); and ``reset`` really resets (a second run after
     it repeats the first). ``n_steps`` (at least 2) steps are run per episode, and at least
     ``1 + BLANK_RUN + AFTER_BLANKS`` in the one with the empty frames.
@@ -179,8 +172,8 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
     for attribute in ("reset", "step", "act", "name", "last"):
         if not hasattr(tracker, attribute):
             raise AssertionError(f"a tracker needs {attribute!r}; {type(tracker).__name__} has none")
-    first = _run(tracker, env, seed, n_steps)
-    second = _run(tracker, env, seed, n_steps)
+    first, observed = _run(tracker, env, seed, n_steps)
+    second, _ = _run(tracker, env, seed, n_steps)
     if len(first) != len(second):
         raise AssertionError(f"the same seed gave {len(first)} and {len(second)} estimates")
     for t, (a, b) in enumerate(zip(first, second)):
@@ -189,7 +182,11 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
             raise AssertionError(
                 f"the same seed gave different estimates at frame {t} ({', '.join(differ)}): reset does not fully reset"
             )
-    _run(tracker, env, seed + 1, max(n_steps, 1 + BLANK_RUN + AFTER_BLANKS), blanks=range(1, 1 + BLANK_RUN))
+    # the same episode with a run of empty frames: the frames after it are observed as they were
+    length = max(n_steps, 1 + BLANK_RUN + AFTER_BLANKS)
+    if length > n_steps:
+        _, observed = _run(tracker, env, seed, length)
+    _run(tracker, env, seed, length, blanks=range(1, 1 + BLANK_RUN), observed_unblanked=observed)
     # a blank first frame
     observation, _ = env.reset(seed=seed, options={"frame": 0})
     estimate = tracker.reset(np.zeros_like(observation), seed=seed)
