@@ -23,8 +23,6 @@ from types import MappingProxyType
 import cv2
 import numpy as np
 
-from sma_env.checks import is_finite_number
-
 _MAX_COUNT = 64  # holes or blobs per frame; more than this is no longer a silhouette
 _MAX_RADIUS = 16  # |morphology| in pixels; enough to close or erase a 128 x 64 silhouette
 
@@ -149,7 +147,10 @@ class Corruption:
                 f"a corruption level is a preset name {sorted(PRESETS)} or a float in [0, 1];"
                 f" got {type(name_or_value).__name__} {name_or_value!r}"
             )
-        value = float(name_or_value) if is_finite_number(name_or_value) else float("nan")  # 10**400 overflowed
+        try:
+            value = float(name_or_value)  # any numbers.Real: a Fraction too
+        except OverflowError:  # 10**400
+            value = math.nan
         if not 0.0 <= value <= 1.0:
             raise ValueError(f"a corruption level must be in [0, 1]; got {name_or_value!r}")
         for (low_name, low), (high_name, high) in itertools.pairwise(_LEVELS):

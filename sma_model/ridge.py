@@ -74,8 +74,8 @@ def folds(n: int, n_folds: int, groups: np.ndarray | None) -> list[np.ndarray]:
     groups = np.asarray(groups)
     if groups.shape != (n,):
         raise ValueError(f"expected a group label per pair, shape ({n},), got {groups.shape}")
-    if groups.dtype.kind == "f" and not np.isfinite(groups).all():  # NaN is no label: isin never matches it
-        raise ValueError("expected a group label per pair, got NaN or infinity among the labels")
+    if groups.dtype.kind in "fc" and np.isnan(groups).any():  # NaN is no label: isin never matches it
+        raise ValueError("expected a group label per pair, got NaN among the labels")
     _, first = np.unique(groups, return_index=True)
     if len(first) < n_folds:
         raise ValueError(f"expected at least n_folds={n_folds} groups to cross-validate over, got {len(first)}")

@@ -135,9 +135,10 @@ def test_bad_labels_inputs_and_alphas_are_refused():
     x = rng.normal(size=(200, 3))
     y = x @ rng.normal(size=(3, 2))
     labels = np.r_[np.repeat(np.arange(5.0), 30), np.full(50, np.nan)]
-    with pytest.raises(ValueError, match="got NaN or infinity among the labels"):
+    with pytest.raises(ValueError, match="got NaN among the labels"):
         folds(200, 5, labels)
-    with pytest.raises(ValueError, match="got NaN or infinity among the labels"):
+    assert [len(fold) for fold in folds(6, 3, np.array([0, 0, 1, 1, np.inf, np.inf]))] == [2, 2, 2]  # inf is one
+    with pytest.raises(ValueError, match="got NaN among the labels"):
         RidgePoseRegressor().fit(x, np.column_stack([np.ones(200), np.zeros(200), y]), groups=labels)
     for values, kind in ((x > 0, "booleans"), (x.astype(str), "text"), (x + 1j, "complex numbers")):
         with pytest.raises(ValueError, match=f"expected inputs as real numbers, got {kind}"):

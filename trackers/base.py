@@ -91,6 +91,12 @@ class Estimate:
                 value.setflags(write=False)
                 object.__setattr__(self, name, value)
 
+    def __setstate__(self, state: dict) -> None:
+        # pickle and copy.deepcopy (a worker's estimates come back pickled) skip __post_init__
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        self.__post_init__()
+
 
 @runtime_checkable
 class Tracker(Protocol):

@@ -374,8 +374,11 @@ class ShapeContextHistogram:
         )
         centres = self.codebook_.astype(np.float32)
         centre_norms = (centres * centres).sum(axis=1)
-        variance = self.bandwidth_ * self.bandwidth_  # inf or 0 at extreme bandwidths, not an error
-        inverse_variance = 1.0 / (2.0 * variance) if variance > 0 else math.inf
+        try:  # ** as before (pow is an ulp off x * x for some x, and the figures must not move)
+            variance = self.bandwidth_**2
+        except OverflowError:
+            variance = math.inf
+        inverse_variance = 1.0 / (2.0 * variance) if variance > 0 else math.inf  # 0 where it underflows
         n_centres, n_neighbours = len(centres), int(self.n_neighbours)
         histograms = np.empty((len(batch), n_centres), dtype=np.float64)
         for index, silhouette_contexts in enumerate(contexts):
