@@ -70,12 +70,6 @@ class _Run:
         return cls(maps, priors, covariances, history, validation, converged, score, history[-1], len(history) - 1)
 
 
-def _is_learned(attribute: str) -> bool:
-    """Whether an attribute of a ``SpecializedMappings`` is learned by ``fit`` (its maps, and every
-    name ending in '_', scikit-learn's convention)."""
-    return attribute == "_maps" or (attribute.endswith("_") and not attribute.startswith("__"))
-
-
 class SpecializedMappings:
     """Specialized maps from features to pose, learned by EM.
 
@@ -283,7 +277,7 @@ class SpecializedMappings:
 
         A fit that raises leaves the model as it was (a fitted model stays the fitted model).
         """
-        with unchanged_on_failure(self, _is_learned):
+        with unchanged_on_failure(self, also=("_maps",)):  # the maps, and every name ending in _
             return self._fit(inputs, outputs, validation, cluster_on)
 
     def _fit(self, inputs, outputs, validation, cluster_on) -> SpecializedMappings:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,14 +113,14 @@ def as_2d(name: str, array: np.ndarray) -> np.ndarray:
 
 
 @contextlib.contextmanager
-def unchanged_on_failure(estimator, learned: Callable[[str], bool] | None = None) -> Iterator[None]:
+def unchanged_on_failure(estimator, also: tuple[str, ...] = ()) -> Iterator[None]:
     """Run a block (a ``fit``) that sets ``estimator``'s learned attributes; if it raises, put them
     back as they were, so that a failed fit leaves a fitted model as it was and an unfitted one
-    unfitted. ``learned`` tells a learned attribute's name (default: scikit-learn's trailing ``_``)."""
-    if learned is None:
+    unfitted. Learned attributes are those whose names end in ``_`` (scikit-learn's convention),
+    and the names ``also`` gives (a ``SpecializedMappings``' private ``_maps``)."""
 
-        def learned(name: str) -> bool:
-            return name.endswith("_") and not name.startswith("__")
+    def learned(name: str) -> bool:
+        return name in also or (name.endswith("_") and not name.startswith("__"))
 
     saved = {name: value for name, value in vars(estimator).items() if learned(name)}
     try:

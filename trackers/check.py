@@ -90,10 +90,13 @@ def _record(estimate) -> tuple[np.ndarray | None, ...]:
     return tuple(None if value is None else np.array(value, dtype=np.float64, copy=True) for value in values)
 
 
+def _equal(x: np.ndarray | None, y: np.ndarray | None) -> bool:
+    """Two recorded values alike: both None, or equal arrays."""
+    return (x is None) == (y is None) and (x is None or np.array_equal(x, y))
+
+
 def _same(a: tuple, b: tuple) -> bool:
-    return len(a) == len(b) and all(
-        (x is None and y is None) or (x is not None and y is not None and np.array_equal(x, y)) for x, y in zip(a, b)
-    )
+    return len(a) == len(b) and all(map(_equal, a, b))
 
 
 def _run(
@@ -178,7 +181,7 @@ def check_tracker(tracker, env, n_steps: int = 6, seed: int = 0) -> None:
         raise AssertionError(f"the same seed gave {len(first)} and {len(second)} estimates")
     for t, (a, b) in enumerate(zip(first, second)):
         if not _same(a, b):
-            differ = [name for name, x, y in zip(RECORDED, a, b) if not _same((x,), (y,))]
+            differ = [name for name, x, y in zip(RECORDED, a, b) if not _equal(x, y)]
             raise AssertionError(
                 f"the same seed gave different estimates at frame {t} ({', '.join(differ)}): reset does not fully reset"
             )
