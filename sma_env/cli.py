@@ -1,8 +1,8 @@
 """argparse types shared by the project's commands: numbers and paths checked where they are
 parsed, so a bad value is a usage error before any rendering or training, not a traceback after
 it; ``usage_errors``, which does the same for what only a library call can check (clips);
-``distinct_clips``, which refuses clips that name one file twice; and ``held_out_clips``, which
-refuses test clips that are training clips too.
+``distinct_clips``, which refuses clips that name one file twice or hold one motion twice; and
+``held_out_clips``, which refuses test clips that are training clips too.
 """
 
 from __future__ import annotations
@@ -16,6 +16,10 @@ import numpy as np
 
 from sma_env.clip import Clip
 from sma_env.specs import ClipSpec, check_distinct_names, resolve_clips
+
+MOTION_ATOL = 1e-6
+"""Degrees: two clips whose every angle agrees within this are one motion (``same_motion``). A BVH
+file holds its angles to a few decimals, so distinct takes of a motion differ by far more."""
 
 
 def positive_int(text: str) -> int:
@@ -155,6 +159,9 @@ def distinct_clips(specs: ClipSpec | Sequence[ClipSpec] | None, what: str) -> tu
     if twice:
         raise ValueError(f"{what} name {twice} more than once")
     check_distinct_names(clips, what.removeprefix("the "))  # two files of one name, which the env refuses
+    copies = [(_label(a), _label(b)) for i, a in enumerate(clips) for b in clips[i + 1 :] if same_motion(a, b)]
+    if copies:
+        raise ValueError(f"{what} hold one motion twice: {copies} (copies of one file?)")
     return clips
 
 
@@ -174,7 +181,34 @@ def held_out_clips(specs: ClipSpec | Sequence[ClipSpec] | None, training: Sequen
     both = [_source(clip) for clip in clips if clip.source and _source(clip) in seen]
     if both:
         raise ValueError(f"the test clips {both} are training clips too; test on clips held out of training")
+    copies = [(_label(clip), _label(seen)) for clip in clips for seen in training if same_motion(clip, seen)]
+    if copies:
+        raise ValueError(
+            f"the test clips hold the training clips' motion: {copies} (copies of one file?); "
+            "test on clips held out of training"
+        )
     return clips
+
+
+def same_motion(a: Clip, b: Clip, atol: float = MOTION_ATOL) -> bool:
+    """Whether ``a`` and ``b`` hold one motion: as many frames of as many joints, every angle within
+    ``atol`` degrees. A copy of a BVH file under another path or name is one motion, as is a clip
+    ``save_bvh`` wrote and ``load_bvh`` read back; a part of a clip, or the clip on another
+    skeleton's proportions (the same angles, other offsets), is not compared and passes as another.
+
+    Example:
+        >>> import dataclasses
+        >>> from sma_env.builtin import builtin_clip
+        >>> walk = builtin_clip("walk")
+        >>> same_motion(walk, dataclasses.replace(walk, name="copy")), same_motion(walk, builtin_clip("run"))
+        (True, False)
+    """
+    return a.rotations.shape == b.rotations.shape and bool(np.allclose(a.rotations, b.rotations, rtol=0.0, atol=atol))
+
+
+def _label(clip: Clip) -> str:
+    """A clip as an error names it: where it came from, or its name if it was made in memory."""
+    return _source(clip) if clip.source else clip.name
 
 
 def _source(clip: Clip) -> str:

@@ -152,6 +152,31 @@ def test_test_clips_that_are_training_clips_are_a_usage_error(tmp_path, capsys):
         assert exit_status.value.code == 2 and message in capsys.readouterr().err, command
 
 
+def test_a_copy_of_a_clip_is_refused_beside_it(tmp_path, capsys):
+    """A copy of a training clip under another name is the training motion: as a test clip it would
+    score seen motion as new, and twice among the training clips it would be weighed twice."""
+    import importlib
+    import shutil
+
+    from sma_env.builtin import builtin_clip
+    from sma_env.bvh import save_bvh
+
+    save_bvh(builtin_clip("walk"), tmp_path / "walk.bvh")
+    shutil.copy(tmp_path / "walk.bvh", tmp_path / "copy.bvh")
+    walk, copy = (str((tmp_path / name).resolve()) for name in ("walk.bvh", "copy.bvh"))
+    for command, argv, message in [
+        ("trackers.compare", ["--train-clips", walk, "run", "--clips", copy], "the test clips hold the training"),
+        ("trackers.mirror", ["--train-clips", "run", walk, "--clips", copy], "the test clips hold the training"),
+        ("sma_model.train", [walk, "run", "--test-clips", copy], "the test clips hold the training"),
+        ("trackers.compare", ["--train-clips", walk, copy], "the training clips hold one motion twice"),
+        ("sma_env.dataset", [str(tmp_path)], "the clips hold one motion twice"),
+    ]:
+        with pytest.raises(SystemExit) as exit_status:
+            importlib.import_module(command).main(argv)
+        err = capsys.readouterr().err
+        assert exit_status.value.code == 2 and message in err and repr(copy) in err, (command, err)
+
+
 def test_a_clip_too_short_for_the_env_is_a_usage_error(tmp_path, capsys):
     import importlib
 
