@@ -195,10 +195,12 @@ def train_regressive(
 ) -> RidgePoseRegressor:
     """Fit eq. 8's regressor on training sequences of (poses (T, D), features (T, F)).
 
-    The inputs are dynamical predictions from the true previous two frames, perturbed (as the
-    paper does) so the regressor learns to correct a prediction that is off: Gaussian noise of
-    3 times the dynamics' process noise (its covariance times 9), plus extra spread along the
-    trajectory's tangent (the velocity, times a standard normal). ``groups`` labels each sequence
+    The inputs are dynamical predictions from the true previous two frames, perturbed so the
+    regressor learns to correct a prediction that is off: Gaussian noise of 3 times the dynamics'
+    process noise (its covariance times 9), plus extra spread along the trajectory's tangent (the
+    velocity, times a standard normal). The paper (sec. 5.3) trains on the plain predictions
+    together with states drawn about the true ones; that recipe was measured and not adopted
+    (docs/trackers.md, "Variants measured and not adopted"). ``groups`` labels each sequence
     (its clip, say) for the cross-validation's folds, which then hold whole groups with every
     perturbed copy of their frames. Given also each sequence's ``frames`` (T,) (its frames'
     indices within its clip), fewer groups than folds are cut into runs of frames held out from

@@ -281,10 +281,12 @@ class ParticleFilter(TrackerBase):
         """An observed frame on which the track is lost: every particle re-drawn from the SMA's
         posterior, at rest, and weighed by the filter's likelihood (if it has one).
 
-        As on the first frame, this is the SMA's weighted sample set (thesis eq. 3.48: draws from
-        its posterior weighed by p(z | x)), not an importance-corrected draw: the SMA's posterior
-        serves as the prior on these frames, so with the feature likelihood the feedback's cost
-        counts twice (in the mixture's weights and in p(z | x))."""
+        As on the first frame, the draws are weighed by p(z | x) alone, not importance-corrected:
+        the SMA's posterior serves as the prior on these frames. That is a sharper set than thesis
+        eq. 3.48's, which draws from the maps' priors: the posterior's weights already hold the
+        feedback's cost (``SMAFrontEnd.posterior``), so with the feature likelihood it counts twice.
+        Weighing to eq. 3.48's set instead was measured and not adopted (docs/trackers.md,
+        "Variants measured and not adopted")."""
         self.frames_reseeded += 1
         self.states = posterior.sample(self.n_particles, self.rng)
         self.previous = self.states.copy()
