@@ -83,6 +83,7 @@ from sma_model.first_system import FirstSystem
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.provenance import describe, environment
 from sma_model.ridge import RidgeRegressor, groups_or_blocks
+from sma_model.threads import training_threads
 from sma_model.train import CLUSTERINGS, FEATURE_KINDS, cluster_arguments, fit_features, pose_components
 
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
@@ -464,6 +465,7 @@ def _settle_dependent_options(parser: argparse.ArgumentParser, args: argparse.Na
         args.sc_bandwidth_scale = 1.0 if "shape_context" in args.features else None  # None: no shape contexts
 
 
+@training_threads()
 def main(argv: list[str] | None = None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -42,6 +42,7 @@ import numpy as np
 
 from sma_env.cli import folder, non_negative_int, positive_int, usage_errors
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
+from sma_model.threads import training_threads
 
 # (amplitude, first frequency, second frequency, offset) of a [cos(w1 x) - cos(w2 x)] + c.
 FUNCTIONS = ((0.2397, 20.0, 5.0, 0.4377), (0.30, 16.0, 6.0, -0.25), (0.20, 22.0, 4.0, 0.10))
@@ -195,6 +196,7 @@ def _plots(results: list[dict], data, out: Path) -> list[str]:
     return [str(maps_path), str(curves_path)]
 
 
+@training_threads()
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_model.mfa", description=__doc__.split("\n")[0])
     parser.add_argument("--maps", type=positive_int, nargs="+", default=[2, 3, 5, 7], help="numbers of maps M")

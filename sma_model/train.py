@@ -39,6 +39,7 @@ from sma_model.feedback import LearnedFeedback
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.maps import output_rank
 from sma_model.persistence import save_model
+from sma_model.threads import training_threads
 
 FEATURE_KINDS = ("shape_context", "moments")
 CLUSTERINGS = ("outputs", "markers")  # what EM's initial clustering groups: the poses, or image_markers
@@ -160,6 +161,7 @@ def held_out_rows(train, test, rng: np.random.Generator):
     return np.flatnonzero(~is_test), np.flatnonzero(is_test), train
 
 
+@training_threads()
 def main(argv: list[str] | None = None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)

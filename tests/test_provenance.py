@@ -2,6 +2,7 @@ import platform
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from sma_model.provenance import PACKAGES, PROJECT_PACKAGES, code_digest, describe, environment
@@ -55,3 +56,24 @@ def test_numpy_blas_is_found_through_a_linked_environment(tmp_path, monkeypatch)
     linked = types.SimpleNamespace(__file__=str(site / "numpy" / "__init__.py"))
     monkeypatch.setattr(provenance, "np", linked)
     assert provenance.environment()["numpy_blas"] == found != "not found"
+
+
+def test_training_runs_on_its_own_thread_counts_and_gives_the_callers_back():
+    import torch
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from sma_model.threads import TRAINING_THREADS, training_threads
+
+    def counts():
+        return torch.get_num_threads(), {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+    callers = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            with pytest.raises(RuntimeError, match="inside"), training_threads():
+                assert counts() == (TRAINING_THREADS, {TRAINING_THREADS})
+                raise RuntimeError("inside")
+            assert counts() == (1, {1})  # given back, also after the block raised
+    finally:
+        torch.set_num_threads(callers)

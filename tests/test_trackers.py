@@ -1281,6 +1281,55 @@ def test_the_kit_key_follows_torchs_kernels(monkeypatch):
     assert kit_key(["walk"], SMALL) != before
 
 
+def test_the_kit_key_is_the_same_whatever_the_callers_thread_counts(monkeypatch):
+    """The kit trains on sma_model.threads' counts, not the caller's (a program run with
+    OMP_NUM_THREADS=1 found another key and trained another kit, 4.33 against 6.58 degrees for
+    sma_mo on one episode), and its key holds the counts it trains on."""
+    import functools
+
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    import trackers.training as training
+    from sma_model.threads import training_threads
+
+    before = training.kit_key(["walk"], SMALL)  # the tests' caller runs one thread of each (conftest)
+    callers = torch.get_num_threads()
+    torch.set_num_threads(3)
+    try:
+        with threadpool_limits(limits=3, user_api="blas"):
+            assert training.kit_key(["walk"], SMALL) == before
+        assert torch.get_num_threads() == 3  # the caller's count given back
+    finally:
+        torch.set_num_threads(callers)
+    monkeypatch.setattr(training, "training_threads", functools.partial(training_threads, 1))
+    assert training.kit_key(["walk"], SMALL) != before
+
+
+def test_a_kit_trains_on_the_training_threads_and_gives_the_callers_back(tmp_path, monkeypatch):
+    """train_kit runs on the counts its key holds, whatever the caller's (here one of each)."""
+    import torch
+    from threadpoolctl import threadpool_info
+
+    import trackers.training as training
+    from sma_model.threads import TRAINING_THREADS
+
+    def counts():
+        return torch.get_num_threads(), {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+    seen = []
+
+    def fit_features(*args, **kwargs):  # the first step after the rendering: note the counts, stop
+        seen.append(counts())
+        raise RuntimeError("stopped after the rendering")
+
+    callers = counts()
+    monkeypatch.setattr(training, "fit_features", fit_features)
+    with pytest.raises(RuntimeError, match="stopped"):
+        training.train_kit(["walk"], KitSettings(views=1), cache_dir=tmp_path, progress=False)
+    assert seen == [(TRAINING_THREADS, {TRAINING_THREADS})] and counts() == callers
+
+
 def test_eq8s_ridge_with_too_few_clips_holds_out_frames_from_every_view(kit, monkeypatch):
     """Its sequences are one clip from one view each, so contiguous blocks of them would hold out
     views of frames whose other views stay in training. Two clips alone are too few groups, and
@@ -1336,20 +1385,6 @@ def test_the_kit_key_follows_the_envs_defaults(monkeypatch):
     defaults[2] = (96, 48)
     monkeypatch.setattr(SilhouettePoseEnv.__init__, "__defaults__", tuple(defaults))
     assert kit_key(["walk"], SMALL) != before
-
-
-def test_the_kit_key_follows_the_thread_counts():
-    """NumPy's BLAS and torch split sums by thread, so a kit trained with other counts is another kit."""
-    from threadpoolctl import threadpool_info, threadpool_limits
-
-    from trackers.training import kit_key
-
-    before = kit_key(["walk"], SMALL)
-    counts = {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
-    other = 2 if counts == {1} else 1  # the tests run BLAS on one thread (conftest)
-    with threadpool_limits(limits=other, user_api="blas"):
-        assert kit_key(["walk"], SMALL) != before
-    assert kit_key(["walk"], SMALL) == before
 
 
 def test_the_front_end_describes_each_frame_of_an_episode_once(kit, env):
@@ -1570,22 +1605,6 @@ def test_mirror_and_bench_refuse_clips_of_another_skeleton_before_the_kit(tmp_pa
         bench.main(["--clip", str(tmp_path / "two"), "--cache-dir", str(tmp_path)])
     assert "--clip: expected one clip, got a folder of 2" in capsys.readouterr().err
     assert not list(tmp_path.glob("trackers-*"))
-
-
-def test_the_kit_key_follows_torch_threads():
-    import torch
-
-    from trackers.training import kit_key
-
-    threads = torch.get_num_threads()
-    try:
-        keys = set()
-        for count in (1, 2):
-            torch.set_num_threads(count)
-            keys.add(kit_key(["walk"], SMALL))
-    finally:
-        torch.set_num_threads(threads)
-    assert len(keys) == 2
 
 
 def test_a_damaged_cached_kit_is_trained_again_and_components_fit_the_poses(tmp_path, capsys):

@@ -36,6 +36,7 @@ from sma_env.dataset import build_dataset
 from sma_env.specs import shared_skeleton
 from sma_model.mappings import ConvergenceWarning, SpecializedMappings
 from sma_model.ridge import folds
+from sma_model.threads import training_threads
 from trackers.states import pose_to_state, wrap_angle
 from trackers.training import KitSettings, kit_model, load_or_train_kit
 
@@ -99,6 +100,7 @@ def held_out_error_ratios(
     return results
 
 
+@training_threads()
 def main(argv: list[str] | None = None) -> dict:
     from trackers.compare import DEFAULT_TRAIN
 

@@ -43,6 +43,7 @@ from sma_model.maps import output_rank
 from sma_model.persistence import load_model, save_model
 from sma_model.provenance import package_versions
 from sma_model.ridge import groups_or_blocks
+from sma_model.threads import training_threads
 from sma_model.train import check_clustering, cluster_arguments, fit_features
 from trackers.baselines import train_regressive
 from trackers.dynamics import SecondOrderDynamics
@@ -68,6 +69,7 @@ TRAINING_MODULES = (
     "sma_model.feedback",
     "sma_model.persistence",
     "sma_model.ridge",
+    "sma_model.threads",
     "sma_model.train",
     "trackers.training",
     "trackers.sma",
@@ -146,8 +148,10 @@ def kit_model(settings: KitSettings, poses: np.ndarray, rng) -> SpecializedMappi
     )
 
 
+@training_threads()
 def train_kit(clips, settings: KitSettings, cache_dir=None, progress: bool = True) -> TrackerKit:
-    """Train everything the trackers need from the training ``clips``.
+    """Train everything the trackers need from the training ``clips``, on
+    ``sma_model.threads.TRAINING_THREADS`` torch and BLAS threads whatever the caller's.
 
     Args:
         clips: what the env takes: built-in names, BVH files or folders, ``Clip`` objects.
@@ -236,21 +240,24 @@ def kit_key(clips, settings: KitSettings) -> str:
     change to a built-in motion, to the BVH reader or to resampling gives a new key), the
     training pairs' own cache key (``sma_env.dataset.dataset_key``, which holds NumPy's SIMD
     loops, ``sma_env.dataset.numpy_simd``), the settings, the format, torch's kernels and its
-    thread count, the BLAS libraries' kernels and thread counts, the versions of ``sma_model.provenance.PACKAGES`` and
+    thread count, the BLAS libraries' kernels and thread counts (those ``train_kit`` runs on:
+    ``sma_model.threads``, the same for every caller), the versions of ``sma_model.provenance.PACKAGES`` and
     the code of ``RENDERING_MODULES`` and ``TRAINING_MODULES`` (``sma_env.dataset.code_of``)."""
     # torch's reductions and NumPy's BLAS split their sums by thread, so the kit's last bits
     # (1e-11 here) depend on the counts; OpenBLAS's kernels, chosen for the CPU or by
     # OPENBLAS_CORETYPE, change them too (a BVH clip's bytes, read from a file, do not show them).
-    blas = sorted(
-        (lib["internal_api"], str(lib.get("architecture")), lib["num_threads"])
-        for lib in threadpool_info()
-        if lib["user_api"] == "blas"
-    )
+    with training_threads():  # the counts train_kit runs on, whatever the caller's
+        torch_threads = torch.get_num_threads()
+        blas = sorted(
+            (lib["internal_api"], str(lib.get("architecture")), lib["num_threads"])
+            for lib in threadpool_info()
+            if lib["user_api"] == "blas"
+        )
     resolved = resolve_clips(clips, KIT_FRAME_RATE)  # read once: the pairs' key takes them as they are
     keyed = {
         "format": KIT_FORMAT,
         "settings": settings.__dict__,
-        "torch_threads": torch.get_num_threads(),
+        "torch_threads": torch_threads,
         # torch's kernels (sma_env.CPU_LIMITS keeps an AVX-512 machine's to AVX2, MKL's and
         # oneDNN's with them): on the CMU kit its AVX-512 ones train another kit
         "torch_kernels": torch.backends.cpu.get_cpu_capability(),
