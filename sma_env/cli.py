@@ -192,9 +192,11 @@ def held_out_clips(specs: ClipSpec | Sequence[ClipSpec] | None, training: Sequen
 
 def same_motion(a: Clip, b: Clip, atol: float = MOTION_ATOL) -> bool:
     """Whether ``a`` and ``b`` hold one motion: as many frames of as many joints, every angle within
-    ``atol`` degrees. A copy of a BVH file under another path or name is one motion, as is a clip
-    ``save_bvh`` wrote and ``load_bvh`` read back; a part of a clip, or the clip on another
-    skeleton's proportions (the same angles, other offsets), is not compared and passes as another.
+    ``atol`` degrees. The angles alone are compared, as they are what a model learns to give: a
+    copy of a BVH file under another path or name is one motion, as is a clip ``save_bvh`` wrote
+    and ``load_bvh`` read back, and so is the clip on another skeleton's proportions or along
+    another root path (the same angles, other offsets or positions). A part of a clip is not
+    compared, and passes as another motion.
 
     Example:
         >>> import dataclasses

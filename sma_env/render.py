@@ -51,6 +51,11 @@ class BodyRenderer:
         self.shaded_scale = int(shaded_scale)
         self.data = mujoco.MjData(body.model)
         self._camera = body.model.camera("view").id
+        self._start_drawing()
+
+    def _start_drawing(self) -> None:
+        """No GL renderers yet (the first render makes them), and the scene options that show the
+        silhouette's geom group alone, or the floor, the body and the ghost."""
         self._silhouette_renderer: mujoco.Renderer | None = None
         self._shaded_renderer: mujoco.Renderer | None = None
         self._silhouette_option = mujoco.MjvOption()
@@ -60,6 +65,17 @@ class BodyRenderer:
         self._shaded_option.geomgroup[:] = 0
         for group in (FLOOR_GROUP, BODY_GROUP, GHOST_GROUP):
             self._shaded_option.geomgroup[group] = 1
+
+    def __getstate__(self) -> dict:
+        """The body, its pose and the sizes, not the GL renderers (a GL context cannot be copied,
+        nor sent to another process) or the scene options (which MuJoCo cannot pickle): a copy, or
+        an env unpickled elsewhere, makes its own on its first render."""
+        drawing = ("_silhouette_renderer", "_shaded_renderer", "_silhouette_option", "_shaded_option")
+        return {name: value for name, value in self.__dict__.items() if name not in drawing}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._start_drawing()
 
     def set_pose(self, qpos: np.ndarray, camera: CameraPose) -> None:
         """Pose the body and the camera, and run kinematics (no simulation)."""

@@ -33,6 +33,7 @@ from sma_env.render import BodyRenderer
 from sma_env.skeleton import LANDMARKS, Skeleton, mirror_partners
 
 RENDERERS = ("mujoco", "fast")
+VIEW_CHUNK = 256  # viewpoints whose cameras are checked in one product (a ring may have 100,000)
 
 
 def check_renderer(renderer: str) -> None:
@@ -92,7 +93,14 @@ class Scene:
         self.fast_renderer = FastSilhouetteRenderer(self.body, *image_size) if renderer == "fast" else None
         self._truth_qpos_index = self.body.qpos_index()
         self._ghost_qpos_index = self.body.qpos_index(ghost=True) if ghost else None
-        self._ground = [self._ground_height(clip) for clip in clips]
+        self._ground = []
+        directions = np.array([view.direction() for view in viewpoints])  # (V, 3), target to camera
+        for index, clip in enumerate(clips):
+            root, positions = self._world_root_and_joints(clip)
+            self._ground.append(float(positions[..., 2].min()))
+            root[:, 2] -= self._ground[-1]
+            positions[..., 2] -= self._ground[-1]
+            self._check_in_front(index, root, positions[:, self.markers], directions)
 
     def close(self) -> None:
         """Free the GL renderers (the scene draws again on demand)."""
@@ -107,11 +115,43 @@ class Scene:
         )
         return positions
 
-    def _ground_height(self, clip: Clip) -> float:
-        """World height of the clip's lowest point, which the floor is put under."""
+    def _world_root_and_joints(self, clip: Clip) -> tuple[np.ndarray, np.ndarray]:
+        """The clip's world root (T, 3) and joints and end sites (T, J + E, 3), before the floor is
+        put under its lowest point."""
         root = clip.root_positions @ BVH_TO_WORLD.T * self.body.scale
-        positions = self._world_kinematics(self.skeleton.local_matrices(clip.rotations), root)
-        return float(positions[..., 2].min())
+        return root, self._world_kinematics(self.skeleton.local_matrices(clip.rotations), root)
+
+    def _targets(self, root: np.ndarray) -> np.ndarray:
+        """Where the camera aims on each frame: above the root, or above its first frame's if the
+        camera stays put."""
+        height = self.camera_config.target_height * self.body.stature
+        target = np.column_stack([root[:, :2], np.full(len(root), height)])
+        if not self.camera_config.follow:
+            target[:] = target[0]
+        return target
+
+    def _check_in_front(self, clip_index: int, root: np.ndarray, joints: np.ndarray, directions: np.ndarray) -> None:
+        """A ValueError unless every scored joint (T, K, 3) of the clip is in front of the camera of
+        every viewpoint (``directions`` (V, 3), from the target to each camera) on every frame:
+        behind it, a joint's projection, and so the marker error, would mean nothing. Checked for
+        all viewpoints when the scene is made, so that a fixed camera that a clip walks past is
+        refused here, not at a reset that draws that view."""
+        # A viewpoint's camera sits at target + distance * direction, looking along -direction,
+        # so a joint's depth is (target - joint) . direction + distance.
+        relative = self._targets(root)[:, None] - joints
+        flat, distance = relative.reshape(-1, 3), self.camera_config.distance
+        starts = range(0, len(directions), VIEW_CHUNK)
+        nearest = np.concatenate([(flat @ directions[i : i + VIEW_CHUNK].T).min(axis=0) for i in starts])
+        behind = np.flatnonzero(nearest + distance <= 0)
+        if len(behind):
+            depth = relative @ directions[behind[0]] + distance  # (T, K), from the first such view
+            raise ValueError(
+                f"clip {self.clips[clip_index].name!r} from view {behind[0]}: a scored joint is {-depth.min():.3f} m "
+                f"behind the camera plane on frame {int(np.argmin(depth.min(axis=1)))} (joints are behind the camera "
+                f"from {len(behind)} of {len(self.viewpoints)} viewpoints); expected the whole body in front of the "
+                f"camera: move the camera back (CameraConfig.distance, now {distance:g} m)"
+                + ("" if self.camera_config.follow else ", or play clips that stay near where they start")
+            )
 
     def cameras(self, view: Viewpoint, targets: np.ndarray) -> list[CameraPose]:
         """The camera of ``view`` looking at each of the (T, 3) targets."""
@@ -127,22 +167,11 @@ class Scene:
         scale, stature = self.body.scale, self.body.stature
         root = clip.root_positions @ BVH_TO_WORLD.T * scale
         root[:, 2] -= self._ground[clip_index]
-        target = np.column_stack([root[:, :2], np.full(len(root), self.camera_config.target_height * stature)])
-        if not self.camera_config.follow:
-            target[:] = target[0]
-        cameras = self.cameras(view, target)
+        cameras = self.cameras(view, self._targets(root))
         bearing = np.array([camera.bearing(r) for camera, r in zip(cameras, root)])
         local = self.skeleton.local_matrices(clip.rotations)
-        positions = self._world_kinematics(local, root)[:, self.markers]
+        positions = self._world_kinematics(local, root)[:, self.markers]  # in front of the camera (__init__)
         depth = np.array([-(r - c.position) @ c.rotation[:, 2] for c, r in zip(cameras, root)])
-        joint_depth = np.stack([-(p - c.position) @ c.rotation[:, 2] for c, p in zip(cameras, positions)])
-        if joint_depth.min() <= 0:  # its projection, and so the marker error, would mean nothing
-            frame = int(np.argmin(joint_depth.min(axis=1)))
-            raise ValueError(
-                f"clip {clip.name!r} from view {view_index}: a scored joint is {-joint_depth.min():.3f} m behind the "
-                f"camera plane on frame {frame}; expected the whole body in front of the camera: move the camera "
-                f"back (CameraConfig.distance, now {self.camera_config.distance:g} m)"
-            )
         return {
             "clip": clip_index,
             "view": view_index,

@@ -456,10 +456,39 @@ def test_a_camera_that_sees_none_of_the_body_is_warned_of():
 
 
 def test_a_camera_inside_the_body_is_refused():
-    env = SilhouettePoseEnv(clips=["walk"], viewpoints=2, camera={"distance": 0.15})
     with pytest.raises(ValueError, match=r"behind the camera plane on frame \d+.*CameraConfig.distance, now 0.15 m"):
-        env.reset(seed=0)  # it projected joints to 1e8 pixels and scored markers 62,545 % off
-    env.close()
+        SilhouettePoseEnv(clips=["walk"], viewpoints=2, camera={"distance": 0.15})  # joints at 1e8 pixels, 62,545 %
+
+
+def test_a_fixed_camera_that_a_clip_runs_past_is_refused_when_the_env_is_made():
+    """The run leaves the camera's start behind from 12 of the 32 views: refused at once, not at
+    whichever later reset draws one of them (a vector env's autoreset, say)."""
+    message = r"clip .run. from view \d+: a scored joint is .* \(joints are behind the camera from 12 of 32 viewpoints"
+    with pytest.raises(ValueError, match=message + ".*or play clips that stay near where they start"):
+        SilhouettePoseEnv(clips=["walk", "run"], camera={"follow": False})
+    SilhouettePoseEnv(clips=["walk"], camera={"follow": False}).close()  # the walk stays in front
+
+
+def test_an_env_pickles_and_copies_after_rendering_and_the_copy_goes_on_as_it_would_have():
+    """A GL renderer cannot be copied: the copy makes its own, so an agent can branch an episode."""
+    import copy
+    import pickle
+
+    env = SilhouettePoseEnv(clips=["walk"], viewpoints=4, render_mode="rgb_array")
+    _, info = env.reset(seed=3)
+    env.render()
+    for _ in range(3):
+        env.step(info["pose"])
+    copies = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    frames = []
+    for each in (env, *copies):
+        steps = [each.step(info["pose"]) for _ in range(3)]
+        frames.append((np.stack([step[0] for step in steps]), [step[1] for step in steps], each.render()))
+        each.close()
+    for observations, rewards, shaded in frames[1:]:
+        np.testing.assert_array_equal(observations, frames[0][0])
+        assert rewards == frames[0][1]
+        np.testing.assert_array_equal(shaded, frames[0][2])
 
 
 def test_a_scene_without_a_ghost_has_no_shaded_view():
