@@ -68,6 +68,8 @@ from sma_env.builtin import BUILTIN_NAMES, make_clip
 from sma_env.camera import CameraPose, Viewpoint, look_at
 from sma_env.cli import (
     at_least_one,
+    distinct_clips,
+    held_out_clips,
     non_negative_float,
     non_negative_int,
     positive_float,
@@ -76,7 +78,7 @@ from sma_env.cli import (
     usage_errors,
 )
 from sma_env.dataset import PoseDataset, build_dataset
-from sma_env.specs import split_clips
+from sma_env.specs import clips_pose_layout, split_clips
 from sma_model.deep import ACTIVATIONS, DeepRegressor
 from sma_model.feedback import LearnedFeedback, RenderedFeedback
 from sma_model.first_system import FirstSystem
@@ -472,6 +474,12 @@ def main(argv: list[str] | None = None) -> dict:
     args.features = list(dict.fromkeys(args.features))  # each feature type's fits once
     _settle_dependent_options(parser, args)
     train_clips, test_clips = protocol_clips(args.protocol, args.mocap)
+    with usage_errors(parser, "--mocap"):  # before minutes of rendering: a test file missing, two skeletons
+        training = distinct_clips(train_clips, "the training clips")
+        if clips_pose_layout(training, "the training clips") != clips_pose_layout(
+            held_out_clips(test_clips, training), "the test clips"
+        ):
+            raise ValueError("the test clips' skeleton differs from the training clips'; use clips of one skeleton")
     if args.seen_fraction:
         with usage_errors(parser, "--seen-fraction"):  # not a fraction, or a clip too short to split
             seen, test_clips = split_clips(test_clips, args.seen_fraction)

@@ -285,12 +285,22 @@ class _Fields:
                 raise ValueError(f"{self.path}: {where}the field {name!r}: {error}") from None
         return array
 
-    def mlp(self, network: BatchedMaps, prefix: str = "") -> None:
-        """Copy the stored weights of a one-hidden-layer network into ``network``, whose shapes they must have."""
+    def mlp(self, n_maps: int, n_inputs: int, n_hidden: int, n_outputs: int, prefix: str = "") -> BatchedMaps:
+        """The stored one-hidden-layer networks of these sizes. The stored weights' shapes are checked
+        first, so a header whose sizes were edited is refused before a network of them is built
+        (one of 10**9 hidden units would ask for hundreds of gigabytes)."""
+        shapes = {
+            "w_in": (n_maps, n_inputs, n_hidden),
+            "b_in": (n_maps, 1, n_hidden),
+            "w_out": (n_maps, n_hidden, n_outputs),
+            "b_out": (n_maps, 1, n_outputs),
+        }
+        stored = {name: self.array(prefix + name, shapes[name]) for name in _WEIGHTS["mlp"]}
+        network = BatchedMaps(n_maps, n_inputs, n_hidden, n_outputs, torch.Generator().manual_seed(0))
         with torch.no_grad():
-            for name in _WEIGHTS["mlp"]:
-                weights = getattr(network, name)
-                weights.copy_(torch.from_numpy(self.array(prefix + name, tuple(weights.shape))))
+            for name, weights in stored.items():
+                getattr(network, name).copy_(torch.from_numpy(weights))
+        return network
 
 
 def _read_header(fields: _Fields) -> dict:
@@ -354,8 +364,7 @@ def _read_model(fields: _Fields, header: dict) -> tuple[SpecializedMappings, tup
     if kind == "linear":
         model._maps = LinearMaps(fields.array("weight", (m, d_in, k)), fields.array("bias", (m, 1, k)))
     else:
-        model._maps = BatchedMaps(m, d_in, hidden, k, torch.Generator().manual_seed(0))
-        fields.mlp(model._maps)
+        model._maps = fields.mlp(m, d_in, hidden, k)
     model.priors_ = fields.array("priors", (m,))
     # Held more tightly than NumPy's Generator.choice holds them (about 1.5e-8), or multiple
     # sampling and sample would refuse priors that loading let through.
@@ -402,8 +411,7 @@ def _read_feedback(fields: _Fields, header: dict, d_in: int, d_out: int) -> Lear
     if n_features != d_in:
         raise ValueError(f"{path}: the feedback gives {n_features} features, the model takes {d_in}")
     feedback = LearnedFeedback(n_hidden=hidden)
-    feedback.network_ = BatchedMaps(1, d_out, hidden, n_features, torch.Generator().manual_seed(0))
-    fields.mlp(feedback.network_, prefix="feedback/")
+    feedback.network_ = fields.mlp(1, d_out, hidden, n_features, prefix="feedback/")
     feedback.pose_scaler_ = Standardiser(
         fields.array("feedback/pose_mean", (d_out,)), fields.scale("feedback/pose_scale", d_out)
     )

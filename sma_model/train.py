@@ -47,8 +47,14 @@ CLUSTERINGS = ("outputs", "markers")  # what EM's initial clustering groups: the
 
 def pose_components(requested: int, poses: np.ndarray) -> int:
     """``--components``, capped at the directions the training ``poses`` span besides the heading
-    pair (which the maps keep whole), and saying so when it is capped."""
+    pair (which the maps keep whole), and saying so when it is capped; a ValueError if they span
+    none (poses that differ by their heading alone, such as one frame seen from several views)."""
     components = min(requested, output_rank(poses, keep_outputs=(0, 1)))
+    if components < 1:
+        raise ValueError(
+            f"the {len(poses)} training poses differ by their heading alone, so there is nothing for the maps' "
+            "pose components to span: train on more frames (--frames-per-clip) or more clips"
+        )
     if components < requested:
         print(f"--components {requested}: the training poses span {components} directions; using {components}")
     return components
@@ -114,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="at most this many frames of each training clip (--test-clips are used whole)",
     )
-    parser.add_argument("--test-clips", nargs="*", default=None, help="held-out clips (default: a tenth of frames)")
+    parser.add_argument("--test-clips", nargs="+", default=None, help="held-out clips (default: a tenth of frames)")
     parser.add_argument(
         "--test-views", type=positive_int, default=None, help="viewpoints for --test-clips (default 8); needs them"
     )
@@ -202,7 +208,8 @@ def main(argv: list[str] | None = None) -> dict:
     features_seconds = time.perf_counter() - start
 
     fit_start = time.perf_counter()
-    components = pose_components(args.components, train.poses[train_rows])
+    with usage_errors(parser, "--frames-per-clip"):
+        components = pose_components(args.components, train.poses[train_rows])
     model = SpecializedMappings(
         args.maps, args.hidden, max_iter=args.max_iter, m_step_iters=args.m_step_iters, batch_size=args.batch_size,
         output_components=components, keep_outputs=(0, 1),

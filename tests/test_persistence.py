@@ -282,3 +282,29 @@ def test_a_file_whose_parts_disagree_is_refused(saved, tmp_path):
     ):
         with pytest.raises(ValueError, match=match):
             load_model(_rewrite(path, tmp_path / "bad.npz", header={**header, name: value}))
+
+
+def test_sizes_edited_in_the_header_are_refused_before_a_network_of_them_is_built(saved, tmp_path):
+    """A header of 10**9 hidden units asked torch for 408 GB (a RuntimeError, or minutes of
+    swapping at 2 million) before any stored weight's shape was compared with it."""
+    path = saved[0]
+    with np.load(path, allow_pickle=False) as stored:
+        header = json.loads(str(stored["header"]))
+    for edit, message in [
+        (
+            lambda h: h["hyperparameters"].update(n_hidden=10**9),
+            r"'w_in' has shape \(2, 2, 3\), expected \(2, 2, 1000000000\)",
+        ),
+        (
+            lambda h: h["hyperparameters"].update(n_maps=10**9),
+            r"'w_in' has shape \(2, 2, 3\), expected \(1000000000, 2, 3\)",
+        ),
+        (
+            lambda h: h.update(feedback_hidden=10**9),
+            r"'feedback/w_in' has shape \(1, 2, 4\), expected \(1, 2, 1000000000\)",
+        ),
+    ]:
+        edited = json.loads(json.dumps(header))
+        edit(edited)
+        with pytest.raises(ValueError, match=message):
+            load_model(_rewrite(path, tmp_path / "sizes.npz", header=edited))

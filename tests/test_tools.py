@@ -205,6 +205,47 @@ def test_the_benchmarks_cmu_protocol_reads_the_folder_it_is_given(tmp_path):
 
 
 @needs_mocap
+def test_a_mocap_folder_the_benchmark_cannot_use_is_a_usage_error_before_rendering(tmp_path, capsys, monkeypatch):
+    """It rendered the training pairs (minutes, with the real folder) and then raised a traceback."""
+    import shutil
+
+    from sma_model import benchmark
+
+    partial, mixed = tmp_path / "partial", tmp_path / "mixed"
+    for folder, names in [
+        (partial, ["cmu_02_04_jump_balance.bvh"]),  # no test files
+        (mixed, ["cmu_02_04_jump_balance.bvh", "cmu_07_01_walk.bvh", "cmu_16_36_run_jog.bvh"]),
+    ]:
+        folder.mkdir()
+        for name in names:
+            shutil.copy(DAZ_WALK.parent / name, folder / name)
+    shutil.copy(DAZ_WALK.parent / "cmu_01_01_forward_jumps_turn_around.bvh", mixed / "other_31_joints.bvh")
+    monkeypatch.setenv("SMA_ENV_CACHE", str(tmp_path / "cache"))
+    for folder, message in [
+        (partial, "--mocap: no such file: "),
+        (mixed, "--mocap: the training clips must share a skeleton"),
+    ]:
+        with pytest.raises(SystemExit) as exit_status:
+            benchmark.main(["--mocap", str(folder)])
+        err = capsys.readouterr().err
+        assert exit_status.value.code == 2 and message in err, err
+    assert not (tmp_path / "cache").exists()  # nothing rendered
+
+
+def test_train_refuses_an_empty_test_clips_and_poses_that_differ_by_heading_alone(tmp_path, capsys):
+    from sma_model import train
+
+    for argv, message in [
+        (["walk", "--test-clips"], "--test-clips: expected at least one argument"),
+        (["walk", "--views", "2", "--frames-per-clip", "2"], "--frames-per-clip: the 2 training poses differ by"),
+    ]:
+        with pytest.raises(SystemExit) as exit_status:
+            train.main([*argv, "--cache-dir", str(tmp_path), "--out", str(tmp_path / "m.npz")])
+        err = capsys.readouterr().err
+        assert exit_status.value.code == 2 and message in err, err
+
+
+@needs_mocap
 def test_the_benchmarks_cmu_protocol_holds_out_the_walk_and_the_run():
     from sma_model import benchmark
 

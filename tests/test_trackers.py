@@ -1687,6 +1687,9 @@ def test_the_winner_sentence_says_ties_and_margins_within_the_spread():
     assert "next `b` at 5.01, 0.01 behind, within the spread over seeds;" in winner_sentence(close, True)
     assert "within the spread" not in winner_sentence(close, False)  # one seed: no spread to compare with
     assert "within the spread" not in winner_sentence([row("a", 5.0), row("b", 6.0)], True)
+    # Within the spread by the unrounded margin, though the printed one (0.01) is above it
+    near = [row("a", 3.00376, std=0.005), row("b", 3.01039, std=0.00956)]
+    assert "next `b` at 3.01, 0.01 behind, within the spread over seeds;" in winner_sentence(near, True)
     assert winner_sentence([row("dynamics_only", 1.0)], True).startswith("no tracker competes")
 
 

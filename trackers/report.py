@@ -96,7 +96,9 @@ def write_episodes(path: Path, episodes: list[dict], names: list[str]) -> None:
 def winner_sentence(rows: list[dict], spread: bool) -> str:
     """Which of one clip's ``rows`` tracks best by mean angle error, and by how much, from the
     figures as the table prints them (two decimals): trackers level to two decimals tie, and a
-    margin smaller than either one's spread over seeds (where ``spread``) is said to be."""
+    margin smaller than either one's spread over seeds (where ``spread``) is said to be, the
+    margin taken before rounding (0.0066 apart is within a spread of 0.0096, though both print as
+    0.01)."""
     contestants = sorted((r for r in rows if r["tracker"] not in SEES_TRUTH), key=lambda r: r["angle_error_deg"])
     if not contestants:
         return "no tracker competes (every one ran is marked 'sees the truth')"
@@ -110,7 +112,8 @@ def winner_sentence(rows: list[dict], spread: bool) -> str:
     if len(contestants) > len(level):
         second, margin = contestants[len(level)], shown[len(level)] - shown[0]
         sentence += f"; next `{second['tracker']}` at {shown[len(level)]:.2f}, {margin:.2f} behind"
-        if spread and margin < max(best["angle_error_deg_std"], second["angle_error_deg_std"]):
+        unrounded = second["angle_error_deg"] - best["angle_error_deg"]
+        if spread and unrounded < max(best["angle_error_deg_std"], second["angle_error_deg_std"]):
             sentence += ", within the spread over seeds"
     return sentence + "; trackers marked 'sees the truth' do not compete)"
 
@@ -248,7 +251,13 @@ def write_plots(out: Path, episodes: list[dict], names: list[str], env_options: 
             for v in views
         ]
         axis.plot(
-            np.append(azimuths, azimuths[0]), np.append(errors, errors[0]), label=name, lw=1.2, color=colours[name]
+            np.append(azimuths, azimuths[0]),
+            np.append(errors, errors[0]),
+            label=name,
+            lw=1.2,
+            marker="o",  # one view is one point, which a line alone does not draw
+            ms=3,
+            color=colours[name],
         )
     axis.set_title("mean angle error (deg) by camera azimuth", fontsize=9)
     axis.legend(fontsize=6, loc="lower left", bbox_to_anchor=(-0.15, -0.15), ncol=2)
