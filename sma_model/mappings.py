@@ -621,9 +621,9 @@ class SpecializedMappings:
         Returns:
             samples (n, S, d_out) drawn from sum_k lambda_k N(phi_k(x), Sigma_k), and
             log_weights (n, S), log N(x; zeta(h_s), Sigma_zeta) normalised so that each row's
-            weights sum to one. The trackers seed their particles in the same way (draws from
-            the maps' mixture weighed by the likelihood), from their own form of the mixture,
-            which can also give its density (``trackers.sma.SMAFrontEnd.posterior``).
+            weights sum to one. The trackers seed their particles from their own form of the
+            mixture, which can also give its density and whose weights hold the feedback too
+            (``trackers.sma.SMAFrontEnd.posterior``), so their first frames' sets are sharper.
         """
         if feedback is None:
             raise ValueError(
