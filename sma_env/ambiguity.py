@@ -146,6 +146,8 @@ def main(argv: list[str] | None = None) -> dict:
     start = time.perf_counter()
     with usage_errors(parser, "clips"):  # before the rendering, which takes a while on many clips
         clips = resolve_clips(args.clips, args.frame_rate, True)
+        for clip in clips:  # each one the env can play (at least two frames at the frame rate)
+            SilhouettePoseEnv(clips=[clip], viewpoints=1, frame_rate=args.frame_rate, renderer="fast").close()
     result = measure(clips, args.views, args.frame_rate)
     result["seconds"] = round(time.perf_counter() - start, 1)
     print(

@@ -35,7 +35,7 @@ from sma_env import metrics
 from sma_env.body import matrix_to_quat
 from sma_env.builtin import BUILTIN_NAMES
 from sma_env.cli import non_negative_float, positive_float, positive_int, usage_errors
-from sma_env.clip import Clip
+from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip, is_frame_rate
 from sma_env.env import SilhouettePoseEnv
 from sma_env.specs import resolve_clips
 
@@ -292,6 +292,11 @@ def main(argv: list[str] | None = None) -> dict:
     if args.renderers:
         with usage_errors(parser, "--clip"):  # before any timing: a clip the env cannot play
             SilhouettePoseEnv(clips=[args.clip], renderer="fast").close()
+        if not is_frame_rate(args.frame_rate):  # the agreement's clips are played at it
+            parser.error(
+                f"--frame-rate: expected frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
+                f"got {args.frame_rate:g}"
+            )
         if args.clips is not None:
             with usage_errors(parser, "--clips"):  # the env per skeleton that the agreement builds
                 args.clips = list(resolve_clips(args.clips, args.frame_rate))

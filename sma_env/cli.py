@@ -79,11 +79,17 @@ def _finite_at_least(text: str, minimum: float) -> float:
 
 
 def folder(text: str) -> str:
-    """A folder's path: one that exists as a folder, or one that can be made (a cache or report folder)."""
+    """A folder's path (a cache or report folder): one that exists as a folder, or one that is made
+    here, so that a folder that cannot be made (no permission, a read-only place) is a usage error
+    before the long work, not a traceback after it."""
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
     _check_parents(text)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise argparse.ArgumentTypeError(f"{text}: the folder cannot be made ({error.strerror or error})") from None
     return text
 
 

@@ -1,7 +1,7 @@
 """How much of the body does the image hold? Silhouettes cut by the image's edge.
 
     python -m sma_env.framing                                     # the built-in library, 32 views
-    python -m sma_env.framing ../shared/mocap --views 8
+    python -m sma_env.framing ../shared/mocap/cmu_07_01_walk.bvh ../shared/mocap/cmu_16_36_run_jog.bvh --views 8
 
 The env's camera frames the body tightly (by default 128 x 64 pixels from 4.3 m, following the
 root), so arms raised above the head reach the top of the image and arms or legs thrown wide

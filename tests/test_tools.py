@@ -1,6 +1,7 @@
 """The command-line tools run end to end (their figures are benchmarks, not asserted here)."""
 
 import json
+from pathlib import Path
 
 import cv2
 import pytest
@@ -190,10 +191,36 @@ def test_a_clip_too_short_for_the_env_is_a_usage_error(tmp_path, capsys):
         ("sma_env.dataset", [str(short), "--cache-dir", str(tmp_path)]),
         ("sma_env.bench", ["--clip", str(short)]),
         ("sma_env.bench", ["--renderers", "--clips", str(short)]),
+        ("sma_env.ambiguity", [str(short)]),
     ]:
         with pytest.raises(SystemExit) as exit_status:
             importlib.import_module(command).main(argv)
         assert exit_status.value.code == 2 and "at least 2 frames" in capsys.readouterr().err, command
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc, where no folder can be made")
+def test_a_cache_or_report_folder_that_cannot_be_made_is_a_usage_error(capsys):
+    """It was a traceback from mkdir, for dataset and framing after the rendering."""
+    import importlib
+
+    for command, argv in [
+        ("trackers.compare", ["--cache-dir", "/proc/sma_no_folder"]),
+        ("trackers.compare", ["--out", "/proc/sma_no_folder"]),
+        ("trackers.bench", ["--cache-dir", "/proc/sma_no_folder"]),
+        ("sma_env.dataset", ["walk", "--cache-dir", "/proc/sma_no_folder"]),
+        ("sma_env.framing", ["walk", "--cache-dir", "/proc/sma_no_folder"]),
+    ]:
+        with pytest.raises(SystemExit) as exit_status:
+            importlib.import_module(command).main(argv)
+        err = capsys.readouterr().err
+        assert exit_status.value.code == 2 and "/proc/sma_no_folder: the folder cannot be made" in err, (command, err)
+
+
+def test_the_renderers_benchmark_refuses_a_frame_rate_before_timing(capsys):
+    with pytest.raises(SystemExit) as exit_status:
+        bench.main(["--renderers", "--frame-rate", "5000"])
+    message = "--frame-rate: expected frames per second from 1 to 2000"
+    assert exit_status.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_the_benchmarks_cmu_protocol_reads_the_folder_it_is_given(tmp_path):
