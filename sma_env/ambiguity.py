@@ -51,7 +51,7 @@ import time
 import numpy as np
 
 from sma_env import metrics
-from sma_env.cli import positive_float, positive_int, usage_errors
+from sma_env.cli import frames_per_second, positive_int, usage_errors
 from sma_env.env import SilhouettePoseEnv
 from sma_env.fast_render import FastSilhouetteRenderer
 from sma_env.specs import resolve_clips
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m sma_env.ambiguity", description=__doc__.split("\n")[0])
     parser.add_argument("clips", nargs="*", default=["walk"], help="built-in names, .bvh files or folders (walk)")
     parser.add_argument("--views", type=positive_int, default=8, help="viewpoints on the ring (default 8)")
-    parser.add_argument("--frame-rate", type=positive_float, default=30.0, help="clips' frame rate (default 30)")
+    parser.add_argument("--frame-rate", type=frames_per_second, default=30.0, help="clips' frame rate (default 30)")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     with usage_errors(parser, "clips"):  # before the rendering, which takes a while on many clips

@@ -34,8 +34,8 @@ import numpy as np
 from sma_env import metrics
 from sma_env.body import matrix_to_quat
 from sma_env.builtin import BUILTIN_NAMES
-from sma_env.cli import non_negative_float, positive_float, positive_int, usage_errors
-from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip, is_frame_rate
+from sma_env.cli import frames_per_second, non_negative_float, positive_int, usage_errors
+from sma_env.clip import Clip
 from sma_env.env import SilhouettePoseEnv
 from sma_env.specs import resolve_clips
 
@@ -282,7 +282,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--clips", nargs="+", default=None, help="--renderers: agreement clips (default all)")
     parser.add_argument("--views", type=positive_int, default=8, help="--renderers: agreement viewpoints (default 8)")
     parser.add_argument("--frame-step", type=positive_int, default=1, help="--renderers: every n-th frame (default 1)")
-    parser.add_argument("--frame-rate", type=positive_float, default=30.0, help="--renderers: clips' frame rate (30)")
+    parser.add_argument(
+        "--frame-rate", type=frames_per_second, default=30.0, help="--renderers: clips' frame rate (30)"
+    )
     args = parser.parse_args(argv)
     other_mode = ("--steps",) if args.renderers else RENDERER_OPTIONS
     for option in other_mode:
@@ -292,11 +294,6 @@ def main(argv: list[str] | None = None) -> dict:
     if args.renderers:
         with usage_errors(parser, "--clip"):  # before any timing: a clip the env cannot play
             SilhouettePoseEnv(clips=[args.clip], renderer="fast").close()
-        if not is_frame_rate(args.frame_rate):  # the agreement's clips are played at it
-            parser.error(
-                f"--frame-rate: expected frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, "
-                f"got {args.frame_rate:g}"
-            )
         if args.clips is not None:
             with usage_errors(parser, "--clips"):  # the env per skeleton that the agreement builds
                 args.clips = list(resolve_clips(args.clips, args.frame_rate))

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sma_env.clip import Clip
+from sma_env.clip import MAX_FRAME_RATE, MIN_FRAME_RATE, Clip, is_frame_rate
 from sma_env.specs import ClipSpec, check_distinct_names, resolve_clips
 
 MOTION_ATOL = 1e-6
@@ -44,10 +44,20 @@ def non_negative_float(text: str) -> float:
 
 
 def positive_float(text: str) -> float:
-    """A finite number above 0 (a scale, a frame rate)."""
+    """A finite number above 0 (a scale)."""
     value = _number(text)
     if not (np.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected a finite number above 0, got {text}")
+    return value
+
+
+def frames_per_second(text: str) -> float:
+    """Frames per second that a clip may be played at (``sma_env.clip.is_frame_rate``)."""
+    value = positive_float(text)
+    if not is_frame_rate(value):
+        raise argparse.ArgumentTypeError(
+            f"expected frames per second from {MIN_FRAME_RATE:g} to {MAX_FRAME_RATE:g}, got {text}"
+        )
     return value
 
 
